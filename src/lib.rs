@@ -1,0 +1,20 @@
+//! ehactl: the control software of an electro-hydraulic actuator (EHA) test rig.
+//!
+//! The maths modules ([`model`], [`observer`], and later `control` and the pipeline) are
+//! pure: no I/O, no clock, no allocation, fixed-size nalgebra types, and every function
+//! names the paper and equation it implements (`seeds/000_…` = P1, `spec/math.md` = spec).
+//! [`config`] loads and validates the TOML presets; [`sim`] runs the offline studies;
+//! [`metrics`] scores them; [`telemetry`] writes traces and plots.
+//!
+//! See `DESIGN.md` for the architecture and `docs/` for the reproduction reports.
+
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod math;
+pub mod metrics;
+pub mod model;
+pub mod observer;
+pub mod sim;
+pub mod telemetry;

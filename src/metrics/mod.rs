@@ -1,0 +1,172 @@
+//! Figures of merit for the offline studies: RMS errors (P1 Tables 4–5 form), convergence
+//! times and gain trajectories. Later: SSTE/SSCI (P2 eqs. 40–41), ISTE/ISCT (P3 eq. 46) and
+//! the latency histograms.
+
+use serde::Serialize;
+
+/// Running root-mean-square of a signal; non-finite samples are counted apart, not summed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Rms {
+    sum_sq: f64,
+    n: u64,
+    non_finite: u64,
+}
+
+impl Rms {
+    /// Add one sample.
+    #[inline]
+    pub fn push(&mut self, x: f64) {
+        if x.is_finite() {
+            self.sum_sq += x * x;
+            self.n += 1;
+        } else {
+            self.non_finite += 1;
+        }
+    }
+
+    /// The RMS of the finite samples (NaN when there were none).
+    pub fn value(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            (self.sum_sq / self.n as f64).sqrt()
+        }
+    }
+
+    /// How many samples were non-finite.
+    pub fn non_finite(&self) -> u64 {
+        self.non_finite
+    }
+}
+
+/// Running mean.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Mean {
+    sum: f64,
+    n: u64,
+}
+
+impl Mean {
+    /// Add one sample (non-finite ones are skipped).
+    #[inline]
+    pub fn push(&mut self, x: f64) {
+        if x.is_finite() {
+            self.sum += x;
+            self.n += 1;
+        }
+    }
+
+    /// The mean (NaN when empty).
+    pub fn value(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            self.sum / self.n as f64
+        }
+    }
+}
+
+/// The first time a signal's error enters a tolerance and stays there for `hold_s`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ConvergenceClock {
+    tolerance: f64,
+    hold_s: f64,
+    run_start: Option<f64>,
+    converged_at: Option<f64>,
+}
+
+impl ConvergenceClock {
+    /// A clock for `|error| ≤ tolerance` held for `hold_s`.
+    pub fn new(tolerance: f64, hold_s: f64) -> Self {
+        Self {
+            tolerance,
+            hold_s,
+            run_start: None,
+            converged_at: None,
+        }
+    }
+
+    /// Feed the error at time `t_s`.
+    #[inline]
+    pub fn push(&mut self, t_s: f64, error: f64) {
+        if self.converged_at.is_some() {
+            return;
+        }
+        if error.abs() <= self.tolerance {
+            let start = *self.run_start.get_or_insert(t_s);
+            if t_s - start >= self.hold_s {
+                self.converged_at = Some(start);
+            }
+        } else {
+            self.run_start = None;
+        }
+    }
+
+    /// The convergence time, if reached.
+    pub fn converged_at(&self) -> Option<f64> {
+        self.converged_at
+    }
+}
+
+/// A gain's trajectory summarised: start, middle, end and the mean slope over the last half.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct GainTrajectory {
+    /// `M` at t = 0.
+    pub start: f64,
+    /// `M` at half the duration.
+    pub middle: f64,
+    /// `M` at the end.
+    pub end: f64,
+    /// `(end − middle)/(T/2)` [M-units/s].
+    pub last_half_slope_per_s: f64,
+}
+
+impl GainTrajectory {
+    /// From the three samples and the run's duration.
+    pub fn new(start: f64, middle: f64, end: f64, duration_s: f64) -> Self {
+        Self {
+            start,
+            middle,
+            end,
+            last_half_slope_per_s: (end - middle) / (0.5 * duration_s),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rms_and_mean() {
+        let mut r = Rms::default();
+        let mut m = Mean::default();
+        for x in [3.0, -4.0, f64::NAN] {
+            r.push(x);
+            m.push(x);
+        }
+        assert!((r.value() - (12.5f64).sqrt()).abs() < 1e-12);
+        assert_eq!(r.non_finite(), 1);
+        assert_eq!(m.value(), -0.5);
+        assert!(Rms::default().value().is_nan());
+    }
+
+    #[test]
+    fn convergence_needs_the_hold() {
+        let mut c = ConvergenceClock::new(1.0, 0.5);
+        for (t, e) in [
+            (0.0, 5.0),
+            (0.1, 0.5),
+            (0.3, 2.0),
+            (0.4, 0.2),
+            (0.8, 0.1),
+            (0.9, 0.3),
+        ] {
+            c.push(t, e);
+        }
+        assert_eq!(c.converged_at(), Some(0.4));
+        let mut never = ConvergenceClock::new(1.0, 0.5);
+        never.push(0.0, 0.0);
+        assert_eq!(never.converged_at(), None);
+    }
+}

@@ -1,0 +1,18 @@
+//! State and disturbance observers, pure: no I/O, no clock, no allocation.
+//!
+//! * [`levant`]: Levant's recursive arbitrary-order differentiator (P1 eqs. 11–12).
+//! * [`gain`]: the gain laws — fixed (HSMO), constant-rate (AHSMO, P1 eq. 14) and
+//!   error-proportional (A+HSMO, P1 eq. 15).
+//! * [`eha`]: the EHA observer of P1 composed of three differentiator channels, in both
+//!   readings of spec §1.3/§1.9, with the disturbance reconstruction of eq. (13).
+//!
+//! When it runs: once per sample, after the measurement is taken and before the controller;
+//! it needs the command that was *applied* during the previous period (spec §1.3, §4.1).
+
+pub mod eha;
+pub mod gain;
+pub mod levant;
+
+pub use eha::{EhaObserver, Form, HsmoEstimate, ObserverParams, Rejected, Stepping};
+pub use gain::{AdaptiveGain, GainLaw, GainSchedule};
+pub use levant::{Discretisation, Levant};
