@@ -73,7 +73,7 @@ impl Validate for Friction {
             v.check(
                 "static_n",
                 fs.is_finite() && fs >= fc,
-                format!("must be ≥ coulomb_n = {fc} (got {fs})"),
+                format!("must be >= coulomb_n = {fc} (got {fs})"),
             );
         };
         match self {

@@ -261,7 +261,7 @@ impl Validate for GainConfig {
             v.check(
                 "m_max",
                 m_max.is_finite() && m_max >= self.m0,
-                format!("must be ≥ m0 = {} (got {m_max})", self.m0),
+                format!("must be >= m0 = {} (got {m_max})", self.m0),
             );
         }
         let rates = [
@@ -423,7 +423,7 @@ impl Validate for ObserverStudyConfig {
                     r.duration_s, r.transient_s
                 ),
             );
-            v.check("trace_every", r.trace_every >= 1, "must be ≥ 1");
+            v.check("trace_every", r.trace_every >= 1, "must be >= 1");
         }
         {
             let mut v = v.scope("input");

@@ -418,17 +418,19 @@ mod tests {
 
     #[test]
     fn disturbance_vector_has_the_structure_of_eq_6() {
-        let mut p = P1RigParams::default();
-        p.initial = InitialState {
-            y_m: 0.01,
-            y_dot_m_s: 0.05,
-            p_l_pa: 1e6,
-            v_e_v: 0.1,
-            v_e_dot_v_s: 0.0,
-        };
-        p.load = IsolatorLoad {
-            stiffness_n_per_m: 2e5,
-            damping_n_s_per_m: 5e3,
+        let p = P1RigParams {
+            initial: InitialState {
+                y_m: 0.01,
+                y_dot_m_s: 0.05,
+                p_l_pa: 1e6,
+                v_e_v: 0.1,
+                v_e_dot_v_s: 0.0,
+            },
+            load: IsolatorLoad {
+                stiffness_n_per_m: 2e5,
+                damping_n_s_per_m: 5e3,
+            },
+            ..Default::default()
         };
         let rig = P1Rig::new(p, 1e-3, 0);
         let phi = rig.true_disturbance();
@@ -448,12 +450,14 @@ mod tests {
 
     #[test]
     fn stroke_limits_hold() {
-        let mut p = P1RigParams::default();
-        p.stroke_max_m = 0.01;
-        p.noise = SensorNoise {
-            y_m: 0.0,
-            p_l_pa: 0.0,
-            v_e_v: 0.0,
+        let p = P1RigParams {
+            stroke_max_m: 0.01,
+            noise: SensorNoise {
+                y_m: 0.0,
+                p_l_pa: 0.0,
+                v_e_v: 0.0,
+            },
+            ..Default::default()
         };
         let mut rig = P1Rig::new(p, 1e-3, 0);
         for _ in 0..2000 {

@@ -57,7 +57,8 @@ impl GainSchedule {
     #[inline]
     pub fn rate(&self, e0: f64) -> f64 {
         let a = e0.abs();
-        if !(a > self.delta) {
+        // Written so that a NaN error gives no growth.
+        if a.is_nan() || a <= self.delta {
             return 0.0;
         }
         match self.law {

@@ -1,0 +1,194 @@
+//! The `ehactl` executable: outputs of `sim observers`, and bad configs refused with the file,
+//! line and key and exit code 78 (issue 2 "Must show"; DESIGN §5).
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn ehactl(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ehactl"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("ehactl runs")
+}
+
+#[test]
+fn sim_observers_writes_summary_trace_and_plots() {
+    let dir = common::scratch("cli-observers");
+    let cfg = common::root().join("config/p1-paper.toml");
+    let out = dir.join("out");
+    let o = ehactl(
+        &[
+            "sim",
+            "observers",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for name in ["hsmo", "ahsmo", "aplus"] {
+        let o = &summary["observers"][name];
+        for key in ["rms_after_transient", "rms_from_start"] {
+            for state in ["y_m", "y_dot_m_s", "p_l_pa", "v_e_v", "v_e_dot_v_s"] {
+                assert!(
+                    o[key][state].as_f64().is_some_and(f64::is_finite),
+                    "{name}.{key}.{state}"
+                );
+            }
+        }
+        for state in ["y_m", "p_l_pa", "v_e_v"] {
+            assert!(o["rms_output_tracking"][state].is_number());
+        }
+        for ch in ["y", "p_l", "v_e"] {
+            for k in ["start", "middle", "end", "last_half_slope_per_s"] {
+                assert!(o["gains"][ch][k].is_number(), "{name}.gains.{ch}.{k}");
+            }
+        }
+        assert!(o["convergence_time_s"].is_object());
+        assert!(o["disturbance"]["phi3_pa_s"].is_number());
+    }
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    assert_eq!(trace.lines().count(), 20_002, "header + one row per sample");
+    assert!(
+        trace
+            .lines()
+            .next()
+            .unwrap()
+            .starts_with("t_s,u_v,true_y_m")
+    );
+    for png in ["states.png", "gains.png", "disturbances.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
+        assert!(bytes.len() > 20_000, "{png} is only {} bytes", bytes.len());
+    }
+}
+
+/// The main job with no arguments runs the embedded default and writes `out/observers`.
+#[test]
+fn no_arguments_runs_the_embedded_default() {
+    let dir = common::scratch("cli-default");
+    let o = ehactl(&[], &dir);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.join("out/observers/summary.json").exists());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("aplus"));
+}
+
+/// Writes `text` as a config, runs `sim observers` and `check-config` on it, and checks both
+/// refuse it with exit code 78 and an error naming `file:line:` and the key.
+fn assert_refused(name: &str, text: &str, line: usize, key: &str, says: &str) {
+    let dir = common::scratch(&format!("cli-bad-{name}"));
+    let file = dir.join(format!("{name}.toml"));
+    std::fs::write(&file, text).unwrap();
+    let f = file.to_str().unwrap();
+    for args in [
+        vec!["sim", "observers", "--config", f, "--out", "out"],
+        vec!["check-config", f],
+    ] {
+        let o = ehactl(&args, &dir);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(78), "{args:?}: {err}");
+        let want = format!("{f}:{line}:");
+        assert!(err.contains(&want), "{args:?}: no `{want}` in:\n{err}");
+        assert!(
+            err.contains(&format!("`{key}`")),
+            "{args:?}: no key `{key}` in:\n{err}"
+        );
+        assert!(err.contains(says), "{args:?}: no `{says}` in:\n{err}");
+        assert!(
+            !dir.join("out").exists(),
+            "{args:?}: wrote outputs for a bad config"
+        );
+    }
+}
+
+/// The paper preset with `edit(text)` applied, and the 1-based line of `needle` in the result.
+fn edited(edit: impl Fn(&str) -> String, needle: &str) -> (String, usize) {
+    let src = std::fs::read_to_string(common::root().join("config/p1-paper.toml")).unwrap();
+    let text = edit(&src);
+    let line = text
+        .lines()
+        .position(|l| l.contains(needle))
+        .expect("needle")
+        + 1;
+    (text, line)
+}
+
+#[test]
+fn an_unknown_key_is_refused_with_file_line_and_key() {
+    let (text, line) = edited(
+        |s| s.replace("mass_kg = 440.0", "mass_kgg = 440.0"),
+        "mass_kgg",
+    );
+    assert_refused(
+        "unknown",
+        &text,
+        line,
+        "plant.actuator.mass_kgg",
+        "unknown field",
+    );
+}
+
+#[test]
+fn a_negative_delta_is_refused_with_file_line_and_key() {
+    let (text, line) = edited(
+        |s| s.replacen("delta = 4000.0", "delta = -4000.0", 1),
+        "delta = -4000.0",
+    );
+    assert_refused(
+        "delta",
+        &text,
+        line,
+        "variants.ahsmo.p_l.delta",
+        "must be >= 0",
+    );
+}
+
+#[test]
+fn m_max_below_m0_is_refused_with_file_line_and_key() {
+    let (text, line) = edited(
+        |s| s.replacen("m_max = 1e9", "m_max = 100.0", 1),
+        "m_max = 100.0",
+    );
+    assert_refused(
+        "mmax",
+        &text,
+        line,
+        "variants.ahsmo.y.m_max",
+        "must be >= m0",
+    );
+}
+
+#[test]
+fn a_substep_that_does_not_divide_the_sample_period_is_refused() {
+    let (text, line) = edited(
+        |s| s.replace("substep_s = 0.0001", "substep_s = 0.0003"),
+        "substep_s",
+    );
+    assert_refused(
+        "substep",
+        &text,
+        line,
+        "plant.substep_s",
+        "must divide the sample period",
+    );
+}
+
+#[test]
+fn check_config_prints_the_effective_config() {
+    let dir = common::scratch("cli-check");
+    let cfg = common::root().join("config/p1-tuned.toml");
+    let o = ehactl(&["check-config", cfg.to_str().unwrap()], &dir);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    // Defaults are shown too (the effective config), and it parses back.
+    assert!(text.contains("divergence_p_l_pa"), "{text}");
+    let back: ehactl::config::observers::ObserverStudyConfig = toml::from_str(&text).unwrap();
+    assert_eq!(back, common::preset("p1-tuned.toml"));
+}

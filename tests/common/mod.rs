@@ -1,0 +1,48 @@
+//! Shared setup for the integration tests.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+use ehactl::config::observers::ObserverStudyConfig;
+use ehactl::model::friction::Friction;
+use ehactl::model::p1::{FlowLaw, IsolatorLoad, P1RigParams, SensorNoise};
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A preset from `config/`, parsed and validated.
+pub fn preset(name: &str) -> ObserverStudyConfig {
+    let path = root().join("config").join(name);
+    ehactl::config::load::<ObserverStudyConfig>(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .0
+}
+
+/// P1's nominal plant exactly (eq. 4–5): no friction, dead zone, bias, leakage, load or noise,
+/// the paper's flow law. On it the true disturbance φ is zero.
+pub fn nominal_plant(base: &P1RigParams) -> P1RigParams {
+    P1RigParams {
+        friction: Friction::None,
+        dead_zone_v: 0.0,
+        spool_bias_v: 0.0,
+        flow_law: FlowLaw::Paper,
+        leakage_m3_per_s_pa: 0.0,
+        load: IsolatorLoad::default(),
+        noise: SensorNoise {
+            y_m: 0.0,
+            p_l_pa: 0.0,
+            v_e_v: 0.0,
+        },
+        ..*base
+    }
+}
+
+/// A fresh, empty scratch directory under the target directory.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
