@@ -11,11 +11,13 @@
 //!   includes the samples where an adaptive gain changes and its roots are recomputed.
 //! * `period` / `periods_1000`: one / 1000 `P1Rig::step` (1 ms, 10 RK4 sub-steps).
 //! * `baseline`: the same argument passing and `black_box` with no step, to subtract.
+//! * `run`: the whole 20 s `ehactl::sim::observers::run` on `p1-tuned` (where its time goes).
 
 mod common;
 
 use std::hint::black_box;
 
+use ehactl::config::observers::ObserverStudyConfig;
 use ehactl::model::p1::P1Rig;
 use ehactl::observer::{EhaObserver, Form};
 use gungraun::{library_benchmark, library_benchmark_group, main};
@@ -41,12 +43,20 @@ fn reading_b(variant: &str) -> (EhaObserver, Sample) {
     observer_and_sample(variant, Form::Model)
 }
 
-/// A warmed observer of `variant` (reading A) and the next `N` samples.
-fn observer_and_window(variant: &str) -> (EhaObserver, Vec<Sample>) {
-    let cfg = config(Form::Differentiator);
+/// A warmed observer of `variant` (reading `form`) and the next `N` samples.
+fn observer_and_window(variant: &str, form: Form) -> (EhaObserver, Vec<Sample>) {
+    let cfg = config(form);
     let rec = record(&cfg);
     let obs = warmed_observer(&cfg, variant, &rec);
     (obs, rec.window()[..N].to_vec())
+}
+
+fn window_a(variant: &str) -> (EhaObserver, Vec<Sample>) {
+    observer_and_window(variant, Form::Differentiator)
+}
+
+fn window_b(variant: &str) -> (EhaObserver, Vec<Sample>) {
+    observer_and_window(variant, Form::Model)
 }
 
 /// A fresh observer of `variant` (reading A) as `run` starts it, with the initial error, and
@@ -92,8 +102,12 @@ fn baseline(input: (EhaObserver, Sample)) -> bool {
 }
 
 #[library_benchmark]
-#[bench::aplus(args = ("aplus"), setup = observer_and_window)]
-#[bench::hsmo(args = ("hsmo"), setup = observer_and_window)]
+#[bench::aplus(args = ("aplus"), setup = window_a)]
+#[bench::ahsmo(args = ("ahsmo"), setup = window_a)]
+#[bench::hsmo(args = ("hsmo"), setup = window_a)]
+#[bench::model_aplus(args = ("aplus"), setup = window_b)]
+#[bench::model_ahsmo(args = ("ahsmo"), setup = window_b)]
+#[bench::model_hsmo(args = ("hsmo"), setup = window_b)]
 #[bench::aplus_transient(args = ("aplus"), setup = observer_at_start)]
 fn steps_1000(input: (EhaObserver, Vec<Sample>)) -> usize {
     let (mut obs, samples) = input;
@@ -129,9 +143,22 @@ library_benchmark_group!(
     benchmarks = step, baseline, steps_1000
 );
 
+#[library_benchmark]
+#[bench::p1_tuned(setup = preset)]
+fn run(cfg: ObserverStudyConfig) -> usize {
+    let r = ehactl::sim::observers::run(black_box(&cfg));
+    black_box(&r);
+    r.trace.len()
+}
+
 library_benchmark_group!(
     name = plant;
     benchmarks = period, periods_1000
 );
 
-main!(library_benchmark_groups = observer, plant);
+library_benchmark_group!(
+    name = offline;
+    benchmarks = run
+);
+
+main!(library_benchmark_groups = observer, plant, offline);

@@ -18,7 +18,10 @@ use std::time::Duration;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use ehactl::observer::Form;
 
-use common::{VARIANTS, WINDOW, config, form_name, preset, record, warmed_observer, window_stats};
+use common::{
+    VARIANTS, WARMUP, WINDOW, config, form_name, fresh_observer, preset, record, step_stats,
+    warmed_observer,
+};
 
 fn observer_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("observer_step");
@@ -28,12 +31,14 @@ fn observer_step(c: &mut Criterion) {
         let window = rec.window();
         for variant in VARIANTS {
             let obs0 = warmed_observer(&cfg, variant, &rec);
-            let st = window_stats(&obs0, &rec);
+            let st = step_stats(&obs0, window);
+            let tr = step_stats(&fresh_observer(&cfg, variant, &rec), rec.warmup());
             eprintln!(
-                "observer_step/{}/{variant}: over the {WINDOW}-sample window the gains change at \
-                 {} samples, a channel is reported diverged at {}",
+                "observer_step/{}/{variant}: gains change at {} of the {WINDOW} timed samples \
+                 ({} of the {WARMUP} warm-up samples); diverged reported at {} timed samples",
                 form_name(form),
                 st.gain_changes,
+                tr.gain_changes,
                 st.diverged
             );
             g.bench_function(BenchmarkId::new(form_name(form), variant), |b| {

@@ -10,10 +10,14 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+use ehactl::config::closed_loop::ClosedLoopConfig;
 use ehactl::config::observers::ObserverStudyConfig;
 use ehactl::config::{self, EXIT_BAD_CONFIG, LoadError};
 use ehactl::observer::Form;
 use ehactl::sim;
+
+/// The embedded default of `sim closed-loop` (the rig the real-time loop will run).
+const DEFAULT_RIG: (&str, &str) = ("config/rig.toml", include_str!("../config/rig.toml"));
 
 /// The embedded default of `sim observers`.
 const DEFAULT_OBSERVERS: (&str, &str) = (
@@ -50,6 +54,18 @@ enum SimCommand {
     Observers(ObserversArgs),
     /// Sweep the A+HSMO's M(0) per channel (the evidence for p1-tuned.toml).
     ObserverSweep(ObserversArgs),
+    /// The NDO-SMC closing the loop on the P1 rig (through the A+HSMO) or P2's cylinder.
+    ClosedLoop(ClosedLoopArgs),
+}
+
+#[derive(clap::Args)]
+struct ClosedLoopArgs {
+    /// Config file; without it the embedded config/rig.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/closed-loop")]
+    out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -169,6 +185,98 @@ fn run_sweep(args: &ObserversArgs) -> anyhow::Result<Result<(), BadConfig>> {
     Ok(Ok(()))
 }
 
+fn load_closed_loop(path: Option<&Path>) -> Result<(ClosedLoopConfig, PathBuf), BadConfig> {
+    match path {
+        Some(p) => {
+            let (cfg, _) = config::load(p).map_err(BadConfig)?;
+            let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
+            Ok((cfg, dir))
+        }
+        None => {
+            let (name, src) = DEFAULT_RIG;
+            config::from_str(Path::new(name), src)
+                .map(|c| (c, PathBuf::from("config")))
+                .map_err(|e| BadConfig(LoadError::Invalid(e)))
+        }
+    }
+}
+
+fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    let (cfg, base) = match load_closed_loop(args.config.as_deref()) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    let started = Instant::now();
+    let r = sim::closed_loop::run(&cfg, &base).context("running the closed loop")?;
+    let compute_s = started.elapsed().as_secs_f64();
+    sim::closed_loop::write_outputs(&r, &args.out)
+        .with_context(|| format!("writing the results into {}", args.out.display()))?;
+    let s = &r.summary;
+    let sim_s = s.duration_s * s.variants.0.len() as f64;
+    println!(
+        "simulated {} variant(s) × {:.1} s on the {} plant in {:.3} s ({:.0}× real time)",
+        s.variants.0.len(),
+        s.duration_s,
+        s.plant,
+        compute_s,
+        sim_s / compute_s
+    );
+    println!(
+        "{:<14} {:>12} {:>12} {:>10} {:>12} {:>12} {:>12}",
+        "variant",
+        "rms e [mm]",
+        "peak e [mm]",
+        "peak|u| V",
+        "TV(u) [V/s]",
+        "SSTE [mm²]",
+        "SSCI [V²]"
+    );
+    for (name, v) in &s.variants.0 {
+        let t = &v.tracking;
+        println!(
+            "{name:<14} {:>12.4} {:>12.4} {:>10.3} {:>12.2} {:>12.4e} {:>12.4e}",
+            t.rms_error_m * 1e3,
+            t.peak_error_m * 1e3,
+            t.peak_abs_u_v,
+            t.chattering_v_per_s,
+            v.sste,
+            v.ssci
+        );
+    }
+    println!(
+        "wrote {}/{{summary.json, trace.csv, closed_loop.png}}",
+        args.out.display()
+    );
+    Ok(Ok(()))
+}
+
+/// `check-config`: the kind of file is told by its sections.
+fn check_config(file: &Path) -> Result<(), BadConfig> {
+    let src = std::fs::read_to_string(file).map_err(|source| {
+        BadConfig(LoadError::Read {
+            path: file.to_path_buf(),
+            source,
+        })
+    })?;
+    let closed_loop = src
+        .lines()
+        .any(|l| l.trim_start().starts_with("[controller"));
+    let printed = if closed_loop {
+        let c: ClosedLoopConfig =
+            config::from_str(file, &src).map_err(|e| BadConfig(LoadError::Invalid(e)))?;
+        toml::to_string_pretty(&c)
+    } else {
+        let c: ObserverStudyConfig =
+            config::from_str(file, &src).map_err(|e| BadConfig(LoadError::Invalid(e)))?;
+        toml::to_string_pretty(&c)
+    };
+    match printed {
+        Ok(s) => print!("{s}"),
+        Err(e) => eprintln!("(cannot print the effective config: {e})"),
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let command = cli
@@ -181,16 +289,8 @@ fn main() -> ExitCode {
     let outcome = match &command {
         Command::Sim(SimCommand::Observers(a)) => run_observers(a),
         Command::Sim(SimCommand::ObserverSweep(a)) => run_sweep(a),
-        Command::CheckConfig { file } => match config::load::<ObserverStudyConfig>(file) {
-            Ok((cfg, _)) => {
-                match toml::to_string_pretty(&cfg) {
-                    Ok(s) => print!("{s}"),
-                    Err(e) => eprintln!("(cannot print the effective config: {e})"),
-                }
-                Ok(Ok(()))
-            }
-            Err(e) => Ok(Err(BadConfig(e))),
-        },
+        Command::Sim(SimCommand::ClosedLoop(a)) => run_closed_loop(a),
+        Command::CheckConfig { file } => Ok(check_config(file)),
     };
     match outcome {
         Ok(Ok(())) => ExitCode::SUCCESS,

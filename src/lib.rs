@@ -1,6 +1,6 @@
 //! ehactl: the control software of an electro-hydraulic actuator (EHA) test rig.
 //!
-//! The maths modules ([`model`], [`observer`], and later `control` and the pipeline) are
+//! The maths modules ([`model`], [`observer`], [`control`] and [`pipeline`]) are
 //! pure: no I/O, no clock, no allocation, fixed-size nalgebra types, and every function
 //! names the paper and equation it implements (`seeds/000_…` = P1, `spec/math.md` = spec).
 //! [`config`] loads and validates the TOML presets; [`sim`] runs the offline studies;
@@ -12,9 +12,11 @@
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod control;
 pub mod math;
 pub mod metrics;
 pub mod model;
 pub mod observer;
+pub mod pipeline;
 pub mod sim;
 pub mod telemetry;

@@ -135,21 +135,21 @@ pub fn warmed_observer(cfg: &ObserverStudyConfig, variant: &str, rec: &Recording
     obs
 }
 
-/// What the observer does over the window, so a bench can say which path it measured.
+/// What the observer does over a run of samples, so a bench can say which path it measured.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct WindowStats {
+pub struct StepStats {
     /// Samples at which at least one channel's gain `M` changed (its roots are recomputed).
     pub gain_changes: usize,
     /// Samples the observer reported a diverged channel.
     pub diverged: usize,
 }
 
-/// Step a copy of `obs` through the window and count what happened.
-pub fn window_stats(obs: &EhaObserver, rec: &Recording) -> WindowStats {
+/// Step a copy of `obs` through `samples` and count what happened.
+pub fn step_stats(obs: &EhaObserver, samples: &[Sample]) -> StepStats {
     let mut o = *obs;
-    let mut st = WindowStats::default();
+    let mut st = StepStats::default();
     let mut gains = o.estimate().gains;
-    for s in rec.window() {
+    for s in samples {
         let e = o
             .step(&s.z, s.u_applied_v)
             .expect("recorded samples are finite");

@@ -5,6 +5,7 @@
 //! comment the meaning and source, `Default` the default, and the struct's `validate` the
 //! valid range. `docs/config.md` tabulates them.
 
+pub mod closed_loop;
 pub mod error;
 pub mod observers;
 
@@ -15,6 +16,7 @@ use std::path::Path;
 use crate::model::eha::EhaParams;
 use crate::model::friction::Friction;
 use crate::model::p1::P1RigParams;
+use crate::model::p2::P2CylinderParams;
 
 /// The exit code of a process refused for a bad configuration (`EX_CONFIG` of sysexits.h).
 pub const EXIT_BAD_CONFIG: i32 = 78;
@@ -129,6 +131,60 @@ pub fn validate_rig(p: &P1RigParams, sample_period_s: f64, v: &mut Scoped<'_>) {
             format!(
                 "must divide the sample period {sample_period_s} s into whole sub-steps \
                  (got {} s, {n} sub-steps)",
+                p.substep_s
+            ),
+        );
+    }
+}
+
+/// Checks of P2's cylinder (spec §2.1) stepped at `sample_period_s`.
+pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_>) {
+    v.positive("supply_pressure_pa", p.supply_pressure_pa);
+    v.check(
+        "tank_pressure_pa",
+        p.tank_pressure_pa >= 0.0 && p.tank_pressure_pa < p.supply_pressure_pa,
+        format!(
+            "must be in [0, supply_pressure_pa) (got {})",
+            p.tank_pressure_pa
+        ),
+    );
+    for (k, x) in [
+        ("volume1_m3", p.volume1_m3),
+        ("volume2_m3", p.volume2_m3),
+        ("area1_m2", p.area1_m2),
+        ("area2_m2", p.area2_m2),
+        ("stroke_m", p.stroke_m),
+        ("mass_kg", p.mass_kg),
+        ("bulk_modulus_pa", p.bulk_modulus_pa),
+        ("density_kg_m3", p.density_kg_m3),
+        ("discharge_coefficient", p.discharge_coefficient),
+        ("area_gradient1_m", p.area_gradient1_m),
+        ("area_gradient2_m", p.area_gradient2_m),
+        ("spool_gain_m_per_v", p.spool_gain_m_per_v),
+        ("substep_s", p.substep_s),
+    ] {
+        v.positive(k, x);
+    }
+    v.non_negative("viscous_n_s_per_m", p.viscous_n_s_per_m);
+    v.non_negative("load_stiffness_n_per_m", p.load_stiffness_n_per_m);
+    v.non_negative("leakage_m3_per_s_pa", p.leakage_m3_per_s_pa);
+    Friction::Lugre(p.friction).validate(&mut v.scope("friction"));
+    let half = 0.5 * p.stroke_m;
+    v.check(
+        "initial.x_p_m",
+        p.initial.x_p_m.abs() <= half,
+        format!(
+            "must lie within ±stroke_m/2 = {half} (got {})",
+            p.initial.x_p_m
+        ),
+    );
+    if p.substep_s > 0.0 && sample_period_s > 0.0 {
+        let n = sample_period_s / p.substep_s;
+        v.check(
+            "substep_s",
+            n.round() >= 1.0 && (n - n.round()).abs() <= 1e-9 * n,
+            format!(
+                "must divide the sample period {sample_period_s} s into whole sub-steps (got {} s)",
                 p.substep_s
             ),
         );

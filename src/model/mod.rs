@@ -5,6 +5,7 @@
 //! * [`p1`]: the simulated P1 rig: the nominal model plus everything P1 leaves to the rig
 //!   (friction, dead zone, spool bias, flow law, leakage, the isolator load, stroke limits,
 //!   sensor noise), integrated with fixed-step RK4 under a zero-order-held input.
+//! * [`p2`]: P2's single-rod cylinder with LuGre friction and a position-proportional load.
 //! * [`friction`]: Stribeck (static) and LuGre (dynamic) friction.
 //! * [`integrate`]: the fixed-step RK4 integrator.
 //! * [`noise`]: a seeded, portable Gaussian noise source.
@@ -14,5 +15,6 @@ pub mod friction;
 pub mod integrate;
 pub mod noise;
 pub mod p1;
+pub mod p2;
 
 pub use eha::{EhaParams, Measurement, State5};

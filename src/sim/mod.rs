@@ -1,10 +1,12 @@
 //! Offline, deterministic studies: the plant and the observers stepped in one process, with
 //! no clock. The same seed gives a bit-identical trace.
 //!
+//! * [`closed_loop`]: `ehactl sim closed-loop`, the NDO-SMC on the P1 rig or P2's cylinder.
 //! * [`observers`]: `ehactl sim observers`, P1's HSMO / AHSMO / A+HSMO comparison.
 //! * [`sweep`]: `ehactl sim observer-sweep`, the gain sweep behind `config/p1-tuned.toml`.
 //! * [`trace`]: a column store written as CSV.
 
+pub mod closed_loop;
 pub mod observers;
 pub mod sweep;
 pub mod trace;

@@ -343,7 +343,7 @@ pub fn run(cfg: &ObserverStudyConfig) -> StudyResult {
             }
         }
         let u = cfg.input.command_v(t, z.y_m);
-        if k % every == 0 {
+        if k.is_multiple_of(every) {
             row.clear();
             row.extend([t, u]);
             row.extend(truth.x.iter());

@@ -46,3 +46,11 @@ pub fn scratch(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
+
+/// A closed-loop preset from `config/`, parsed and validated.
+pub fn closed_loop(name: &str) -> ehactl::config::closed_loop::ClosedLoopConfig {
+    let path = root().join("config").join(name);
+    ehactl::config::load(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .0
+}

@@ -1,0 +1,15 @@
+//! Position control, pure: no I/O, no clock, no allocation.
+//!
+//! * [`smc`]: P2's sliding-mode controller (surface, reaching law, switching gains, boundary
+//!   layers) and the spec's composite law for the P1 rig.
+//! * [`ndo`]: P2's nonlinear disturbance observer (eq. 25) and its reference filter (eq. 26).
+//! * [`reference`]: references smooth to the third derivative.
+//!
+//! When it runs: once per sample, after the observer, with the observer's estimates mapped to
+//! the third-order model (`crate::pipeline`); its output is the valve command for the next period.
+
+pub mod ndo;
+pub mod reference;
+pub mod smc;
+
+pub use smc::{ControlInput, ControlOutput, NdoSmc, SmcParams};

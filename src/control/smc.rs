@@ -1,0 +1,376 @@
+//! P2's sliding-mode position controller with switching-gain adaptation on the NDO and
+//! varying boundary layers (`seeds/001_…` eqs. (8)–(39), rebuilt in `spec/math.md` §2.5–2.9),
+//! with the spec's generalised surface and composite law for the P1 rig (§4.3).
+//!
+//! For `ẋ₃ = f̂ + g·u + D`, errors `e = x₁ − y_d`, `ė`, `ë`:
+//!
+//! ```text
+//! S = ë + c₁·ė + c₀·e                    P2 eq. (9): c₁ = 2λ, c₀ = λ²; spec §4.3: c₀ = ω̂_h², c₁ small
+//! w = −y_d''' + c₁·ë + c₀·ė              eq. (12)
+//! paper:     u = [−f̂ − w − Q·sat(S/φ) − K·S]/ĝ           eq. (13), (16)
+//! composite: u = [−f̂ − w − D̂ − Q·sat(S/φ) − K·S]/ĝ       spec §4.3
+//! Q: conventional β(D̄+η) + (β−1)|f̂+w|                    eq. (18)
+//!    NDO         β(|w|+|f̂|+η+|D̂|) − |w| − |f̂|            eq. (36)
+//!    NDO bound   β(|D̂|+η) + (β−1)|f̂+w|                   eq. (32)
+//!    composite   βη + (β−1)|f̂+w+D̂|                       spec §4.3
+//! ĝ = √(g_min·g_max), β = √(g_max/g_min)                  eqs. (7), (19)
+//! ```
+//!
+//! The command is saturated to `±u_max`, and the NDO and `G_f` filter are advanced with the
+//! saturated command (anti-windup). A non-finite reference or estimate yields the safe command
+//! and leaves every state untouched. Pure: no I/O, no allocation.
+
+use serde::{Deserialize, Serialize};
+
+use super::ndo::{Ndo, ReferenceFilter};
+use super::reference::RefSample;
+use crate::math::sat;
+
+/// The sliding surface `S = ë + c₁ė + c₀e`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Surface {
+    /// P2 eq. (9): `S = (d/dt + λ)²e`, i.e. `c₁ = 2λ`, `c₀ = λ²`.
+    Paper {
+        /// `λ` [1/s]. P2: 2300.
+        lambda_per_s: f64,
+    },
+    /// Spec §4.3: `S = ë + c₁ė + c₀e`.
+    General {
+        /// `c₀` [1/s²]. Spec §4.4: `ω̂_h² = 1.136e5`.
+        c0_per_s2: f64,
+        /// `c₁` [1/s]. Spec §4.4: 0 (0–34 with known damping).
+        c1_per_s: f64,
+    },
+}
+
+impl Surface {
+    /// `(c₀, c₁)`.
+    pub fn coefficients(&self) -> (f64, f64) {
+        match *self {
+            Surface::Paper { lambda_per_s: l } => (l * l, 2.0 * l),
+            Surface::General {
+                c0_per_s2,
+                c1_per_s,
+            } => (c0_per_s2, c1_per_s),
+        }
+    }
+}
+
+/// How the switching gain `Q` is set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SwitchingGain {
+    /// P2 eq. (18): a constant disturbance bound `D̄`.
+    Conventional,
+    /// P2 eq. (36): the NDO's `|D̂|` in place of `D̄`.
+    Ndo,
+    /// P2 eq. (32), the bound (36) was derived to exceed: `β(|D̂|+η) + (β−1)|f̂+w|`.
+    NdoBound,
+    /// Spec §4.3: `D̂` fed forward, `Q` covers the remaining mismatch.
+    Composite,
+}
+
+/// Which control law.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Law {
+    /// P2 exactly: `D̂` only in the gain (eq. 13).
+    Paper,
+    /// Spec §4.3: `D̂` also fed forward.
+    Composite,
+}
+
+/// The boundary layer of `sat(S/φ)` (eq. 16, 39).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum BoundaryLayer {
+    /// `sign(S)` (eq. 13 as written).
+    None,
+    /// `sat(S/φ)` with a constant `φ` [m/s²].
+    Fixed {
+        /// `φ` [m/s²].
+        phi_m_s2: f64,
+    },
+    /// Eq. (39) with `ε₁ < ε₂` (spec §2.9): `φ₁` while `|ẽ_D| ≤ ε₁`, `φ₃` while `|ẽ_D| ≥ ε₂`,
+    /// `φ₂` between; a new band is taken only once it has held for `dwell_s`.
+    Varying {
+        /// `[φ₁, φ₂, φ₃]` [m/s²], increasing.
+        phi_m_s2: [f64; 3],
+        /// `[ε₁, ε₂]` [m/s³], increasing.
+        eps_m_s3: [f64; 2],
+        /// Dwell before a band change takes effect [s]. Spec §2.9: 10–50 ms.
+        dwell_s: f64,
+    },
+}
+
+/// The controller's parameters.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SmcParams {
+    /// The sliding surface.
+    pub surface: Surface,
+    /// `paper` or `composite`.
+    pub law: Law,
+    /// `conventional`, `ndo` or `composite`.
+    pub switching_gain: SwitchingGain,
+    /// The boundary layer.
+    pub boundary_layer: BoundaryLayer,
+    /// Proportional reaching gain `K` [1/s] (eq. 10).
+    pub k_per_s: f64,
+    /// Reaching margin `η` [m/s³] (eq. 17); must dominate `sup|e_D|` (spec §2.8).
+    pub eta_m_s3: f64,
+    /// Constant disturbance bound `D̄` of the conventional gain (eq. 18) [m/s³].
+    #[serde(default)]
+    pub d_bar_m_s3: f64,
+    /// `g_min = g_min_factor·g(x)` (P2: 0.75).
+    pub g_min_factor: f64,
+    /// `g_max = g_max_factor·g(x)` (P2: 1.25).
+    pub g_max_factor: f64,
+    /// NDO gain `L` [1/s] (eq. 25).
+    pub ndo_gain_per_s: f64,
+    /// Time constant `τ` of `G_f` (eq. 26) [s]; `τ < 1/L`.
+    pub filter_tau_s: f64,
+    /// Command limit [V].
+    pub u_max_v: f64,
+    /// The command when an input is not finite [V].
+    #[serde(default)]
+    pub safe_command_v: f64,
+}
+
+impl SmcParams {
+    /// `β = √(g_max/g_min)` (eq. 19).
+    pub fn beta(&self) -> f64 {
+        (self.g_max_factor / self.g_min_factor).sqrt()
+    }
+
+    /// `ĝ/g = √(g_min·g_max)/g` (eq. 7).
+    pub fn g_hat_factor(&self) -> f64 {
+        (self.g_min_factor * self.g_max_factor).sqrt()
+    }
+}
+
+/// What the controller needs at one sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControlInput {
+    /// `[x₁, x₂, x₃]`: position [m], velocity [m/s], acceleration [m/s²].
+    pub x: [f64; 3],
+    /// The known dynamics `f̂(x)` [m/s³].
+    pub f_hat: f64,
+    /// The model's input gain `g(x)` [m/s³/V] (before the bounds of eq. 6–7).
+    pub g_model: f64,
+    /// The reference and its derivatives.
+    pub reference: RefSample,
+}
+
+/// Every intermediate of one controller step (telemetry).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControlOutput {
+    /// The command sent [V] (saturated).
+    pub u_v: f64,
+    /// The command before saturation [V].
+    pub u_unsat_v: f64,
+    /// `[e, ė, ë]`.
+    pub e: [f64; 3],
+    /// The sliding variable `S` [m/s²].
+    pub s: f64,
+    /// `w` [m/s³].
+    pub w: f64,
+    /// The switching gain `Q` [m/s³].
+    pub q: f64,
+    /// The boundary layer `φ` [m/s²] (0 for sign).
+    pub phi: f64,
+    /// `ĝ` [m/s³/V].
+    pub g_hat: f64,
+    /// The NDO estimate `D̂` [m/s³].
+    pub d_hat: f64,
+    /// The reference disturbance `D_f` [m/s³].
+    pub d_f: f64,
+    /// `ẽ_D = D_f − D̂` [m/s³].
+    pub e_d: f64,
+    /// True when the command hit `±u_max`.
+    pub saturated: bool,
+    /// False when an input was not finite and the safe command was sent.
+    pub valid: bool,
+}
+
+/// `Q` for the given law (eqs. 18, 36; spec §4.3).
+#[inline]
+pub fn switching_gain(p: &SmcParams, f_hat: f64, w: f64, d_hat: f64) -> f64 {
+    let b = p.beta();
+    match p.switching_gain {
+        SwitchingGain::Conventional => {
+            b * (p.d_bar_m_s3 + p.eta_m_s3) + (b - 1.0) * (f_hat + w).abs()
+        }
+        SwitchingGain::Ndo => {
+            b * (w.abs() + f_hat.abs() + p.eta_m_s3 + d_hat.abs()) - w.abs() - f_hat.abs()
+        }
+        SwitchingGain::NdoBound => b * (d_hat.abs() + p.eta_m_s3) + (b - 1.0) * (f_hat + w).abs(),
+        SwitchingGain::Composite => b * p.eta_m_s3 + (b - 1.0) * (f_hat + w + d_hat).abs(),
+    }
+}
+
+/// The varying boundary layer's band selector with dwell (eq. 39, spec §2.9).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BandSelector {
+    band: usize,
+    candidate: usize,
+    held_s: f64,
+}
+
+impl Default for BandSelector {
+    fn default() -> Self {
+        Self {
+            band: 1,
+            candidate: 1,
+            held_s: 0.0,
+        }
+    }
+}
+
+impl BandSelector {
+    /// The band `|e| ≤ ε₁ → 0`, `≥ ε₂ → 2`, else 1.
+    #[inline]
+    pub fn band_of(e_abs: f64, eps: [f64; 2]) -> usize {
+        if e_abs <= eps[0] {
+            0
+        } else if e_abs >= eps[1] {
+            2
+        } else {
+            1
+        }
+    }
+
+    /// Feed `|ẽ_D|` for one period of `dt`; returns the active band.
+    #[inline]
+    pub fn update(&mut self, e_abs: f64, eps: [f64; 2], dwell_s: f64, dt: f64) -> usize {
+        let b = Self::band_of(e_abs, eps);
+        if b == self.band {
+            self.candidate = b;
+            self.held_s = 0.0;
+        } else {
+            if b != self.candidate {
+                self.candidate = b;
+                self.held_s = 0.0;
+            }
+            self.held_s += dt;
+            if self.held_s >= dwell_s {
+                self.band = b;
+                self.held_s = 0.0;
+            }
+        }
+        self.band
+    }
+
+    /// The active band.
+    pub fn band(&self) -> usize {
+        self.band
+    }
+}
+
+/// The NDO-SMC of P2 (or the composite law of spec §4.3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NdoSmc {
+    p: SmcParams,
+    ndo: Ndo,
+    filter: ReferenceFilter,
+    bands: BandSelector,
+    dt: f64,
+}
+
+impl NdoSmc {
+    /// A controller stepped every `sample_period_s`.
+    pub fn new(p: SmcParams, sample_period_s: f64) -> Self {
+        Self {
+            p,
+            ndo: Ndo::new(p.ndo_gain_per_s),
+            filter: ReferenceFilter::new(p.filter_tau_s),
+            bands: BandSelector::default(),
+            dt: sample_period_s,
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &SmcParams {
+        &self.p
+    }
+
+    /// Restart the NDO at `D̂ = 0` and the filters on their next input (after a re-arm).
+    pub fn reset(&mut self, x3: f64) {
+        self.ndo.reset(x3, 0.0);
+        self.filter.reset();
+        self.bands = BandSelector::default();
+    }
+
+    /// One sample: the command for the input, and every intermediate.
+    pub fn step(&mut self, i: &ControlInput) -> ControlOutput {
+        let p = &self.p;
+        let r = &i.reference;
+        let finite = i.x.iter().all(|v| v.is_finite())
+            && i.f_hat.is_finite()
+            && i.g_model.is_finite()
+            && i.g_model > 0.0
+            && r.y_m.is_finite()
+            && r.y_dot_m_s.is_finite()
+            && r.y_ddot_m_s2.is_finite()
+            && r.y_dddot_m_s3.is_finite();
+        if !finite {
+            return ControlOutput {
+                u_v: p.safe_command_v,
+                u_unsat_v: p.safe_command_v,
+                valid: false,
+                ..Default::default()
+            };
+        }
+        let (c0, c1) = p.surface.coefficients();
+        let [x1, x2, x3] = i.x;
+        // Eq. (8): errors; eq. (9)/(§4.3): surface; eq. (12): w.
+        let e = [x1 - r.y_m, x2 - r.y_dot_m_s, x3 - r.y_ddot_m_s2];
+        let s = e[2] + c1 * e[1] + c0 * e[0];
+        let w = -r.y_dddot_m_s3 + c1 * e[2] + c0 * e[1];
+        let g_hat = p.g_hat_factor() * i.g_model;
+        let d_hat = self.ndo.estimate(x3);
+        let d_f = self.filter.output(x3, i.f_hat);
+        let e_d = d_f - d_hat;
+        let q = switching_gain(p, i.f_hat, w, d_hat);
+        let phi = match p.boundary_layer {
+            BoundaryLayer::None => 0.0,
+            BoundaryLayer::Fixed { phi_m_s2 } => phi_m_s2,
+            BoundaryLayer::Varying {
+                phi_m_s2,
+                eps_m_s3,
+                dwell_s,
+            } => phi_m_s2[self.bands.update(e_d.abs(), eps_m_s3, dwell_s, self.dt)],
+        };
+        let switch = if phi > 0.0 {
+            sat(s / phi)
+        } else {
+            crate::math::sign(s)
+        };
+        let feedforward = match p.law {
+            Law::Paper => 0.0,
+            Law::Composite => d_hat,
+        };
+        // Eq. (13)/(16), or the composite law of spec §4.3.
+        let u_unsat = (-i.f_hat - w - feedforward - q * switch - p.k_per_s * s) / g_hat;
+        let u = u_unsat.clamp(-p.u_max_v, p.u_max_v);
+        // Anti-windup: the observers see the command that is really applied.
+        self.ndo.update(x3, i.f_hat, g_hat, u, self.dt);
+        self.filter.update(x3, i.f_hat + g_hat * u, self.dt);
+        ControlOutput {
+            u_v: u,
+            u_unsat_v: u_unsat,
+            e,
+            s,
+            w,
+            q,
+            phi,
+            g_hat,
+            d_hat,
+            d_f,
+            e_d,
+            saturated: u != u_unsat,
+            valid: true,
+        }
+    }
+}
