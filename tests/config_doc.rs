@@ -27,12 +27,15 @@ fn leaf_keys(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
 #[test]
 fn every_effective_key_is_documented() {
     let doc = std::fs::read_to_string(common::root().join("docs/config.md")).unwrap();
-    for preset in ["p1-paper.toml", "p1-tuned.toml"] {
-        let cfg = common::preset(preset);
-        let value = toml::Value::try_from(&cfg).unwrap();
+    for preset in ["p1-paper.toml", "p1-tuned.toml", "rig.toml", "p2-paper.toml"] {
+        let value = if preset.starts_with("p1-") {
+            toml::Value::try_from(common::preset(preset)).unwrap()
+        } else {
+            toml::Value::try_from(common::closed_loop(preset)).unwrap()
+        };
         let mut keys = Vec::new();
         leaf_keys("", &value, &mut keys);
-        assert!(keys.len() > 50);
+        assert!(keys.len() > 30, "{preset}: {keys:?}");
         for key in keys {
             let leaf = key.rsplit('.').next().unwrap();
             assert!(

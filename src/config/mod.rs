@@ -171,6 +171,16 @@ pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_
     Friction::Lugre(p.friction).validate(&mut v.scope("friction"));
     let half = 0.5 * p.stroke_m;
     v.check(
+        "volume1_m3",
+        p.volume1_m3 > p.area1_m2 * half,
+        format!("must exceed area1_m2·stroke_m/2 = {} so chamber 1 never empties", p.area1_m2 * half),
+    );
+    v.check(
+        "volume2_m3",
+        p.volume2_m3 > p.area2_m2 * half,
+        format!("must exceed area2_m2·stroke_m/2 = {} so chamber 2 never empties", p.area2_m2 * half),
+    );
+    v.check(
         "initial.x_p_m",
         p.initial.x_p_m.abs() <= half,
         format!(
