@@ -6,11 +6,13 @@
 //! discretisation), records the P1 rig and steps the observer through the 2 s transient, so
 //! the counted function sees the observer in the state it is in at t = 2 s of `run`.
 //!
-//! * `step_*`: ONE `EhaObserver::step` on the first sample of the window.
-//! * `steps_1000_*`: 1000 consecutive steps; divide by 1000 for the average step, which
+//! * `step`: ONE `EhaObserver::step` on the first sample of the window.
+//! * `steps_1000`: 1000 consecutive steps; divide by 1000 for the average step, which
 //!   includes the samples where an adaptive gain changes and its roots are recomputed.
 //! * `period` / `periods_1000`: one / 1000 `P1Rig::step` (1 ms, 10 RK4 sub-steps).
+//! * `steps_1000::aplus_transient`: the first 1000 samples from t = 0 with the initial error.
 //! * `baseline`: the same argument passing and `black_box` with no step, to subtract.
+//! * `pipeline_steps_1000`: 1000 `AxisPipeline::step` (A+HSMO + NDO-SMC) of `config/rig.toml`.
 //! * `run`: the whole 20 s `ehactl::sim::observers::run` on `p1-tuned` (where its time goes).
 
 mod common;
@@ -60,7 +62,7 @@ fn window_b(variant: &str) -> (EhaObserver, Vec<Sample>) {
 }
 
 /// A fresh observer of `variant` (reading A) as `run` starts it, with the initial error, and
-/// the first `N` samples: the transient, where the adaptive gains change at most samples.
+/// the first `N` samples: the transient, where the gains adapt.
 fn observer_at_start(variant: &str) -> (EhaObserver, Vec<Sample>) {
     let cfg = config(Form::Differentiator);
     let rec = record(&cfg);
@@ -151,6 +153,31 @@ fn run(cfg: ObserverStudyConfig) -> usize {
     r.trace.len()
 }
 
+/// The pipeline of `config/rig.toml` at 2 s into its closed loop and its next `N` inputs.
+fn pipeline_and_window() -> (ehactl::pipeline::AxisPipeline, Vec<common::LoopSample>) {
+    let (pipe, window) = common::record_loop();
+    (pipe, window[..N].to_vec())
+}
+
+#[library_benchmark]
+#[bench::rig(setup = pipeline_and_window)]
+fn pipeline_steps_1000(input: (ehactl::pipeline::AxisPipeline, Vec<common::LoopSample>)) -> f64 {
+    let (mut pipe, window) = input;
+    let mut sum = 0.0;
+    for s in &window {
+        sum += pipe
+            .step(black_box(&s.z), black_box(&s.r), black_box(s.u_applied_v))
+            .control
+            .u_v;
+    }
+    sum
+}
+
+library_benchmark_group!(
+    name = pipeline;
+    benchmarks = pipeline_steps_1000
+);
+
 library_benchmark_group!(
     name = plant;
     benchmarks = period, periods_1000
@@ -161,4 +188,9 @@ library_benchmark_group!(
     benchmarks = run
 );
 
-main!(library_benchmark_groups = observer, plant, offline);
+main!(
+    library_benchmark_groups = observer,
+    pipeline,
+    plant,
+    offline
+);

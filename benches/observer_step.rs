@@ -5,6 +5,8 @@
 //!   input is a pre-recorded 4096-sample window of the P1 rig (after the 2 s transient), cycled
 //!   through inside `iter`; at the end of the window the observer is restored from a copy taken
 //!   at its start, so every pass replays the same steps bit for bit and nothing is re-simulated.
+//! * `pipeline/step_rig`: ONE `AxisPipeline::step` (A+HSMO + mapping + NDO-SMC, one axis) on
+//!   `config/rig.toml`, replaying a recorded 4096-sample window of its closed loop after 2 s.
 //! * `plant/period`: ONE `P1Rig::step` (one 1 ms period, 10 RK4 sub-steps) replaying the
 //!   recorded commands over the same window, the rig restored at the end of it.
 //! * `offline/run_p1_tuned`: the whole 20 s `ehactl::sim::observers::run` (plant + 3 observers
@@ -93,5 +95,34 @@ fn offline_run(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, observer_step, plant_period, offline_run);
+fn pipeline_step(c: &mut Criterion) {
+    let (pipe0, window) = common::record_loop();
+    let mut g = c.benchmark_group("pipeline");
+    g.bench_function("step_rig", |b| {
+        let mut pipe = pipe0;
+        let mut i = 0;
+        b.iter(|| {
+            if i == WINDOW {
+                pipe = pipe0;
+                i = 0;
+            }
+            let s = &window[i];
+            i += 1;
+            black_box(
+                pipe.step(black_box(&s.z), black_box(&s.r), black_box(s.u_applied_v))
+                    .control
+                    .u_v,
+            )
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    observer_step,
+    pipeline_step,
+    plant_period,
+    offline_run
+);
 criterion_main!(benches);

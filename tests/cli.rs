@@ -199,17 +199,32 @@ fn sim_closed_loop_writes_summary_trace_and_plot() {
     let cfg = common::root().join("config/rig.toml");
     let out = dir.join("out");
     let o = ehactl(
-        &["sim", "closed-loop", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        &[
+            "sim",
+            "closed-loop",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
         &dir,
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    for k in ["rms_error_m", "peak_error_m", "peak_abs_u_v", "chattering_v_per_s"] {
+    for k in [
+        "rms_error_m",
+        "peak_error_m",
+        "peak_abs_u_v",
+        "chattering_v_per_s",
+    ] {
         assert!(s["tracking"][k].is_number(), "tracking.{k}");
     }
     for v in ["composite", "paper_mode", "fixed_bl"] {
-        assert!(s["variants"][v]["sste"].is_number() && s["variants"][v]["ssci"].is_number(), "{v}");
+        assert!(
+            s["variants"][v]["sste"].is_number() && s["variants"][v]["ssci"].is_number(),
+            "{v}"
+        );
     }
     let png = std::fs::read(out.join("closed_loop.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
@@ -222,7 +237,11 @@ fn sim_closed_loop_writes_summary_trace_and_plot() {
 fn p2s_printed_epsilon_order_is_refused() {
     let src = std::fs::read_to_string(common::root().join("config/p2-paper.toml")).unwrap();
     let text = src.replace("eps_m_s3 = [0.15, 0.5]", "eps_m_s3 = [0.5, 0.15]");
-    let line = text.lines().position(|l| l.contains("eps_m_s3 = [0.5, 0.15]")).unwrap() + 1;
+    let line = text
+        .lines()
+        .position(|l| l.contains("eps_m_s3 = [0.5, 0.15]"))
+        .unwrap()
+        + 1;
     let dir = common::scratch("cli-bad-eps");
     let file = dir.join("eps.toml");
     std::fs::write(&file, text).unwrap();
@@ -231,7 +250,10 @@ fn p2s_printed_epsilon_order_is_refused() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(78), "{err}");
     assert!(err.contains(&format!("{f}:{line}:")), "{err}");
-    assert!(err.contains("`variants[4].boundary_layer.eps_m_s3`"), "{err}");
+    assert!(
+        err.contains("`variants[4].boundary_layer.eps_m_s3`"),
+        "{err}"
+    );
     assert!(!dir.join("out").exists());
     let o = ehactl(&["check-config", f], &dir);
     assert_eq!(o.status.code(), Some(78));

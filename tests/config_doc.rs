@@ -27,7 +27,12 @@ fn leaf_keys(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
 #[test]
 fn every_effective_key_is_documented() {
     let doc = std::fs::read_to_string(common::root().join("docs/config.md")).unwrap();
-    for preset in ["p1-paper.toml", "p1-tuned.toml", "rig.toml", "p2-paper.toml"] {
+    for preset in [
+        "p1-paper.toml",
+        "p1-tuned.toml",
+        "rig.toml",
+        "p2-paper.toml",
+    ] {
         let value = if preset.starts_with("p1-") {
             toml::Value::try_from(common::preset(preset)).unwrap()
         } else {

@@ -189,3 +189,41 @@ fn the_observer_starts_on_the_measurement() {
     assert_eq!([x[0], x[2], x[3]], [0.01, 1e6, 0.3]);
     assert_eq!([x[1], x[4]], [0.0, 0.0]);
 }
+
+/// An absurd gain drives the states towards overflow: the observer never keeps a non-finite
+/// state, reports itself diverged, and re-initialises cleanly.
+#[test]
+fn a_state_overflowing_to_infinity_is_never_kept() {
+    let cfg = common::preset("p1-paper.toml");
+    let mut p = cfg.observer_params(&cfg.variants.hsmo);
+    p.gains[0] = ehactl::observer::GainSchedule::fixed(1e300);
+    let z = Measurement {
+        y_m: 0.0,
+        p_l_pa: 0.0,
+        v_e_v: 0.0,
+    };
+    let mut obs = EhaObserver::new(p, &z);
+    obs.offset_outputs(&Measurement { y_m: 1e10, ..z });
+    let mut diverged = 0;
+    for _ in 0..200 {
+        let e = *obs.step(&z, 0.0).unwrap();
+        let (y, pl, ve) = obs.channels();
+        assert!(
+            y.sigma
+                .iter()
+                .chain(pl.sigma.iter())
+                .chain(ve.sigma.iter())
+                .all(|v| v.is_finite())
+        );
+        assert!(e.x_hat.iter().all(|v| v.is_finite()));
+        diverged += usize::from(e.diverged.is_some());
+    }
+    assert!(diverged > 0);
+    // It got there: the y channel's states sit near the top of the f64 range, where the next
+    // update would overflow and was refused.
+    let top = obs.channels().0.sigma.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    assert!(top > 1e200, "largest y-channel state {top:e}");
+    obs.reinit(&z, true);
+    assert!(!obs.is_diverged());
+    assert_eq!(obs.estimate().x_hat[0], 0.0);
+}

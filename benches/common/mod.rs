@@ -163,3 +163,62 @@ pub fn step_stats(obs: &EhaObserver, samples: &[Sample]) -> StepStats {
     }
     st
 }
+
+/// The closed-loop preset the pipeline benches run (the default the real-time loop runs).
+pub const RIG: &str = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.toml"));
+
+/// One pipeline input: the sample, the reference and the command applied over the last period.
+#[derive(Clone, Copy, Debug)]
+pub struct LoopSample {
+    /// `z_k`.
+    pub z: Measurement,
+    /// The reference at `t_k`.
+    pub r: ehactl::control::reference::RefSample,
+    /// `u_{k−1}` [V].
+    pub u_applied_v: f64,
+}
+
+/// The closed loop of `config/rig.toml` recorded: the pipeline as it is at the start of the
+/// window (after `WARMUP` periods) and the `WINDOW` inputs it then sees.
+pub fn record_loop() -> (ehactl::pipeline::AxisPipeline, Vec<LoopSample>) {
+    use ehactl::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+    let cfg: ClosedLoopConfig = ehactl::config::from_str(Path::new("config/rig.toml"), RIG)
+        .unwrap_or_else(|e| panic!("config/rig.toml does not parse: {e}"));
+    let PlantConfig::P1(p) = cfg.plant else {
+        panic!("rig.toml is the P1 rig")
+    };
+    let ts = cfg.run.sample_period_s;
+    let reference = cfg
+        .reference
+        .build(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config")))
+        .unwrap();
+    let mut rig = P1Rig::new(p, ts, cfg.run.seed);
+    let mut z = rig.measure();
+    let v = &cfg.variants()[0];
+    let mut pipe = ehactl::pipeline::AxisPipeline::new(
+        cfg.observer_params().unwrap(),
+        cfg.controller_for(v),
+        cfg.mapping,
+        &z,
+    );
+    let mut u = 0.0;
+    let mut at_window = pipe;
+    let mut window = Vec::with_capacity(WINDOW);
+    for k in 0..WARMUP + WINDOW {
+        if k == WARMUP {
+            at_window = pipe;
+        }
+        let r = reference.at(k as f64 * ts);
+        if k >= WARMUP {
+            window.push(LoopSample {
+                z,
+                r,
+                u_applied_v: u,
+            });
+        }
+        u = pipe.step(&z, &r, u).control.u_v;
+        rig.step(u);
+        z = rig.measure();
+    }
+    (at_window, window)
+}

@@ -166,20 +166,11 @@ impl ClosedLoopConfig {
     /// The observer parameters (P1 rig).
     pub fn observer_params(&self) -> Option<ObserverParams> {
         let o = self.observer.as_ref()?;
-        let c = &o.common;
         let ts = self.run.sample_period_s;
-        Some(ObserverParams {
-            nominal: c.model,
-            form: c.form,
-            stepping: c.stepping,
-            discretisation: c.discretisation,
-            nu_y: c.nu_y,
-            nu_p_l: c.nu_p_l,
-            nu_v_e: c.nu_v_e,
-            gains: [o.y.schedule(ts), o.p_l.schedule(ts), o.v_e.schedule(ts)],
-            sample_period_s: ts,
-            divergence_limit: [c.divergence_y_m, c.divergence_p_l_pa, c.divergence_v_e_v],
-        })
+        Some(o.common.params(
+            [o.y.schedule(ts), o.p_l.schedule(ts), o.v_e.schedule(ts)],
+            ts,
+        ))
     }
 }
 

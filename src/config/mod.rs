@@ -122,19 +122,7 @@ pub fn validate_rig(p: &P1RigParams, sample_period_s: f64, v: &mut Scoped<'_>) {
     v.non_negative("noise.y_m", p.noise.y_m);
     v.non_negative("noise.p_l_pa", p.noise.p_l_pa);
     v.non_negative("noise.v_e_v", p.noise.v_e_v);
-    v.positive("substep_s", p.substep_s);
-    if p.substep_s > 0.0 && sample_period_s > 0.0 {
-        let n = sample_period_s / p.substep_s;
-        v.check(
-            "substep_s",
-            n.round() >= 1.0 && (n - n.round()).abs() <= 1e-9 * n,
-            format!(
-                "must divide the sample period {sample_period_s} s into whole sub-steps \
-                 (got {} s, {n} sub-steps)",
-                p.substep_s
-            ),
-        );
-    }
+    check_substep(p.substep_s, sample_period_s, v);
 }
 
 /// Checks of P2's cylinder (spec §2.1) stepped at `sample_period_s`.
@@ -161,7 +149,6 @@ pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_
         ("area_gradient1_m", p.area_gradient1_m),
         ("area_gradient2_m", p.area_gradient2_m),
         ("spool_gain_m_per_v", p.spool_gain_m_per_v),
-        ("substep_s", p.substep_s),
     ] {
         v.positive(k, x);
     }
@@ -173,12 +160,18 @@ pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_
     v.check(
         "volume1_m3",
         p.volume1_m3 > p.area1_m2 * half,
-        format!("must exceed area1_m2·stroke_m/2 = {} so chamber 1 never empties", p.area1_m2 * half),
+        format!(
+            "must exceed area1_m2·stroke_m/2 = {} so chamber 1 never empties",
+            p.area1_m2 * half
+        ),
     );
     v.check(
         "volume2_m3",
         p.volume2_m3 > p.area2_m2 * half,
-        format!("must exceed area2_m2·stroke_m/2 = {} so chamber 2 never empties", p.area2_m2 * half),
+        format!(
+            "must exceed area2_m2·stroke_m/2 = {} so chamber 2 never empties",
+            p.area2_m2 * half
+        ),
     );
     v.check(
         "initial.x_p_m",
@@ -188,14 +181,20 @@ pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_
             p.initial.x_p_m
         ),
     );
-    if p.substep_s > 0.0 && sample_period_s > 0.0 {
-        let n = sample_period_s / p.substep_s;
+    check_substep(p.substep_s, sample_period_s, v);
+}
+
+/// `substep_s` is positive and divides the sample period into whole RK4 sub-steps.
+fn check_substep(substep_s: f64, sample_period_s: f64, v: &mut Scoped<'_>) {
+    v.positive("substep_s", substep_s);
+    if substep_s > 0.0 && sample_period_s > 0.0 {
+        let n = sample_period_s / substep_s;
         v.check(
             "substep_s",
             n.round() >= 1.0 && (n - n.round()).abs() <= 1e-9 * n,
             format!(
-                "must divide the sample period {sample_period_s} s into whole sub-steps (got {} s)",
-                p.substep_s
+                "must divide the sample period {sample_period_s} s into whole sub-steps \
+                 (got {substep_s} s, {n} sub-steps)"
             ),
         );
     }

@@ -185,6 +185,28 @@ impl Default for ObserverCommon {
     }
 }
 
+impl ObserverCommon {
+    /// The observer parameters with these gain laws at sample period `sample_period_s`.
+    pub fn params(&self, gains: [GainSchedule; 3], sample_period_s: f64) -> ObserverParams {
+        ObserverParams {
+            nominal: self.model,
+            form: self.form,
+            stepping: self.stepping,
+            discretisation: self.discretisation,
+            nu_y: self.nu_y,
+            nu_p_l: self.nu_p_l,
+            nu_v_e: self.nu_v_e,
+            gains,
+            sample_period_s,
+            divergence_limit: [
+                self.divergence_y_m,
+                self.divergence_p_l_pa,
+                self.divergence_v_e_v,
+            ],
+        }
+    }
+}
+
 /// The gain-law names of the config.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -387,24 +409,15 @@ impl Default for ScoringConfig {
 impl ObserverStudyConfig {
     /// The observer parameters of one variant.
     pub fn observer_params(&self, variant: &VariantConfig) -> ObserverParams {
-        let c = &self.observer;
         let ts = self.run.sample_period_s;
-        ObserverParams {
-            nominal: c.model,
-            form: c.form,
-            stepping: c.stepping,
-            discretisation: c.discretisation,
-            nu_y: c.nu_y,
-            nu_p_l: c.nu_p_l,
-            nu_v_e: c.nu_v_e,
-            gains: [
+        self.observer.params(
+            [
                 variant.y.schedule(ts),
                 variant.p_l.schedule(ts),
                 variant.v_e.schedule(ts),
             ],
-            sample_period_s: ts,
-            divergence_limit: [c.divergence_y_m, c.divergence_p_l_pa, c.divergence_v_e_v],
-        }
+            ts,
+        )
     }
 }
 

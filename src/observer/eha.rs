@@ -229,13 +229,10 @@ impl EhaObserver {
         if let Some(prev) = self.pending {
             let saved = (self.y, self.pl, self.ve, self.m);
             self.advance(&prev, u_applied_v);
-            let finite = self
-                .y
-                .sigma
-                .iter()
-                .chain(self.pl.sigma.iter())
-                .chain(self.ve.sigma.iter())
-                .all(|v| v.is_finite());
+            // A sum of all states is finite iff every state is (an inf or NaN propagates);
+            // one pass of adds instead of eight branches.
+            let s = self.y.sigma.sum() + self.pl.sigma.sum() + self.ve.sigma.sum();
+            let finite = s.is_finite() || self.all_states_finite();
             if !finite {
                 (self.y, self.pl, self.ve, self.m) = saved;
                 self.est.diverged = Some(Channel::Y);
@@ -288,6 +285,18 @@ impl EhaObserver {
         for (g, e) in self.m.iter_mut().zip(e0) {
             g.update(e, dt);
         }
+    }
+
+    /// The slow path of the finiteness check: the sum can overflow to ±inf from finite,
+    /// huge states of opposite channels.
+    #[cold]
+    fn all_states_finite(&self) -> bool {
+        self.y
+            .sigma
+            .iter()
+            .chain(self.pl.sigma.iter())
+            .chain(self.ve.sigma.iter())
+            .all(|v| v.is_finite())
     }
 
     #[inline]
