@@ -196,7 +196,7 @@ fn check_config_prints_the_effective_config() {
 #[test]
 fn sim_closed_loop_writes_summary_trace_and_plot() {
     let dir = common::scratch("cli-closed-loop");
-    let cfg = common::root().join("config/rig.toml");
+    let cfg = common::root().join("config/rig-study.toml");
     let out = dir.join("out");
     let o = ehactl(
         &[

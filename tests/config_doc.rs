@@ -31,6 +31,7 @@ fn every_effective_key_is_documented() {
         "p1-paper.toml",
         "p1-tuned.toml",
         "rig.toml",
+        "rig-study.toml",
         "p2-paper.toml",
     ] {
         let value = if preset.starts_with("p1-") {

@@ -1,8 +1,10 @@
 //! Figures of merit for the offline studies: RMS errors (P1 Tables 4–5 form), convergence
 //! times and gain trajectories. Later: SSTE/SSCI (P2 eqs. 40–41), ISTE/ISCT (P3 eq. 46) and
-//! the latency histograms.
+//! the latency histograms ([`latency`]).
 
 use serde::Serialize;
+
+pub mod latency;
 
 /// Running root-mean-square of a signal; non-finite samples are counted apart, not summed.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
