@@ -41,6 +41,16 @@ enum Command {
     /// Offline, deterministic simulations.
     #[command(subcommand)]
     Sim(SimCommand),
+    /// The real-time controller process (normally started by `demo`).
+    Controller(ProcessArgs),
+    /// The simulated-plant process (normally started by `demo`).
+    Plant(ProcessArgs),
+    /// The main job: plant and controller as two real processes over iceoryx2, tracking the
+    /// default reference on the simulated P1 rig, with latency histograms.
+    Demo(DemoArgs),
+    /// Benchmarks against the operating system's own baseline.
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Parse and validate a config file; print the effective config or every error.
     CheckConfig {
         /// The file (an observer-study config).
@@ -59,6 +69,85 @@ enum SimCommand {
 }
 
 #[derive(clap::Args)]
+struct ProcessArgs {
+    /// Config file; without it the embedded config/rig.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// `timer`, `triggered` or `lockstep` (default: the config's `realtime.mode`).
+    #[arg(long)]
+    mode: Option<ehactl::process::Mode>,
+    /// iceoryx2 service prefix (default: the config's `ipc.prefix`).
+    #[arg(long)]
+    prefix: Option<String>,
+    /// Simulated time, e.g. `10`, `10s`, `2min`, `1h` (default: the config's `run.duration_s`).
+    #[arg(long, value_parser = parse_duration)]
+    duration: Option<f64>,
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// cyclictest, then the controller loop, same CPU/priority/interval; side by side.
+    Latency(LatencyArgs),
+}
+
+#[derive(clap::Args)]
+struct LatencyArgs {
+    /// Config file; without it the embedded config/rig.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Duration of each side, e.g. `60s`.
+    #[arg(long, value_parser = parse_duration, default_value = "60s")]
+    duration: f64,
+    /// Loop rate [Hz].
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Output directory.
+    #[arg(long, default_value = "out/bench-latency")]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// Config file; without it the embedded config/rig.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Simulated time, e.g. `10s`.
+    #[arg(long, value_parser = parse_duration, default_value = "10s")]
+    duration: f64,
+    /// `timer` (default) or `lockstep`.
+    #[arg(long, default_value = "timer")]
+    mode: ehactl::process::Mode,
+    /// The run folder.
+    #[arg(long, default_value = "out/demo")]
+    out: PathBuf,
+}
+
+/// `10`, `10s`, `250ms`, `2min`, `1h` → seconds.
+fn parse_duration(s: &str) -> Result<f64, String> {
+    let s = s.trim();
+    let (num, scale) = if let Some(n) = s.strip_suffix("ms") {
+        (n, 1e-3)
+    } else if let Some(n) = s.strip_suffix("min") {
+        (n, 60.0)
+    } else if let Some(n) = s.strip_suffix('h') {
+        (n, 3600.0)
+    } else if let Some(n) = s.strip_suffix('s') {
+        (n, 1.0)
+    } else {
+        (s, 1.0)
+    };
+    match num.trim().parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(v * scale),
+        _ => Err(format!(
+            "expected a positive duration like `10s`, `2min` or `1h`, got `{s}`"
+        )),
+    }
+}
+
+#[derive(clap::Args)]
 struct ClosedLoopArgs {
     /// Config file; without it the embedded config/rig.toml.
     #[arg(long)]
@@ -66,6 +155,9 @@ struct ClosedLoopArgs {
     /// Output directory.
     #[arg(long, default_value = "out/closed-loop")]
     out: PathBuf,
+    /// Override `run.duration_s`, e.g. `10s`.
+    #[arg(long, value_parser = parse_duration)]
+    duration: Option<f64>,
 }
 
 #[derive(clap::Args)]
@@ -202,10 +294,14 @@ fn load_closed_loop(path: Option<&Path>) -> Result<(ClosedLoopConfig, PathBuf), 
 }
 
 fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<Result<(), BadConfig>> {
-    let (cfg, base) = match load_closed_loop(args.config.as_deref()) {
+    let (mut cfg, base) = match load_closed_loop(args.config.as_deref()) {
         Ok(c) => c,
         Err(e) => return Ok(Err(e)),
     };
+    if let Some(d) = args.duration {
+        cfg.run.duration_s = d;
+        cfg.run.transient_s = cfg.run.transient_s.min(0.5 * d);
+    }
     let started = Instant::now();
     let r = sim::closed_loop::run(&cfg, &base).context("running the closed loop")?;
     let compute_s = started.elapsed().as_secs_f64();
@@ -250,6 +346,272 @@ fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<Result<(), BadConfig
     Ok(Ok(()))
 }
 
+/// SIGINT/SIGTERM set this flag; the loops poll it at their cycle boundary.
+fn stop_flag() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, std::sync::Arc::clone(&stop))
+            .context("installing the signal handlers")?;
+    }
+    Ok(stop)
+}
+
+/// The config of a process, with the command line's overrides applied.
+fn process_config(a: &ProcessArgs) -> Result<(ClosedLoopConfig, PathBuf), BadConfig> {
+    let (mut cfg, base) = load_closed_loop(a.config.as_deref())?;
+    if let Some(m) = a.mode {
+        cfg.realtime.mode = m;
+    }
+    if let Some(p) = &a.prefix {
+        cfg.ipc.prefix = p.clone();
+    }
+    if let Some(d) = a.duration {
+        cfg.run.duration_s = d;
+    }
+    Ok((cfg, base))
+}
+
+/// Samples of a run: `k = 0 … round(duration/T_s)`, as `sim closed-loop` runs them.
+fn samples_of(cfg: &ClosedLoopConfig) -> u64 {
+    (cfg.run.duration_s / cfg.run.sample_period_s).round() as u64 + 1
+}
+
+fn run_controller(a: &ProcessArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    let (cfg, base) = match process_config(a) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    let stop = stop_flag()?;
+    let mode = cfg.realtime.mode;
+    let rows = samples_of(&cfg).min(1_000_000) as usize;
+    let mut c = ehactl::process::controller::Controller::new(&cfg, &base, mode, rows)?;
+    for w in c.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let summary = c.run(&cfg.ipc, &stop, u64::MAX)?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/controller"));
+    c.write_outputs(&summary, &out)?;
+    eprintln!(
+        "controller: {} cycles, {} stale, {} rejected, {} lost; compute p99 {:.1} µs",
+        summary.counters.cycles,
+        summary.counters.stale_cycles,
+        summary.counters.rejected_frames,
+        summary.counters.lost_frames,
+        summary.compute.p99_ns as f64 / 1e3
+    );
+    Ok(Ok(()))
+}
+
+fn run_plant(a: &ProcessArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    let (cfg, _) = match process_config(a) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    let stop = stop_flag()?;
+    let mut p = ehactl::process::plant::Plant::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
+    for w in p.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let summary = p.run(&cfg.ipc, &stop)?;
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out/plant"));
+    p.write_outputs(&summary, &out)?;
+    eprintln!(
+        "plant: {} samples, {} late commands",
+        summary.samples, summary.late_commands
+    );
+    Ok(Ok(()))
+}
+
+fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    // The children load the same file: the given one, or the embedded default written out.
+    let config = match &a.config {
+        Some(p) => p.clone(),
+        None => {
+            let p = a.out.join("rig.toml");
+            std::fs::write(&p, DEFAULT_RIG.1)
+                .with_context(|| format!("writing {}", p.display()))?;
+            p
+        }
+    };
+    let (cfg, _) = match load_closed_loop(Some(&config)) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    let prefix = format!(
+        "{}-demo-{}-{}",
+        cfg.ipc.prefix,
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0)
+            % 1_000_000_000
+    );
+    let opts = ehactl::process::demo::DemoOptions {
+        config,
+        mode: a.mode,
+        duration_s: a.duration,
+        out: a.out.clone(),
+        prefix,
+    };
+    let exe = std::env::current_exe().context("finding this executable")?;
+    println!(
+        "demo: plant and controller over iceoryx2, {:?} mode, {} s of rig time …",
+        a.mode, a.duration
+    );
+    let s = ehactl::process::demo::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
+    print_demo(&s, cfg.run.sample_period_s);
+    println!(
+        "wrote {}/{{summary.json, trace.csv, closed_loop.png, *.hgrm, wake_lateness_histogram.txt}}",
+        a.out.display()
+    );
+    Ok(Ok(()))
+}
+
+fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    use ehactl::process::bench;
+    let (mut cfg, _) = match load_closed_loop(a.config.as_deref()) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    anyhow::ensure!(
+        a.rate_hz > 0.0 && a.rate_hz <= 20_000.0,
+        "--rate-hz must be in (0, 20000]"
+    );
+    cfg.run.sample_period_s = 1.0 / a.rate_hz;
+    if let ehactl::config::closed_loop::PlantConfig::P1(p) = &mut cfg.plant {
+        // Keep whole RK4 sub-steps per period.
+        let n = (cfg.run.sample_period_s / p.substep_s).round().max(1.0);
+        p.substep_s = cfg.run.sample_period_s / n;
+    }
+    cfg.realtime.phase_us = cfg.realtime.phase_us.min(0.5e6 * cfg.run.sample_period_s);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let settings = bench::Settings {
+        cpu: cfg.realtime.controller.cpu.unwrap_or(1),
+        priority: cfg.realtime.controller.fifo_priority.unwrap_or(80),
+        interval_us: (cfg.run.sample_period_s * 1e6).round() as u64,
+        duration_s: a.duration,
+    };
+    println!(
+        "cyclictest: {} s, CPU {}, SCHED_FIFO {}, interval {} µs, mlockall …",
+        a.duration, settings.cpu, settings.priority, settings.interval_us
+    );
+    let cyc = bench::run_cyclictest(&settings, &a.out)?;
+    let config = a.out.join("bench.toml");
+    std::fs::write(
+        &config,
+        toml::to_string_pretty(&cfg).context("writing the effective config")?,
+    )?;
+    let loop_dir = a.out.join("loop");
+    let opts = ehactl::process::demo::DemoOptions {
+        config,
+        mode: ehactl::process::Mode::Timer,
+        duration_s: a.duration,
+        out: loop_dir.clone(),
+        prefix: format!("{}-bench-{}", cfg.ipc.prefix, std::process::id()),
+    };
+    println!("controller loop: {} s, same CPU and priority …", a.duration);
+    let exe = std::env::current_exe().context("finding this executable")?;
+    let demo = ehactl::process::demo::run(&exe, &opts, 0.0)?;
+    let text = std::fs::read_to_string(loop_dir.join("wake_lateness_histogram.txt"))
+        .context("reading the loop's histogram")?;
+    let lp = ehactl::metrics::latency::LatencyHistogram::from_cyclictest_histogram(&text);
+    let cmp = bench::compare(&cyc, &lp, settings);
+    println!("wake-up lateness [µs]       p50      p99    p99.9      max  samples");
+    for (name, p) in [
+        ("cyclictest", &cmp.cyclictest),
+        ("controller loop", &cmp.loop_),
+    ] {
+        println!(
+            "  {name:<18} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            p.p50_ns / 1000,
+            p.p99_ns / 1000,
+            p.p999_ns / 1000,
+            p.max_ns / 1000,
+            p.count
+        );
+    }
+    let r = cmp.ratios;
+    println!(
+        "  ratio loop/cyclictest {:>6.2}× {:>7.2}× {:>7.2}× {:>7.2}×",
+        r.p50, r.p99, r.p999, r.max
+    );
+    println!(
+        "  compute time p99 {:.2} µs; deadline misses {}",
+        demo.controller["compute"]["p99_ns"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+            / 1e3,
+        demo.controller["counters"]["deadline_misses"]
+    );
+    let mut v = serde_json::to_value(&cmp)?;
+    v["loop_run"] = serde_json::to_value(&demo)?;
+    let p = a.out.join("summary.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&v)? + "\n")?;
+    println!("wrote {}", p.display());
+    Ok(Ok(()))
+}
+
+fn print_demo(s: &ehactl::process::demo::DemoSummary, ts: f64) {
+    let t = &s.tracking;
+    println!(
+        "ran {:.1} s of rig time in {:.2} s wall ({:.0}× real time)",
+        s.duration_s,
+        s.wall_s,
+        s.duration_s / s.wall_s
+    );
+    println!(
+        "tracking: RMS error {:.3} mm, peak {:.3} mm, |u| ≤ {:.2} V; observer ŷ RMS error {:.2} µm ({} samples)",
+        t.rms_error_m * 1e3,
+        t.peak_error_m * 1e3,
+        t.peak_abs_u_v,
+        t.observer_rms_y_m * 1e6,
+        t.samples
+    );
+    let c = &s.controller;
+    let us = |v: &serde_json::Value| {
+        v.as_f64()
+            .map_or("-".to_string(), |x| format!("{:.1}", x / 1e3))
+    };
+    println!(
+        "latency [µs]      p50      p99    p99.9      max   (period {:.0} µs)",
+        ts * 1e6
+    );
+    for (name, v) in [
+        ("wake-up", &c["wake_lateness"]),
+        ("compute", &c["compute"]),
+        ("sample age", &c["sample_age"]),
+        ("end to end", &s.plant["end_to_end"]),
+    ] {
+        println!(
+            "  {name:<12} {:>8} {:>8} {:>8} {:>8}",
+            us(&v["p50_ns"]),
+            us(&v["p99_ns"]),
+            us(&v["p999_ns"]),
+            us(&v["max_ns"])
+        );
+    }
+    let k = &c["counters"];
+    println!(
+        "cycles {}, deadline misses {}, overruns {}, skipped periods {}, stale {}, lost frames {}",
+        k["cycles"],
+        k["deadline_misses"],
+        k["overruns"],
+        k["skipped_periods"],
+        k["stale_cycles"],
+        k["lost_frames"]
+    );
+    if let Some(rt) = c["rt"].as_array() {
+        for l in rt {
+            println!("real-time setup: {}", l.as_str().unwrap_or(""));
+        }
+    }
+}
+
 /// `check-config`: the kind of file is told by its sections.
 fn check_config(file: &Path) -> Result<(), BadConfig> {
     let src = std::fs::read_to_string(file).map_err(|source| {
@@ -290,6 +652,10 @@ fn main() -> ExitCode {
         Command::Sim(SimCommand::Observers(a)) => run_observers(a),
         Command::Sim(SimCommand::ObserverSweep(a)) => run_sweep(a),
         Command::Sim(SimCommand::ClosedLoop(a)) => run_closed_loop(a),
+        Command::Controller(a) => run_controller(a),
+        Command::Plant(a) => run_plant(a),
+        Command::Demo(a) => run_demo(a),
+        Command::Bench(BenchCommand::Latency(a)) => run_bench_latency(a),
         Command::CheckConfig { file } => Ok(check_config(file)),
     };
     match outcome {

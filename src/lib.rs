@@ -4,7 +4,9 @@
 //! pure: no I/O, no clock, no allocation, fixed-size nalgebra types, and every function
 //! names the paper and equation it implements (`seeds/000_…` = P1, `spec/math.md` = spec).
 //! [`config`] loads and validates the TOML presets; [`sim`] runs the offline studies;
-//! [`metrics`] scores them; [`telemetry`] writes traces and plots.
+//! [`metrics`] scores them and holds the latency histograms; [`telemetry`] writes plots.
+//! [`process`] holds the real-time controller and plant processes; only [`rt`] (thread
+//! setup, the absolute clock) and [`ipc`] (iceoryx2 wire types and services) touch the OS.
 //!
 //! See `DESIGN.md` for the architecture and `docs/` for the reproduction reports.
 
@@ -13,10 +15,13 @@
 
 pub mod config;
 pub mod control;
+pub mod ipc;
 pub mod math;
 pub mod metrics;
 pub mod model;
 pub mod observer;
 pub mod pipeline;
+pub mod process;
+pub mod rt;
 pub mod sim;
 pub mod telemetry;

@@ -21,7 +21,10 @@ fn the_rig_tracks_the_default_reference_within_1_mm() {
     let t = s.tracking;
     println!("rig: {t:?}");
     let study = run_cfg(&common::closed_loop("rig-study.toml"));
-    assert_eq!(study.tracking, t, "rig-study.toml's first variant must be rig.toml");
+    assert_eq!(
+        study.tracking, t,
+        "rig-study.toml's first variant must be rig.toml"
+    );
     assert!(t.rms_error_m < 1e-3, "RMS error {} m", t.rms_error_m);
     assert!(t.peak_error_m < 5e-3, "peak error {} m", t.peak_error_m);
     assert!(t.peak_abs_u_v <= cfg.controller.u_max_v);
@@ -36,7 +39,12 @@ fn the_rig_tracks_the_default_reference_within_1_mm() {
         first.spool_bias_estimate_v
     );
     // The composite law beats P2's paper mode on this plant (spec §4.3: 0.50 vs 0.91 mm).
-    let paper = study.variants.get("paper_mode").unwrap().tracking.rms_error_m;
+    let paper = study
+        .variants
+        .get("paper_mode")
+        .unwrap()
+        .tracking
+        .rms_error_m;
     assert!(
         t.rms_error_m < 0.7 * paper,
         "composite {} vs paper mode {paper}",

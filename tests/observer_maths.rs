@@ -221,7 +221,12 @@ fn a_state_overflowing_to_infinity_is_never_kept() {
     assert!(diverged > 0);
     // It got there: the y channel's states sit near the top of the f64 range, where the next
     // update would overflow and was refused.
-    let top = obs.channels().0.sigma.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let top = obs
+        .channels()
+        .0
+        .sigma
+        .iter()
+        .fold(0.0f64, |a, v| a.max(v.abs()));
     assert!(top > 1e200, "largest y-channel state {top:e}");
     obs.reinit(&z, true);
     assert!(!obs.is_diverged());

@@ -12,10 +12,12 @@ use super::observers::{GainConfig, ObserverCommon};
 use super::{Scoped, Validate, validate_rig};
 use crate::control::reference::ReferenceConfig;
 use crate::control::smc::{BoundaryLayer, Law, SmcParams, Surface, SwitchingGain};
+use crate::ipc::services::IpcConfig;
 use crate::model::p1::P1RigParams;
 use crate::model::p2::P2CylinderParams;
 use crate::observer::ObserverParams;
 use crate::pipeline::MappingParams;
+use crate::process::RealtimeConfig;
 
 /// Which plant closes the loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -118,6 +120,12 @@ pub struct ClosedLoopConfig {
     /// The variants; none means one variant `default` with the controller as configured.
     #[serde(default)]
     pub variants: Vec<VariantConfig>,
+    /// The iceoryx2 services of the real-time processes.
+    #[serde(default)]
+    pub ipc: IpcConfig,
+    /// How the real-time processes run.
+    #[serde(default)]
+    pub realtime: RealtimeConfig,
 }
 
 impl ClosedLoopConfig {
@@ -285,6 +293,34 @@ impl Validate for ClosedLoopConfig {
             format!(
                 "must be < 1/ndo_gain_per_s = {} (spec §4.4: τ < 1/L)",
                 1.0 / self.controller.ndo_gain_per_s
+            ),
+        );
+        {
+            let rc = &self.realtime;
+            let mut v = v.scope("realtime");
+            let period_us = r.sample_period_s * 1e6;
+            v.check(
+                "phase_us",
+                rc.phase_us >= 0.0 && rc.phase_us < period_us,
+                format!(
+                    "must be in [0, the sample period {period_us} µs) (got {})",
+                    rc.phase_us
+                ),
+            );
+            v.positive("deadline_budget_us", rc.deadline_budget_us);
+            v.positive("lockstep_timeout_s", rc.lockstep_timeout_s);
+            for (key, c) in [("controller", &rc.controller), ("plant", &rc.plant)] {
+                if let Err(e) = c.validate() {
+                    v.check(&format!("{key}.fifo_priority"), false, e.to_string());
+                }
+            }
+        }
+        v.check(
+            "ipc.prefix",
+            !self.ipc.prefix.is_empty() && !self.ipc.prefix.contains(char::is_whitespace),
+            format!(
+                "must be a non-empty name without spaces (got `{}`)",
+                self.ipc.prefix
             ),
         );
         let mut names = std::collections::BTreeSet::new();

@@ -81,6 +81,46 @@ impl LatencyHistogram {
         self.h.saturating_record(v);
     }
 
+    /// Record `count` samples of one value [ns] (e.g. a histogram bucket read from a file).
+    pub fn record_n(&mut self, ns: u64, count: u64) {
+        if count > 0 {
+            self.h.saturating_record_n(ns.min(MAX_NS), count);
+        }
+    }
+
+    /// Read a cyclictest-style 1 µs histogram (`us count` lines, `#` comments) as written by
+    /// `cyclictest -h` or [`LatencyHistogram::write_cyclictest_histogram`]; each bucket's samples
+    /// are recorded at the bucket's lower edge, so both sides compare as floor(latency/1 µs).
+    /// Overflows (the `# Histogram Overflows` line) are recorded at `max_us + 1`.
+    pub fn from_cyclictest_histogram(text: &str) -> Self {
+        let mut h = Self::new();
+        let mut last_us = 0u64;
+        for line in text.lines() {
+            let l = line.trim();
+            if let Some(rest) = l.strip_prefix("# Histogram Overflows:") {
+                let n: u64 = rest
+                    .split_whitespace()
+                    .next()
+                    .and_then(|x| x.parse().ok())
+                    .unwrap_or(0);
+                h.overflows += n;
+                h.record_n((last_us + 1) * 1000, n);
+                continue;
+            }
+            if l.is_empty() || l.starts_with('#') {
+                continue;
+            }
+            let mut it = l.split_whitespace();
+            if let (Some(a), Some(b)) = (it.next(), it.next())
+                && let (Ok(us), Ok(n)) = (a.parse::<u64>(), b.parse::<u64>())
+            {
+                last_us = last_us.max(us);
+                h.record_n(us * 1000, n);
+            }
+        }
+        h
+    }
+
     /// Samples recorded.
     pub fn len(&self) -> u64 {
         self.h.len()
@@ -122,11 +162,19 @@ impl LatencyHistogram {
     /// The `.hgrm` percentile distribution (HdrHistogram's text format), values in µs.
     pub fn write_hgrm<W: Write>(&self, mut w: W) -> io::Result<()> {
         let h = &self.h;
-        writeln!(w, "{:>12} {:>14} {:>10} {:>14}\n", "Value", "Percentile", "TotalCount", "1/(1-Percentile)")?;
+        writeln!(
+            w,
+            "{:>12} {:>14} {:>10} {:>14}\n",
+            "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+        )?;
         if !h.is_empty() {
             for v in h.iter_quantiles(5) {
                 let q = v.quantile_iterated_to();
-                let inv = if q < 1.0 { format!("{:14.2}", 1.0 / (1.0 - q)) } else { String::new() };
+                let inv = if q < 1.0 {
+                    format!("{:14.2}", 1.0 / (1.0 - q))
+                } else {
+                    String::new()
+                };
                 writeln!(
                     w,
                     "{:12.3} {:14.12} {:10} {}",
@@ -138,9 +186,24 @@ impl LatencyHistogram {
             }
         }
         let stdev = if h.is_empty() { 0.0 } else { h.stdev() / 1e3 };
-        writeln!(w, "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]", h.mean() / 1e3, stdev)?;
-        writeln!(w, "#[Max     = {:12.3}, Total count    = {:12}]", h.max() as f64 / 1e3, h.len())?;
-        writeln!(w, "#[Buckets = {:12}, SubBuckets     = {:12}]", h.buckets(), h.distinct_values())?;
+        writeln!(
+            w,
+            "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]",
+            h.mean() / 1e3,
+            stdev
+        )?;
+        writeln!(
+            w,
+            "#[Max     = {:12.3}, Total count    = {:12}]",
+            h.max() as f64 / 1e3,
+            h.len()
+        )?;
+        writeln!(
+            w,
+            "#[Buckets = {:12}, SubBuckets     = {:12}]",
+            h.buckets(),
+            h.distinct_values()
+        )?;
         Ok(())
     }
 
@@ -209,6 +272,16 @@ mod tests {
         assert_eq!(p.negatives, 1);
         assert_eq!(p.overflows, 1);
         assert!(p.max_ns >= MAX_NS / 1001 * 1000);
+    }
+
+    #[test]
+    fn a_cyclictest_histogram_reads_back() {
+        let text = "# comment\n000000 000000\n000001 000010\n000019 000005\n# Histogram Overflows: 00002\n";
+        let h = LatencyHistogram::from_cyclictest_histogram(text);
+        let p = h.percentiles();
+        assert_eq!(p.count, 17);
+        assert_eq!(p.p50_ns / 1000, 1);
+        assert!(p.max_ns >= 20_000 && p.max_ns < 20_100);
     }
 
     #[test]

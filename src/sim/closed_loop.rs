@@ -230,6 +230,15 @@ impl Score {
     }
 }
 
+/// The trace's column names for the variants `names` (`t_s`, then `{name}_{column}`).
+pub fn column_names(names: &[String]) -> Vec<String> {
+    let mut cols = vec!["t_s".to_string()];
+    for name in names {
+        cols.extend(COLS.iter().map(|c| format!("{name}_{c}")));
+    }
+    cols
+}
+
 /// Run every variant. Deterministic.
 pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, ClosedLoopError> {
     let ts = cfg.run.sample_period_s;
@@ -237,10 +246,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
     let every = u64::from(cfg.run.trace_every.max(1));
     let variants = cfg.variants();
     let names: Vec<String> = variants.iter().map(|v| v.name.clone()).collect();
-    let mut cols = vec!["t_s".to_string()];
-    for name in &names {
-        cols.extend(COLS.iter().map(|c| format!("{name}_{c}")));
-    }
+    let cols = column_names(&names);
     let mut trace = Trace::new(cols.iter().cloned(), (n / every + 1) as usize);
     let mut rows: Vec<Vec<f64>> = vec![Vec::new(); (n / every + 1) as usize];
     let mut summaries = Vec::new();
@@ -391,8 +397,14 @@ pub fn write_outputs(r: &ClosedLoopResult, dir: &Path) -> Result<(), WriteError>
     let p = dir.join("trace.csv");
     let f = std::fs::File::create(&p).map_err(io(&p))?;
     r.trace.write_csv(f).map_err(io(&p))?;
-    let t = r.trace.col("t_s").unwrap_or(&[]);
-    let col = |name: String| r.trace.col(&name).unwrap_or(&[]);
+    plot(&r.trace, &r.names, dir)?;
+    Ok(())
+}
+
+/// `closed_loop.png` from a trace with the columns of [`run`] for the variants `names`.
+pub fn plot(trace: &Trace, names: &[String], dir: &Path) -> Result<(), WriteError> {
+    let t = trace.col("t_s").unwrap_or(&[]);
+    let col = |name: String| trace.col(&name).unwrap_or(&[]);
     let specs: [(&str, &str, &str); 7] = [
         ("position y and reference", "m", "y_m"),
         ("tracking error y - y_d", "m", "e_m"),
@@ -411,10 +423,10 @@ pub fn write_outputs(r: &ClosedLoopResult, dir: &Path) -> Result<(), WriteError>
                 series.push(Series {
                     name: "reference",
                     t_s: t,
-                    values: col(format!("{}_ref_y_m", r.names[0])),
+                    values: col(format!("{}_ref_y_m", names[0])),
                 });
             }
-            for name in &r.names {
+            for name in names {
                 series.push(Series {
                     name,
                     t_s: t,

@@ -1,0 +1,848 @@
+//! The iceoryx2 services between the controller, the plant or bridge, and recorders
+//! (DESIGN §3): node creation, one constructor per port, and thin send/receive/event helpers.
+//!
+//! | service | payload / kind | QoS ([`LATEST_VALUE`], [`telemetry_qos`], [`EVENT`]) |
+//! |---|---|---|
+//! | `{prefix}/sensor` | [`SensorFrame`] | history 1, buffer 1, safe overflow, 1 publisher |
+//! | `{prefix}/command` | [`CommandFrame`] | history 1, buffer 1, safe overflow, 1 publisher |
+//! | `{prefix}/telemetry` | [`TelemetryFrame`] | history 0, buffer `telemetry_buffer`, safe overflow, 1 publisher |
+//! | `{prefix}/sensor_ready` | event | notified by the plant after each sensor frame |
+//! | `{prefix}/command_ready` | event | notified by the controller after each command frame |
+//!
+//! Every constructor uses `open_or_create`, so either process may start first, and both sides
+//! request the same settings (the tables' constants); iceoryx2 rejects an open whose requested
+//! limits exceed the existing service's (`DoesNotSupportRequested…`) or whose safe-overflow
+//! setting differs (`IncompatibleOverflowBehavior`). One publisher per data service means a
+//! second controller (or plant) fails at port creation instead of fighting the first.
+//!
+//! # Threads
+//!
+//! Ports of `ipc::Service` hold `Rc`s and are `!Send`: create the node and its ports on the
+//! thread that uses them (the pinned RT thread for the controller's ports). Code that must be
+//! generic over the service type takes `S: Service`; `local::Service` works for tests.
+//!
+//! # Isolation
+//!
+//! iceoryx2 0.10 keeps a *domain* in two global-config fields: `global.root-path` (the directory
+//! holding every service's static config and every node's directory, default
+//! `/tmp/iceoryx2/`) and `global.prefix` (prefixed to every file and shared-memory object,
+//! default `iox2_`). Shared-memory objects are named by per-instance random ids that are only
+//! reachable through the static-config files, so two runs are isolated when **either** their
+//! service names differ ([`IpcConfig::prefix`]) **or** their root paths differ
+//! ([`IpcConfig::root_path`]). Tests and parallel runs set both; a separate root path also
+//! keeps node listing and dead-node clean-up per run. `global.prefix` is left to
+//! `config/iceoryx2.toml`. Every peer of a run, including Python scripts, must use the same
+//! service prefix and root path.
+//!
+//! # Timing pitfalls (iceoryx2 0.10)
+//!
+//! * A subscriber that connects after the last `send` gets the history sample only when the
+//!   publisher next sends or calls [`update_connections`]; a publisher that is waiting (lockstep)
+//!   should call it while it waits.
+//! * Events do not fire by themselves: publish, then notify. History delivered on connect
+//!   comes without an event, so listeners also poll the subscriber on timeouts and at start.
+//! * The first `send`/`receive` after a peer attaches maps its shared memory (tens of µs once).
+//! * Every `loan_uninit` (hence every [`send_copy`]) allocates one small heap block
+//!   (`tests/ipc_alloc.rs` measures it); `receive` and the listener waits do not.
+
+use core::fmt::Debug;
+use core::time::Duration;
+
+use iceoryx2::config::{Config, ConfigCreationError};
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::update_connections::{ConnectionFailure, UpdateConnections};
+use iceoryx2::port::{LoanError, ReceiveError as IoxReceiveError, SendError as IoxSendError};
+use iceoryx2::prelude::{
+    FilePath, Node, NodeBuilder, NodeName, Path, SemanticString, SemanticStringError, ServiceName,
+    SignalHandlingMode, ZeroCopySend, ipc,
+};
+use iceoryx2::service::Service;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::service::service_name::ServiceNameError;
+use serde::{Deserialize, Serialize};
+
+use super::wire::{CommandFrame, SensorFrame, TelemetryFrame};
+
+/// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
+/// reads the same file (see [`iceoryx2_config`]).
+pub const ICEORYX2_CONFIG_FILE: &str = "config/iceoryx2.toml";
+
+/// The IPC section of the ehactl configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IpcConfig {
+    /// Service-name prefix: services are `{prefix}/sensor`, `{prefix}/command`, …
+    /// Default `"ehactl"`. Must not be empty, start or end with `/`, or start with `iox2://`.
+    pub prefix: String,
+    /// iceoryx2 root path (`global.root-path`) for an isolated run; absolute. `None` keeps
+    /// the value from `config/iceoryx2.toml` (iceoryx2's default is `/tmp/iceoryx2/`).
+    pub root_path: Option<String>,
+    /// Subscriber buffer of the telemetry service [frames]; ≥ 1. Default 256 (0.256 s at 1 kHz).
+    pub telemetry_buffer: usize,
+}
+
+impl Default for IpcConfig {
+    fn default() -> Self {
+        Self {
+            prefix: "ehactl".to_owned(),
+            root_path: None,
+            telemetry_buffer: 256,
+        }
+    }
+}
+
+/// Why an [`IpcConfig`] is unusable.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcConfigError {
+    /// `prefix` gives an invalid iceoryx2 service name.
+    #[error("ipc.prefix {prefix:?} is not a valid service-name prefix: {reason}")]
+    InvalidPrefix {
+        /// The offending prefix.
+        prefix: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// `root_path` is not an absolute path iceoryx2 accepts.
+    #[error("ipc.root_path {path:?} is not a valid absolute path: {reason}")]
+    InvalidRootPath {
+        /// The offending path.
+        path: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// `telemetry_buffer` is 0.
+    #[error("ipc.telemetry_buffer must be at least 1")]
+    ZeroTelemetryBuffer,
+}
+
+/// The five services of one ehactl run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Endpoint {
+    /// Sensor frames, plant/bridge → controller.
+    Sensor,
+    /// Command frames, controller → plant/bridge.
+    Command,
+    /// Telemetry frames, controller → recorders.
+    Telemetry,
+    /// Event: a sensor frame was published.
+    SensorReady,
+    /// Event: a command frame was published.
+    CommandReady,
+}
+
+impl Endpoint {
+    /// All endpoints.
+    pub const ALL: [Endpoint; 5] = [
+        Endpoint::Sensor,
+        Endpoint::Command,
+        Endpoint::Telemetry,
+        Endpoint::SensorReady,
+        Endpoint::CommandReady,
+    ];
+
+    /// The part of the service name after `{prefix}/`.
+    pub const fn suffix(self) -> &'static str {
+        match self {
+            Endpoint::Sensor => "sensor",
+            Endpoint::Command => "command",
+            Endpoint::Telemetry => "telemetry",
+            Endpoint::SensorReady => "sensor_ready",
+            Endpoint::CommandReady => "command_ready",
+        }
+    }
+}
+
+impl IpcConfig {
+    /// The service name of `endpoint`: `{prefix}/{suffix}`.
+    pub fn service_name(&self, endpoint: Endpoint) -> String {
+        format!("{}/{}", self.prefix, endpoint.suffix())
+    }
+
+    /// Checks every field; the constructors below call it too.
+    pub fn validate(&self) -> Result<(), IpcConfigError> {
+        let bad_prefix = |reason| IpcConfigError::InvalidPrefix {
+            prefix: self.prefix.clone(),
+            reason,
+        };
+        if self.prefix.is_empty() {
+            return Err(bad_prefix("empty"));
+        }
+        if self.prefix.starts_with('/') || self.prefix.ends_with('/') {
+            return Err(bad_prefix("starts or ends with '/'"));
+        }
+        for e in Endpoint::ALL {
+            match ServiceName::new(&self.service_name(e)) {
+                Ok(_) => {}
+                Err(ServiceNameError::ExceedsMaximumLength) => return Err(bad_prefix("too long")),
+                Err(ServiceNameError::InvalidContent) => {
+                    return Err(bad_prefix("reserved or invalid characters"));
+                }
+            }
+        }
+        if let Some(p) = &self.root_path {
+            root_path(p)?;
+        }
+        if self.telemetry_buffer == 0 {
+            return Err(IpcConfigError::ZeroTelemetryBuffer);
+        }
+        Ok(())
+    }
+}
+
+fn root_path(p: &str) -> Result<Path, IpcConfigError> {
+    let bad = |reason| IpcConfigError::InvalidRootPath {
+        path: p.to_owned(),
+        reason,
+    };
+    // A relative root path would split one run into several domains when peers start in
+    // different directories.
+    if !p.starts_with('/') {
+        return Err(bad("not absolute"));
+    }
+    Path::new(p.as_bytes()).map_err(|e| {
+        bad(match e {
+            SemanticStringError::ExceedsMaximumLength => "too long",
+            _ => "invalid characters",
+        })
+    })
+}
+
+/// Quality of service of a publish-subscribe service, requested identically by both sides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PubSubQos {
+    /// Samples a late subscriber receives on connect (service `history_size`).
+    pub history_size: usize,
+    /// Samples each subscriber's queue holds (service `subscriber_max_buffer_size`).
+    pub subscriber_buffer: usize,
+    /// True: a full subscriber queue drops its oldest sample and `send` never blocks.
+    pub safe_overflow: bool,
+    /// Publishers the service admits.
+    pub max_publishers: usize,
+    /// Subscribers the service admits.
+    pub max_subscribers: usize,
+    /// Nodes that may open the service at once.
+    pub max_nodes: usize,
+    /// Samples a publisher may hold loaned at once (a publisher setting).
+    pub publisher_max_loans: usize,
+}
+
+/// Latest-value QoS of the sensor and command services: the reader sees only the newest
+/// frame; a late reader gets the last one.
+pub const LATEST_VALUE: PubSubQos = PubSubQos {
+    history_size: 1,
+    subscriber_buffer: 1,
+    safe_overflow: true,
+    max_publishers: 1,
+    max_subscribers: 8,
+    max_nodes: 20,
+    publisher_max_loans: 1,
+};
+
+/// QoS of the telemetry service: a deep queue per recorder, no history, oldest dropped when a
+/// recorder falls behind (it sees the gap in `seq`).
+pub const fn telemetry_qos(buffer: usize) -> PubSubQos {
+    PubSubQos {
+        history_size: 0,
+        subscriber_buffer: buffer,
+        safe_overflow: true,
+        max_publishers: 1,
+        max_subscribers: 8,
+        max_nodes: 20,
+        publisher_max_loans: 1,
+    }
+}
+
+/// Limits of the two event services, requested identically by both sides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EventQos {
+    /// Notifiers the service admits.
+    pub max_notifiers: usize,
+    /// Listeners the service admits.
+    pub max_listeners: usize,
+    /// Nodes that may open the service at once.
+    pub max_nodes: usize,
+}
+
+/// Limits of `sensor_ready` and `command_ready`.
+pub const EVENT: EventQos = EventQos {
+    max_notifiers: 2,
+    max_listeners: 8,
+    max_nodes: 20,
+};
+
+/// Why the iceoryx2 config could not be assembled.
+#[derive(Debug, thiserror::Error)]
+pub enum Iceoryx2ConfigError {
+    /// The [`IpcConfig`] is invalid.
+    #[error(transparent)]
+    Ipc(#[from] IpcConfigError),
+    /// The config file exists but could not be read or parsed.
+    #[error("iceoryx2 config {path}: {source}")]
+    File {
+        /// The file.
+        path: String,
+        /// iceoryx2's reason (`UnableToDeserializeContents` for a TOML or type error).
+        #[source]
+        source: ConfigCreationError,
+    },
+    /// The config file's path is not a path iceoryx2 accepts.
+    #[error("iceoryx2 config path {path:?}: {source}")]
+    FilePath {
+        /// The path.
+        path: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: SemanticStringError,
+    },
+}
+
+/// The iceoryx2 config for `cfg`: [`ICEORYX2_CONFIG_FILE`] if it exists (relative to the
+/// working directory), else iceoryx2's own look-up (`~/.config/iceoryx2/iceoryx2.toml`,
+/// `/etc/iceoryx2/iceoryx2.toml`, built-in defaults); then `cfg.root_path` on top.
+///
+/// Unlike iceoryx2, which logs a warning and silently falls back to defaults, a file that
+/// exists but does not parse is an error. Note that iceoryx2 ignores unknown keys.
+pub fn iceoryx2_config(cfg: &IpcConfig) -> Result<Config, Iceoryx2ConfigError> {
+    iceoryx2_config_from(std::path::Path::new(ICEORYX2_CONFIG_FILE), cfg)
+}
+
+/// [`iceoryx2_config`] with an explicit file instead of [`ICEORYX2_CONFIG_FILE`].
+pub fn iceoryx2_config_from(
+    file: &std::path::Path,
+    cfg: &IpcConfig,
+) -> Result<Config, Iceoryx2ConfigError> {
+    cfg.validate()?;
+    let mut config = if file.is_file() {
+        let path = file.to_string_lossy().into_owned();
+        let file_path =
+            FilePath::new(path.as_bytes()).map_err(|source| Iceoryx2ConfigError::FilePath {
+                path: path.clone(),
+                source,
+            })?;
+        Config::from_file(&file_path)
+            .map_err(|source| Iceoryx2ConfigError::File { path, source })?
+    } else {
+        Config::global_config().clone()
+    };
+    if let Some(p) = &cfg.root_path {
+        config.global.set_root_path(&root_path(p)?);
+    }
+    Ok(config)
+}
+
+/// Why a node could not be created.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// The iceoryx2 config could not be assembled.
+    #[error(transparent)]
+    Config(#[from] Iceoryx2ConfigError),
+    /// The node name is not valid for iceoryx2.
+    #[error("invalid iceoryx2 node name {name:?}: {source}")]
+    InvalidName {
+        /// The name.
+        name: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: SemanticStringError,
+    },
+    /// iceoryx2 refused to create the node.
+    #[error("cannot create iceoryx2 node {name:?}: {source}")]
+    Create {
+        /// The name.
+        name: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: NodeCreationFailure,
+    },
+}
+
+/// A node of `ipc::Service` named `name`, with the config of [`iceoryx2_config`] and iceoryx2's
+/// signal handling **disabled** (ehactl installs its own SIGINT/SIGTERM handling). Creating a
+/// node also cleans up the resources of dead nodes in the domain (iceoryx2 default).
+pub fn create_node(cfg: &IpcConfig, name: &str) -> Result<Node<ipc::Service>, NodeError> {
+    create_node_with::<ipc::Service>(&iceoryx2_config(cfg)?, name)
+}
+
+/// A node of any service type with an explicit iceoryx2 config, signal handling disabled.
+pub fn create_node_with<S: Service>(config: &Config, name: &str) -> Result<Node<S>, NodeError> {
+    let node_name = NodeName::new(name).map_err(|source| NodeError::InvalidName {
+        name: name.to_owned(),
+        source,
+    })?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<S>()
+        .map_err(|source| NodeError::Create {
+            name: name.to_owned(),
+            source,
+        })
+}
+
+/// Why a publisher could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum PublisherOpenError {
+    /// The [`IpcConfig`] is invalid.
+    #[error(transparent)]
+    Config(#[from] IpcConfigError),
+    /// The service could not be opened or created (incompatible settings or type, …).
+    #[error("service {service:?}: {source}")]
+    Service {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: PublishSubscribeOpenOrCreateError,
+    },
+    /// The publisher port could not be created (e.g. the service already has its publisher).
+    #[error("publisher on {service:?}: {source}")]
+    Port {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: PublisherCreateError,
+    },
+}
+
+/// Why a subscriber could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum SubscriberOpenError {
+    /// The [`IpcConfig`] is invalid.
+    #[error(transparent)]
+    Config(#[from] IpcConfigError),
+    /// The service could not be opened or created (incompatible settings or type, …).
+    #[error("service {service:?}: {source}")]
+    Service {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: PublishSubscribeOpenOrCreateError,
+    },
+    /// The subscriber port could not be created.
+    #[error("subscriber on {service:?}: {source}")]
+    Port {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: SubscriberCreateError,
+    },
+}
+
+/// Why a notifier could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum NotifierOpenError {
+    /// The [`IpcConfig`] is invalid.
+    #[error(transparent)]
+    Config(#[from] IpcConfigError),
+    /// The event service could not be opened or created.
+    #[error("event service {service:?}: {source}")]
+    Service {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: EventOpenOrCreateError,
+    },
+    /// The notifier port could not be created.
+    #[error("notifier on {service:?}: {source}")]
+    Port {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: NotifierCreateError,
+    },
+}
+
+/// Why a listener could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum ListenerOpenError {
+    /// The [`IpcConfig`] is invalid.
+    #[error(transparent)]
+    Config(#[from] IpcConfigError),
+    /// The event service could not be opened or created.
+    #[error("event service {service:?}: {source}")]
+    Service {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: EventOpenOrCreateError,
+    },
+    /// The listener port could not be created.
+    #[error("listener on {service:?}: {source}")]
+    Port {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        #[source]
+        source: ListenerCreateError,
+    },
+}
+
+/// A service name that [`IpcConfig::validate`] has accepted.
+fn checked_name(
+    cfg: &IpcConfig,
+    endpoint: Endpoint,
+) -> Result<(String, ServiceName), IpcConfigError> {
+    cfg.validate()?;
+    let name = cfg.service_name(endpoint);
+    // validate() has built this very name successfully.
+    let service = ServiceName::new(&name).map_err(|_| IpcConfigError::InvalidPrefix {
+        prefix: cfg.prefix.clone(),
+        reason: "reserved or invalid characters",
+    })?;
+    Ok((name, service))
+}
+
+fn open_pubsub<S, T>(
+    node: &Node<S>,
+    name: &ServiceName,
+    qos: &PubSubQos,
+) -> Result<PubSubFactory<S, T, ()>, PublishSubscribeOpenOrCreateError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + 'static,
+{
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .history_size(qos.history_size)
+        .subscriber_max_buffer_size(qos.subscriber_buffer)
+        .enable_safe_overflow(qos.safe_overflow)
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
+        .max_nodes(qos.max_nodes)
+        .open_or_create()
+}
+
+fn publisher<S, T>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+    endpoint: Endpoint,
+    qos: &PubSubQos,
+) -> Result<Publisher<S, T, ()>, PublisherOpenError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + 'static,
+{
+    let (service, name) = checked_name(cfg, endpoint)?;
+    let factory =
+        open_pubsub::<S, T>(node, &name, qos).map_err(|source| PublisherOpenError::Service {
+            service: service.clone(),
+            source,
+        })?;
+    factory
+        .publisher_builder()
+        .max_loaned_samples(qos.publisher_max_loans)
+        .create()
+        .map_err(|source| PublisherOpenError::Port { service, source })
+}
+
+fn subscriber<S, T>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+    endpoint: Endpoint,
+    qos: &PubSubQos,
+) -> Result<Subscriber<S, T, ()>, SubscriberOpenError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + 'static,
+{
+    let (service, name) = checked_name(cfg, endpoint)?;
+    let factory =
+        open_pubsub::<S, T>(node, &name, qos).map_err(|source| SubscriberOpenError::Service {
+            service: service.clone(),
+            source,
+        })?;
+    factory
+        .subscriber_builder()
+        .buffer_size(qos.subscriber_buffer)
+        .create()
+        .map_err(|source| SubscriberOpenError::Port { service, source })
+}
+
+fn open_event<S: Service>(
+    node: &Node<S>,
+    name: &ServiceName,
+) -> Result<EventFactory<S>, EventOpenOrCreateError> {
+    node.service_builder(name)
+        .event()
+        .max_notifiers(EVENT.max_notifiers)
+        .max_listeners(EVENT.max_listeners)
+        .max_nodes(EVENT.max_nodes)
+        .open_or_create()
+}
+
+fn notifier<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+    endpoint: Endpoint,
+) -> Result<Notifier<S>, NotifierOpenError> {
+    let (service, name) = checked_name(cfg, endpoint)?;
+    let factory = open_event(node, &name).map_err(|source| NotifierOpenError::Service {
+        service: service.clone(),
+        source,
+    })?;
+    factory
+        .notifier_builder()
+        .create()
+        .map_err(|source| NotifierOpenError::Port { service, source })
+}
+
+fn listener<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+    endpoint: Endpoint,
+) -> Result<Listener<S>, ListenerOpenError> {
+    let (service, name) = checked_name(cfg, endpoint)?;
+    let factory = open_event(node, &name).map_err(|source| ListenerOpenError::Service {
+        service: service.clone(),
+        source,
+    })?;
+    factory
+        .listener_builder()
+        .create()
+        .map_err(|source| ListenerOpenError::Port { service, source })
+}
+
+/// The sensor publisher (plant/bridge side), [`LATEST_VALUE`] QoS.
+pub fn sensor_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, SensorFrame, ()>, PublisherOpenError> {
+    publisher(node, cfg, Endpoint::Sensor, &LATEST_VALUE)
+}
+
+/// The sensor subscriber (controller side), [`LATEST_VALUE`] QoS.
+pub fn sensor_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, SensorFrame, ()>, SubscriberOpenError> {
+    subscriber(node, cfg, Endpoint::Sensor, &LATEST_VALUE)
+}
+
+/// The command publisher (controller side), [`LATEST_VALUE`] QoS.
+pub fn command_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, CommandFrame, ()>, PublisherOpenError> {
+    publisher(node, cfg, Endpoint::Command, &LATEST_VALUE)
+}
+
+/// The command subscriber (plant/bridge side), [`LATEST_VALUE`] QoS.
+pub fn command_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, CommandFrame, ()>, SubscriberOpenError> {
+    subscriber(node, cfg, Endpoint::Command, &LATEST_VALUE)
+}
+
+/// The telemetry publisher (controller side), [`telemetry_qos`]`(cfg.telemetry_buffer)`.
+pub fn telemetry_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, TelemetryFrame, ()>, PublisherOpenError> {
+    publisher(
+        node,
+        cfg,
+        Endpoint::Telemetry,
+        &telemetry_qos(cfg.telemetry_buffer),
+    )
+}
+
+/// A telemetry subscriber (recorder side), [`telemetry_qos`]`(cfg.telemetry_buffer)`.
+pub fn telemetry_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, TelemetryFrame, ()>, SubscriberOpenError> {
+    subscriber(
+        node,
+        cfg,
+        Endpoint::Telemetry,
+        &telemetry_qos(cfg.telemetry_buffer),
+    )
+}
+
+/// The `sensor_ready` notifier (plant/bridge side: notify after each sensor frame).
+pub fn sensor_ready_notifier<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Notifier<S>, NotifierOpenError> {
+    notifier(node, cfg, Endpoint::SensorReady)
+}
+
+/// The `sensor_ready` listener (controller side, `triggered` mode).
+pub fn sensor_ready_listener<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Listener<S>, ListenerOpenError> {
+    listener(node, cfg, Endpoint::SensorReady)
+}
+
+/// The `command_ready` notifier (controller side: notify after each command frame).
+pub fn command_ready_notifier<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Notifier<S>, NotifierOpenError> {
+    notifier(node, cfg, Endpoint::CommandReady)
+}
+
+/// The `command_ready` listener (plant side, `lockstep` mode).
+pub fn command_ready_listener<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Listener<S>, ListenerOpenError> {
+    listener(node, cfg, Endpoint::CommandReady)
+}
+
+/// Why [`send_copy`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SendError {
+    /// No sample could be loaned (all loaned: a previous sample is still held).
+    #[error("cannot loan a sample: {0}")]
+    Loan(#[source] LoanError),
+    /// The sample could not be delivered.
+    #[error("cannot send: {0}")]
+    Send(#[source] IoxSendError),
+}
+
+/// Copies `value` into a loaned sample and sends it; returns how many subscribers it reached
+/// (0 when none is connected, which is not an error). Never blocks with safe overflow on.
+/// Allocates one small heap block per call in iceoryx2 0.10 (the loan's shared state).
+pub fn send_copy<S, T>(publisher: &Publisher<S, T, ()>, value: &T) -> Result<usize, SendError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + Copy + 'static,
+{
+    let sample = publisher.loan_uninit().map_err(SendError::Loan)?;
+    sample.write_payload(*value).send().map_err(SendError::Send)
+}
+
+/// Why a subscriber could not receive.
+#[derive(Debug, thiserror::Error)]
+pub enum ReceiveError {
+    /// iceoryx2 could not receive (connection to a publisher failed, or too many borrows).
+    #[error("cannot receive: {0}")]
+    Receive(#[from] IoxReceiveError),
+}
+
+/// Drains the subscriber's queue and returns a copy of the newest frame, `None` when nothing
+/// new arrived. Every sample is released before returning. Takes at most `buffer_size`
+/// samples per call, so it is bounded even against a fast publisher.
+pub fn receive_latest<S, T>(subscriber: &Subscriber<S, T, ()>) -> Result<Option<T>, ReceiveError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + Copy + 'static,
+{
+    let mut latest = None;
+    for _ in 0..subscriber.buffer_size().max(1) {
+        match subscriber.receive()? {
+            Some(sample) => latest = Some(*sample.payload()),
+            None => break,
+        }
+    }
+    Ok(latest)
+}
+
+/// Hands every queued frame, oldest first, to `f` and releases it; returns how many. Takes at
+/// most `buffer_size` samples per call.
+pub fn receive_each<S, T, F>(
+    subscriber: &Subscriber<S, T, ()>,
+    mut f: F,
+) -> Result<usize, ReceiveError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + 'static,
+    F: FnMut(&T),
+{
+    let mut n = 0;
+    for _ in 0..subscriber.buffer_size().max(1) {
+        match subscriber.receive()? {
+            Some(sample) => {
+                f(sample.payload());
+                n += 1;
+            }
+            None => break,
+        }
+    }
+    Ok(n)
+}
+
+/// Why [`update_connections`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum UpdateConnectionsError {
+    /// A connection to a subscriber could not be established.
+    #[error("cannot update connections: {0}")]
+    Connection(#[from] ConnectionFailure),
+}
+
+/// Connects newly arrived subscribers and delivers their history now instead of at the next
+/// send. Call it while a publisher waits without sending (lockstep), so a late controller
+/// still gets the pending sensor frame.
+pub fn update_connections<S, T>(
+    publisher: &Publisher<S, T, ()>,
+) -> Result<(), UpdateConnectionsError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + 'static,
+{
+    Ok(publisher.update_connections()?)
+}
+
+/// Why [`notify`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum NotifyError {
+    /// iceoryx2 could not notify.
+    #[error("cannot notify: {0}")]
+    Notify(#[from] NotifierNotifyError),
+}
+
+/// Wakes every listener of the notifier's service; returns how many were notified.
+pub fn notify<S: Service>(notifier: &Notifier<S>) -> Result<usize, NotifyError> {
+    Ok(notifier.notify()?)
+}
+
+/// Why waiting on a listener failed.
+#[derive(Debug, thiserror::Error)]
+pub enum WaitError {
+    /// A signal interrupted the wait; check the shutdown flag and wait again.
+    #[error("wait interrupted by a signal")]
+    Interrupted,
+    /// iceoryx2 could not wait.
+    #[error("cannot wait for events: {0}")]
+    Wait(#[source] ListenerWaitError),
+}
+
+impl From<ListenerWaitError> for WaitError {
+    fn from(e: ListenerWaitError) -> Self {
+        match e {
+            ListenerWaitError::InterruptSignal => WaitError::Interrupted,
+            e => WaitError::Wait(e),
+        }
+    }
+}
+
+/// Consumes every pending notification without blocking; returns how many there were.
+pub fn drain_events<S: Service>(listener: &Listener<S>) -> Result<u64, WaitError> {
+    Ok(listener.try_wait(|_| {})?)
+}
+
+/// Waits up to `timeout` for a notification, then consumes every pending one; returns how many
+/// (0 on timeout). A relative, millisecond-scale wait: not a clock.
+pub fn wait_events<S: Service>(
+    listener: &Listener<S>,
+    timeout: Duration,
+) -> Result<u64, WaitError> {
+    Ok(listener.timed_wait(|_| {}, timeout)?)
+}

@@ -1,0 +1,289 @@
+//! `ehactl demo`: the plant and the controller as two real processes over iceoryx2, and the
+//! run folder (issue 4 item 6).
+//!
+//! The two children are this same executable (`ehactl plant …`, `ehactl controller …`) on an
+//! iceoryx2 service prefix of their own, so parallel runs never meet. After both have ended,
+//! their records are merged by `seq` into `trace.csv` with exactly the columns of
+//! `ehactl sim closed-loop` (variant name `default`), so a lockstep run can be compared with
+//! the in-process simulation byte for byte.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use super::Mode;
+use super::trace::read_csv;
+use crate::sim::closed_loop::{column_names, plot};
+use crate::sim::trace::Trace;
+
+/// Why the demo failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// A child could not be started.
+    #[error("cannot start `{what}`: {source}")]
+    Spawn {
+        /// Which child.
+        what: &'static str,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A child failed.
+    #[error("the {what} process failed ({status}); its output is in {log}")]
+    Child {
+        /// Which child.
+        what: &'static str,
+        /// Its exit status.
+        status: String,
+        /// Its log file.
+        log: PathBuf,
+    },
+    /// A child did not end in time.
+    #[error("the {0} process did not end in time and was killed")]
+    Timeout(&'static str),
+    /// Reading or writing the run folder failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The plot could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] crate::sim::observers::WriteError),
+}
+
+/// The demo's settings.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    /// The config file both children load.
+    pub config: PathBuf,
+    /// `timer` or `lockstep` (or `triggered`).
+    pub mode: Mode,
+    /// Simulated time [s].
+    pub duration_s: f64,
+    /// The run folder.
+    pub out: PathBuf,
+    /// The iceoryx2 service prefix (unique per run).
+    pub prefix: String,
+}
+
+/// Tracking and observer figures of the merged trace.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct DemoTracking {
+    /// Samples in the merged trace.
+    pub samples: usize,
+    /// RMS of `y − y_d` after `transient_s` [m].
+    pub rms_error_m: f64,
+    /// Largest `|y − y_d|` after `transient_s` [m].
+    pub peak_error_m: f64,
+    /// RMS of `ŷ − y` over the run [m].
+    pub observer_rms_y_m: f64,
+    /// Largest `|u|` [V].
+    pub peak_abs_u_v: f64,
+    /// Total variation of `u` per second [V/s].
+    pub chattering_v_per_s: f64,
+}
+
+/// `summary.json` of the run folder.
+#[derive(Clone, Debug, Serialize)]
+pub struct DemoSummary {
+    /// The mode.
+    pub mode: Mode,
+    /// Simulated time [s].
+    pub duration_s: f64,
+    /// Wall-clock time of the run [s].
+    pub wall_s: f64,
+    /// Tracking figures.
+    pub tracking: DemoTracking,
+    /// The controller's summary (timings, counters, real-time setup).
+    pub controller: serde_json::Value,
+    /// The plant's summary (end-to-end latency).
+    pub plant: serde_json::Value,
+}
+
+fn spawn(
+    exe: &Path,
+    what: &'static str,
+    opts: &DemoOptions,
+    dir: &Path,
+) -> Result<Child, DemoError> {
+    std::fs::create_dir_all(dir).map_err(|source| DemoError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let log = dir.join(format!("{what}.log"));
+    let f = std::fs::File::create(&log).map_err(|source| DemoError::Io {
+        path: log.clone(),
+        source,
+    })?;
+    let f2 = f.try_clone().map_err(|source| DemoError::Io {
+        path: log.clone(),
+        source,
+    })?;
+    let mode = match opts.mode {
+        Mode::Timer => "timer",
+        Mode::Triggered => "triggered",
+        Mode::Lockstep => "lockstep",
+    };
+    Command::new(exe)
+        .arg(what)
+        .arg("--config")
+        .arg(&opts.config)
+        .arg("--out")
+        .arg(dir)
+        .args(["--mode", mode, "--prefix", &opts.prefix])
+        .arg("--duration")
+        .arg(format!("{}", opts.duration_s))
+        .stdin(Stdio::null())
+        .stdout(f)
+        .stderr(f2)
+        .spawn()
+        .map_err(|source| DemoError::Spawn { what, source })
+}
+
+fn wait(
+    child: &mut Child,
+    what: &'static str,
+    timeout: Duration,
+    log: PathBuf,
+) -> Result<(), DemoError> {
+    let start = Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(st)) if st.success() => return Ok(()),
+            Ok(Some(st)) => {
+                return Err(DemoError::Child {
+                    what,
+                    status: st.to_string(),
+                    log,
+                });
+            }
+            Ok(None) if start.elapsed() > timeout => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(DemoError::Timeout(what));
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            Err(source) => return Err(DemoError::Io { path: log, source }),
+        }
+    }
+}
+
+/// Run both processes, merge their records and write the run folder.
+pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSummary, DemoError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| DemoError::Io { path, source }
+    };
+    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
+    let (cdir, pdir) = (opts.out.join("controller"), opts.out.join("plant"));
+    let started = Instant::now();
+    let mut controller = spawn(exe, "controller", opts, &cdir)?;
+    let mut plant = spawn(exe, "plant", opts, &pdir)?;
+    let budget = Duration::from_secs_f64(opts.duration_s * 3.0 + 60.0);
+    let plant_result = wait(&mut plant, "plant", budget, pdir.join("plant.log"));
+    if plant_result.is_err() {
+        let _ = controller.kill();
+    }
+    let controller_result = wait(
+        &mut controller,
+        "controller",
+        Duration::from_secs(30),
+        cdir.join("controller.log"),
+    );
+    plant_result?;
+    controller_result?;
+    let wall_s = started.elapsed().as_secs_f64();
+    // Merge by seq into the columns of `sim closed-loop`.
+    let (_, prows) = read_csv(&pdir.join("plant_trace.csv")).map_err(io(&pdir))?;
+    let (_, crows) = read_csv(&cdir.join("controller_trace.csv")).map_err(io(&cdir))?;
+    let names = vec!["default".to_string()];
+    let cols = column_names(&names);
+    let mut trace = Trace::new(cols, prows.len());
+    let mut by_seq = std::collections::HashMap::with_capacity(crows.len());
+    for r in &crows {
+        by_seq.insert(r[0] as u64, r);
+    }
+    let mut tr = DemoTracking::default();
+    let (mut sq_after, mut n_after, mut sq_obs, mut tv, mut u_prev) =
+        (0.0, 0usize, 0.0, 0.0, None::<f64>);
+    for p in &prows {
+        let (seq, t, y) = (p[0] as u64, p[1], p[2]);
+        let Some(c) = by_seq.get(&seq) else { continue };
+        let (r, y_hat, u) = (c[1], c[2], c[3]);
+        let e = y - r;
+        trace.push(&[
+            t,
+            r,
+            y,
+            y_hat,
+            e,
+            u,
+            c[4],
+            c[5],
+            c[6],
+            c[7],
+            c[8],
+            c[9],
+            c[10],
+            f64::NAN,
+        ]);
+        if t >= transient_s {
+            sq_after += e * e;
+            n_after += 1;
+            tr.peak_error_m = tr.peak_error_m.max(e.abs());
+        }
+        sq_obs += (y_hat - y) * (y_hat - y);
+        tr.peak_abs_u_v = tr.peak_abs_u_v.max(u.abs());
+        if let Some(up) = u_prev {
+            tv += (u - up).abs();
+        }
+        u_prev = Some(u);
+    }
+    tr.samples = trace.len();
+    tr.rms_error_m = (sq_after / n_after.max(1) as f64).sqrt();
+    tr.observer_rms_y_m = (sq_obs / tr.samples.max(1) as f64).sqrt();
+    tr.chattering_v_per_s = tv / opts.duration_s;
+    let p = opts.out.join("trace.csv");
+    trace
+        .write_csv(std::fs::File::create(&p).map_err(io(&p))?)
+        .map_err(io(&p))?;
+    plot(&trace, &names, &opts.out)?;
+    let read_json = |p: PathBuf| -> serde_json::Value {
+        std::fs::read_to_string(&p)
+            .ok()
+            .and_then(|s| serde_json::from_str(&s).ok())
+            .unwrap_or(serde_json::Value::Null)
+    };
+    let summary = DemoSummary {
+        mode: opts.mode,
+        duration_s: opts.duration_s,
+        wall_s,
+        tracking: tr,
+        controller: read_json(cdir.join("controller_summary.json")),
+        plant: read_json(pdir.join("plant_summary.json")),
+    };
+    let p = opts.out.join("summary.json");
+    std::fs::write(
+        &p,
+        serde_json::to_string_pretty(&summary).expect("serialises") + "\n",
+    )
+    .map_err(io(&p))?;
+    // The histograms at the top of the run folder.
+    for f in [
+        "wake_lateness.hgrm",
+        "compute.hgrm",
+        "sample_age.hgrm",
+        "wake_lateness_histogram.txt",
+    ] {
+        let _ = std::fs::copy(cdir.join(f), opts.out.join(f));
+    }
+    let _ = std::fs::copy(
+        pdir.join("end_to_end.hgrm"),
+        opts.out.join("end_to_end.hgrm"),
+    );
+    Ok(summary)
+}

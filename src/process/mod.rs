@@ -1,0 +1,88 @@
+//! The two real-time processes and the demo that runs them (issue 4; DESIGN §2).
+//!
+//! * [`plant`]: `ehactl plant` — the simulated P1 rig on its own absolute 1 kHz clock, or in
+//!   lockstep (publish sample k, wait for command k); applies commands zero-order-held.
+//! * [`controller`]: `ehactl controller` — the loop: take the newest sensor frame, validate
+//!   it, step [`crate::pipeline::AxisPipeline`] per axis, publish command and telemetry,
+//!   record timings. Modes `timer`, `triggered`, `lockstep`.
+//! * [`demo`]: `ehactl demo` — both as real processes, and the run folder.
+//!
+//! When what runs: everything that allocates (ports, histograms, trace buffers, pipelines)
+//! is built before the loop; the loop itself only copies frames, steps the maths and records
+//! into pre-sized buffers. Only [`crate::rt`] and [`crate::ipc`] touch the OS.
+
+pub mod bench;
+pub mod controller;
+pub mod demo;
+pub mod plant;
+pub mod trace;
+
+use serde::{Deserialize, Serialize};
+
+use crate::rt::{OverrunPolicy, RtConfig};
+
+/// Who keeps time (DESIGN §2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// The controller wakes on its own absolute clock, a phase after each sample instant; the
+    /// plant runs its own 1 kHz clock.
+    #[default]
+    Timer,
+    /// The controller wakes on the sensor frame's event.
+    Triggered,
+    /// The plant publishes sample k and waits for command k; no wall clock.
+    Lockstep,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "timer" => Ok(Mode::Timer),
+            "triggered" => Ok(Mode::Triggered),
+            "lockstep" => Ok(Mode::Lockstep),
+            _ => Err(format!(
+                "expected `timer`, `triggered` or `lockstep`, got `{s}`"
+            )),
+        }
+    }
+}
+
+/// `[realtime]`: how the two processes run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// `timer` (default), `triggered` or `lockstep`.
+    pub mode: Mode,
+    /// Timer mode: the controller wakes this long after each sample instant [µs]. Default 100.
+    pub phase_us: f64,
+    /// A command later than sample time + this budget is a deadline miss [µs]. Default 500.
+    pub deadline_budget_us: f64,
+    /// What the controller's clock does after an overrun. Default `skip_to_next`.
+    pub overrun: OverrunPolicy,
+    /// Lockstep: how long either side waits for the other before giving up [s]. Default 10.
+    pub lockstep_timeout_s: f64,
+    /// The controller's real-time thread (default CPU 1, SCHED_FIFO 80, memory locked).
+    pub controller: RtConfig,
+    /// The plant's thread (default CPU 0, SCHED_OTHER, memory locked).
+    pub plant: RtConfig,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Timer,
+            phase_us: 100.0,
+            deadline_budget_us: 500.0,
+            overrun: OverrunPolicy::default(),
+            lockstep_timeout_s: 10.0,
+            controller: RtConfig::default(),
+            plant: RtConfig {
+                cpu: Some(0),
+                fifo_priority: None,
+                ..RtConfig::default()
+            },
+        }
+    }
+}
