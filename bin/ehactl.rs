@@ -1,7 +1,8 @@
 //! `ehactl`: the command-line entry point. Thin: parse, configure, call the library.
 //!
-//! With no arguments it runs the main job on the embedded default: today the offline P1
-//! observer comparison on `config/p1-tuned.toml`, writing into `out/observers`.
+//! With no arguments it runs the main job on the embedded default: `ehactl demo` — the
+//! simulated P1 rig and the controller as two real processes over iceoryx2 for 10 s, in
+//! timer mode, writing the run folder `out/demo`.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -641,13 +642,12 @@ fn check_config(file: &Path) -> Result<(), BadConfig> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let command = cli
-        .command
-        .unwrap_or(Command::Sim(SimCommand::Observers(ObserversArgs {
-            config: None,
-            out: PathBuf::from("out/observers"),
-            form: None,
-        })));
+    let command = cli.command.unwrap_or(Command::Demo(DemoArgs {
+        config: None,
+        duration: 10.0,
+        mode: ehactl::process::Mode::Timer,
+        out: PathBuf::from("out/demo"),
+    }));
     let outcome = match &command {
         Command::Sim(SimCommand::Observers(a)) => run_observers(a),
         Command::Sim(SimCommand::ObserverSweep(a)) => run_sweep(a),

@@ -70,11 +70,24 @@ fn sim_observers_writes_summary_trace_and_plots() {
     }
 }
 
-/// The main job with no arguments runs the embedded default and writes `out/observers`.
+/// The main job with no arguments runs the embedded default (the 10 s demo on the simulated
+/// rig, two processes over iceoryx2) and writes `out/demo`.
 #[test]
 fn no_arguments_runs_the_embedded_default() {
     let dir = common::scratch("cli-default");
     let o = ehactl(&[], &dir);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.join("out/demo/summary.json").exists());
+    assert!(dir.join("out/demo/trace.csv").exists());
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("tracking: RMS error"), "{out}");
+}
+
+/// `sim observers` with no config runs the embedded `config/p1-tuned.toml`.
+#[test]
+fn sim_observers_without_a_config_runs_the_embedded_preset() {
+    let dir = common::scratch("cli-observers-default");
+    let o = ehactl(&["sim", "observers"], &dir);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(dir.join("out/observers/summary.json").exists());
     assert!(String::from_utf8_lossy(&o.stdout).contains("aplus"));

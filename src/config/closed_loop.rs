@@ -295,7 +295,7 @@ impl Validate for ClosedLoopConfig {
                 1.0 / self.controller.ndo_gain_per_s
             ),
         );
-        {
+        if matches!(self.plant, PlantConfig::P1(_)) {
             let rc = &self.realtime;
             let mut v = v.scope("realtime");
             let period_us = r.sample_period_s * 1e6;

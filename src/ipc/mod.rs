@@ -1,8 +1,24 @@
-//! iceoryx2 wire types and services (DESIGN §3; notes/platform.md on iceoryx2 0.10).
+//! Inter-process communication over iceoryx2 0.10 (DESIGN §3): the wire types of the sensor,
+//! command and telemetry frames ([`wire`]) and the services that carry them ([`services`]).
 //!
-//! * [`wire`]: the frames, `#[repr(C)]`, fixed-width, no implicit padding, layout-versioned.
-//! * [`services`]: the services under a configurable prefix, their QoS, and thin send/receive
-//!   helpers. Ports hold `Rc` and are `!Send`: create them on the thread that uses them.
+//! This module and `rt` are the only ones that touch the OS. It needs no `unsafe` of its own:
+//! the `ZeroCopySend` derive expands to an `unsafe impl` whose spans belong to the macro, which
+//! the crate's `#![deny(unsafe_code)]` does not flag, and the derive itself checks at compile
+//! time that every field is `ZeroCopySend`.
+//!
+//! All peers must run exactly iceoryx2 0.10.0 (pinned `=0.10.0`; `iceoryx2==0.10.0` for
+//! Python) and use the same service prefix and root path ([`IpcConfig`]).
 
 pub mod services;
 pub mod wire;
+
+pub use services::{
+    Endpoint, IpcConfig, command_publisher, command_ready_listener, command_ready_notifier,
+    command_subscriber, create_node, drain_events, notify, receive_each, receive_latest, send_copy,
+    sensor_publisher, sensor_ready_listener, sensor_ready_notifier, sensor_subscriber,
+    telemetry_publisher, telemetry_subscriber, update_connections, wait_events,
+};
+pub use wire::{
+    CommandAxis, CommandFrame, ControllerState, LAYOUT_VERSION, MAX_AXES, SensorAxis, SensorFrame,
+    TelemetryAxis, TelemetryFrame,
+};

@@ -40,7 +40,8 @@
 //! Status bits: bit 0 [`STATUS_SAFE_COMMAND_LATCHED`] (the I/O side applies its safe command
 //! because no new command `seq` arrived in time, latched), bit 1 [`STATUS_SIMULATED`] (the
 //! sample comes from the simulated plant), bit 2 [`STATUS_SENSOR_FAULT`] (the driver flags
-//! this axis's reading as invalid). Other bits are reserved, zero.
+//! this axis's reading as invalid), bit 3 [`STATUS_END_OF_RUN`] (the last sample of a finite
+//! run). Other bits are reserved, zero.
 //!
 //! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v1`, size 152, align 8
 //!
@@ -672,7 +673,7 @@ mod tests {
         assert!(a.has_status(STATUS_SIMULATED));
         assert!(a.has_status(STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED));
         assert!(!a.has_status(STATUS_SENSOR_FAULT));
-        assert_eq!(STATUS_KNOWN_BITS, 0b111);
+        assert_eq!(STATUS_KNOWN_BITS, 0b1111);
     }
 
     #[test]

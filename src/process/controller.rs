@@ -128,6 +128,19 @@ pub struct Controller {
     command: CommandFrame,
 }
 
+/// The controller's iceoryx2 node and ports (`!Send`: they stay on the thread that made them).
+pub struct Ports {
+    /// The node (kept alive with its ports).
+    pub node: iceoryx2::node::Node<iceoryx2::service::ipc::Service>,
+    sensor:
+        iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, SensorFrame, ()>,
+    command:
+        iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, CommandFrame, ()>,
+    telemetry:
+        iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, TelemetryFrame, ()>,
+    listener: iceoryx2::port::listener::Listener<iceoryx2::service::ipc::Service>,
+}
+
 /// What one cycle did.
 enum Cycle {
     /// A command was sent.
@@ -297,18 +310,60 @@ impl Controller {
         stop: &AtomicBool,
         max_cycles: u64,
     ) -> Result<ControllerSummary, ControllerError> {
+        let ports = Self::connect(ipc)?;
+        let summary = self.run_with(&ports, stop, max_cycles);
+        self.finish(&ports);
+        summary
+    }
+
+    /// Publish the safe command (state `Stopped`) on the way out.
+    pub fn finish(&mut self, ports: &Ports) {
+        let safe = self.smc.safe_command_v;
+        for a in self.command.axes.iter_mut() {
+            a.u_v = safe;
+        }
+        self.command.controller_state = ControllerState::Stopped as u32;
+        self.command.t_command_ns = rt::now_ns();
+        let _ = services::send_copy(&ports.command, &self.command);
+        self.loans += 1;
+    }
+
+    /// Create the node and the controller's ports (allocates; call it on the loop's thread).
+    pub fn connect(ipc: &IpcConfig) -> Result<Ports, ControllerError> {
         let e = |e: &dyn std::fmt::Display| ControllerError::Ipc(e.to_string());
         let node = services::create_node(ipc, "controller").map_err(|x| e(&x))?;
-        let sensor = services::sensor_subscriber(&node, ipc).map_err(|x| e(&x))?;
-        let command = services::command_publisher(&node, ipc).map_err(|x| e(&x))?;
-        let telemetry = services::telemetry_publisher(&node, ipc).map_err(|x| e(&x))?;
-        let listener = services::sensor_ready_listener(&node, ipc).map_err(|x| e(&x))?;
+        Ok(Ports {
+            sensor: services::sensor_subscriber(&node, ipc).map_err(|x| e(&x))?,
+            command: services::command_publisher(&node, ipc).map_err(|x| e(&x))?,
+            telemetry: services::telemetry_publisher(&node, ipc).map_err(|x| e(&x))?,
+            listener: services::sensor_ready_listener(&node, ipc).map_err(|x| e(&x))?,
+            node,
+        })
+    }
+
+    /// The loop on ports from [`Controller::connect`]; call [`Controller::finish`] after the
+    /// last call. It may be called again to continue (e.g. after a warm-up).
+    pub fn run_with(
+        &mut self,
+        ports: &Ports,
+        stop: &AtomicBool,
+        max_cycles: u64,
+    ) -> Result<ControllerSummary, ControllerError> {
+        let e = |e: &dyn std::fmt::Display| ControllerError::Ipc(e.to_string());
+        let Ports {
+            sensor,
+            command,
+            telemetry,
+            listener,
+            ..
+        } = ports;
         let period_ns = (self.dt * 1e9).round() as u64;
         let mut ticker = Ticker::aligned(period_ns, self.phase_ns)
             .map_err(|x| ControllerError::Ipc(format!("clock: {x}")))?
             .with_overrun_policy(self.overrun);
         let mut idle_since = rt::now_ns();
         let mut stale_run = 0u32;
+        let mut idle_spins = 0u32;
         while !stop.load(Ordering::Relaxed) && self.counters.cycles < max_cycles {
             // 1. Wait: for the clock, the event, or (lockstep) the next frame.
             let (wake_ns, deadline_ns) = match self.mode {
@@ -319,13 +374,13 @@ impl Controller {
                     (t.woke_ns, Some(t.deadline_ns))
                 }
                 Mode::Triggered => {
-                    let _ = services::wait_events(&listener, std::time::Duration::from_millis(100));
+                    let _ = services::wait_events(listener, std::time::Duration::from_millis(100));
                     (rt::now_ns(), None)
                 }
                 Mode::Lockstep => (rt::now_ns(), None),
             };
             // 2. Drain to the newest frame.
-            let frame = services::receive_latest(&sensor).map_err(|x| e(&x))?;
+            let frame = services::receive_latest(sensor).map_err(|x| e(&x))?;
             let t_taken = rt::now_ns();
             let Some(f) = frame else {
                 if self.mode != Mode::Lockstep {
@@ -340,8 +395,13 @@ impl Controller {
                 } else if t_taken - idle_since > self.timeout_ns {
                     return Err(ControllerError::NoFrame(self.timeout_ns as f64 * 1e-9));
                 } else {
-                    std::hint::spin_loop();
-                    std::thread::yield_now();
+                    // Lockstep runs SCHED_OTHER (see setup_rt): spin briefly, then let others run.
+                    idle_spins += 1;
+                    if idle_spins.is_multiple_of(512) {
+                        std::thread::yield_now();
+                    } else {
+                        std::hint::spin_loop();
+                    }
                 }
                 continue;
             };
@@ -355,11 +415,12 @@ impl Controller {
                 Cycle::Sent { end_of_run } => {
                     end = end_of_run;
                     self.command.t_command_ns = rt::now_ns();
-                    services::send_copy(&command, &self.command).map_err(|x| e(&x))?;
+                    services::send_copy(command, &self.command).map_err(|x| e(&x))?;
+                    // Compute time ends when the command is out; telemetry follows it.
                     let t_sent = rt::now_ns();
                     self.telemetry.t_wake_ns = wake_ns;
                     self.telemetry.t_command_ns = t_sent;
-                    services::send_copy(&telemetry, &self.telemetry).map_err(|x| e(&x))?;
+                    services::send_copy(telemetry, &self.telemetry).map_err(|x| e(&x))?;
                     self.loans += 2;
                     self.compute.record(t_sent as i64 - t_taken as i64);
                     self.age.record(t_sent as i64 - f.t_sample_ns as i64);
@@ -380,15 +441,6 @@ impl Controller {
                 break;
             }
         }
-        // The safe command on the way out.
-        let safe = self.smc.safe_command_v;
-        for a in self.command.axes.iter_mut() {
-            a.u_v = safe;
-        }
-        self.command.controller_state = ControllerState::Stopped as u32;
-        self.command.t_command_ns = rt::now_ns();
-        let _ = services::send_copy(&command, &self.command);
-        self.loans += 1;
         Ok(self.summary())
     }
 

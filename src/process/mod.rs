@@ -55,7 +55,8 @@ impl std::str::FromStr for Mode {
 pub struct RealtimeConfig {
     /// `timer` (default), `triggered` or `lockstep`.
     pub mode: Mode,
-    /// Timer mode: the controller wakes this long after each sample instant [µs]. Default 100.
+    /// Timer mode: the controller wakes this long after each sample instant [µs]. Default 200
+    /// (the plant's own wake-up is tens of µs late at p99 on this VM, hundreds at p99.9).
     pub phase_us: f64,
     /// A command later than sample time + this budget is a deadline miss [µs]. Default 500.
     pub deadline_budget_us: f64,
@@ -65,7 +66,8 @@ pub struct RealtimeConfig {
     pub lockstep_timeout_s: f64,
     /// The controller's real-time thread (default CPU 1, SCHED_FIFO 80, memory locked).
     pub controller: RtConfig,
-    /// The plant's thread (default CPU 0, SCHED_OTHER, memory locked).
+    /// The plant's thread (default CPU 0, SCHED_FIFO 70, memory locked). It sleeps between
+    /// polls for the command, so FIFO is safe there.
     pub plant: RtConfig,
 }
 
@@ -73,14 +75,14 @@ impl Default for RealtimeConfig {
     fn default() -> Self {
         Self {
             mode: Mode::Timer,
-            phase_us: 100.0,
+            phase_us: 200.0,
             deadline_budget_us: 500.0,
             overrun: OverrunPolicy::default(),
             lockstep_timeout_s: 10.0,
             controller: RtConfig::default(),
             plant: RtConfig {
                 cpu: Some(0),
-                fifo_priority: None,
+                fifo_priority: Some(70),
                 ..RtConfig::default()
             },
         }

@@ -109,7 +109,12 @@ impl Plant {
 
     /// Pin and prioritise the calling thread as `[realtime.plant]` says; returns the warnings.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, PlantError> {
-        let report = rt::setup_current_thread(&self.cfg.realtime.plant)?;
+        let mut cfg = self.cfg.realtime.plant.clone();
+        if self.mode == Mode::Lockstep {
+            // Lockstep spins for the command: stay SCHED_OTHER (sched_rt_runtime_us throttling).
+            cfg.fifo_priority = None;
+        }
+        let report = rt::setup_current_thread(&cfg)?;
         let w = report.warnings();
         self.rt_report = Some(report);
         Ok(w)
@@ -190,10 +195,14 @@ impl Plant {
                     break;
                 }
                 spins += 1;
-                if spins.is_multiple_of(64) {
+                if spins.is_multiple_of(if self.mode == Mode::Lockstep { 512 } else { 64 }) {
                     if rt::now_ns() > give_up {
                         break;
                     }
+                    // A subscriber that attached after the send gets the history sample only
+                    // when the publisher updates its connections (iceoryx2 has no background
+                    // thread), so a controller started late still sees sample k.
+                    let _ = services::update_connections(&sensor);
                     if self.mode == Mode::Lockstep {
                         std::thread::yield_now();
                     } else {
