@@ -498,15 +498,40 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
         duration_s: a.duration,
     };
     println!(
-        "cyclictest: {} s, CPU {}, SCHED_FIFO {}, interval {} µs, mlockall …",
+        "cyclictest: {} s, CPU {}, SCHED_FIFO {}, interval {} µs, mlockall, the plant process beside it …",
         a.duration, settings.cpu, settings.priority, settings.interval_us
     );
-    let cyc = bench::run_cyclictest(&settings, &a.out)?;
     let config = a.out.join("bench.toml");
     std::fs::write(
         &config,
         toml::to_string_pretty(&cfg).context("writing the effective config")?,
     )?;
+    // The same conditions for both sides: the plant process runs on its CPU during
+    // cyclictest too (publishing, and waiting for commands that never come).
+    let exe = std::env::current_exe().context("finding this executable")?;
+    let plant_dir = a.out.join("cyclictest_plant");
+    std::fs::create_dir_all(&plant_dir)?;
+    let mut plant = std::process::Command::new(&exe)
+        .args(["plant", "--mode", "timer", "--prefix"])
+        .arg(format!(
+            "{}-bench-cyc-{}",
+            cfg.ipc.prefix,
+            std::process::id()
+        ))
+        .arg("--config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&plant_dir)
+        .arg("--duration")
+        .arg(format!("{}", a.duration + 2.0))
+        .stdout(std::fs::File::create(plant_dir.join("plant.log"))?)
+        .stderr(std::fs::File::create(plant_dir.join("plant.err"))?)
+        .spawn()
+        .context("starting the plant beside cyclictest")?;
+    let cyc = bench::run_cyclictest(&settings, &a.out);
+    let _ = plant.kill();
+    let _ = plant.wait();
+    let cyc = cyc?;
     let loop_dir = a.out.join("loop");
     let opts = ehactl::process::demo::DemoOptions {
         config,
@@ -516,7 +541,6 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
         prefix: format!("{}-bench-{}", cfg.ipc.prefix, std::process::id()),
     };
     println!("controller loop: {} s, same CPU and priority …", a.duration);
-    let exe = std::env::current_exe().context("finding this executable")?;
     let demo = ehactl::process::demo::run(&exe, &opts, 0.0)?;
     let text = std::fs::read_to_string(loop_dir.join("wake_lateness_histogram.txt"))
         .context("reading the loop's histogram")?;

@@ -731,6 +731,31 @@ where
     sample.write_payload(*value).send().map_err(SendError::Send)
 }
 
+/// A sample loaned ahead of time, to be filled and sent later ([`loan`], [`send_loaned`]).
+pub type Loaned<S, T> =
+    iceoryx2::sample_mut_uninit::SampleMutUninit<S, core::mem::MaybeUninit<T>, ()>;
+
+/// Loans a sample now so that a later [`send_loaned`] only copies and publishes: the loan (and
+/// iceoryx2 0.10's one small allocation per loan) moves out of the time-critical part of a
+/// cycle. Holds one of the publisher's `max_loaned_samples` until it is sent or dropped.
+pub fn loan<S, T>(publisher: &Publisher<S, T, ()>) -> Result<Loaned<S, T>, SendError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + Copy + 'static,
+{
+    publisher.loan_uninit().map_err(SendError::Loan)
+}
+
+/// Writes `value` into a sample from [`loan`] and sends it; returns how many subscribers it
+/// reached.
+pub fn send_loaned<S, T>(sample: Loaned<S, T>, value: &T) -> Result<usize, SendError>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + Copy + 'static,
+{
+    sample.write_payload(*value).send().map_err(SendError::Send)
+}
+
 /// Why a subscriber could not receive.
 #[derive(Debug, thiserror::Error)]
 pub enum ReceiveError {

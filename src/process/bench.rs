@@ -3,8 +3,9 @@
 //! `tools/rt-baseline.sh` in the shared folder holds the reference settings).
 //!
 //! First cyclictest runs for the duration (`-t1 -a CPU -p PRIO --policy=fifo -m -i INTERVAL
-//! -q -h 20000`, its own `/dev/cpu_dma_latency` request), then the demo in timer mode with the
-//! controller on that CPU and priority; both histograms are read as 1 µs buckets
+//! -q -h 20000`, its own `/dev/cpu_dma_latency` request) while the plant process runs on its
+//! own CPU as it will during the loop, then the demo in timer mode with the controller on that
+//! CPU and priority; both histograms are read as 1 µs buckets
 //! (floor(latency/1 µs), as cyclictest reports) and compared at p50, p99, p99.9 and max.
 
 use std::path::{Path, PathBuf};

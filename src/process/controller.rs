@@ -75,6 +75,8 @@ pub struct ControllerSummary {
     pub wake_lateness: Percentiles,
     /// Compute time: frame taken → command sent [ns].
     pub compute: Percentiles,
+    /// The part of it spent validating and stepping the pipelines (before the send) [ns].
+    pub pipeline_step: Percentiles,
     /// Sample age: command sent − sample timestamp [ns].
     pub sample_age: Percentiles,
     /// iceoryx2 samples loaned (each allocates once in 0.10).
@@ -119,6 +121,7 @@ pub struct Controller {
     cycles: u64,
     wake: LatencyHistogram,
     compute: LatencyHistogram,
+    step_time: LatencyHistogram,
     age: LatencyHistogram,
     counters: LoopCounters,
     trace: Recorder<11>,
@@ -179,6 +182,7 @@ impl Controller {
             cycles: 0,
             wake: LatencyHistogram::new(),
             compute: LatencyHistogram::new(),
+            step_time: LatencyHistogram::new(),
             age: LatencyHistogram::new(),
             counters: LoopCounters::default(),
             trace: Recorder::new(CONTROLLER_COLS, trace_rows),
@@ -364,6 +368,8 @@ impl Controller {
         let mut idle_since = rt::now_ns();
         let mut stale_run = 0u32;
         let mut idle_spins = 0u32;
+        let mut loaned = Some(services::loan(command).map_err(|x| e(&x))?);
+        self.loans += 1;
         while !stop.load(Ordering::Relaxed) && self.counters.cycles < max_cycles {
             // 1. Wait: for the clock, the event, or (lockstep) the next frame.
             let (wake_ns, deadline_ns) = match self.mode {
@@ -410,19 +416,28 @@ impl Controller {
                 self.wake.record(wake_ns as i64 - f.t_sample_ns as i64);
             }
             let outcome = self.cycle(&f, t_taken);
+            let t_stepped = rt::now_ns();
             let mut end = false;
             match outcome {
                 Cycle::Sent { end_of_run } => {
                     end = end_of_run;
                     self.command.t_command_ns = rt::now_ns();
-                    services::send_copy(command, &self.command).map_err(|x| e(&x))?;
+                    // The command goes out in the sample loaned at the end of the last cycle.
+                    let sample = match loaned.take() {
+                        Some(s) => s,
+                        None => services::loan(command).map_err(|x| e(&x))?,
+                    };
+                    services::send_loaned(sample, &self.command).map_err(|x| e(&x))?;
                     // Compute time ends when the command is out; telemetry follows it.
                     let t_sent = rt::now_ns();
                     self.telemetry.t_wake_ns = wake_ns;
                     self.telemetry.t_command_ns = t_sent;
                     services::send_copy(telemetry, &self.telemetry).map_err(|x| e(&x))?;
+                    // Loan the next command's sample now, outside the next cycle's compute time.
+                    loaned = Some(services::loan(command).map_err(|x| e(&x))?);
                     self.loans += 2;
                     self.compute.record(t_sent as i64 - t_taken as i64);
+                    self.step_time.record(t_stepped as i64 - t_taken as i64);
                     self.age.record(t_sent as i64 - f.t_sample_ns as i64);
                     if t_sent > f.t_sample_ns + self.budget_ns && self.mode != Mode::Lockstep {
                         self.counters.deadline_misses += 1;
@@ -451,6 +466,7 @@ impl Controller {
             counters: self.counters,
             wake_lateness: self.wake.percentiles(),
             compute: self.compute.percentiles(),
+            pipeline_step: self.step_time.percentiles(),
             sample_age: self.age.percentiles(),
             loans: self.loans,
             trace_dropped: self.trace.dropped(),
