@@ -308,6 +308,14 @@ impl Validate for ClosedLoopConfig {
                 ),
             );
             v.positive("deadline_budget_us", rc.deadline_budget_us);
+            v.check(
+                "prewarm_us",
+                rc.prewarm_us >= 0.0 && rc.prewarm_us < period_us,
+                format!(
+                    "must be in [0, the sample period {period_us} µs) (got {})",
+                    rc.prewarm_us
+                ),
+            );
             v.positive("lockstep_timeout_s", rc.lockstep_timeout_s);
             for (key, c) in [("controller", &rc.controller), ("plant", &rc.plant)] {
                 if let Err(e) = c.validate() {

@@ -731,29 +731,34 @@ where
     sample.write_payload(*value).send().map_err(SendError::Send)
 }
 
-/// A sample loaned ahead of time, to be filled and sent later ([`loan`], [`send_loaned`]).
-pub type Loaned<S, T> =
-    iceoryx2::sample_mut_uninit::SampleMutUninit<S, core::mem::MaybeUninit<T>, ()>;
+/// A sample loaned ahead of time and already holding a value, to be overwritten and sent
+/// later ([`loan`], [`send_loaned`]).
+pub type Loaned<S, T> = iceoryx2::sample_mut::SampleMut<S, T, ()>;
 
-/// Loans a sample now so that a later [`send_loaned`] only copies and publishes: the loan (and
-/// iceoryx2 0.10's one small allocation per loan) moves out of the time-critical part of a
-/// cycle. Holds one of the publisher's `max_loaned_samples` until it is sent or dropped.
-pub fn loan<S, T>(publisher: &Publisher<S, T, ()>) -> Result<Loaned<S, T>, SendError>
+/// Loans a sample now and writes `value` into it, so that a later [`send_loaned`] only
+/// overwrites and publishes: the loan (and iceoryx2 0.10's one small allocation per loan)
+/// moves out of the time-critical part of a cycle, and the sample's memory is already mapped
+/// and written once. Holds one of the publisher's `max_loaned_samples` until sent or dropped.
+pub fn loan<S, T>(publisher: &Publisher<S, T, ()>, value: &T) -> Result<Loaned<S, T>, SendError>
 where
     S: Service,
     T: Debug + ZeroCopySend + Copy + 'static,
 {
-    publisher.loan_uninit().map_err(SendError::Loan)
+    Ok(publisher
+        .loan_uninit()
+        .map_err(SendError::Loan)?
+        .write_payload(*value))
 }
 
-/// Writes `value` into a sample from [`loan`] and sends it; returns how many subscribers it
-/// reached.
-pub fn send_loaned<S, T>(sample: Loaned<S, T>, value: &T) -> Result<usize, SendError>
+/// Overwrites a sample from [`loan`] with `value` and sends it; returns how many subscribers
+/// it reached.
+pub fn send_loaned<S, T>(mut sample: Loaned<S, T>, value: &T) -> Result<usize, SendError>
 where
     S: Service,
     T: Debug + ZeroCopySend + Copy + 'static,
 {
-    sample.write_payload(*value).send().map_err(SendError::Send)
+    *sample.payload_mut() = *value;
+    sample.send().map_err(SendError::Send)
 }
 
 /// Why a subscriber could not receive.

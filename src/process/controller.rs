@@ -108,6 +108,7 @@ pub struct Controller {
     dt: f64,
     budget_ns: u64,
     phase_ns: u64,
+    prewarm_ns: u64,
     timeout_ns: u64,
     overrun: rt::OverrunPolicy,
     rt_cfg: rt::RtConfig,
@@ -118,6 +119,7 @@ pub struct Controller {
     pipes: [Option<AxisPipeline>; MAX_AXES],
     u_applied: [f64; MAX_AXES],
     last_seq: Option<u64>,
+    last_frame: Option<SensorFrame>,
     cycles: u64,
     wake: LatencyHistogram,
     compute: LatencyHistogram,
@@ -169,6 +171,7 @@ impl Controller {
             dt: cfg.run.sample_period_s,
             budget_ns: (rc.deadline_budget_us * 1e3) as u64,
             phase_ns: (rc.phase_us * 1e3) as u64,
+            prewarm_ns: (rc.prewarm_us * 1e3) as u64,
             timeout_ns: (rc.lockstep_timeout_s * 1e9) as u64,
             overrun: rc.overrun,
             rt_cfg: rc.controller.clone(),
@@ -179,6 +182,7 @@ impl Controller {
             pipes: [None; MAX_AXES],
             u_applied: [0.0; MAX_AXES],
             last_seq: None,
+            last_frame: None,
             cycles: 0,
             wake: LatencyHistogram::new(),
             compute: LatencyHistogram::new(),
@@ -231,6 +235,7 @@ impl Controller {
             self.counters.rejected_frames += 1;
             return Cycle::Rejected;
         }
+        self.last_frame = Some(*f);
         let r = self.reference.at(f.seq as f64 * self.dt);
         let n = f.axis_count as usize;
         for i in 0..n {
@@ -332,6 +337,24 @@ impl Controller {
         self.loans += 1;
     }
 
+    /// Run axis 0's pipeline once on a copy of its state with the last frame and the next
+    /// reference, and throw the result away: the cycle that follows finds code and data in
+    /// cache (timer mode wakes `prewarm_us` early for this). Changes no state.
+    fn prewarm(&self) {
+        if let (Some(pipe), Some(f)) = (self.pipes[0], self.last_frame) {
+            let mut copy = pipe;
+            let a = &f.axes[0];
+            let z = Measurement {
+                y_m: a.y_m,
+                p_l_pa: a.p_l_pa,
+                v_e_v: a.v_e_v,
+            };
+            let r = self.reference.at((f.seq + 1) as f64 * self.dt);
+            std::hint::black_box(copy.step(&z, &r, self.u_applied[0]).control.u_v);
+            std::hint::black_box((&self.command, &self.telemetry));
+        }
+    }
+
     /// Create the node and the controller's ports (allocates; call it on the loop's thread).
     pub fn connect(ipc: &IpcConfig) -> Result<Ports, ControllerError> {
         let e = |e: &dyn std::fmt::Display| ControllerError::Ipc(e.to_string());
@@ -368,12 +391,21 @@ impl Controller {
         let mut idle_since = rt::now_ns();
         let mut stale_run = 0u32;
         let mut idle_spins = 0u32;
-        let mut loaned = Some(services::loan(command).map_err(|x| e(&x))?);
+        let mut loaned = Some(services::loan(command, &self.command).map_err(|x| e(&x))?);
         self.loans += 1;
         while !stop.load(Ordering::Relaxed) && self.counters.cycles < max_cycles {
             // 1. Wait: for the clock, the event, or (lockstep) the next frame.
             let (wake_ns, deadline_ns) = match self.mode {
                 Mode::Timer => {
+                    let next = ticker.next_deadline_ns();
+                    if self.prewarm_ns > 0 && rt::now_ns() + self.prewarm_ns < next {
+                        rt::sleep_until_ns(next - self.prewarm_ns);
+                        self.prewarm();
+                        // Touch the loaned sample's memory too.
+                        if let Some(s) = loaned.as_mut() {
+                            s.payload_mut().t_command_ns = 0;
+                        }
+                    }
                     let t = ticker.wait();
                     self.wake.record(t.lateness_ns);
                     self.counters.skipped_periods += t.skipped;
@@ -425,7 +457,7 @@ impl Controller {
                     // The command goes out in the sample loaned at the end of the last cycle.
                     let sample = match loaned.take() {
                         Some(s) => s,
-                        None => services::loan(command).map_err(|x| e(&x))?,
+                        None => services::loan(command, &self.command).map_err(|x| e(&x))?,
                     };
                     services::send_loaned(sample, &self.command).map_err(|x| e(&x))?;
                     // Compute time ends when the command is out; telemetry follows it.
@@ -434,7 +466,7 @@ impl Controller {
                     self.telemetry.t_command_ns = t_sent;
                     services::send_copy(telemetry, &self.telemetry).map_err(|x| e(&x))?;
                     // Loan the next command's sample now, outside the next cycle's compute time.
-                    loaned = Some(services::loan(command).map_err(|x| e(&x))?);
+                    loaned = Some(services::loan(command, &self.command).map_err(|x| e(&x))?);
                     self.loans += 2;
                     self.compute.record(t_sent as i64 - t_taken as i64);
                     self.step_time.record(t_stepped as i64 - t_taken as i64);

@@ -58,6 +58,10 @@ pub struct RealtimeConfig {
     /// Timer mode: the controller wakes this long after each sample instant [µs]. Default 200
     /// (the plant's own wake-up is tens of µs late at p99 on this VM, hundreds at p99.9).
     pub phase_us: f64,
+    /// Timer mode: wake this long before each deadline to run the pipeline once on a copy of
+    /// its state (discarded), so code and data are in cache when the real cycle starts;
+    /// 0 disables it [µs]. Default 50.
+    pub prewarm_us: f64,
     /// A command later than sample time + this budget is a deadline miss [µs]. Default 500.
     pub deadline_budget_us: f64,
     /// What the controller's clock does after an overrun. Default `skip_to_next`.
@@ -76,6 +80,7 @@ impl Default for RealtimeConfig {
         Self {
             mode: Mode::Timer,
             phase_us: 200.0,
+            prewarm_us: 50.0,
             deadline_budget_us: 500.0,
             overrun: OverrunPolicy::default(),
             lockstep_timeout_s: 10.0,

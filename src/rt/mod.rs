@@ -843,6 +843,11 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64
 }
 
+/// Sleep until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute, as [`Ticker::wait`] does).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    sleep_until(deadline_ns);
+}
+
 /// Sleep until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute; retried on `EINTR`).
 /// Returns at once if the deadline has passed. Never spins.
 fn sleep_until(deadline_ns: u64) {
