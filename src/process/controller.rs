@@ -520,11 +520,7 @@ impl Controller {
         let w = |path: std::path::PathBuf| move |source| ControllerError::Write { path, source };
         std::fs::create_dir_all(dir).map_err(w(dir.to_path_buf()))?;
         let p = dir.join("controller_summary.json");
-        std::fs::write(
-            &p,
-            serde_json::to_string_pretty(summary).expect("serialises") + "\n",
-        )
-        .map_err(w(p.clone()))?;
+        crate::telemetry::write_json(&p, summary).map_err(w(p.clone()))?;
         let p = dir.join("controller_trace.csv");
         self.trace.write_csv(&p).map_err(w(p.clone()))?;
         for (name, h) in [

@@ -267,11 +267,7 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
         plant: read_json(pdir.join("plant_summary.json")),
     };
     let p = opts.out.join("summary.json");
-    std::fs::write(
-        &p,
-        serde_json::to_string_pretty(&summary).expect("serialises") + "\n",
-    )
-    .map_err(io(&p))?;
+    crate::telemetry::write_json(&p, &summary).map_err(io(&p))?;
     // The histograms at the top of the run folder.
     for f in [
         "wake_lateness.hgrm",

@@ -243,11 +243,7 @@ impl Plant {
         let w = |path: std::path::PathBuf| move |source| PlantError::Write { path, source };
         std::fs::create_dir_all(dir).map_err(w(dir.to_path_buf()))?;
         let p = dir.join("plant_summary.json");
-        std::fs::write(
-            &p,
-            serde_json::to_string_pretty(summary).expect("serialises") + "\n",
-        )
-        .map_err(w(p.clone()))?;
+        crate::telemetry::write_json(&p, summary).map_err(w(p.clone()))?;
         let p = dir.join("plant_trace.csv");
         self.trace.write_csv(&p).map_err(w(p.clone()))?;
         let p = dir.join("end_to_end.hgrm");

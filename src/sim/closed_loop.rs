@@ -392,8 +392,7 @@ pub fn write_outputs(r: &ClosedLoopResult, dir: &Path) -> Result<(), WriteError>
     };
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let p = dir.join("summary.json");
-    let json = serde_json::to_string_pretty(&r.summary).expect("summary serialises");
-    std::fs::write(&p, json + "\n").map_err(io(&p))?;
+    crate::telemetry::write_json(&p, &r.summary).map_err(io(&p))?;
     let p = dir.join("trace.csv");
     let f = std::fs::File::create(&p).map_err(io(&p))?;
     r.trace.write_csv(f).map_err(io(&p))?;

@@ -410,8 +410,7 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> WriteError + '_ {
 pub fn write_outputs(result: &StudyResult, dir: &Path) -> Result<(), WriteError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let p = dir.join("summary.json");
-    let json = serde_json::to_string_pretty(&result.summary).expect("summary serialises");
-    std::fs::write(&p, json + "\n").map_err(io_err(&p))?;
+    crate::telemetry::write_json(&p, &result.summary).map_err(io_err(&p))?;
     let p = dir.join("trace.csv");
     let f = std::fs::File::create(&p).map_err(io_err(&p))?;
     result.trace.write_csv(f).map_err(io_err(&p))?;
