@@ -23,5 +23,6 @@ pub mod observer;
 pub mod pipeline;
 pub mod process;
 pub mod rt;
+pub mod safety;
 pub mod sim;
 pub mod telemetry;

@@ -18,6 +18,7 @@ use crate::model::p2::P2CylinderParams;
 use crate::observer::ObserverParams;
 use crate::pipeline::MappingParams;
 use crate::process::RealtimeConfig;
+use crate::safety::SafetyConfig;
 
 /// Which plant closes the loop.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -126,6 +127,9 @@ pub struct ClosedLoopConfig {
     /// How the real-time processes run.
     #[serde(default)]
     pub realtime: RealtimeConfig,
+    /// Input validation of the controller process.
+    #[serde(default)]
+    pub safety: SafetyConfig,
 }
 
 impl ClosedLoopConfig {
@@ -322,6 +326,19 @@ impl Validate for ClosedLoopConfig {
                     v.check(&format!("{key}.fifo_priority"), false, e.to_string());
                 }
             }
+        }
+        {
+            let sc = &self.safety;
+            let mut v = v.scope("safety");
+            v.check(
+                "y_max_m",
+                sc.y_min_m.is_finite() && sc.y_max_m.is_finite() && sc.y_max_m > sc.y_min_m,
+                format!("must be > y_min_m = {} (got {})", sc.y_min_m, sc.y_max_m),
+            );
+            v.positive("p_l_max_pa", sc.p_l_max_pa);
+            v.positive("v_e_max_v", sc.v_e_max_v);
+            v.check("max_seq_jump", sc.max_seq_jump >= 1, "must be >= 1");
+            v.check("trip_after", sc.trip_after >= 1, "must be >= 1");
         }
         v.check(
             "ipc.prefix",

@@ -35,6 +35,7 @@ use crate::model::eha::Measurement;
 use crate::observer::ObserverParams;
 use crate::pipeline::{AxisPipeline, MappingParams};
 use crate::rt::{self, RtReport, Ticker};
+use crate::safety::{RejectionCounts, Validator};
 
 /// Why the controller could not run.
 #[derive(Debug, thiserror::Error)]
@@ -79,6 +80,10 @@ pub struct ControllerSummary {
     pub pipeline_step: Percentiles,
     /// Sample age: command sent − sample timestamp [ns].
     pub sample_age: Percentiles,
+    /// Refused frames per class (`counters.rejected_frames` is their total).
+    pub rejections: RejectionCounts,
+    /// Whether the input validation tripped (that many refusals in a row) at the end.
+    pub input_tripped: bool,
     /// iceoryx2 samples loaned (each allocates once in 0.10).
     pub loans: u64,
     /// Trace rows that did not fit the pre-sized buffer.
@@ -118,7 +123,7 @@ pub struct Controller {
     reference: Reference,
     pipes: [Option<AxisPipeline>; MAX_AXES],
     u_applied: [f64; MAX_AXES],
-    last_seq: Option<u64>,
+    validator: Validator,
     last_frame: Option<SensorFrame>,
     cycles: u64,
     wake: LatencyHistogram,
@@ -150,8 +155,6 @@ pub struct Ports {
 enum Cycle {
     /// A command was sent.
     Sent { end_of_run: bool },
-    /// No new frame.
-    Stale,
     /// The frame was refused.
     Rejected,
 }
@@ -181,7 +184,7 @@ impl Controller {
             reference: cfg.reference.build(base_dir)?,
             pipes: [None; MAX_AXES],
             u_applied: [0.0; MAX_AXES],
-            last_seq: None,
+            validator: Validator::new(cfg.safety),
             last_frame: None,
             cycles: 0,
             wake: LatencyHistogram::new(),
@@ -211,30 +214,16 @@ impl Controller {
         Ok(w)
     }
 
-    /// Validate a frame (layout, axis count, order, finiteness).
-    fn valid(&self, f: &SensorFrame) -> bool {
-        f.layout_version == LAYOUT_VERSION
-            && (1..=MAX_AXES as u32).contains(&f.axis_count)
-            && f.axes[..f.axis_count as usize]
-                .iter()
-                .all(|a| a.y_m.is_finite() && a.p_l_pa.is_finite() && a.v_e_v.is_finite())
-    }
-
     /// One cycle on the newest frame `f` taken at `t_taken`: validate, step, fill the frames.
+    /// A refused frame (crate::safety::validate) never reaches the pipeline or the command.
     #[inline]
     fn cycle(&mut self, f: &SensorFrame, t_taken: u64) -> Cycle {
-        if let Some(last) = self.last_seq {
-            if f.seq <= last {
-                self.counters.stale_cycles += 1;
-                return Cycle::Stale;
-            }
-            self.counters.lost_frames += f.seq - last - 1;
-        }
-        self.last_seq = Some(f.seq);
-        if !self.valid(f) {
-            self.counters.rejected_frames += 1;
+        if self.validator.check(f).is_err() {
+            let v = &self.validator;
+            self.counters.rejected_frames = v.counts().total();
             return Cycle::Rejected;
         }
+        self.counters.lost_frames = self.validator.lost();
         self.last_frame = Some(*f);
         let r = self.reference.at(f.seq as f64 * self.dt);
         let n = f.axis_count as usize;
@@ -427,7 +416,7 @@ impl Controller {
                     // The plant has gone: stop after 1000 cycles without frames (10 000 before
                     // the first frame arrives).
                     stale_run += 1;
-                    if stale_run >= 1000 && (self.last_seq.is_some() || stale_run >= 10_000) {
+                    if stale_run >= 1000 && (self.last_frame.is_some() || stale_run >= 10_000) {
                         break;
                     }
                 } else if t_taken - idle_since > self.timeout_ns {
@@ -480,7 +469,7 @@ impl Controller {
                         self.counters.overruns += 1;
                     }
                 }
-                Cycle::Stale | Cycle::Rejected => {}
+                Cycle::Rejected => {}
             }
             self.counters.cycles += 1;
             idle_since = rt::now_ns();
@@ -500,6 +489,8 @@ impl Controller {
             compute: self.compute.percentiles(),
             pipeline_step: self.step_time.percentiles(),
             sample_age: self.age.percentiles(),
+            rejections: *self.validator.counts(),
+            input_tripped: self.validator.tripped(),
             loans: self.loans,
             trace_dropped: self.trace.dropped(),
             rt: self
