@@ -202,13 +202,7 @@ impl Controller {
 
     /// Pin and prioritise the calling thread (`[realtime.controller]`); returns the warnings.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, ControllerError> {
-        let mut cfg = self.rt_cfg.clone();
-        if self.mode == Mode::Lockstep {
-            // Lockstep polls for the next frame; under SCHED_FIFO that spinning would be
-            // throttled by sched_rt_runtime_us (notes/platform.md), so it stays SCHED_OTHER.
-            cfg.fifo_priority = None;
-        }
-        let report = rt::setup_current_thread(&cfg)?;
+        let report = rt::setup_current_thread(&self.mode.rt_config(&self.rt_cfg))?;
         let w = report.warnings();
         self.rt_report = Some(report);
         Ok(w)

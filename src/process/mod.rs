@@ -93,3 +93,16 @@ impl Default for RealtimeConfig {
         }
     }
 }
+
+impl Mode {
+    /// The thread setup a process uses in this mode: `cfg`, except that lockstep stays
+    /// SCHED_OTHER — it polls for its peer, and this kernel throttles spinning SCHED_FIFO
+    /// threads (`sched_rt_runtime_us`, notes/platform.md).
+    pub fn rt_config(self, cfg: &RtConfig) -> RtConfig {
+        let mut c = cfg.clone();
+        if self == Mode::Lockstep {
+            c.fifo_priority = None;
+        }
+        c
+    }
+}

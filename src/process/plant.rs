@@ -109,12 +109,7 @@ impl Plant {
 
     /// Pin and prioritise the calling thread as `[realtime.plant]` says; returns the warnings.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, PlantError> {
-        let mut cfg = self.cfg.realtime.plant.clone();
-        if self.mode == Mode::Lockstep {
-            // Lockstep spins for the command: stay SCHED_OTHER (sched_rt_runtime_us throttling).
-            cfg.fifo_priority = None;
-        }
-        let report = rt::setup_current_thread(&cfg)?;
+        let report = rt::setup_current_thread(&self.mode.rt_config(&self.cfg.realtime.plant))?;
         let w = report.warnings();
         self.rt_report = Some(report);
         Ok(w)
