@@ -124,3 +124,44 @@ fn a_timer_demo_produces_complete_histograms() {
         assert!(s["controller"]["counters"][k].is_u64(), "counter {k}");
     }
 }
+
+/// The plant's command watchdog: with no controller, the safe command is latched after
+/// `watchdog_periods` periods, once, and applied to every sample after that.
+#[test]
+fn without_a_controller_the_plant_latches_its_safe_command() {
+    let dir = common::scratch("rt-watchdog");
+    let rig = common::root().join("config/rig.toml");
+    let prefix = format!("ehactl-watchdog-{}", std::process::id());
+    let o = ehactl(
+        &[
+            "plant",
+            "--mode",
+            "timer",
+            "--duration",
+            "0.5s",
+            "--prefix",
+            &prefix,
+            "--out",
+            "p",
+            "--config",
+            rig.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    ok(&o);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("p/plant_summary.json")).unwrap())
+            .unwrap();
+    let samples = s["samples"].as_u64().unwrap();
+    assert_eq!(s["watchdog_trips"], 1, "{s}");
+    assert_eq!(
+        s["latched_samples"].as_u64().unwrap(),
+        samples - 2,
+        "latched from the 3rd period on: {s}"
+    );
+    let trace = std::fs::read_to_string(dir.join("p/plant_trace.csv")).unwrap();
+    assert!(
+        trace.lines().skip(1).all(|l| l.ends_with(",0")),
+        "only the safe command was applied"
+    );
+}

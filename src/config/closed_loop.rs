@@ -321,6 +321,16 @@ impl Validate for ClosedLoopConfig {
                 ),
             );
             v.positive("lockstep_timeout_s", rc.lockstep_timeout_s);
+            v.check("watchdog_periods", rc.watchdog_periods >= 1, "must be >= 1");
+            v.check(
+                "plant_safe_command_v",
+                rc.plant_safe_command_v.is_finite()
+                    && rc.plant_safe_command_v.abs() <= self.controller.u_max_v,
+                format!(
+                    "must lie within ±controller.u_max_v (got {})",
+                    rc.plant_safe_command_v
+                ),
+            );
             for (key, c) in [("controller", &rc.controller), ("plant", &rc.plant)] {
                 if let Err(e) = c.validate() {
                     v.check(&format!("{key}.fifo_priority"), false, e.to_string());

@@ -66,6 +66,11 @@ pub struct RealtimeConfig {
     pub deadline_budget_us: f64,
     /// What the controller's clock does after an overrun. Default `skip_to_next`.
     pub overrun: OverrunPolicy,
+    /// The plant's command watchdog: periods without a fresh command before the safe command
+    /// is latched (timer and triggered modes). Default 3.
+    pub watchdog_periods: u32,
+    /// The plant's safe command [V]. Default 0.
+    pub plant_safe_command_v: f64,
     /// Lockstep: how long either side waits for the other before giving up [s]. Default 10.
     pub lockstep_timeout_s: f64,
     /// The controller's real-time thread (default CPU 1, SCHED_FIFO 80, memory locked).
@@ -83,6 +88,8 @@ impl Default for RealtimeConfig {
             prewarm_us: 50.0,
             deadline_budget_us: 500.0,
             overrun: OverrunPolicy::default(),
+            watchdog_periods: 3,
+            plant_safe_command_v: 0.0,
             lockstep_timeout_s: 10.0,
             controller: RtConfig::default(),
             plant: RtConfig {

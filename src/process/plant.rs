@@ -7,6 +7,11 @@
 //! until 90 % of the period (then the last command is held); in `lockstep` the plant waits for
 //! command k however long it takes (up to `lockstep_timeout_s`), with no wall clock.
 //!
+//! A command watchdog (timer and triggered modes): no fresh command from a Running controller
+//! for `realtime.watchdog_periods` periods → `realtime.plant_safe_command_v`, latched and
+//! flagged with `STATUS_SAFE_COMMAND_LATCHED` in the sensor frames until the controller is
+//! Running again.
+//!
 //! The true position of every sample is recorded (`plant_trace.csv`) so the demo can build
 //! the same `trace.csv` as `ehactl sim closed-loop`.
 
@@ -20,7 +25,8 @@ use super::trace::Recorder;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
 use crate::ipc::services::{self, IpcConfig};
 use crate::ipc::wire::{
-    LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN, STATUS_SIMULATED, SensorFrame,
+    ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
+    STATUS_SIMULATED, SensorFrame,
 };
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::model::p1::P1Rig;
@@ -67,6 +73,10 @@ pub struct PlantSummary {
     pub samples: u64,
     /// Samples whose command did not arrive in time (the previous command was held).
     pub late_commands: u64,
+    /// Times the command watchdog latched the safe command.
+    pub watchdog_trips: u64,
+    /// Samples the safe command was applied for.
+    pub latched_samples: u64,
     /// End-to-end latency, command receipt − sample publish [ns].
     pub end_to_end: Percentiles,
     /// What the real-time setup achieved.
@@ -85,6 +95,8 @@ pub struct Plant {
     e2e: LatencyHistogram,
     trace: Recorder<4>,
     late: u64,
+    watchdog_trips: u64,
+    latched_samples: u64,
     rt_report: Option<RtReport>,
 }
 
@@ -103,6 +115,8 @@ impl Plant {
             e2e: LatencyHistogram::new(),
             trace: Recorder::new(PLANT_COLS, samples.min(1_000_000) as usize),
             late: 0,
+            watchdog_trips: 0,
+            latched_samples: 0,
             rt_report: None,
         })
     }
@@ -136,6 +150,11 @@ impl Plant {
         frame.axis_count = 1;
         let mut u_v = 0.0;
         let mut published = 0;
+        let (watchdog_periods, safe_u) = (
+            self.cfg.realtime.watchdog_periods,
+            self.cfg.realtime.plant_safe_command_v,
+        );
+        let (mut missed, mut latched) = (0u32, false);
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
                 break;
@@ -155,6 +174,11 @@ impl Plant {
             frame.axes[0].status = STATUS_SIMULATED
                 | if k + 1 == self.samples {
                     STATUS_END_OF_RUN
+                } else {
+                    0
+                }
+                | if latched {
+                    STATUS_SAFE_COMMAND_LATCHED
                 } else {
                     0
                 };
@@ -177,10 +201,11 @@ impl Plant {
                         let now = rt::now_ns();
                         self.e2e.record(now as i64 - t_publish as i64);
                         let u = c.axes[0].u_v;
-                        if u.is_finite() {
+                        // Only a Running controller's finite command counts as fresh.
+                        if u.is_finite() && c.controller_state == ControllerState::Running as u32 {
                             u_v = u;
+                            answered = true;
                         }
-                        answered = true;
                         break;
                     }
                     Ok(_) => {}
@@ -216,6 +241,23 @@ impl Plant {
                 }
                 self.late += 1;
             }
+            // The command watchdog (DESIGN §4): no fresh command for `watchdog_periods`
+            // periods → the safe command, latched and flagged in the sensor frames, until a
+            // Running controller answers again.
+            if answered {
+                missed = 0;
+                latched = false;
+            } else if self.mode != Mode::Lockstep {
+                missed = missed.saturating_add(1);
+                if missed >= watchdog_periods && !latched {
+                    latched = true;
+                    self.watchdog_trips += 1;
+                }
+            }
+            if latched {
+                u_v = safe_u;
+                self.latched_samples += 1;
+            }
             self.trace.push([k as f64, k as f64 * ts, y_true, u_v]);
             self.rig.step(u_v);
         }
@@ -224,6 +266,8 @@ impl Plant {
             mode: self.mode,
             samples: published,
             late_commands: self.late,
+            watchdog_trips: self.watchdog_trips,
+            latched_samples: self.latched_samples,
             end_to_end: self.e2e.percentiles(),
             rt: self
                 .rt_report
