@@ -303,23 +303,16 @@ impl Validate for ClosedLoopConfig {
             let rc = &self.realtime;
             let mut v = v.scope("realtime");
             let period_us = r.sample_period_s * 1e6;
-            v.check(
-                "phase_us",
-                rc.phase_us >= 0.0 && rc.phase_us < period_us,
-                format!(
-                    "must be in [0, the sample period {period_us} µs) (got {})",
-                    rc.phase_us
-                ),
-            );
+            let mut within_period = |key: &str, x: f64| {
+                v.check(
+                    key,
+                    (0.0..period_us).contains(&x),
+                    format!("must be in [0, the sample period {period_us} µs) (got {x})"),
+                )
+            };
+            within_period("phase_us", rc.phase_us);
+            within_period("prewarm_us", rc.prewarm_us);
             v.positive("deadline_budget_us", rc.deadline_budget_us);
-            v.check(
-                "prewarm_us",
-                rc.prewarm_us >= 0.0 && rc.prewarm_us < period_us,
-                format!(
-                    "must be in [0, the sample period {period_us} µs) (got {})",
-                    rc.prewarm_us
-                ),
-            );
             v.positive("lockstep_timeout_s", rc.lockstep_timeout_s);
             v.check("watchdog_periods", rc.watchdog_periods >= 1, "must be >= 1");
             v.check(

@@ -25,7 +25,7 @@ use super::trace::Recorder;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
 use crate::ipc::services::{self, IpcConfig};
 use crate::ipc::wire::{
-    ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
+    ControllerState, LAYOUT_VERSION, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
     STATUS_SIMULATED, SensorFrame,
 };
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
@@ -261,7 +261,6 @@ impl Plant {
             self.trace.push([k as f64, k as f64 * ts, y_true, u_v]);
             self.rig.step(u_v);
         }
-        let _ = MAX_AXES;
         Ok(PlantSummary {
             mode: self.mode,
             samples: published,

@@ -13,7 +13,7 @@ use serde::Serialize;
 use super::observers::WriteError;
 use super::trace::Trace;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
-use crate::control::reference::ReferenceError;
+use crate::control::reference::{RefSample, ReferenceError};
 use crate::control::{ControlInput, ControlOutput, NdoSmc};
 use crate::math::sign;
 use crate::model::p1::P1Rig;
@@ -148,6 +148,34 @@ const COLS: [&str; 13] = [
     "bias_filtered_v",
     "d_true_m_s3",
 ];
+
+/// One variant's trace row, in the order of `COLS`: `y` is the true position, `y_hat` what
+/// the controller saw, `x3` its acceleration input.
+fn row(
+    r: &RefSample,
+    y: f64,
+    y_hat: f64,
+    c: &ControlOutput,
+    x3: f64,
+    bias: f64,
+    d_true: f64,
+) -> [f64; 13] {
+    [
+        r.y_m,
+        y,
+        y_hat,
+        y - r.y_m,
+        c.u_v,
+        c.s,
+        c.q,
+        c.phi,
+        c.d_hat,
+        c.d_f,
+        x3,
+        bias,
+        d_true,
+    ]
+}
 
 /// Accumulates a variant's figures.
 #[derive(Default)]
@@ -292,21 +320,15 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                     score.diverged += u64::from(tel.observer.diverged.is_some());
                     rec(
                         k,
-                        [
-                            r.y_m,
+                        row(
+                            &r,
                             y,
                             tel.x[0],
-                            err,
-                            c.u_v,
-                            c.s,
-                            c.q,
-                            c.phi,
-                            c.d_hat,
-                            c.d_f,
+                            &c,
                             tel.x[2],
                             tel.spool_bias_filtered_v,
                             f64::NAN,
-                        ],
+                        ),
                     );
                     if k == n {
                         break;
@@ -338,21 +360,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                     score.d_true_sq += d_true * d_true;
                     rec(
                         k,
-                        [
-                            r.y_m,
-                            s.x_p_m,
-                            s.x_p_m,
-                            err,
-                            c.u_v,
-                            c.s,
-                            c.q,
-                            c.phi,
-                            c.d_hat,
-                            c.d_f,
-                            s.a_p_m_s2,
-                            f64::NAN,
-                            d_true,
-                        ],
+                        row(&r, s.x_p_m, s.x_p_m, &c, s.a_p_m_s2, f64::NAN, d_true),
                     );
                     if k == n {
                         break;
