@@ -31,6 +31,7 @@ use crate::ipc::wire::{
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::model::p1::P1Rig;
 use crate::rt::{self, RtReport, Ticker};
+use crate::safety::CommandWatchdog;
 
 /// Why the plant process stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -95,8 +96,6 @@ pub struct Plant {
     e2e: LatencyHistogram,
     trace: Recorder<4>,
     late: u64,
-    watchdog_trips: u64,
-    latched_samples: u64,
     rt_report: Option<RtReport>,
 }
 
@@ -115,8 +114,6 @@ impl Plant {
             e2e: LatencyHistogram::new(),
             trace: Recorder::new(PLANT_COLS, samples.min(1_000_000) as usize),
             late: 0,
-            watchdog_trips: 0,
-            latched_samples: 0,
             rt_report: None,
         })
     }
@@ -150,11 +147,8 @@ impl Plant {
         frame.axis_count = 1;
         let mut u_v = 0.0;
         let mut published = 0;
-        let (watchdog_periods, safe_u) = (
-            self.cfg.realtime.watchdog_periods,
-            self.cfg.realtime.plant_safe_command_v,
-        );
-        let (mut missed, mut latched) = (0u32, false);
+        let safe_u = self.cfg.realtime.plant_safe_command_v;
+        let mut watchdog = CommandWatchdog::new(self.cfg.realtime.watchdog_periods);
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
                 break;
@@ -177,7 +171,7 @@ impl Plant {
                 } else {
                     0
                 }
-                | if latched {
+                | if watchdog.latched() {
                     STATUS_SAFE_COMMAND_LATCHED
                 } else {
                     0
@@ -244,19 +238,9 @@ impl Plant {
             // The command watchdog (DESIGN §4): no fresh command for `watchdog_periods`
             // periods → the safe command, latched and flagged in the sensor frames, until a
             // Running controller answers again.
-            if answered {
-                missed = 0;
-                latched = false;
-            } else if self.mode != Mode::Lockstep {
-                missed = missed.saturating_add(1);
-                if missed >= watchdog_periods && !latched {
-                    latched = true;
-                    self.watchdog_trips += 1;
-                }
-            }
-            if latched {
+            // (Lockstep has no clock: a missing answer ended the run above.)
+            if watchdog.period(answered || self.mode == Mode::Lockstep) {
                 u_v = safe_u;
-                self.latched_samples += 1;
             }
             self.trace.push([k as f64, k as f64 * ts, y_true, u_v]);
             self.rig.step(u_v);
@@ -265,8 +249,8 @@ impl Plant {
             mode: self.mode,
             samples: published,
             late_commands: self.late,
-            watchdog_trips: self.watchdog_trips,
-            latched_samples: self.latched_samples,
+            watchdog_trips: watchdog.trips(),
+            latched_samples: watchdog.latched_periods(),
             end_to_end: self.e2e.percentiles(),
             rt: self
                 .rt_report

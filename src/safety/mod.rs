@@ -5,5 +5,7 @@
 //! pipeline. Pure: no I/O, no allocation.
 
 pub mod validate;
+pub mod watchdog;
 
 pub use validate::{Rejection, RejectionCounts, SafetyConfig, Validator};
+pub use watchdog::CommandWatchdog;
