@@ -160,8 +160,17 @@ fn without_a_controller_the_plant_latches_its_safe_command() {
         "latched from the 3rd period on: {s}"
     );
     let trace = std::fs::read_to_string(dir.join("p/plant_trace.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = trace
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
     assert!(
-        trace.lines().skip(1).all(|l| l.ends_with(",0")),
+        rows.iter().all(|r| r[3] == "0"),
         "only the safe command was applied"
+    );
+    assert!(
+        rows.iter().skip(2).all(|r| r[4] == "1") && rows[..2].iter().all(|r| r[4] == "0"),
+        "the latch shows in the trace from the 3rd period on"
     );
 }

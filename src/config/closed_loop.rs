@@ -127,9 +127,12 @@ pub struct ClosedLoopConfig {
     /// How the real-time processes run.
     #[serde(default)]
     pub realtime: RealtimeConfig,
-    /// Input validation of the controller process.
+    /// Input validation, limits and the state machine of the controller process.
     #[serde(default)]
     pub safety: SafetyConfig,
+    /// Injected faults (`[[faults]]`; the real-time processes only).
+    #[serde(default)]
+    pub faults: Vec<crate::process::faults::FaultSpec>,
 }
 
 impl ClosedLoopConfig {
@@ -342,6 +345,43 @@ impl Validate for ClosedLoopConfig {
             v.positive("v_e_max_v", sc.v_e_max_v);
             v.check("max_seq_jump", sc.max_seq_jump >= 1, "must be >= 1");
             v.check("trip_after", sc.trip_after >= 1, "must be >= 1");
+            v.check(
+                "stale_after_cycles",
+                sc.stale_after_cycles >= 1,
+                "must be >= 1",
+            );
+            v.check(
+                "overrun_trip_after",
+                sc.overrun_trip_after >= 1,
+                "must be >= 1",
+            );
+            v.check(
+                "status_every_cycles",
+                sc.status_every_cycles >= 1,
+                "must be >= 1",
+            );
+            v.non_negative("auto_rearm_after_s", sc.auto_rearm_after_s);
+            v.non_negative("rearm_blend_s", sc.rearm_blend_s);
+            // Axes beyond the file's last table repeat it: check each distinct entry once.
+            for (i, l) in sc.limits.iter().enumerate() {
+                if i > 0 && sc.limits[i - 1] == *l {
+                    continue;
+                }
+                let mut v = v.scope(&format!("limits[{i}]"));
+                v.check(
+                    "y_max_m",
+                    l.y_min_m.is_finite() && l.y_max_m.is_finite() && l.y_max_m > l.y_min_m,
+                    format!("must be > y_min_m = {} (got {})", l.y_min_m, l.y_max_m),
+                );
+                v.positive("p_l_abs_max_pa", l.p_l_abs_max_pa);
+                v.positive("u_abs_max_v", l.u_abs_max_v);
+            }
+        }
+        for (i, f) in self.faults.iter().enumerate() {
+            let mut v = v.scope(&format!("faults[{i}]"));
+            for (key, msg) in f.problems() {
+                v.check(key, false, msg);
+            }
         }
         v.check(
             "ipc.prefix",

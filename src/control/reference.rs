@@ -148,6 +148,33 @@ impl RefSample {
             && self.y_dddot_m_s3.is_finite()
     }
 
+    /// This sample plus an offset that starts at `offset_m` at `t_s = 0` and fades to zero at
+    /// `t_s = fade_s` along the septic blend, so the sum stays C³ (`1 − s(t/fade_s)` times the
+    /// offset, with its three derivatives). The reference of a re-arm: it starts at the
+    /// measured position and joins the programme (DESIGN §4, "no jump"). `fade_s <= 0` keeps
+    /// the whole offset for good (the programme is shifted, as [`Reference::starting_at`]).
+    #[inline]
+    pub fn with_fading_offset(mut self, offset_m: f64, t_s: f64, fade_s: f64) -> Self {
+        if fade_s <= 0.0 {
+            self.y_m += offset_m;
+            return self;
+        }
+        let tau = (t_s / fade_s).clamp(0.0, 1.0);
+        let u = 1.0 - tau;
+        let p = Profile::Septic;
+        let s = if tau <= 0.5 {
+            p.s_lower_half(tau)
+        } else {
+            1.0 - p.s_lower_half(u)
+        };
+        let [d1, d2, d3] = p.derivatives(tau, u);
+        self.y_m += offset_m * (1.0 - s);
+        self.y_dot_m_s -= offset_m * d1 / fade_s;
+        self.y_ddot_m_s2 -= offset_m * d2 / (fade_s * fade_s);
+        self.y_dddot_m_s3 -= offset_m * d3 / (fade_s * fade_s * fade_s);
+        self
+    }
+
     #[inline]
     fn accumulate(&mut self, o: Self) {
         self.y_m += o.y_m;
@@ -1673,5 +1700,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("unknown field `y`"), "{e}");
+    }
+
+    #[test]
+    fn a_fading_offset_starts_at_the_offset_ends_at_zero_and_keeps_the_derivatives() {
+        let r = Reference::constant(0.05);
+        let at = |t: f64| r.at(t).with_fading_offset(-0.03, t, 1.0);
+        assert!(
+            (at(0.0).y_m - 0.02).abs() < 1e-15,
+            "starts at the measured position"
+        );
+        assert_eq!(at(0.0).y_dot_m_s, 0.0);
+        assert_eq!(at(1.0).y_m, 0.05);
+        assert_eq!(at(2.0), RefSample::at_rest(0.05));
+        // Derivatives by central differences.
+        let h = 1e-5;
+        for t in [0.1, 0.37, 0.5, 0.8] {
+            let d = |f: &dyn Fn(f64) -> f64| (f(t + h) - f(t - h)) / (2.0 * h);
+            assert!((d(&|t| at(t).y_m) - at(t).y_dot_m_s).abs() < 1e-8);
+            assert!((d(&|t| at(t).y_dot_m_s) - at(t).y_ddot_m_s2).abs() < 1e-6);
+            assert!((d(&|t| at(t).y_ddot_m_s2) - at(t).y_dddot_m_s3).abs() < 1e-4);
+        }
+        assert!((r.at(3.0).with_fading_offset(0.01, 3.0, 0.0).y_m - 0.06).abs() < 1e-15);
     }
 }

@@ -70,7 +70,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 use iceoryx2::service::service_name::ServiceNameError;
 use serde::{Deserialize, Serialize};
 
-use super::wire::{CommandFrame, SensorFrame, TelemetryFrame};
+use super::wire::{CommandFrame, ControlFrame, SensorFrame, StatusFrame, TelemetryFrame};
 
 /// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
 /// reads the same file (see [`iceoryx2_config`]).
@@ -124,7 +124,7 @@ pub enum IpcConfigError {
     ZeroTelemetryBuffer,
 }
 
-/// The five services of one ehactl run.
+/// The seven services of one ehactl run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Endpoint {
     /// Sensor frames, plant/bridge → controller.
@@ -137,16 +137,22 @@ pub enum Endpoint {
     SensorReady,
     /// Event: a command frame was published.
     CommandReady,
+    /// Controller state and counters, controller → monitors.
+    Status,
+    /// Operator requests (re-arm, stop), tools → controller.
+    Control,
 }
 
 impl Endpoint {
     /// All endpoints.
-    pub const ALL: [Endpoint; 5] = [
+    pub const ALL: [Endpoint; 7] = [
         Endpoint::Sensor,
         Endpoint::Command,
         Endpoint::Telemetry,
         Endpoint::SensorReady,
         Endpoint::CommandReady,
+        Endpoint::Status,
+        Endpoint::Control,
     ];
 
     /// The part of the service name after `{prefix}/`.
@@ -157,6 +163,8 @@ impl Endpoint {
             Endpoint::Telemetry => "telemetry",
             Endpoint::SensorReady => "sensor_ready",
             Endpoint::CommandReady => "command_ready",
+            Endpoint::Status => "status",
+            Endpoint::Control => "control",
         }
     }
 }
@@ -260,6 +268,22 @@ pub const fn telemetry_qos(buffer: usize) -> PubSubQos {
         publisher_max_loans: 1,
     }
 }
+
+/// QoS of the status service: latest value, like sensor and command, for up to 8 monitors.
+pub const STATUS: PubSubQos = LATEST_VALUE;
+
+/// QoS of the control service: several operator tools may publish (one at a time in
+/// practice); the controller's queue holds 4 requests, no history (a request is meant for the
+/// controller running now, not a later one).
+pub const CONTROL: PubSubQos = PubSubQos {
+    history_size: 0,
+    subscriber_buffer: 4,
+    safe_overflow: true,
+    max_publishers: 4,
+    max_subscribers: 2,
+    max_nodes: 20,
+    publisher_max_loans: 1,
+};
 
 /// Limits of the two event services, requested identically by both sides.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -674,6 +698,38 @@ pub fn telemetry_subscriber<S: Service>(
         Endpoint::Telemetry,
         &telemetry_qos(cfg.telemetry_buffer),
     )
+}
+
+/// The status publisher (controller side), [`STATUS`] QoS.
+pub fn status_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, StatusFrame, ()>, PublisherOpenError> {
+    publisher(node, cfg, Endpoint::Status, &STATUS)
+}
+
+/// A status subscriber (monitor side), [`STATUS`] QoS.
+pub fn status_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, StatusFrame, ()>, SubscriberOpenError> {
+    subscriber(node, cfg, Endpoint::Status, &STATUS)
+}
+
+/// A control publisher (operator tool side), [`CONTROL`] QoS.
+pub fn control_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, ControlFrame, ()>, PublisherOpenError> {
+    publisher(node, cfg, Endpoint::Control, &CONTROL)
+}
+
+/// The control subscriber (controller side), [`CONTROL`] QoS.
+pub fn control_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, ControlFrame, ()>, SubscriberOpenError> {
+    subscriber(node, cfg, Endpoint::Control, &CONTROL)
 }
 
 /// The `sensor_ready` notifier (plant/bridge side: notify after each sensor frame).

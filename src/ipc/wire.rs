@@ -66,7 +66,7 @@
 //! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per frame |
-//! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers |
+//! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers; `u64::MAX` ([`NO_SAMPLE`]) answers none |
 //! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns] |
 //! | 32 | u64 | `t_command_ns` | instant the command was published, `CLOCK_MONOTONIC` [ns] |
 //! | 40 | u32 | `controller_state` | [`ControllerState`]: 0 Starting, 1 Armed, 2 Running, 3 SafeHold, 4 Stopped |
@@ -116,6 +116,47 @@
 //! | 48 | u64 | `t_command_ns` | instant the command was published [ns] |
 //! | 56 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `56 + 168·i`) |
 //!
+//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v1`, size 208, align 8
+//!
+//! The controller's state and counters, published every `safety.status_every_cycles` cycles
+//! and on every state change (latest value: a reader sees the newest).
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 4 | u32 | `state` | [`ControllerState`] |
+//! | 8 | u32 | `fault_code` | [`FaultCode`] of the latched SafeHold (or of the last one, once re-armed), 0 = none |
+//! | 12 | u32 | `axis_count` | axes of the last accepted frame |
+//! | 16 | u64 | `seq` | +1 per status frame |
+//! | 24 | u64 | `t_status_ns` | publish instant [ns] |
+//! | 32 | u64 | `last_sample_seq` | `seq` of the last accepted sensor frame |
+//! | 40 | u64 | `cycles` | loop cycles so far |
+//! | 48 | u64 | `stale_cycles` | cycles without a new sensor frame |
+//! | 56 | u64 | `rejected_frames` | sensor frames refused (sum of `rejections`) |
+//! | 64 | u64 | `lost_frames` | sensor `seq` gaps |
+//! | 72 | u64 | `overruns` | cycles that ended after the next period began |
+//! | 80 | u64 | `skipped_periods` | periods skipped by the overrun policy |
+//! | 88 | u64 | `deadline_misses` | commands later than the deadline budget |
+//! | 96 | u64 | `state_changes` | state transitions |
+//! | 104 | u64 | `safe_holds` | entries into SafeHold |
+//! | 112 | u64 | `rearms` | re-arms (operator or automatic) |
+//! | 120 | u64 | `compute_last_ns` | compute time of the last cycle [ns] |
+//! | 128 | u64 | `compute_max_ns` | largest compute time [ns] |
+//! | 136 | u64 | `wake_late_max_ns` | largest wake-up lateness (timer mode) [ns] |
+//! | 144 | u64[8] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen |
+//!
+//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v1`, size 24, align 8
+//!
+//! Operator requests to the controller (`ehactl rearm`, `ehactl stop`), read at the cycle
+//! boundary. A request is acted on once per `request_id`.
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop (SafeHold, operator stop) |
+//! | 8 | u64 | `request_id` | chosen by the sender; repeats of one id are ignored |
+//! | 16 | u64 | `t_request_ns` | send instant [ns] |
+//!
 //! ## Python mirror (sketch)
 //!
 //! ```text
@@ -143,6 +184,10 @@ pub const MAX_AXES: usize = 4;
 /// Value of `layout_version` in every frame this build writes. Bumped with the `.vN` suffix of
 /// the type names whenever any wire type changes.
 pub const LAYOUT_VERSION: u32 = 1;
+
+/// [`CommandFrame::sample_seq`] of a command that answers no sample (the controller's
+/// announcement on arming and its last frame on stopping).
+pub const NO_SAMPLE: u64 = u64::MAX;
 
 /// [`SensorAxis::status`] bit: the I/O side applies its safe command (command timeout),
 /// latched until it is reset there.
@@ -465,6 +510,185 @@ impl TelemetryFrame {
     }
 }
 
+/// Why the controller is in (or last entered) SafeHold: [`CommandFrame::fault_code`] and
+/// [`StatusFrame::fault_code`] (DESIGN §4).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultCode {
+    /// No fault.
+    None = 0,
+    /// No new sensor `seq` for `safety.stale_after_cycles` cycles.
+    SensorStale = 1,
+    /// `safety.trip_after` sensor frames in a row refused by the input validation.
+    SensorInvalid = 2,
+    /// A measured position outside `safety.limits`.
+    PositionLimit = 3,
+    /// A measured load pressure outside `safety.limits`.
+    PressureLimit = 4,
+    /// A computed command outside `safety.limits` or not finite.
+    CommandLimit = 5,
+    /// The observer refused the sample (non-finite or diverged state).
+    ObserverDiverged = 6,
+    /// `safety.overrun_trip_after` overruns in a row.
+    Overruns = 7,
+    /// The operator asked for a stop (`ehactl stop`).
+    OperatorStop = 8,
+}
+
+impl FaultCode {
+    /// Every code, in wire order.
+    pub const ALL: [FaultCode; 9] = [
+        Self::None,
+        Self::SensorStale,
+        Self::SensorInvalid,
+        Self::PositionLimit,
+        Self::PressureLimit,
+        Self::CommandLimit,
+        Self::ObserverDiverged,
+        Self::Overruns,
+        Self::OperatorStop,
+    ];
+
+    /// The code with wire value `v`, or `None` for an unknown value.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        if (v as usize) < Self::ALL.len() {
+            Some(Self::ALL[v as usize])
+        } else {
+            None
+        }
+    }
+
+    /// A short name (`sensor_stale`, …).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::SensorStale => "sensor_stale",
+            Self::SensorInvalid => "sensor_invalid",
+            Self::PositionLimit => "position_limit",
+            Self::PressureLimit => "pressure_limit",
+            Self::CommandLimit => "command_limit",
+            Self::ObserverDiverged => "observer_diverged",
+            Self::Overruns => "overruns",
+            Self::OperatorStop => "operator_stop",
+        }
+    }
+}
+
+/// The controller's state and counters, controller → monitors (non-RT readers).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("ehactl.StatusFrame.v1")]
+pub struct StatusFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`ControllerState`] as `u32`.
+    pub state: u32,
+    /// [`FaultCode`] as `u32`.
+    pub fault_code: u32,
+    /// Axes of the last accepted frame.
+    pub axis_count: u32,
+    /// +1 per status frame.
+    pub seq: u64,
+    /// Publish instant, `CLOCK_MONOTONIC` [ns].
+    pub t_status_ns: u64,
+    /// `seq` of the last accepted sensor frame.
+    pub last_sample_seq: u64,
+    /// Loop cycles so far.
+    pub cycles: u64,
+    /// Cycles without a new sensor frame.
+    pub stale_cycles: u64,
+    /// Sensor frames refused.
+    pub rejected_frames: u64,
+    /// Sensor `seq` gaps.
+    pub lost_frames: u64,
+    /// Cycles that ended after the next period began.
+    pub overruns: u64,
+    /// Periods skipped by the overrun policy.
+    pub skipped_periods: u64,
+    /// Commands later than the deadline budget.
+    pub deadline_misses: u64,
+    /// State transitions.
+    pub state_changes: u64,
+    /// Entries into SafeHold.
+    pub safe_holds: u64,
+    /// Re-arms.
+    pub rearms: u64,
+    /// Compute time of the last cycle [ns].
+    pub compute_last_ns: u64,
+    /// Largest compute time [ns].
+    pub compute_max_ns: u64,
+    /// Largest wake-up lateness [ns].
+    pub wake_late_max_ns: u64,
+    /// Refusals per class (see the byte table).
+    pub rejections: [u64; 8],
+}
+
+impl StatusFrame {
+    /// All zero except `layout_version` (state `Starting`).
+    pub const fn zeroed() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            state: 0,
+            fault_code: 0,
+            axis_count: 0,
+            seq: 0,
+            t_status_ns: 0,
+            last_sample_seq: 0,
+            cycles: 0,
+            stale_cycles: 0,
+            rejected_frames: 0,
+            lost_frames: 0,
+            overruns: 0,
+            skipped_periods: 0,
+            deadline_misses: 0,
+            state_changes: 0,
+            safe_holds: 0,
+            rearms: 0,
+            compute_last_ns: 0,
+            compute_max_ns: 0,
+            wake_late_max_ns: 0,
+            rejections: [0; 8],
+        }
+    }
+}
+
+/// An operator request, [`ControlFrame::request`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ControlRequest {
+    /// Leave SafeHold: re-initialise and arm (ignored unless in SafeHold).
+    Rearm = 1,
+    /// Enter SafeHold with [`FaultCode::OperatorStop`].
+    Stop = 2,
+}
+
+impl ControlRequest {
+    /// The request with wire value `v`, or `None`.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(Self::Rearm),
+            2 => Some(Self::Stop),
+            _ => None,
+        }
+    }
+}
+
+/// An operator request, operator tools → controller.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("ehactl.ControlFrame.v1")]
+pub struct ControlFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`ControlRequest`] as `u32`.
+    pub request: u32,
+    /// Chosen by the sender; repeats of one id are acted on once.
+    pub request_id: u64,
+    /// Send instant, `CLOCK_MONOTONIC` [ns].
+    pub t_request_ns: u64,
+}
+
 const fn clamp_axes(axis_count: u32) -> usize {
     if axis_count as usize > MAX_AXES {
         MAX_AXES
@@ -487,6 +711,8 @@ const _: () = {
     assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 2 * 4 + MAX_AXES * 8);
     assert!(size_of::<TelemetryAxis>() == 21 * 8);
     assert!(size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + MAX_AXES * size_of::<TelemetryAxis>());
+    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 8 * 8);
+    assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);
 };
 
 #[cfg(test)]
@@ -690,5 +916,50 @@ mod tests {
         }
         assert_eq!(ControllerState::from_u32(5), None);
         assert_eq!(ControllerState::from_u32(u32::MAX), None);
+    }
+
+    #[test]
+    fn status_and_control_layouts_are_pinned() {
+        assert_eq!(
+            (size_of::<StatusFrame>(), align_of::<StatusFrame>()),
+            (208, 8)
+        );
+        macro_rules! f {
+            ($t:ty, $($name:ident: $size:expr),*) => {
+                [$((stringify!($name), offset_of!($t, $name), $size)),*]
+            };
+        }
+        let st = f!(StatusFrame, layout_version: 4, state: 4, fault_code: 4, axis_count: 4,
+            seq: 8, t_status_ns: 8, last_sample_seq: 8, cycles: 8, stale_cycles: 8,
+            rejected_frames: 8, lost_frames: 8, overruns: 8, skipped_periods: 8,
+            deadline_misses: 8, state_changes: 8, safe_holds: 8, rearms: 8,
+            compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 64);
+        assert_eq!(
+            st.map(|x| x.1),
+            [
+                0, 4, 8, 12, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136,
+                144
+            ]
+        );
+        assert_tiles::<StatusFrame>(&st);
+        assert_eq!(
+            (size_of::<ControlFrame>(), align_of::<ControlFrame>()),
+            (24, 8)
+        );
+        let c = f!(ControlFrame, layout_version: 4, request: 4, request_id: 8, t_request_ns: 8);
+        assert_eq!(c.map(|x| x.1), [0, 4, 8, 16]);
+        assert_tiles::<ControlFrame>(&c);
+    }
+
+    #[test]
+    fn fault_codes_and_requests_round_trip() {
+        for (i, c) in FaultCode::ALL.iter().enumerate() {
+            assert_eq!(FaultCode::from_u32(i as u32), Some(*c));
+            assert_eq!(*c as u32, i as u32);
+        }
+        assert_eq!(FaultCode::from_u32(9), None);
+        assert_eq!(ControlRequest::from_u32(1), Some(ControlRequest::Rearm));
+        assert_eq!(ControlRequest::from_u32(2), Some(ControlRequest::Stop));
+        assert_eq!(ControlRequest::from_u32(0), None);
     }
 }

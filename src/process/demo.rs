@@ -215,6 +215,7 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
         let Some(c) = by_seq.get(&seq) else { continue };
         let (r, y_hat, u) = (c[1], c[2], c[3]);
         let e = y - r;
+        let running = c[11] == f64::from(crate::ipc::wire::ControllerState::Running as u32);
         trace.push(&[
             t,
             r,
@@ -231,6 +232,10 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
             c[10],
             f64::NAN,
         ]);
+        if !running {
+            // Held or safe cycles carry no estimates: they are in the trace, not the figures.
+            continue;
+        }
         if t >= transient_s {
             sq_after += e * e;
             n_after += 1;

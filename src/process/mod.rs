@@ -14,6 +14,7 @@
 pub mod bench;
 pub mod controller;
 pub mod demo;
+pub mod faults;
 pub mod plant;
 pub mod trace;
 

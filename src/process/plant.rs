@@ -12,6 +12,13 @@
 //! flagged with `STATUS_SAFE_COMMAND_LATCHED` in the sensor frames until the controller is
 //! Running again.
 //!
+//! A command from a controller that is not Running (Armed, SafeHold, Stopped) is answered with
+//! the plant's own safe command at once; only a Running controller's finite command counts as
+//! fresh for the watchdog.
+//!
+//! Faults from `[[faults]]` / `--fault` ([`super::faults`]) are applied to the frames before
+//! they are published (value, `seq` and time faults, dropped, delayed or stopped frames).
+//!
 //! The true position of every sample is recorded (`plant_trace.csv`) so the demo can build
 //! the same `trace.csv` as `ehactl sim closed-loop`.
 
@@ -21,6 +28,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde::Serialize;
 
 use super::Mode;
+use super::faults::{Publish, SensorFaults};
 use super::trace::Recorder;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
 use crate::ipc::services::{self, IpcConfig};
@@ -45,6 +53,9 @@ pub enum PlantError {
     /// Real-time setup failed in strict mode.
     #[error(transparent)]
     Rt(#[from] rt::RtError),
+    /// A fault needs the wall clock, which lockstep does not have.
+    #[error("fault `{0:?}` needs timer or triggered mode (lockstep has no clock)")]
+    FaultNeedsClock(super::faults::FaultKind),
     /// Lockstep: the controller did not answer in time.
     #[error(
         "lockstep: no command for sample {seq} within {timeout_s} s (is the controller running with the same prefix?)"
@@ -76,8 +87,16 @@ pub struct PlantSummary {
     pub late_commands: u64,
     /// Times the command watchdog latched the safe command.
     pub watchdog_trips: u64,
-    /// Samples the safe command was applied for.
+    /// Samples the watchdog's safe command was applied for.
     pub latched_samples: u64,
+    /// Samples answered by a controller that was not Running (the safe command applied).
+    pub not_running_answers: u64,
+    /// Longest time from the last fresh command to the watchdog latching [ns] (0: never).
+    pub watchdog_worst_ns: u64,
+    /// Samples a fault changed or withheld.
+    pub faults_injected: u64,
+    /// Commands applied that were not finite or outside ±`controller.u_max_v` (must be 0).
+    pub bad_commands: u64,
     /// End-to-end latency, command receipt − sample publish [ns].
     pub end_to_end: Percentiles,
     /// What the real-time setup achieved.
@@ -85,7 +104,8 @@ pub struct PlantSummary {
 }
 
 /// Column names of `plant_trace.csv`.
-pub const PLANT_COLS: [&str; 4] = ["seq", "t_s", "y_m", "u_applied_v"];
+/// `latched` is 1 while the watchdog's safe command applies.
+pub const PLANT_COLS: [&str; 5] = ["seq", "t_s", "y_m", "u_applied_v", "latched"];
 
 /// The plant process, built (all allocation done) and ready to run.
 pub struct Plant {
@@ -94,7 +114,8 @@ pub struct Plant {
     samples: u64,
     rig: P1Rig,
     e2e: LatencyHistogram,
-    trace: Recorder<4>,
+    trace: Recorder<5>,
+    faults: SensorFaults,
     late: u64,
     rt_report: Option<RtReport>,
 }
@@ -106,6 +127,15 @@ impl Plant {
             return Err(PlantError::NotP1);
         };
         let rig = P1Rig::new(*p, cfg.run.sample_period_s, cfg.run.seed);
+        let faults = SensorFaults::new(&cfg.faults, cfg.run.sample_period_s);
+        if mode == Mode::Lockstep
+            && let Some(f) = cfg
+                .faults
+                .iter()
+                .find(|f| f.kind.needs_clock() && f.kind != super::faults::FaultKind::Overrun)
+        {
+            return Err(PlantError::FaultNeedsClock(f.kind));
+        }
         Ok(Self {
             cfg: cfg.clone(),
             mode,
@@ -113,6 +143,7 @@ impl Plant {
             rig,
             e2e: LatencyHistogram::new(),
             trace: Recorder::new(PLANT_COLS, samples.min(1_000_000) as usize),
+            faults,
             late: 0,
             rt_report: None,
         })
@@ -148,7 +179,10 @@ impl Plant {
         let mut u_v = 0.0;
         let mut published = 0;
         let safe_u = self.cfg.realtime.plant_safe_command_v;
+        let u_max = self.cfg.controller.u_max_v;
         let mut watchdog = CommandWatchdog::new(self.cfg.realtime.watchdog_periods);
+        let (mut not_running, mut worst_ns, mut bad) = (0u64, 0u64, 0u64);
+        let mut last_fresh_ns = rt::now_ns();
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
                 break;
@@ -177,72 +211,106 @@ impl Plant {
                     0
                 };
             let y_true = self.rig.state()[0];
-            services::send_copy(&sensor, &frame).map_err(|e| PlantError::Ipc(e.to_string()))?;
-            let _ = services::notify(&ready);
-            published += 1;
-            // Wait for command k: in lockstep as long as it takes, otherwise until 90 % of
-            // the period has passed (then the previous command is held).
-            let give_up = if self.mode == Mode::Lockstep {
-                t_publish + timeout_ns
-            } else {
-                t_publish + period_ns * 9 / 10
-            };
-            let mut answered = false;
-            let mut spins = 0u32;
-            loop {
-                match services::receive_latest(&command) {
-                    Ok(Some(c)) if c.sample_seq == k && c.layout_version == LAYOUT_VERSION => {
-                        let now = rt::now_ns();
-                        self.e2e.record(now as i64 - t_publish as i64);
-                        let u = c.axes[0].u_v;
-                        // Only a Running controller's finite command counts as fresh.
-                        if u.is_finite() && c.controller_state == ControllerState::Running as u32 {
-                            u_v = u;
-                            answered = true;
-                        }
-                        break;
-                    }
-                    Ok(_) => {}
-                    Err(e) => return Err(PlantError::Ipc(e.to_string())),
-                }
-                if stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                spins += 1;
-                if spins.is_multiple_of(if self.mode == Mode::Lockstep { 512 } else { 64 }) {
-                    if rt::now_ns() > give_up {
-                        break;
-                    }
-                    // A subscriber that attached after the send gets the history sample only
-                    // when the publisher updates its connections (iceoryx2 has no background
-                    // thread), so a controller started late still sees sample k.
-                    let _ = services::update_connections(&sensor);
-                    if self.mode == Mode::Lockstep {
-                        std::thread::yield_now();
-                    } else {
-                        std::thread::sleep(std::time::Duration::from_micros(10));
-                    }
-                } else {
-                    std::hint::spin_loop();
-                }
+            let publish = self.faults.apply(k, &mut frame);
+            if let Publish::Late(ns) = publish {
+                rt::sleep_until_ns(t_publish + ns);
             }
-            if !answered {
-                if self.mode == Mode::Lockstep && !stop.load(Ordering::Relaxed) {
-                    return Err(PlantError::NoAnswer {
-                        seq: k,
-                        timeout_s: self.cfg.realtime.lockstep_timeout_s,
-                    });
+            let mut answered = false;
+            let mut fresh = false;
+            if publish != Publish::Never {
+                services::send_copy(&sensor, &frame).map_err(|e| PlantError::Ipc(e.to_string()))?;
+                let _ = services::notify(&ready);
+                published += 1;
+                // Wait for the answer to this frame: in lockstep as long as it takes, otherwise
+                // until 90 % of the period has passed (then the previous command is held).
+                let give_up = if self.mode == Mode::Lockstep {
+                    t_publish + timeout_ns
+                } else {
+                    t_publish + period_ns * 9 / 10
+                };
+                let mut spins = 0u32;
+                loop {
+                    match services::receive_latest(&command) {
+                        // The answer to this frame, or the controller's last frame (Stopped,
+                        // which may overwrite the answer in the latest-value buffer).
+                        Ok(Some(c))
+                            if c.layout_version == LAYOUT_VERSION
+                                && (c.sample_seq == frame.seq
+                                    || c.controller_state == ControllerState::Stopped as u32) =>
+                        {
+                            let now = rt::now_ns();
+                            self.e2e.record(now as i64 - t_publish as i64);
+                            answered = true;
+                            let u = c.axes[0].u_v;
+                            // Only a Running controller's finite command is applied and counts
+                            // as fresh; any other answer gets the plant's safe command now.
+                            if u.is_finite()
+                                && c.controller_state == ControllerState::Running as u32
+                            {
+                                u_v = u;
+                                fresh = true;
+                                last_fresh_ns = now;
+                            } else {
+                                u_v = safe_u;
+                                not_running += 1;
+                            }
+                            break;
+                        }
+                        Ok(_) => {}
+                        Err(e) => return Err(PlantError::Ipc(e.to_string())),
+                    }
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    spins += 1;
+                    if spins.is_multiple_of(if self.mode == Mode::Lockstep { 512 } else { 64 }) {
+                        if rt::now_ns() > give_up {
+                            break;
+                        }
+                        // A subscriber that attached after the send gets the history sample
+                        // only when the publisher updates its connections (iceoryx2 has no
+                        // background thread), so a controller started late still sees it.
+                        let _ = services::update_connections(&sensor);
+                        if self.mode == Mode::Lockstep {
+                            std::thread::yield_now();
+                        } else {
+                            std::thread::sleep(std::time::Duration::from_micros(10));
+                        }
+                    } else {
+                        std::hint::spin_loop();
+                    }
                 }
-                self.late += 1;
+                if !answered {
+                    if self.mode == Mode::Lockstep && !stop.load(Ordering::Relaxed) {
+                        return Err(PlantError::NoAnswer {
+                            seq: frame.seq,
+                            timeout_s: self.cfg.realtime.lockstep_timeout_s,
+                        });
+                    }
+                    self.late += 1;
+                }
             }
             // The command watchdog (DESIGN §4): no fresh command for `watchdog_periods`
             // periods → the safe command, latched and flagged in the sensor frames, until a
-            // Running controller answers again.
-            // (Lockstep has no clock: a missing answer ended the run above.)
-            if watchdog.period(answered || self.mode == Mode::Lockstep) {
+            // Running controller answers again. (Lockstep has no clock: a missing answer
+            // ended the run above.)
+            let trips = watchdog.trips();
+            if watchdog.period(fresh || self.mode == Mode::Lockstep) {
                 u_v = safe_u;
+                if watchdog.trips() > trips {
+                    worst_ns = worst_ns.max(rt::now_ns().saturating_sub(last_fresh_ns));
+                }
             }
-            self.trace.push([k as f64, k as f64 * ts, y_true, u_v]);
+            if !(u_v.is_finite() && u_v.abs() <= u_max) {
+                bad += 1;
+            }
+            self.trace.push([
+                k as f64,
+                k as f64 * ts,
+                y_true,
+                u_v,
+                f64::from(u8::from(watchdog.latched())),
+            ]);
             self.rig.step(u_v);
         }
         Ok(PlantSummary {
@@ -251,6 +319,10 @@ impl Plant {
             late_commands: self.late,
             watchdog_trips: watchdog.trips(),
             latched_samples: watchdog.latched_periods(),
+            not_running_answers: not_running,
+            watchdog_worst_ns: worst_ns,
+            faults_injected: self.faults.injected(),
+            bad_commands: bad,
             end_to_end: self.e2e.percentiles(),
             rt: self
                 .rt_report

@@ -1,11 +1,14 @@
-//! Safety: input validation now; the controller's state machine and watchdogs next (DESIGN §4,
-//! issue 5).
+//! Safety (DESIGN §4, issue 5): input validation of every sensor frame ([`validate`]), the
+//! controller's state machine ([`state`]) and the I/O side's command watchdog ([`watchdog`]).
 //!
-//! When it runs: on every sensor frame the controller takes, before the frame can reach the
-//! pipeline. Pure: no I/O, no allocation.
+//! When it runs: in the controller's loop on every cycle (validation before a frame can reach
+//! the pipeline, the state machine after), and in the plant or bridge once per period (the
+//! watchdog). Pure: no I/O, no clock, no allocation.
 
+pub mod state;
 pub mod validate;
 pub mod watchdog;
 
-pub use validate::{Rejection, RejectionCounts, SafetyConfig, Validator};
+pub use state::{Action, Supervisor, SupervisorConfig};
+pub use validate::{AxisLimits, Rejection, RejectionCounts, SafetyConfig, Validator};
 pub use watchdog::CommandWatchdog;

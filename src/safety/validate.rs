@@ -23,8 +23,78 @@ pub struct SafetyConfig {
     pub v_e_max_v: f64,
     /// A `seq` more than this ahead of the last accepted one is a jump [frames]. Default 100.
     pub max_seq_jump: u64,
-    /// Refusals in a row that mark the input as failed. Default 5.
+    /// Refusals in a row that mark the input as failed (SafeHold, sensor invalid). Default 5.
     pub trip_after: u32,
+    /// Frames in a row with bit-identical values on every channel of an axis after which the
+    /// sensor counts as frozen and its frames are refused (0 = never). Default 100 (0.1 s):
+    /// a live, noisy sensor never repeats; a quantised one at rest might, so raise it there.
+    pub frozen_after_frames: u32,
+    /// Cycles in a row without a new sensor `seq` that trip SafeHold (sensor stale); timer
+    /// and triggered modes. Default 20.
+    pub stale_after_cycles: u32,
+    /// Overruns in a row that trip SafeHold (overruns). Default 10.
+    pub overrun_trip_after: u32,
+    /// Leave SafeHold by itself after this long [s], once fresh valid samples arrive again;
+    /// 0 = only an explicit `ehactl rearm`. Never after an operator stop. Default 0.
+    pub auto_rearm_after_s: f64,
+    /// After a (re-)arm mid-run the reference starts at the measured position and blends into
+    /// the programme over this long [s] (C³ septic blend). Default 1.
+    pub rearm_blend_s: f64,
+    /// Publish a status frame every this many cycles (and on every state change). Default 100.
+    pub status_every_cycles: u32,
+    /// `[[safety.limits]]`: per-axis limits that trip SafeHold; entry i is axis i, the last
+    /// entry applies to the axes beyond. Default one entry of [`AxisLimits::default`].
+    #[serde(with = "axis_limits")]
+    pub limits: [AxisLimits; MAX_AXES],
+}
+
+/// `[[safety.limits]]`: what one axis may measure and be commanded before SafeHold.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AxisLimits {
+    /// Lowest allowed measured position [m]. Default −0.19 (P1 rig stroke −0.2 m).
+    pub y_min_m: f64,
+    /// Highest allowed measured position [m]. Default 0.19.
+    pub y_max_m: f64,
+    /// Largest allowed measured |P_L| [Pa]. Default 9.5e6 (95 % of the supply pressure).
+    pub p_l_abs_max_pa: f64,
+    /// Largest allowed |u| of a computed command [V] (a non-finite one always trips).
+    /// Default 10 (the valve's input range).
+    pub u_abs_max_v: f64,
+}
+
+impl Default for AxisLimits {
+    fn default() -> Self {
+        Self {
+            y_min_m: -0.19,
+            y_max_m: 0.19,
+            p_l_abs_max_pa: 9.5e6,
+            u_abs_max_v: 10.0,
+        }
+    }
+}
+
+/// `[[safety.limits]]` as a list of 1..=MAX_AXES tables ↔ one entry per axis.
+mod axis_limits {
+    use super::{AxisLimits, MAX_AXES};
+    use serde::{Deserialize, Deserializer, Serializer, de::Error};
+
+    pub fn serialize<S: Serializer>(v: &[AxisLimits; MAX_AXES], s: S) -> Result<S::Ok, S::Error> {
+        serde::Serialize::serialize(&v[..], s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<[AxisLimits; MAX_AXES], D::Error> {
+        let v = Vec::<AxisLimits>::deserialize(d)?;
+        if v.is_empty() || v.len() > MAX_AXES {
+            return Err(D::Error::custom(format!(
+                "needs 1 to {MAX_AXES} [[safety.limits]] tables (got {})",
+                v.len()
+            )));
+        }
+        Ok(core::array::from_fn(|i| v[i.min(v.len() - 1)]))
+    }
 }
 
 impl Default for SafetyConfig {
@@ -36,6 +106,13 @@ impl Default for SafetyConfig {
             v_e_max_v: 12.0,
             max_seq_jump: 100,
             trip_after: 5,
+            frozen_after_frames: 100,
+            stale_after_cycles: 20,
+            overrun_trip_after: 10,
+            auto_rearm_after_s: 0.0,
+            rearm_blend_s: 1.0,
+            status_every_cycles: 100,
+            limits: [AxisLimits::default(); MAX_AXES],
         }
     }
 }
@@ -64,6 +141,9 @@ pub enum Rejection {
     /// `t_sample_ns` below the last accepted frame's.
     #[error("timestamp went backwards")]
     TimeBackwards,
+    /// The values of an axis have not changed for `frozen_after_frames` frames.
+    #[error("sensor frozen")]
+    Frozen,
 }
 
 /// Refusals per class.
@@ -83,6 +163,8 @@ pub struct RejectionCounts {
     pub jump: u64,
     /// Timestamp went backwards.
     pub time_backwards: u64,
+    /// Sensor frozen.
+    pub frozen: u64,
 }
 
 impl RejectionCounts {
@@ -95,6 +177,21 @@ impl RejectionCounts {
             + self.out_of_order
             + self.jump
             + self.time_backwards
+            + self.frozen
+    }
+
+    /// The counts in the order of the status frame's `rejections` field.
+    pub fn as_array(&self) -> [u64; 8] {
+        [
+            self.layout,
+            self.non_finite,
+            self.out_of_range,
+            self.duplicate,
+            self.out_of_order,
+            self.jump,
+            self.time_backwards,
+            self.frozen,
+        ]
     }
 
     fn count(&mut self, r: Rejection) {
@@ -106,6 +203,7 @@ impl RejectionCounts {
             Rejection::OutOfOrder => &mut self.out_of_order,
             Rejection::Jump => &mut self.jump,
             Rejection::TimeBackwards => &mut self.time_backwards,
+            Rejection::Frozen => &mut self.frozen,
         };
         *c += 1;
     }
@@ -119,6 +217,12 @@ pub struct Validator {
     in_a_row: u32,
     counts: RejectionCounts,
     lost: u64,
+    /// The values of the last frame that passed the range checks, and how many frames in a
+    /// row have repeated them exactly.
+    prev_values: [[u64; 3]; MAX_AXES],
+    same_run: u32,
+    /// The highest `seq` delivered in order (accepted, or refused for its values only).
+    seen: Option<u64>,
 }
 
 impl Validator {
@@ -130,21 +234,43 @@ impl Validator {
             in_a_row: 0,
             counts: RejectionCounts::default(),
             lost: 0,
+            prev_values: [[u64::MAX; 3]; MAX_AXES],
+            same_run: 0,
+            seen: None,
         }
     }
 
     /// Check a frame; on acceptance it becomes the reference for the next one.
     pub fn check(&mut self, f: &SensorFrame) -> Result<(), Rejection> {
-        match self.classify(f) {
+        let verdict = self.classify(f).and_then(|()| self.frozen(f));
+        // Gaps in `seq` count as lost frames; a frame refused for its values (not its `seq`)
+        // was delivered, so it closes the gap before it.
+        let plausible_seq = match self.seen {
+            Some(s) => f.seq > s && f.seq - s <= self.cfg.max_seq_jump,
+            None => true,
+        };
+        match verdict {
             Ok(()) => {
-                if let Some((seq, _)) = self.last {
-                    self.lost += f.seq - seq - 1;
+                if let Some(s) = self.seen {
+                    self.lost += f.seq - s - 1;
                 }
+                self.seen = Some(f.seq);
                 self.last = Some((f.seq, f.t_sample_ns));
                 self.in_a_row = 0;
                 Ok(())
             }
             Err(r) => {
+                if plausible_seq
+                    && matches!(
+                        r,
+                        Rejection::NonFinite | Rejection::OutOfRange | Rejection::Frozen
+                    )
+                {
+                    if let Some(s) = self.seen {
+                        self.lost += f.seq - s - 1;
+                    }
+                    self.seen = Some(f.seq);
+                }
                 self.counts.count(r);
                 self.in_a_row = self.in_a_row.saturating_add(1);
                 Err(r)
@@ -189,6 +315,30 @@ impl Validator {
         Ok(())
     }
 
+    /// Frozen-sensor detection on a frame that passed the other checks: every channel of every
+    /// active axis bit-identical to the previous such frame, `frozen_after_frames` times in a
+    /// row.
+    fn frozen(&mut self, f: &SensorFrame) -> Result<(), Rejection> {
+        let n = f.axis_count as usize;
+        let mut same = true;
+        for (a, prev) in f.axes[..n].iter().zip(self.prev_values.iter_mut()) {
+            let now = [a.y_m.to_bits(), a.p_l_pa.to_bits(), a.v_e_v.to_bits()];
+            same &= now == *prev;
+            *prev = now;
+        }
+        self.same_run = if same {
+            self.same_run.saturating_add(1)
+        } else {
+            0
+        };
+        let limit = self.cfg.frozen_after_frames;
+        if limit > 0 && self.same_run >= limit {
+            Err(Rejection::Frozen)
+        } else {
+            Ok(())
+        }
+    }
+
     /// `trip_after` or more refusals in a row.
     pub fn tripped(&self) -> bool {
         self.in_a_row >= self.cfg.trip_after
@@ -208,6 +358,8 @@ impl Validator {
     pub fn reset_sequence(&mut self) {
         self.last = None;
         self.in_a_row = 0;
+        self.same_run = 0;
+        self.seen = None;
     }
 }
 
@@ -293,12 +445,14 @@ mod tests {
             ],
             [2, 2, 1, 1, 1, 1, 1]
         );
+        assert_eq!(c.as_array(), [2, 2, 1, 1, 1, 1, 1, 0]);
         assert_eq!(c.total(), 9);
         assert!(v.tripped(), "9 refusals in a row trip (trip_after = 5)");
-        // A good frame resets the run; the gap 10 → 13 counts two lost frames.
+        // A good frame resets the run. Frame 11 was delivered (refused for its values), so
+        // only 12 is lost on the way to 13.
         assert_eq!(v.check(&frame(13, 3000)), Ok(()));
         assert!(!v.tripped());
-        assert_eq!(v.lost(), 2);
+        assert_eq!(v.lost(), 1);
     }
 
     #[test]
@@ -321,5 +475,54 @@ mod tests {
             Ok(()),
             "a restarted plant's seq is taken after a reset"
         );
+    }
+
+    #[test]
+    fn a_frozen_sensor_is_refused_after_the_configured_frames() {
+        let cfg = SafetyConfig {
+            frozen_after_frames: 4,
+            trip_after: 2,
+            ..Default::default()
+        };
+        let mut v = Validator::new(cfg);
+        // Seq and time advance, values stay bit-identical: frames 1..=3 repeat the first
+        // 3 times and pass, the 4th repeat is refused.
+        for k in 0..4 {
+            assert_eq!(v.check(&frame(k, k)), Ok(()), "frame {k}");
+        }
+        assert_eq!(v.check(&frame(4, 4)), Err(Rejection::Frozen));
+        assert!(!v.tripped());
+        assert_eq!(v.check(&frame(5, 5)), Err(Rejection::Frozen));
+        assert!(v.tripped());
+        let mut live = frame(6, 6);
+        live.axes[0].y_m += 1e-6;
+        assert_eq!(v.check(&live), Ok(()), "a changed value unfreezes");
+        assert_eq!(v.counts().frozen, 2);
+        assert_eq!(v.lost(), 0, "refused frames were delivered, not lost");
+        let off = SafetyConfig {
+            frozen_after_frames: 0,
+            ..Default::default()
+        };
+        let mut v = Validator::new(off);
+        for k in 0..1000 {
+            assert_eq!(v.check(&frame(k, k)), Ok(()), "0 disables the check");
+        }
+    }
+
+    #[test]
+    fn only_gaps_in_seq_count_as_lost() {
+        let mut v = Validator::new(SafetyConfig::default());
+        v.check(&frame(0, 0)).unwrap();
+        let mut moved = frame(5, 5);
+        moved.axes[0].y_m = 0.02;
+        v.check(&moved).unwrap();
+        assert_eq!(v.lost(), 4);
+        let mut dup = frame(5, 6);
+        dup.axes[0].y_m = 0.03;
+        assert_eq!(v.check(&dup), Err(Rejection::Duplicate));
+        let mut next = frame(6, 7);
+        next.axes[0].y_m = 0.04;
+        v.check(&next).unwrap();
+        assert_eq!(v.lost(), 4);
     }
 }
