@@ -57,6 +57,14 @@ enum Command {
         /// The file (an observer-study config).
         file: PathBuf,
     },
+    /// Print the wire contract as compiled: every frame's size, alignment, field offsets and
+    /// iceoryx2 type name, the constants, and the services' names and QoS (for third-party
+    /// mirrors such as the Python client).
+    WireLayout {
+        /// Machine-readable JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -664,6 +672,98 @@ fn check_config(file: &Path) -> Result<(), BadConfig> {
     Ok(())
 }
 
+/// The services of one run as JSON: suffix, kind, payload type and the QoS both sides request.
+fn services_table() -> serde_json::Value {
+    use ehactl::ipc::services::{EVENT, Endpoint, LATEST_VALUE, PubSubQos, telemetry_qos};
+    let pubsub = |q: PubSubQos| {
+        serde_json::json!({
+            "history_size": q.history_size,
+            "subscriber_max_buffer_size": q.subscriber_buffer,
+            "enable_safe_overflow": q.safe_overflow,
+            "max_publishers": q.max_publishers,
+            "max_subscribers": q.max_subscribers,
+            "max_nodes": q.max_nodes,
+            "publisher_max_loaned_samples": q.publisher_max_loans,
+        })
+    };
+    let telemetry_buffer = ehactl::ipc::IpcConfig::default().telemetry_buffer;
+    let services: Vec<serde_json::Value> = Endpoint::ALL
+        .iter()
+        .map(|&e| {
+            let (kind, payload, qos) = match e {
+                Endpoint::Sensor => ("publish_subscribe", "SensorFrame", pubsub(LATEST_VALUE)),
+                Endpoint::Command => ("publish_subscribe", "CommandFrame", pubsub(LATEST_VALUE)),
+                Endpoint::Telemetry => (
+                    "publish_subscribe",
+                    "TelemetryFrame",
+                    pubsub(telemetry_qos(telemetry_buffer)),
+                ),
+                Endpoint::SensorReady | Endpoint::CommandReady => (
+                    "event",
+                    "",
+                    serde_json::json!({
+                        "max_notifiers": EVENT.max_notifiers,
+                        "max_listeners": EVENT.max_listeners,
+                        "max_nodes": EVENT.max_nodes,
+                    }),
+                ),
+            };
+            serde_json::json!({"suffix": e.suffix(), "kind": kind, "payload": payload, "qos": qos})
+        })
+        .collect();
+    serde_json::json!({
+        "default_prefix": ehactl::ipc::IpcConfig::default().prefix,
+        "user_header": "()",
+        "services": services,
+    })
+}
+
+fn wire_layout(json: bool) -> anyhow::Result<Result<(), BadConfig>> {
+    let wire = ehactl::ipc::wire::layout_table();
+    if json {
+        let v = serde_json::json!({"wire": wire, "services": services_table()});
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(Ok(()));
+    }
+    println!(
+        "layout version {}, {} axis slots, native byte order",
+        wire.layout_version, wire.max_axes
+    );
+    for t in &wire.types {
+        println!(
+            "\n{} — type name {}, size {}, align {}",
+            t.name, t.type_name, t.size, t.align
+        );
+        for f in &t.fields {
+            println!(
+                "  {:>4}  {:>4}  {:<16} {}",
+                f.offset, f.size, f.kind, f.name
+            );
+        }
+    }
+    println!();
+    for (name, bit) in &wire.status_bits {
+        println!("{name} = {bit:#x}");
+    }
+    let mut states: Vec<_> = wire.controller_states.iter().collect();
+    states.sort_by_key(|(_, v)| **v);
+    for (name, v) in states {
+        println!("controller state {v} = {name}");
+    }
+    let s = services_table();
+    println!();
+    for e in s["services"].as_array().into_iter().flatten() {
+        println!(
+            "{{prefix}}/{:<14} {:<17} {:<15} {}",
+            e["suffix"].as_str().unwrap_or(""),
+            e["kind"].as_str().unwrap_or(""),
+            e["payload"].as_str().unwrap_or(""),
+            e["qos"]
+        );
+    }
+    Ok(Ok(()))
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let command = cli.command.unwrap_or(Command::Demo(DemoArgs {
@@ -681,6 +781,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => run_demo(a),
         Command::Bench(BenchCommand::Latency(a)) => run_bench_latency(a),
         Command::CheckConfig { file } => Ok(check_config(file)),
+        Command::WireLayout { json } => wire_layout(*json),
     };
     match outcome {
         Ok(Ok(())) => ExitCode::SUCCESS,

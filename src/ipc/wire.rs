@@ -489,6 +489,203 @@ const _: () = {
     assert!(size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + MAX_AXES * size_of::<TelemetryAxis>());
 };
 
+// ------------------------------------------------------------------------------------------
+// Layout table (for third-party mirrors)
+// ------------------------------------------------------------------------------------------
+
+/// One field of a wire type as the compiler laid it out ([`layout_table`]).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct FieldLayout {
+    /// The field's name.
+    pub name: &'static str,
+    /// Offset from the start of the type [bytes] (`core::mem::offset_of!`).
+    pub offset: usize,
+    /// Size [bytes].
+    pub size: usize,
+    /// `f64`, `u32`, `u64`, or `<Type>[<n>]` for an array of another wire type.
+    pub kind: String,
+}
+
+impl FieldLayout {
+    /// `probe` only exists so the compiler checks that the field has type `F`.
+    fn new<T, F>(name: &'static str, offset: usize, _probe: fn(&T) -> &F, kind: String) -> Self {
+        Self {
+            name,
+            offset,
+            size: core::mem::size_of::<F>(),
+            kind,
+        }
+    }
+}
+
+/// One wire type as the compiler laid it out ([`layout_table`]).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct TypeLayout {
+    /// The Rust type's name (also the name of its Python `ctypes` mirror).
+    pub name: &'static str,
+    /// The iceoryx2 type name, as iceoryx2 itself records it for a service.
+    pub type_name: String,
+    /// `size_of` [bytes].
+    pub size: usize,
+    /// `align_of` [bytes].
+    pub align: usize,
+    /// Every field, in declaration order.
+    pub fields: Vec<FieldLayout>,
+}
+
+/// The whole wire contract as this build compiled it: what `ehactl wire-layout --json` prints,
+/// so that a third-party mirror (the Python client's layout test) is checked against the real
+/// layout rather than against a copy of the tables above.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct WireLayout {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`MAX_AXES`].
+    pub max_axes: usize,
+    /// The `STATUS_*` constants by name (`STATUS_KNOWN_BITS` included).
+    pub status_bits: std::collections::BTreeMap<&'static str, u32>,
+    /// The [`ControllerState`] wire values by name.
+    pub controller_states: std::collections::BTreeMap<&'static str, u32>,
+    /// Every wire type, axis types before the frames that hold them.
+    pub types: Vec<TypeLayout>,
+}
+
+macro_rules! field {
+    ($t:ty, $name:ident, [$elem:ident; $n:expr]) => {
+        FieldLayout::new::<$t, [$elem; $n]>(
+            stringify!($name),
+            core::mem::offset_of!($t, $name),
+            |v: &$t| &v.$name,
+            format!("{}[{}]", stringify!($elem), $n),
+        )
+    };
+    ($t:ty, $name:ident, $kind:ident) => {
+        FieldLayout::new::<$t, $kind>(
+            stringify!($name),
+            core::mem::offset_of!($t, $name),
+            |v: &$t| &v.$name,
+            stringify!($kind).to_owned(),
+        )
+    };
+}
+
+fn type_layout<T: ZeroCopySend>(name: &'static str, fields: Vec<FieldLayout>) -> TypeLayout {
+    use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
+    let detail = TypeDetail::new::<T>(TypeVariant::FixedSize);
+    TypeLayout {
+        name,
+        type_name: detail.type_name().to_string(),
+        size: detail.size(),
+        align: detail.alignment(),
+        fields,
+    }
+}
+
+/// Sizes, alignments, field offsets and iceoryx2 type names of every wire type, and the
+/// constants a peer needs, taken from the compiled types (`offset_of!`, `size_of`, and the
+/// type details iceoryx2 records for a service).
+pub fn layout_table() -> WireLayout {
+    use ControllerState as S;
+    let status_bits = [
+        ("STATUS_SAFE_COMMAND_LATCHED", STATUS_SAFE_COMMAND_LATCHED),
+        ("STATUS_SIMULATED", STATUS_SIMULATED),
+        ("STATUS_SENSOR_FAULT", STATUS_SENSOR_FAULT),
+        ("STATUS_END_OF_RUN", STATUS_END_OF_RUN),
+        ("STATUS_KNOWN_BITS", STATUS_KNOWN_BITS),
+    ];
+    let states = [
+        ("Starting", S::Starting),
+        ("Armed", S::Armed),
+        ("Running", S::Running),
+        ("SafeHold", S::SafeHold),
+        ("Stopped", S::Stopped),
+    ];
+    let types = vec![
+        type_layout::<SensorAxis>(
+            "SensorAxis",
+            vec![
+                field!(SensorAxis, y_m, f64),
+                field!(SensorAxis, p_l_pa, f64),
+                field!(SensorAxis, v_e_v, f64),
+                field!(SensorAxis, status, u32),
+                field!(SensorAxis, _reserved, u32),
+            ],
+        ),
+        type_layout::<SensorFrame>(
+            "SensorFrame",
+            vec![
+                field!(SensorFrame, layout_version, u32),
+                field!(SensorFrame, axis_count, u32),
+                field!(SensorFrame, seq, u64),
+                field!(SensorFrame, t_sample_ns, u64),
+                field!(SensorFrame, axes, [SensorAxis; MAX_AXES]),
+            ],
+        ),
+        type_layout::<CommandAxis>("CommandAxis", vec![field!(CommandAxis, u_v, f64)]),
+        type_layout::<CommandFrame>(
+            "CommandFrame",
+            vec![
+                field!(CommandFrame, layout_version, u32),
+                field!(CommandFrame, axis_count, u32),
+                field!(CommandFrame, seq, u64),
+                field!(CommandFrame, sample_seq, u64),
+                field!(CommandFrame, t_sample_ns, u64),
+                field!(CommandFrame, t_command_ns, u64),
+                field!(CommandFrame, controller_state, u32),
+                field!(CommandFrame, fault_code, u32),
+                field!(CommandFrame, axes, [CommandAxis; MAX_AXES]),
+            ],
+        ),
+        type_layout::<TelemetryAxis>(
+            "TelemetryAxis",
+            vec![
+                field!(TelemetryAxis, ref_y_m, f64),
+                field!(TelemetryAxis, ref_y_dot_m_s, f64),
+                field!(TelemetryAxis, y_hat_m, f64),
+                field!(TelemetryAxis, y_dot_hat_m_s, f64),
+                field!(TelemetryAxis, p_l_hat_pa, f64),
+                field!(TelemetryAxis, v_e_hat_v, f64),
+                field!(TelemetryAxis, v_e_dot_hat_v_s, f64),
+                field!(TelemetryAxis, x3_hat_m_s2, f64),
+                field!(TelemetryAxis, phi2_hat_m_s2, f64),
+                field!(TelemetryAxis, phi3_hat_pa_s, f64),
+                field!(TelemetryAxis, phi5_hat_v_s2, f64),
+                field!(TelemetryAxis, m_y, f64),
+                field!(TelemetryAxis, m_p_l, f64),
+                field!(TelemetryAxis, m_v_e, f64),
+                field!(TelemetryAxis, s_m_s2, f64),
+                field!(TelemetryAxis, q_m_s3, f64),
+                field!(TelemetryAxis, phi_bl_m_s2, f64),
+                field!(TelemetryAxis, d_hat_m_s3, f64),
+                field!(TelemetryAxis, d_f_m_s3, f64),
+                field!(TelemetryAxis, bias_filtered_v, f64),
+                field!(TelemetryAxis, u_v, f64),
+            ],
+        ),
+        type_layout::<TelemetryFrame>(
+            "TelemetryFrame",
+            vec![
+                field!(TelemetryFrame, layout_version, u32),
+                field!(TelemetryFrame, axis_count, u32),
+                field!(TelemetryFrame, seq, u64),
+                field!(TelemetryFrame, sample_seq, u64),
+                field!(TelemetryFrame, t_sample_ns, u64),
+                field!(TelemetryFrame, t_wake_ns, u64),
+                field!(TelemetryFrame, t_taken_ns, u64),
+                field!(TelemetryFrame, t_command_ns, u64),
+                field!(TelemetryFrame, axes, [TelemetryAxis; MAX_AXES]),
+            ],
+        ),
+    ];
+    WireLayout {
+        layout_version: LAYOUT_VERSION,
+        max_axes: MAX_AXES,
+        status_bits: status_bits.into_iter().collect(),
+        controller_states: states.into_iter().map(|(n, s)| (n, s.as_u32())).collect(),
+        types,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -690,5 +887,50 @@ mod tests {
         }
         assert_eq!(ControllerState::from_u32(5), None);
         assert_eq!(ControllerState::from_u32(u32::MAX), None);
+    }
+
+    #[test]
+    fn layout_table_is_the_compiled_layout() {
+        let t = layout_table();
+        assert_eq!((t.layout_version, t.max_axes), (LAYOUT_VERSION, MAX_AXES));
+        let names: Vec<&str> = t.types.iter().map(|ty| ty.name).collect();
+        assert_eq!(
+            names,
+            [
+                "SensorAxis",
+                "SensorFrame",
+                "CommandAxis",
+                "CommandFrame",
+                "TelemetryAxis",
+                "TelemetryFrame"
+            ]
+        );
+        let sizes: Vec<(usize, usize)> = t.types.iter().map(|ty| (ty.size, ty.align)).collect();
+        assert_eq!(
+            sizes,
+            [(32, 8), (152, 8), (8, 8), (80, 8), (168, 8), (728, 8)]
+        );
+        for ty in &t.types {
+            assert_eq!(
+                ty.type_name,
+                format!("ehactl.{}.v{LAYOUT_VERSION}", ty.name)
+            );
+            // The fields tile the type: no gap, no overlap, no trailing padding.
+            let mut end = 0;
+            for f in &ty.fields {
+                assert_eq!(f.offset, end, "{}.{}", ty.name, f.name);
+                end += f.size;
+            }
+            assert_eq!(end, ty.size, "{}", ty.name);
+        }
+        let axes = &t.types[1].fields[4];
+        assert_eq!(
+            (axes.name, axes.offset, axes.size, axes.kind.as_str()),
+            ("axes", 24, 128, "SensorAxis[4]")
+        );
+        assert_eq!(t.status_bits["STATUS_END_OF_RUN"], STATUS_END_OF_RUN);
+        assert_eq!(t.status_bits["STATUS_KNOWN_BITS"], STATUS_KNOWN_BITS);
+        assert_eq!(t.controller_states["SafeHold"], 3);
+        assert_eq!(t.controller_states.len(), 5);
     }
 }
