@@ -1,0 +1,228 @@
+"""ctypes mirrors of ehactl's wire types (``src/ipc/wire.rs``).
+
+Every frame is a ``ctypes.Structure`` with the Rust type's fields in the same order, the
+same fixed-width types and the same iceoryx2 type name (``type_name()``, which the iceoryx2
+Python binding uses instead of the class name). iceoryx2 0.10 only compares a service's
+type name, size and alignment, never the field layout, so ``tests/test_layout.py`` checks
+every size and offset against the table the Rust build prints (``ehactl wire-layout --json``).
+
+Byte order is the host's (little-endian on x86-64 and AArch64 Linux). Times are
+``CLOCK_MONOTONIC`` nanoseconds, which is what ``time.monotonic_ns()`` reads on Linux.
+
+This module does not need the iceoryx2 package.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import enum
+
+#: Value of ``layout_version`` in every frame of this layout.
+LAYOUT_VERSION = 1
+
+#: Axis slots in every frame; ``axis_count`` says how many are used.
+MAX_AXES = 4
+
+#: Sensor status bit: the I/O side applies its safe command (command timeout), latched.
+STATUS_SAFE_COMMAND_LATCHED = 1 << 0
+#: Sensor status bit: the sample comes from a simulated plant, not a rig.
+STATUS_SIMULATED = 1 << 1
+#: Sensor status bit: the driver flags this axis's reading as invalid.
+STATUS_SENSOR_FAULT = 1 << 2
+#: Sensor status bit: the last sample of a finite run (the controller ends after answering it).
+STATUS_END_OF_RUN = 1 << 3
+#: Every status bit defined in layout version 1; the others must be zero.
+STATUS_KNOWN_BITS = (
+    STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED | STATUS_SENSOR_FAULT | STATUS_END_OF_RUN
+)
+
+
+class ControllerState(enum.IntEnum):
+    """``CommandFrame.controller_state`` (DESIGN §4)."""
+
+    STARTING = 0
+    ARMED = 1
+    RUNNING = 2
+    SAFE_HOLD = 3
+    STOPPED = 4
+
+    @property
+    def wire_name(self) -> str:
+        """The name the Rust side uses (``Starting``, ``SafeHold``, ...)."""
+        return "".join(part.capitalize() for part in self.name.split("_"))
+
+    @classmethod
+    def describe(cls, value: int) -> str:
+        """The state's name, or ``unknown(<value>)`` for a value this layout does not define."""
+        try:
+            return cls(value).wire_name
+        except ValueError:
+            return f"unknown({value})"
+
+
+def _type_name(rust_name: str) -> str:
+    return f"ehactl.{rust_name}.v{LAYOUT_VERSION}"
+
+
+class SensorAxis(ctypes.Structure):
+    """One axis of a sensor frame (32 bytes)."""
+
+    _fields_ = [
+        ("y_m", ctypes.c_double),  # piston position [m]
+        ("p_l_pa", ctypes.c_double),  # load pressure P_L [Pa]
+        ("v_e_v", ctypes.c_double),  # spool signal v_e [V]
+        ("status", ctypes.c_uint32),  # STATUS_* bits
+        ("_reserved", ctypes.c_uint32),  # explicit padding, zero
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("SensorAxis")
+
+
+class SensorFrame(ctypes.Structure):
+    """One sample of every axis, plant/driver -> controller (service ``{prefix}/sensor``)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("axis_count", ctypes.c_uint32),  # axes in use, 1..=MAX_AXES
+        ("seq", ctypes.c_uint64),  # +1 per frame
+        ("t_sample_ns", ctypes.c_uint64),  # sample instant, CLOCK_MONOTONIC [ns]
+        ("axes", SensorAxis * MAX_AXES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("SensorFrame")
+
+
+class CommandAxis(ctypes.Structure):
+    """One axis of a command frame (8 bytes)."""
+
+    _fields_ = [("u_v", ctypes.c_double)]  # valve command [V], saturated
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("CommandAxis")
+
+
+class CommandFrame(ctypes.Structure):
+    """The controller's answer to one sensor frame (service ``{prefix}/command``)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("axis_count", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("sample_seq", ctypes.c_uint64),  # seq of the sensor frame this answers
+        ("t_sample_ns", ctypes.c_uint64),  # that frame's t_sample_ns [ns]
+        ("t_command_ns", ctypes.c_uint64),  # publish instant [ns]
+        ("controller_state", ctypes.c_uint32),  # ControllerState
+        ("fault_code", ctypes.c_uint32),  # 0 = none, else the SafeHold reason
+        ("axes", CommandAxis * MAX_AXES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("CommandFrame")
+
+
+#: The 21 f64 fields of a telemetry axis, in wire order (offset = 8 x index).
+TELEMETRY_AXIS_FIELDS = (
+    "ref_y_m",
+    "ref_y_dot_m_s",
+    "y_hat_m",
+    "y_dot_hat_m_s",
+    "p_l_hat_pa",
+    "v_e_hat_v",
+    "v_e_dot_hat_v_s",
+    "x3_hat_m_s2",
+    "phi2_hat_m_s2",
+    "phi3_hat_pa_s",
+    "phi5_hat_v_s2",
+    "m_y",
+    "m_p_l",
+    "m_v_e",
+    "s_m_s2",
+    "q_m_s3",
+    "phi_bl_m_s2",
+    "d_hat_m_s3",
+    "d_f_m_s3",
+    "bias_filtered_v",
+    "u_v",
+)
+
+
+class TelemetryAxis(ctypes.Structure):
+    """One axis of a telemetry frame: estimates, gains, controller internals (168 bytes).
+
+    Units are in the field names; see the table in ``src/ipc/wire.rs``.
+    """
+
+    _fields_ = [(name, ctypes.c_double) for name in TELEMETRY_AXIS_FIELDS]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("TelemetryAxis")
+
+
+class TelemetryFrame(ctypes.Structure):
+    """One controller cycle for recorders (service ``{prefix}/telemetry``)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("axis_count", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),  # +1 per frame; gaps are lost frames
+        ("sample_seq", ctypes.c_uint64),
+        ("t_sample_ns", ctypes.c_uint64),
+        ("t_wake_ns", ctypes.c_uint64),  # controller wake-up [ns]
+        ("t_taken_ns", ctypes.c_uint64),  # sensor frame taken from the service [ns]
+        ("t_command_ns", ctypes.c_uint64),  # command published [ns]
+        ("axes", TelemetryAxis * MAX_AXES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("TelemetryFrame")
+
+
+#: Every mirrored wire type, by its Rust name.
+WIRE_TYPES = {
+    cls.__name__: cls
+    for cls in (SensorAxis, SensorFrame, CommandAxis, CommandFrame, TelemetryAxis, TelemetryFrame)
+}
+
+#: Sizes pinned in ``src/ipc/wire.rs``; checked at import so a broken mirror never reaches
+#: shared memory (the layout test compares every offset against the Rust build as well).
+PINNED_SIZES = {
+    "SensorAxis": 32,
+    "SensorFrame": 152,
+    "CommandAxis": 8,
+    "CommandFrame": 80,
+    "TelemetryAxis": 168,
+    "TelemetryFrame": 728,
+}
+
+for _name, _size in PINNED_SIZES.items():
+    _cls = WIRE_TYPES[_name]
+    if ctypes.sizeof(_cls) != _size or ctypes.alignment(_cls) != 8:
+        raise ImportError(
+            f"ehactl_client.wire: {_name} is {ctypes.sizeof(_cls)} bytes, align "
+            f"{ctypes.alignment(_cls)}; the wire contract says {_size}, align 8 "
+            "(unsupported platform?)"
+        )
+del _name, _size, _cls
+
+
+def new_sensor_frame(axis_count: int = 1) -> SensorFrame:
+    """A zeroed sensor frame of this layout version with ``axis_count`` axes in use."""
+    if not 1 <= axis_count <= MAX_AXES:
+        raise ValueError(f"axis_count must be in 1..={MAX_AXES}, got {axis_count}")
+    f = SensorFrame()
+    f.layout_version = LAYOUT_VERSION
+    f.axis_count = axis_count
+    return f
+
+
+def is_well_formed(frame: SensorFrame | CommandFrame | TelemetryFrame) -> bool:
+    """True for a frame of this layout version with 1..=MAX_AXES axes (as the Rust side checks)."""
+    return frame.layout_version == LAYOUT_VERSION and 1 <= frame.axis_count <= MAX_AXES

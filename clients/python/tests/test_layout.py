@@ -1,0 +1,104 @@
+"""The ctypes mirrors against the layout the Rust build compiled (``ehactl wire-layout --json``):
+every type's size, alignment and iceoryx2 type name, every field's name, order, offset, size
+and kind, and the constants. Run with ``python3 -m unittest discover -s clients/python/tests``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import unittest
+
+from rust_contract import contract
+
+from ehactl_client import wire
+
+
+def kind_of(t: type) -> str:
+    """The Rust table's ``kind`` for a ctypes field type: ``f64``, ``u32``, ``T[n]``."""
+    if issubclass(t, ctypes.Array):
+        return f"{t._type_.__name__}[{t._length_}]"
+    code = getattr(t, "_type_", "")
+    bits = 8 * ctypes.sizeof(t)
+    if code in ("f", "d"):
+        return f"f{bits}"
+    if code in ("B", "H", "I", "L", "Q"):
+        return f"u{bits}"
+    if code in ("b", "h", "i", "l", "q"):
+        return f"i{bits}"
+    return t.__name__
+
+
+class LayoutMatchesRust(unittest.TestCase):
+    def setUp(self) -> None:
+        self.wire = contract()["wire"]
+
+    def test_every_rust_type_has_a_mirror_and_no_more(self) -> None:
+        rust = [t["name"] for t in self.wire["types"]]
+        self.assertEqual(sorted(rust), sorted(wire.WIRE_TYPES))
+
+    def test_sizes_alignments_and_type_names(self) -> None:
+        for t in self.wire["types"]:
+            cls = wire.WIRE_TYPES[t["name"]]
+            with self.subTest(type=t["name"]):
+                self.assertEqual(ctypes.sizeof(cls), t["size"])
+                self.assertEqual(ctypes.alignment(cls), t["align"])
+                self.assertEqual(cls.type_name(), t["type_name"])
+                self.assertEqual(wire.PINNED_SIZES[t["name"]], t["size"])
+
+    def test_fields_in_order_with_offsets_sizes_and_kinds(self) -> None:
+        for t in self.wire["types"]:
+            cls = wire.WIRE_TYPES[t["name"]]
+            mirror = [
+                (name, getattr(cls, name).offset, getattr(cls, name).size, kind_of(ftype))
+                for name, ftype in cls._fields_
+            ]
+            rust = [(f["name"], f["offset"], f["size"], f["kind"]) for f in t["fields"]]
+            with self.subTest(type=t["name"]):
+                self.assertEqual(mirror, rust)
+
+    def test_constants(self) -> None:
+        self.assertEqual(wire.LAYOUT_VERSION, self.wire["layout_version"])
+        self.assertEqual(wire.MAX_AXES, self.wire["max_axes"])
+        for name, value in self.wire["status_bits"].items():
+            with self.subTest(bit=name):
+                self.assertEqual(getattr(wire, name), value)
+        python_states = {s.wire_name: int(s) for s in wire.ControllerState}
+        self.assertEqual(python_states, self.wire["controller_states"])
+
+    def test_iceoryx2_sees_the_same_type_names(self) -> None:
+        try:
+            import iceoryx2
+        except ImportError:
+            self.skipTest("iceoryx2 not installed (pip install iceoryx2==0.10.0)")
+        for t in self.wire["types"]:
+            cls = wire.WIRE_TYPES[t["name"]]
+            self.assertEqual(iceoryx2.get_type_name(cls), t["type_name"])
+
+
+class Helpers(unittest.TestCase):
+    def test_bytes_land_at_the_documented_offsets(self) -> None:
+        f = wire.new_sensor_frame(2)
+        f.seq = 0x0102030405060708
+        f.axes[1].status = wire.STATUS_END_OF_RUN
+        raw = bytes(f)
+        self.assertEqual(int.from_bytes(raw[0:4], "little"), wire.LAYOUT_VERSION)
+        self.assertEqual(int.from_bytes(raw[4:8], "little"), 2)
+        self.assertEqual(int.from_bytes(raw[8:16], "little"), 0x0102030405060708)
+        self.assertEqual(int.from_bytes(raw[24 + 32 + 24 : 24 + 32 + 28], "little"), 8)
+        self.assertTrue(wire.is_well_formed(f))
+
+    def test_axis_count_is_checked(self) -> None:
+        with self.assertRaises(ValueError):
+            wire.new_sensor_frame(0)
+        with self.assertRaises(ValueError):
+            wire.new_sensor_frame(wire.MAX_AXES + 1)
+        f = wire.CommandFrame()
+        self.assertFalse(wire.is_well_formed(f), "layout_version 0")
+
+    def test_state_names(self) -> None:
+        self.assertEqual(wire.ControllerState.describe(3), "SafeHold")
+        self.assertEqual(wire.ControllerState.describe(77), "unknown(77)")
+
+
+if __name__ == "__main__":
+    unittest.main()
