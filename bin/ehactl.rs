@@ -57,6 +57,10 @@ enum Command {
         /// The file (an observer-study config).
         file: PathBuf,
     },
+    /// Preflight: is this machine fit for the real-time controller? One line per check
+    /// (ok / warn / bad with the reason). Exit status 0 when fit for `rt.strict = true`
+    /// (warnings allowed), 3 when a check is bad (a real-time setup step would fail).
+    CheckRt(CheckRtArgs),
     /// Print the wire contract as compiled: every frame's size, alignment, field offsets and
     /// iceoryx2 type name, the constants, and the services' names and QoS (for third-party
     /// mirrors such as the Python client).
@@ -94,6 +98,19 @@ struct ProcessArgs {
     /// Simulated time, e.g. `10`, `10s`, `2min`, `1h` (default: the config's `run.duration_s`).
     #[arg(long, value_parser = parse_duration)]
     duration: Option<f64>,
+}
+
+#[derive(clap::Args)]
+struct CheckRtArgs {
+    /// The CPU the controller would be pinned to (default: `rt.cpu`'s default).
+    #[arg(long, default_value_t = ehactl::rt::RtConfig::default().cpu.unwrap_or(1))]
+    cpu: usize,
+    /// The SCHED_FIFO priority it would run at (default: `rt.fifo_priority`'s default).
+    #[arg(long, default_value_t = ehactl::rt::RtConfig::default().fifo_priority.unwrap_or(80))]
+    priority: u8,
+    /// Machine-readable JSON instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Subcommand)]
@@ -672,6 +689,17 @@ fn check_config(file: &Path) -> Result<(), BadConfig> {
     Ok(())
 }
 
+/// `check-rt`: the report, and its exit status.
+fn check_rt(a: &CheckRtArgs) -> anyhow::Result<u8> {
+    let report = ehactl::rt::check::run(a.cpu, a.priority)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.to_text());
+    }
+    Ok(report.exit_code())
+}
+
 /// The services of one run as JSON: suffix, kind, payload type and the QoS both sides request.
 fn services_table() -> serde_json::Value {
     use ehactl::ipc::services::{EVENT, Endpoint, LATEST_VALUE, PubSubQos, telemetry_qos};
@@ -782,6 +810,16 @@ fn main() -> ExitCode {
         Command::Bench(BenchCommand::Latency(a)) => run_bench_latency(a),
         Command::CheckConfig { file } => Ok(check_config(file)),
         Command::WireLayout { json } => wire_layout(*json),
+        // Its own exit status: 0 fit for strict mode, 3 unfit.
+        Command::CheckRt(a) => {
+            return check_rt(a).map_or_else(
+                |e| {
+                    eprintln!("error: {e:#}");
+                    ExitCode::FAILURE
+                },
+                ExitCode::from,
+            );
+        }
     };
     match outcome {
         Ok(Ok(())) => ExitCode::SUCCESS,

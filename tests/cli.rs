@@ -271,3 +271,84 @@ fn p2s_printed_epsilon_order_is_refused() {
     let o = ehactl(&["check-config", f], &dir);
     assert_eq!(o.status.code(), Some(78));
 }
+
+/// `ehactl check-rt --json`: the report's structure and its exit status, whatever this
+/// machine's values are (they are never asserted).
+#[test]
+fn check_rt_json_has_one_judged_line_per_check_and_a_consistent_exit_status() {
+    let dir = common::scratch("cli-check-rt");
+    let o = ehactl(&["check-rt", "--json"], &dir);
+    let code = o.status.code().expect("exited");
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stdout)));
+    assert_eq!(
+        (r["cpu"].as_u64(), r["priority"].as_u64()),
+        (Some(1), Some(80))
+    );
+    let checks = r["checks"].as_array().unwrap();
+    let names: Vec<&str> = checks.iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "kernel_preemption",
+            "cpu",
+            "isolation",
+            "irq_affinity",
+            "cpu_governor",
+            "smt",
+            "sched_fifo",
+            "memory_lock",
+            "dma_latency",
+            "rt_throttling",
+            "clocksource",
+            "rt_threads"
+        ]
+    );
+    let mut counts = std::collections::BTreeMap::new();
+    for c in checks {
+        let v = c["verdict"].as_str().unwrap();
+        assert!(["ok", "warn", "bad"].contains(&v), "{c}");
+        assert!(!c["value"].as_str().unwrap().is_empty(), "{c}");
+        assert!(!c["reason"].as_str().unwrap().is_empty(), "{c}");
+        *counts.entry(v).or_insert(0u64) += 1;
+    }
+    for v in ["ok", "warn", "bad"] {
+        assert_eq!(
+            r["counts"][v].as_u64(),
+            Some(*counts.get(v).unwrap_or(&0)),
+            "{v}"
+        );
+    }
+    let fit = r["fit_for_strict"].as_bool().unwrap();
+    assert_eq!(fit, !counts.contains_key("bad"));
+    assert_eq!(
+        code,
+        if fit { 0 } else { 3 },
+        "exit status follows the verdict"
+    );
+}
+
+/// A CPU that is not there is bad (exit 3) on any machine; an impossible priority is a usage
+/// error (exit 1) before anything is tried.
+#[test]
+fn check_rt_judges_the_cpu_asked_for() {
+    let dir = common::scratch("cli-check-rt-cpu");
+    let o = ehactl(&["check-rt", "--cpu", "1000"], &dir);
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let text = String::from_utf8_lossy(&o.stdout);
+    let cpu_line = text.lines().find(|l| l.contains(" cpu ")).unwrap();
+    assert!(cpu_line.trim_start().starts_with("bad"), "{text}");
+    assert!(
+        text.lines().last().unwrap().starts_with("verdict: UNFIT"),
+        "{text}"
+    );
+
+    let o = ehactl(&["check-rt", "--priority", "0"], &dir);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("outside 1..=99"));
+}

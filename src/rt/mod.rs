@@ -19,6 +19,8 @@
 
 #![allow(unsafe_code)]
 
+pub mod check;
+
 use std::fs::{File, OpenOptions};
 use std::io::Write as _;
 use std::os::unix::fs::FileExt as _;
