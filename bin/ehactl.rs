@@ -714,6 +714,14 @@ fn services_table() -> serde_json::Value {
             "publisher_max_loaned_samples": q.publisher_max_loans,
         })
     };
+    use iceoryx2::service::static_config::message_type_details::{TypeDetail, TypeVariant};
+    // Every service has no user header: `()`, as iceoryx2 records it.
+    let header = TypeDetail::new::<()>(TypeVariant::FixedSize);
+    let user_header = serde_json::json!({
+        "type_name": header.type_name().to_string(),
+        "size": header.size(),
+        "align": header.alignment(),
+    });
     let telemetry_buffer = ehactl::ipc::IpcConfig::default().telemetry_buffer;
     let services: Vec<serde_json::Value> = Endpoint::ALL
         .iter()
@@ -741,7 +749,7 @@ fn services_table() -> serde_json::Value {
         .collect();
     serde_json::json!({
         "default_prefix": ehactl::ipc::IpcConfig::default().prefix,
-        "user_header": "()",
+        "user_header": user_header,
         "services": services,
     })
 }

@@ -27,7 +27,8 @@ class ServicesMatchRust(unittest.TestCase):
 
     def test_defaults(self) -> None:
         self.assertEqual(self.rust["default_prefix"], services.DEFAULT_PREFIX)
-        self.assertEqual(self.rust["user_header"], "()")
+        # What the iceoryx2 Python binding records for a service without a user header.
+        self.assertEqual(self.rust["user_header"], {"type_name": "()", "size": 0, "align": 1})
         rust = {s["suffix"]: s for s in self.rust["services"]}
         self.assertEqual(
             rust["telemetry"]["qos"]["subscriber_max_buffer_size"],
