@@ -203,9 +203,15 @@ fn check_driver(s: &serde_json::Value, frames: u64) {
     assert_eq!(s["answered"], frames, "{s}");
     assert_eq!(s["missed"], 0, "{s}");
     assert_eq!(s["all_answered"], true, "{s}");
-    assert_eq!(
-        s["controller_states"],
-        serde_json::json!({"Running": frames})
+    // Every answer came from a Running controller, except that the last one may be read as the
+    // controller's closing Stopped command (same sample_seq), which replaces the Running answer
+    // in the latest-value queue when the driver polls a moment late.
+    let states = s["controller_states"].as_object().unwrap();
+    let running = states.get("Running").and_then(|v| v.as_u64()).unwrap_or(0);
+    let stopped = states.get("Stopped").and_then(|v| v.as_u64()).unwrap_or(0);
+    assert!(
+        running + stopped == frames && stopped <= 1,
+        "answers not from a Running controller: {s}"
     );
     let y = s["y_final_m"].as_f64().unwrap();
     assert!(
