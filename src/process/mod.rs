@@ -15,6 +15,7 @@ pub mod bench;
 pub mod controller;
 pub mod demo;
 pub mod faults;
+pub mod operator;
 pub mod plant;
 pub mod trace;
 

@@ -1,0 +1,153 @@
+//! `ehactl rearm`, `ehactl stop`, `ehactl status`: the operator's side of the control and
+//! status services (DESIGN §3 "status / parameters", §4 re-arm; issue 5 item 1).
+//!
+//! When it runs: on the operator's command, beside a running controller, never on the RT path.
+//! A request is a [`ControlFrame`] with a fresh `request_id`, sent every 20 ms until the
+//! controller's status frames show its effect (or the timeout passes): the controller reads
+//! the control service at its cycle boundary and acts once per id, so resending is harmless
+//! and survives a subscriber that connected late.
+
+use std::time::{Duration, Instant};
+
+use crate::ipc::services::{self, IpcConfig};
+use crate::ipc::wire::{
+    ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION, StatusFrame,
+};
+use crate::rt;
+
+/// Why an operator request failed.
+#[derive(Debug, thiserror::Error)]
+pub enum OperatorError {
+    /// iceoryx2 could not be set up.
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    /// No status frame arrived: no controller runs under this prefix.
+    #[error("no status from a controller on prefix `{prefix}` within {timeout_s} s")]
+    NoController {
+        /// The prefix.
+        prefix: String,
+        /// The timeout.
+        timeout_s: f64,
+    },
+    /// The controller did not act on the request in time.
+    #[error("the controller did not {what} within {timeout_s} s (state {state}, fault {fault})")]
+    NotDone {
+        /// What was asked.
+        what: &'static str,
+        /// The timeout.
+        timeout_s: f64,
+        /// Its state then.
+        state: String,
+        /// Its fault then.
+        fault: String,
+    },
+}
+
+/// A readable one-line description of a status frame.
+pub fn describe(s: &StatusFrame) -> String {
+    let state = ControllerState::from_u32(s.state)
+        .map_or_else(|| format!("unknown({})", s.state), |x| format!("{x:?}"));
+    let fault = FaultCode::from_u32(s.fault_code).map_or("unknown", |f| f.name());
+    format!(
+        "state {state}, fault {fault}, sample {}, cycles {}, stale {}, rejected {}, lost {}, \
+         overruns {}, safe holds {}, re-arms {}, compute max {:.1} µs",
+        s.last_sample_seq,
+        s.cycles,
+        s.stale_cycles,
+        s.rejected_frames,
+        s.lost_frames,
+        s.overruns,
+        s.safe_holds,
+        s.rearms,
+        s.compute_max_ns as f64 / 1e3
+    )
+}
+
+fn ipc_err(e: impl std::fmt::Display) -> OperatorError {
+    OperatorError::Ipc(e.to_string())
+}
+
+/// The controller's newest status frame, waiting up to `timeout`.
+pub fn read_status(ipc: &IpcConfig, timeout: Duration) -> Result<StatusFrame, OperatorError> {
+    let node = services::create_node(ipc, &format!("operator-{}", std::process::id()))
+        .map_err(ipc_err)?;
+    let sub = services::status_subscriber(&node, ipc).map_err(ipc_err)?;
+    let start = Instant::now();
+    loop {
+        if let Some(s) = services::receive_latest(&sub).map_err(ipc_err)? {
+            return Ok(s);
+        }
+        if start.elapsed() > timeout {
+            return Err(OperatorError::NoController {
+                prefix: ipc.prefix.clone(),
+                timeout_s: timeout.as_secs_f64(),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Send `request` and wait until the status shows it done; returns that status.
+pub fn request(
+    ipc: &IpcConfig,
+    request: ControlRequest,
+    timeout: Duration,
+) -> Result<StatusFrame, OperatorError> {
+    let node = services::create_node(ipc, &format!("operator-{}", std::process::id()))
+        .map_err(ipc_err)?;
+    let status = services::status_subscriber(&node, ipc).map_err(ipc_err)?;
+    let control = services::control_publisher(&node, ipc).map_err(ipc_err)?;
+    let start = Instant::now();
+    // The state before, to see a re-arm happen even if it is followed at once by Running.
+    let mut before: Option<StatusFrame> = None;
+    let mut last: Option<StatusFrame> = None;
+    let frame = ControlFrame {
+        layout_version: LAYOUT_VERSION,
+        request: request as u32,
+        request_id: rt::now_ns() ^ (u64::from(std::process::id()) << 40),
+        t_request_ns: rt::now_ns(),
+    };
+    let what = match request {
+        ControlRequest::Rearm => "re-arm",
+        ControlRequest::Stop => "stop",
+    };
+    loop {
+        if let Some(s) = services::receive_latest(&status).map_err(ipc_err)? {
+            before.get_or_insert(s);
+            last = Some(s);
+        }
+        if let (Some(b), Some(s)) = (before, last) {
+            let done = match request {
+                ControlRequest::Rearm => {
+                    s.rearms > b.rearms || s.state != ControllerState::SafeHold as u32
+                }
+                ControlRequest::Stop => {
+                    s.state == ControllerState::SafeHold as u32
+                        && s.fault_code == FaultCode::OperatorStop as u32
+                }
+            };
+            if done {
+                return Ok(s);
+            }
+            services::send_copy(&control, &frame).map_err(ipc_err)?;
+        }
+        if start.elapsed() > timeout {
+            return Err(match last {
+                None => OperatorError::NoController {
+                    prefix: ipc.prefix.clone(),
+                    timeout_s: timeout.as_secs_f64(),
+                },
+                Some(s) => OperatorError::NotDone {
+                    what,
+                    timeout_s: timeout.as_secs_f64(),
+                    state: ControllerState::from_u32(s.state)
+                        .map_or_else(|| s.state.to_string(), |x| format!("{x:?}")),
+                    fault: FaultCode::from_u32(s.fault_code)
+                        .map_or("unknown", |f| f.name())
+                        .to_string(),
+                },
+            });
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
