@@ -6,6 +6,8 @@
 //!   (friction, dead zone, spool bias, flow law, leakage, the isolator load, stroke limits,
 //!   sensor noise), integrated with fixed-step RK4 under a zero-order-held input.
 //! * [`p2`]: P2's single-rod cylinder with LuGre friction and a position-proportional load.
+//! * [`manipulator`]: P3's two-link (eqs. 38–42) and single-link (eq. 43) arms with unknown
+//!   payloads, generic over the number of joints.
 //! * [`friction`]: Stribeck (static) and LuGre (dynamic) friction.
 //! * [`integrate`]: the fixed-step RK4 integrator.
 //! * [`noise`]: a seeded, portable Gaussian noise source.
@@ -13,6 +15,7 @@
 pub mod eha;
 pub mod friction;
 pub mod integrate;
+pub mod manipulator;
 pub mod noise;
 pub mod p1;
 pub mod p2;
