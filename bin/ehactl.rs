@@ -12,6 +12,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use ehactl::config::closed_loop::ClosedLoopConfig;
+use ehactl::config::manipulator::ManipulatorConfig;
 use ehactl::config::observers::ObserverStudyConfig;
 use ehactl::config::{self, EXIT_BAD_CONFIG, LoadError};
 use ehactl::observer::Form;
@@ -19,6 +20,12 @@ use ehactl::sim;
 
 /// The embedded default of `sim closed-loop` (the rig the real-time loop will run).
 const DEFAULT_RIG: (&str, &str) = ("config/rig.toml", include_str!("../config/rig.toml"));
+
+/// The embedded default of `sim manipulator`.
+const DEFAULT_MANIPULATOR: (&str, &str) = (
+    "config/p3-two-link.toml",
+    include_str!("../config/p3-two-link.toml"),
+);
 
 /// The embedded default of `sim observers`.
 const DEFAULT_OBSERVERS: (&str, &str) = (
@@ -67,6 +74,18 @@ enum SimCommand {
     ObserverSweep(ObserversArgs),
     /// The NDO-SMC closing the loop on the P1 rig (through the A+HSMO) or P2's cylinder.
     ClosedLoop(ClosedLoopArgs),
+    /// P3's ANDO, BSMC and OBSMC on its two-link or single-link arm.
+    Manipulator(ManipulatorArgs),
+}
+
+#[derive(clap::Args)]
+struct ManipulatorArgs {
+    /// Config file; without it the embedded config/p3-two-link.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/manipulator")]
+    out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -343,6 +362,95 @@ fn run_closed_loop(args: &ClosedLoopArgs) -> anyhow::Result<Result<(), BadConfig
     println!(
         "wrote {}/{{summary.json, trace.csv, closed_loop.png}}",
         args.out.display()
+    );
+    Ok(Ok(()))
+}
+
+fn run_manipulator(args: &ManipulatorArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    let loaded = match args.config.as_deref() {
+        Some(p) => config::load::<ManipulatorConfig>(p).map(|(c, _)| c),
+        None => {
+            let (name, src) = DEFAULT_MANIPULATOR;
+            config::from_str(Path::new(name), src).map_err(LoadError::Invalid)
+        }
+    };
+    let cfg = match loaded {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(BadConfig(e))),
+    };
+    let started = Instant::now();
+    let r = sim::manipulator::run(&cfg);
+    let compute_s = started.elapsed().as_secs_f64();
+    sim::manipulator::write_outputs(&r, &args.out)
+        .with_context(|| format!("writing the results into {}", args.out.display()))?;
+    let s = &r.summary;
+    println!(
+        "simulated {} case(s) × {:.1} s on the {} arm in {:.3} s",
+        s.cases.0.len(),
+        s.duration_s,
+        s.plant,
+        compute_s
+    );
+    println!(
+        "{:<30} {:>6} {:>11} {:>11} {:>13} {:>11} {:>12} {:>8}",
+        "case",
+        "law",
+        "ISTE rad²s",
+        "ISCT N²m²s",
+        "TV(τ) N·m/s",
+        "max settle",
+        "|Δ̃| end kg",
+        "frozen"
+    );
+    for (name, c) in &s.cases.0 {
+        let settle = c
+            .estimation
+            .max_settle_time_after_change_s
+            .map_or("-".to_string(), |x| format!("{x:.3} s"));
+        let end = c
+            .estimation
+            .final_error_kg
+            .iter()
+            .fold(0.0f64, |m, x| m.max(x.abs()));
+        println!(
+            "{name:<30} {:>6} {:>11.4e} {:>11.4e} {:>13.3} {:>11} {:>12.2e} {:>8}",
+            format!("{:?}", c.law).to_lowercase(),
+            c.iste_rad2_s,
+            c.isct_n2m2_s,
+            c.chattering_nm_per_s,
+            settle,
+            end,
+            c.gain.frozen_samples
+        );
+    }
+    if let Some(f) = &s.frequency {
+        println!(
+            "frequency study (L = {}, η = {}, μ = {}): max |d − d̂| after {} s [rad/s²]",
+            f.ndo_gain_per_s, f.eta_per_s, f.mu_per_s, f.steady_from_s
+        );
+        println!(
+            "{:>8} {:>10} {:>10} {:>10} {:>12}",
+            "ω rad/s", "NDO", "ANDO", "theory", "|NDO−ANDO|"
+        );
+        for c in &f.cases {
+            println!(
+                "{:>8} {:>10.4} {:>10.4} {:>10.4} {:>12.2e}",
+                c.omega_rad_s,
+                c.ndo_max_error_rad_s2,
+                c.ando_max_error_rad_s2,
+                c.ndo_theory_rad_s2,
+                c.max_ndo_ando_difference_rad_s2
+            );
+        }
+    }
+    println!(
+        "wrote {}/{{summary.json, trace.csv, payload.png, tracking.png{}}}",
+        args.out.display(),
+        if s.frequency.is_some() {
+            ", frequency.csv, frequency.png, frequency_max_error.png"
+        } else {
+            ""
+        }
     );
     Ok(Ok(()))
 }
@@ -676,6 +784,7 @@ fn main() -> ExitCode {
         Command::Sim(SimCommand::Observers(a)) => run_observers(a),
         Command::Sim(SimCommand::ObserverSweep(a)) => run_sweep(a),
         Command::Sim(SimCommand::ClosedLoop(a)) => run_closed_loop(a),
+        Command::Sim(SimCommand::Manipulator(a)) => run_manipulator(a),
         Command::Controller(a) => run_controller(a),
         Command::Plant(a) => run_plant(a),
         Command::Demo(a) => run_demo(a),

@@ -7,6 +7,7 @@
 
 pub mod closed_loop;
 pub mod error;
+pub mod manipulator;
 pub mod observers;
 
 pub use error::{ConfigError, ConfigErrors, LoadError, Scoped, Validator};

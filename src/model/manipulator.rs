@@ -303,7 +303,7 @@ pub struct ArmPlant<const N: usize, A: Manipulator<N>> {
 }
 
 impl<const N: usize, A: Manipulator<N> + Copy> ArmPlant<N, A> {
-    /// An arm at rest-state `(θ₀, θ̇₀)` at t = 0, stepped every `sample_period_s` with RK4
+    /// An arm in the state `(θ₀, θ̇₀)` at t = 0, stepped every `sample_period_s` with RK4
     /// sub-steps of about `substep_s` (rounded to a whole number per period).
     pub fn new(
         arm: A,
