@@ -22,6 +22,7 @@ fn params(law: Law, gain: SwitchingGain, bl: BoundaryLayer) -> SmcParams {
         g_min_factor: 0.75,
         g_max_factor: 1.25,
         ndo_gain_per_s: 20.0,
+        ndo: Default::default(),
         filter_tau_s: 0.02,
         u_max_v: 1e9,
         safe_command_v: 0.0,

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::observers::{GainConfig, ObserverCommon};
 use super::{Scoped, Validate, validate_rig};
+use crate::control::ndo::NdoGain;
 use crate::control::reference::ReferenceConfig;
 use crate::control::smc::{BoundaryLayer, Law, SmcParams, Surface, SwitchingGain};
 use crate::ipc::services::IpcConfig;
@@ -212,6 +213,14 @@ impl Validate for SmcParams {
             ),
         );
         v.positive("ndo_gain_per_s", self.ndo_gain_per_s);
+        if let NdoGain::Adaptive {
+            eta_per_s,
+            mu_per_s,
+        } = self.ndo
+        {
+            v.positive("ndo.eta_per_s", eta_per_s);
+            v.positive("ndo.mu_per_s", mu_per_s);
+        }
         v.positive("filter_tau_s", self.filter_tau_s);
         v.positive("u_max_v", self.u_max_v);
         v.check(
@@ -291,13 +300,23 @@ impl Validate for ClosedLoopConfig {
             v.positive("bias_lpf_rad_s", m.bias_lpf_rad_s);
         }
         self.controller.validate(&mut v.scope("controller"));
+        let l_max = self
+            .controller
+            .ndo
+            .max_gain_per_s(self.controller.ndo_gain_per_s);
         v.check(
             "controller.filter_tau_s",
-            self.controller.filter_tau_s * self.controller.ndo_gain_per_s < 1.0,
-            format!(
-                "must be < 1/ndo_gain_per_s = {} (spec §4.4: τ < 1/L)",
-                1.0 / self.controller.ndo_gain_per_s
-            ),
+            self.controller.filter_tau_s * l_max < 1.0,
+            match self.controller.ndo {
+                NdoGain::Fixed => format!(
+                    "must be < 1/ndo_gain_per_s = {} (spec §4.4: τ < 1/L)",
+                    1.0 / l_max
+                ),
+                NdoGain::Adaptive { .. } => format!(
+                    "must be < 1/max(ndo_gain_per_s, ndo.eta_per_s) = {} (spec §4.4: τ < 1/L)",
+                    1.0 / l_max
+                ),
+            },
         );
         if matches!(self.plant, PlantConfig::P1(_)) {
             let rc = &self.realtime;

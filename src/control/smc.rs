@@ -22,7 +22,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::ndo::{Ndo, ReferenceFilter};
+use super::ndo::{EhaNdo, NdoGain, ReferenceFilter};
 use super::reference::RefSample;
 use crate::math::sat;
 
@@ -127,8 +127,11 @@ pub struct SmcParams {
     pub g_min_factor: f64,
     /// `g_max = g_max_factor·g(x)` (P2: 1.25).
     pub g_max_factor: f64,
-    /// NDO gain `L` [1/s] (eq. 25).
+    /// NDO gain `L` [1/s] (eq. 25); with the adaptive law, its start `l(0)`.
     pub ndo_gain_per_s: f64,
+    /// The NDO's gain law, `[controller.ndo]`: P2's fixed `L` (default) or P3's adaptive law.
+    #[serde(default)]
+    pub ndo: NdoGain,
     /// Time constant `τ` of `G_f` (eq. 26) [s]; `τ < 1/L`.
     pub filter_tau_s: f64,
     /// Command limit [V].
@@ -272,7 +275,7 @@ impl BandSelector {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NdoSmc {
     p: SmcParams,
-    ndo: Ndo,
+    ndo: EhaNdo,
     filter: ReferenceFilter,
     bands: BandSelector,
     dt: f64,
@@ -283,7 +286,7 @@ impl NdoSmc {
     pub fn new(p: SmcParams, sample_period_s: f64) -> Self {
         Self {
             p,
-            ndo: Ndo::new(p.ndo_gain_per_s),
+            ndo: EhaNdo::new(p.ndo_gain_per_s, p.ndo),
             filter: ReferenceFilter::new(p.filter_tau_s),
             bands: BandSelector::default(),
             dt: sample_period_s,
@@ -293,6 +296,11 @@ impl NdoSmc {
     /// The parameters.
     pub fn params(&self) -> &SmcParams {
         &self.p
+    }
+
+    /// The NDO's current gain [1/s].
+    pub fn ndo_gain_per_s(&self) -> f64 {
+        self.ndo.gain_per_s()
     }
 
     /// Restart the NDO at `D̂ = 0` and the filters on their next input (after a re-arm).
