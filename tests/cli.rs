@@ -271,3 +271,27 @@ fn p2s_printed_epsilon_order_is_refused() {
     let o = ehactl(&["check-config", f], &dir);
     assert_eq!(o.status.code(), Some(78));
 }
+
+/// `sim manipulator` refuses a per-joint array of the wrong length, naming the line and key,
+/// and writes nothing.
+#[test]
+fn sim_manipulator_refuses_a_wrong_number_of_joints() {
+    let src = std::fs::read_to_string(common::root().join("config/p3-two-link.toml")).unwrap();
+    let text = src.replace("lambda_per_s = [10.0, 10.0]", "lambda_per_s = [10.0]");
+    let line = text
+        .lines()
+        .position(|l| l.contains("lambda_per_s = [10.0]"))
+        .unwrap()
+        + 1;
+    let dir = common::scratch("cli-bad-manipulator");
+    let file = dir.join("arm.toml");
+    std::fs::write(&file, text).unwrap();
+    let f = file.to_str().unwrap();
+    let o = ehactl(&["sim", "manipulator", "--config", f, "--out", "out"], &dir);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(78), "{err}");
+    assert!(err.contains(&format!("{f}:{line}:")), "{err}");
+    assert!(err.contains("`controller.lambda_per_s`"), "{err}");
+    assert!(err.contains("needs one value per joint (2)"), "{err}");
+    assert!(!dir.join("out").exists());
+}

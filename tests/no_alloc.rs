@@ -1,6 +1,7 @@
 //! The per-cycle path never allocates and is pure: a counting global allocator over many
 //! pipeline steps, and bit-identical outputs for identical inputs (issue 3 "Must show";
-//! DESIGN §5 "the RT path never allocates").
+//! DESIGN §5 "the RT path never allocates"). Also P3's ANDO, Chen's NDO, BSMC, OBSMC and the
+//! arms, and the pipeline with the adaptive NDO (issue 6).
 
 mod common;
 
@@ -107,6 +108,127 @@ fn the_pipeline_step_does_not_allocate() {
         0,
         "allocations in {n} pipeline steps"
     );
+}
+
+/// P3's maths over many steps on both arms: the ANDO (with its guard and backward
+/// difference), Chen's NDO, BSMC, OBSMC and the arms' RK4 steps.
+#[test]
+fn the_ando_and_obsmc_steps_do_not_allocate() {
+    use ehactl::control::obsmc::{Bsmc, JointReference, Obsmc, Switch};
+    use ehactl::model::manipulator::{
+        ArmPlant, Joint, JointMatrix, Manipulator, SingleLink, TwoLink,
+    };
+    use ehactl::observer::ando::{Ando, AndoInput, AndoParams, ChenNdo, SingularGuard};
+
+    fn steps<const N: usize, A: Manipulator<N> + Copy>(arm: A, omega: f64, n: usize) -> f64 {
+        let ts = 1e-3;
+        let mut plant = ArmPlant::new(arm, Joint::<N>::zeros(), Joint::<N>::zeros(), ts, 1e-4);
+        let params = AndoParams {
+            eta_per_s: 10.0,
+            mu_per_s: 5.0,
+            guard: SingularGuard {
+                det_min: 0.5,
+                ..SingularGuard::default()
+            },
+        };
+        let mut ando = Ando::<N>::new(params, JointMatrix::<N>::zeros());
+        let mut ndo = ChenNdo::<N>::new(6.0);
+        let lambda = Joint::<N>::from_element(10.0);
+        let obsmc = Obsmc {
+            lambda_per_s: lambda,
+            gamma: 0.35,
+            switch: Switch::Smooth(0.05),
+        };
+        let bsmc = Bsmc {
+            lambda_per_s: lambda,
+            rho0_nm: 8.0,
+            switch: Switch::Sign,
+        };
+        let delta = Joint::<N>::from_element(0.2);
+        let zero = Joint::<N>::zeros();
+        let mut checksum = 0.0;
+        for k in 0..n {
+            let t = k as f64 * ts;
+            let r = JointReference {
+                theta_rad: Joint::<N>::from_element((omega * t).sin()),
+                theta_dot_rad_s: Joint::<N>::from_element(omega * (omega * t).cos()),
+                theta_ddot_rad_s2: Joint::<N>::from_element(-omega * omega * (omega * t).sin()),
+            };
+            let (q, w) = (*plant.theta_rad(), *plant.theta_dot_rad_s());
+            let m = arm.mass_matrix(&q);
+            let d_hat = ando.estimate(&m, &w);
+            let jt = arm.payload_jt(&q, &w, plant.theta_ddot_rad_s2());
+            let c = obsmc.torque(&arm, &q, &w, &r, &jt, &d_hat);
+            checksum += bsmc.torque(&arm, &q, &w, &r).tau_nm.sum();
+            let a = plant.acceleration_under(&c.tau_nm, &delta, &zero);
+            let f = arm.f_term(&q, &w, &c.tau_nm);
+            ando.update(
+                &AndoInput {
+                    m,
+                    m_dot: arm.mass_matrix_dot(&q, &w),
+                    theta_dot: w,
+                    f,
+                    jt: arm.payload_jt(&q, &w, &a),
+                    jt_dot: None,
+                },
+                ts,
+            );
+            checksum += ndo.estimate(&w).sum();
+            ndo.update(&w, &(m.try_inverse().unwrap() * f), ts);
+            plant.step(&c.tau_nm, &delta, |s| {
+                Joint::<N>::from_element(0.01 * s.sin())
+            });
+            checksum += d_hat.sum();
+        }
+        checksum
+    }
+
+    let _g = SERIAL.lock().unwrap();
+    // One uncounted run first, as the other tests prepare their inputs: the other test
+    // threads are then parked on SERIAL rather than starting up (and allocating) meanwhile.
+    std::hint::black_box(steps::<2, _>(TwoLink::default(), 2.0, 10_000));
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    // P3's sin 2t on both joints crosses the singular Jᵀ (the guard's paths), and the single
+    // link starts at the singular θ = 0.
+    let a = steps::<2, _>(TwoLink::default(), 2.0, 10_000);
+    let b = steps::<1, _>(SingleLink::default(), 1.0, 10_000);
+    COUNTING.store(false, Ordering::SeqCst);
+    assert!(a.is_finite() && b.is_finite(), "{a} {b}");
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "allocations in the P3 steps"
+    );
+}
+
+/// The pipeline with `[controller.ndo] gain = "adaptive"` does not allocate either.
+#[test]
+fn the_pipeline_step_with_the_adaptive_ndo_does_not_allocate() {
+    let _g = SERIAL.lock().unwrap();
+    let (_, samples, reference) = recorded(5000);
+    let cfg = common::closed_loop("rig.toml");
+    let mut controller = cfg.controller_for(&cfg.variants()[0]);
+    controller.ndo = ehactl::control::ndo::NdoGain::Adaptive {
+        eta_per_s: 40.0,
+        mu_per_s: 2.0,
+    };
+    let mut pipe = AxisPipeline::new(
+        cfg.observer_params().unwrap(),
+        controller,
+        cfg.mapping,
+        &samples[0],
+    );
+    let mut u = 0.0;
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    for (k, z) in samples.iter().enumerate() {
+        let r = reference.at(k as f64 * 1e-3);
+        u = pipe.step(z, &r, u).control.u_v;
+    }
+    COUNTING.store(false, Ordering::SeqCst);
+    assert!(u.is_finite());
+    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst), 0);
 }
 
 #[test]

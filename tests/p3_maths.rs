@@ -332,7 +332,10 @@ fn the_guard_keeps_the_gain_finite_through_a_singular_jt() {
         reseed_on_exit: false,
     });
     println!("unguarded: max |l| = {max_l}");
-    assert!(max_l.is_nan() || max_l >= 1e4, "unguarded max |l| = {max_l}");
+    assert!(
+        max_l.is_nan() || max_l >= 1e4,
+        "unguarded max |l| = {max_l}"
+    );
 }
 
 /// Spec §3.8.4: once `lJᵀ = ηI`, the ANDO is Chen's NDO with gain η. On the single link with a
