@@ -69,8 +69,8 @@ fn ipc_err(e: impl std::fmt::Display) -> OperatorError {
 
 /// The controller's newest status frame, waiting up to `timeout`.
 pub fn read_status(ipc: &IpcConfig, timeout: Duration) -> Result<StatusFrame, OperatorError> {
-    let node = services::create_node(ipc, &format!("operator-{}", std::process::id()))
-        .map_err(ipc_err)?;
+    let node =
+        services::create_node(ipc, &format!("operator-{}", std::process::id())).map_err(ipc_err)?;
     let sub = services::status_subscriber(&node, ipc).map_err(ipc_err)?;
     let start = Instant::now();
     loop {
@@ -93,8 +93,8 @@ pub fn request(
     request: ControlRequest,
     timeout: Duration,
 ) -> Result<StatusFrame, OperatorError> {
-    let node = services::create_node(ipc, &format!("operator-{}", std::process::id()))
-        .map_err(ipc_err)?;
+    let node =
+        services::create_node(ipc, &format!("operator-{}", std::process::id())).map_err(ipc_err)?;
     let status = services::status_subscriber(&node, ipc).map_err(ipc_err)?;
     let control = services::control_publisher(&node, ipc).map_err(ipc_err)?;
     let start = Instant::now();
