@@ -20,6 +20,9 @@ use ehactl::sim;
 /// The embedded default of `sim closed-loop` (the rig the real-time loop will run).
 const DEFAULT_RIG: (&str, &str) = ("config/rig.toml", include_str!("../config/rig.toml"));
 
+/// The embedded default of `udp-demo`: the rig plus `[bridge]` on loopback.
+const DEFAULT_BRIDGE: (&str, &str) = ("config/bridge.toml", include_str!("../config/bridge.toml"));
+
 /// The embedded default of `sim observers`.
 const DEFAULT_OBSERVERS: (&str, &str) = (
     "config/p1-tuned.toml",
@@ -49,6 +52,12 @@ enum Command {
     /// The main job: plant and controller as two real processes over iceoryx2, tracking the
     /// default reference on the simulated P1 rig, with latency histograms.
     Demo(DemoArgs),
+    /// The UDP bridge to a rig's driver, in the plant's place on iceoryx2 (docs/wire-udp.md).
+    Bridge(BridgeArgs),
+    /// The driver end of the UDP protocol around the simulated P1 rig (for the bridge).
+    FakeDriver(FakeDriverArgs),
+    /// The whole chain: controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ fake driver, three processes.
+    UdpDemo(UdpDemoArgs),
     /// Benchmarks against the operating system's own baseline.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -86,6 +95,72 @@ struct ProcessArgs {
     /// Simulated time, e.g. `10`, `10s`, `2min`, `1h` (default: the config's `run.duration_s`).
     #[arg(long, value_parser = parse_duration)]
     duration: Option<f64>,
+}
+
+#[derive(clap::Args)]
+struct BridgeArgs {
+    /// Config file with a `[bridge]` section (e.g. config/bridge.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// `timer`, `triggered` or `lockstep` (default: the config's `realtime.mode`).
+    #[arg(long)]
+    mode: Option<ehactl::process::Mode>,
+    /// iceoryx2 service prefix (default: the config's `ipc.prefix`).
+    #[arg(long)]
+    prefix: Option<String>,
+    /// Override `bridge.bind`.
+    #[arg(long)]
+    bridge_addr: Option<std::net::SocketAddr>,
+    /// Override `bridge.driver`.
+    #[arg(long)]
+    driver_addr: Option<std::net::SocketAddr>,
+}
+
+#[derive(clap::Args)]
+struct FakeDriverArgs {
+    /// Config file with a `[bridge]` section (e.g. config/bridge.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// `timer`, `triggered` or `lockstep` (default: the config's `realtime.mode`).
+    #[arg(long)]
+    mode: Option<ehactl::process::Mode>,
+    /// Simulated time, e.g. `10s` (default: the config's `run.duration_s`).
+    #[arg(long, value_parser = parse_duration)]
+    duration: Option<f64>,
+    /// Override `bridge.bind` (where the sensor datagrams go).
+    #[arg(long)]
+    bridge_addr: Option<std::net::SocketAddr>,
+    /// Override `bridge.driver` (this process's own address).
+    #[arg(long)]
+    driver_addr: Option<std::net::SocketAddr>,
+}
+
+#[derive(clap::Args)]
+struct UdpDemoArgs {
+    /// Config file with a `[bridge]` section; without it the embedded config/bridge.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Simulated time, e.g. `10s`.
+    #[arg(long, value_parser = parse_duration, default_value = "10s")]
+    duration: f64,
+    /// `timer` (default), `triggered` or `lockstep`.
+    #[arg(long, default_value = "timer")]
+    mode: ehactl::process::Mode,
+    /// The run folder.
+    #[arg(long, default_value = "out/udp-demo")]
+    out: PathBuf,
+    /// Run the fake driver in this network namespace (`ip netns exec`; root).
+    #[arg(long)]
+    driver_netns: Option<String>,
+    /// Run the controller and the bridge in this network namespace (`ip netns exec`; root).
+    #[arg(long)]
+    bridge_netns: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -473,6 +548,194 @@ fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
     Ok(Ok(()))
 }
 
+/// A closed-loop config that must have a `[bridge]` section (refused with exit 78 otherwise).
+fn bridge_config(path: &Path) -> Result<ClosedLoopConfig, BadConfig> {
+    let (cfg, _) = load_closed_loop(Some(path))?;
+    if cfg.bridge.is_none() {
+        return Err(BadConfig(LoadError::Invalid(config::ConfigErrors(vec![
+            config::ConfigError {
+                file: path.to_path_buf(),
+                line: 1,
+                column: 1,
+                key: "bridge".into(),
+                message: "this command needs a [bridge] section (see config/bridge.toml)".into(),
+            },
+        ]))));
+    }
+    Ok(cfg)
+}
+
+fn run_bridge(a: &BridgeArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    let mut cfg = match bridge_config(&a.config) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    if let Some(m) = a.mode {
+        cfg.realtime.mode = m;
+    }
+    if let Some(p) = &a.prefix {
+        cfg.ipc.prefix = p.clone();
+    }
+    if let Some(b) = cfg.bridge.as_mut() {
+        b.bind = a.bridge_addr.unwrap_or(b.bind);
+        b.driver = a.driver_addr.unwrap_or(b.driver);
+    }
+    let stop = stop_flag()?;
+    let mut bridge = ehactl::process::bridge::Bridge::new(&cfg, cfg.realtime.mode)?;
+    for w in bridge.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let driver = cfg.bridge.as_ref().map(|b| b.driver);
+    let summary = bridge.run(&cfg.ipc, &stop, |addr| {
+        eprintln!(
+            "{} {addr}, driver {}, iceoryx2 prefix {}",
+            ehactl::bridge::chain::BRIDGE_READY,
+            driver.map_or("-".into(), |d| d.to_string()),
+            cfg.ipc.prefix
+        );
+    })?;
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("out/bridge"));
+    bridge.write_outputs(&summary, &out)?;
+    eprintln!(
+        "bridge: {} forwarded, {} commands sent ({} held), {} dropped, watchdog trips {}",
+        summary.forwarded,
+        summary.commands_sent,
+        summary.held_commands,
+        summary.malformed.total(),
+        summary.watchdog_trips
+    );
+    Ok(Ok(()))
+}
+
+fn run_fake_driver(a: &FakeDriverArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    let mut cfg = match bridge_config(&a.config) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    if let Some(m) = a.mode {
+        cfg.realtime.mode = m;
+    }
+    if let Some(d) = a.duration {
+        cfg.run.duration_s = d;
+    }
+    if let Some(b) = cfg.bridge.as_mut() {
+        b.bind = a.bridge_addr.unwrap_or(b.bind);
+        b.driver = a.driver_addr.unwrap_or(b.driver);
+    }
+    let stop = stop_flag()?;
+    let mut driver =
+        ehactl::process::fake_driver::FakeDriver::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
+    for w in driver.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let bridge = cfg.bridge.as_ref().map(|b| b.bind);
+    let summary = driver.run(&stop, |addr| {
+        eprintln!(
+            "{} {addr} to the bridge at {}",
+            ehactl::bridge::chain::DRIVER_READY,
+            bridge.map_or("-".into(), |b| b.to_string())
+        );
+    })?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/fake-driver"));
+    driver.write_outputs(&summary, &out)?;
+    eprintln!(
+        "fake-driver: {} samples, {} late commands, round trip p50 {:.1} µs p99 {:.1} µs",
+        summary.samples,
+        summary.late_commands,
+        summary.round_trip.p50_ns as f64 / 1e3,
+        summary.round_trip.p99_ns as f64 / 1e3
+    );
+    Ok(Ok(()))
+}
+
+fn run_udp_demo(a: &UdpDemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let config = match &a.config {
+        Some(p) => p.clone(),
+        None => {
+            let p = a.out.join("bridge.toml");
+            std::fs::write(&p, DEFAULT_BRIDGE.1)
+                .with_context(|| format!("writing {}", p.display()))?;
+            p
+        }
+    };
+    let config = std::path::absolute(&config).unwrap_or(config);
+    let cfg = match bridge_config(&config) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    let prefix = format!(
+        "{}-udp-{}-{}",
+        cfg.ipc.prefix,
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0)
+            % 1_000_000_000
+    );
+    let opts = ehactl::bridge::chain::ChainOptions {
+        config,
+        mode: a.mode,
+        duration_s: a.duration,
+        out: a.out.clone(),
+        prefix,
+        driver_netns: a.driver_netns.clone(),
+        bridge_netns: a.bridge_netns.clone(),
+    };
+    let exe = std::env::current_exe().context("finding this executable")?;
+    println!(
+        "udp-demo: controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ fake driver, {:?} mode, {} s of rig time …",
+        a.mode, a.duration
+    );
+    let s = ehactl::bridge::chain::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
+    let t = &s.tracking;
+    println!(
+        "ran {:.1} s of rig time in {:.2} s wall; tracking RMS error {:.3} mm, peak {:.3} mm ({} samples)",
+        s.duration_s,
+        s.wall_s,
+        t.rms_error_m * 1e3,
+        t.peak_error_m * 1e3,
+        t.samples
+    );
+    let us = |v: &serde_json::Value| {
+        v.as_f64()
+            .map_or("-".to_string(), |x| format!("{:.1}", x / 1e3))
+    };
+    println!("latency [µs]             p50      p99    p99.9      max");
+    for (name, v) in [
+        ("UDP round trip", &s.driver["round_trip"]),
+        ("bridge turnaround", &s.bridge["turnaround"]),
+        ("controller sample age", &s.controller["sample_age"]),
+    ] {
+        println!(
+            "  {name:<21} {:>8} {:>8} {:>8} {:>8}",
+            us(&v["p50_ns"]),
+            us(&v["p99_ns"]),
+            us(&v["p999_ns"]),
+            us(&v["max_ns"])
+        );
+    }
+    println!(
+        "driver: {} samples, {} late commands; bridge: {} forwarded, {} held, {} dropped",
+        s.driver["samples"],
+        s.driver["late_commands"],
+        s.bridge["forwarded"],
+        s.bridge["held_commands"],
+        s.bridge["malformed"]
+            .as_object()
+            .map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum::<u64>())
+    );
+    println!(
+        "wrote {}/{{summary.json, trace.csv, closed_loop.png, round_trip.hgrm, turnaround.hgrm, …}}",
+        a.out.display()
+    );
+    Ok(Ok(()))
+}
+
 fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
     use ehactl::process::bench;
     let (mut cfg, _) = match load_closed_loop(a.config.as_deref()) {
@@ -679,6 +942,9 @@ fn main() -> ExitCode {
         Command::Controller(a) => run_controller(a),
         Command::Plant(a) => run_plant(a),
         Command::Demo(a) => run_demo(a),
+        Command::Bridge(a) => run_bridge(a),
+        Command::FakeDriver(a) => run_fake_driver(a),
+        Command::UdpDemo(a) => run_udp_demo(a),
         Command::Bench(BenchCommand::Latency(a)) => run_bench_latency(a),
         Command::CheckConfig { file } => Ok(check_config(file)),
     };

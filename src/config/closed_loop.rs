@@ -130,6 +130,10 @@ pub struct ClosedLoopConfig {
     /// Input validation of the controller process.
     #[serde(default)]
     pub safety: SafetyConfig,
+    /// The UDP bridge to a rig's driver and the fake driver (`ehactl bridge`, `ehactl
+    /// fake-driver`); absent in a config that runs the simulated plant only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<super::bridge::BridgeConfig>,
 }
 
 impl ClosedLoopConfig {
@@ -342,6 +346,13 @@ impl Validate for ClosedLoopConfig {
             v.positive("v_e_max_v", sc.v_e_max_v);
             v.check("max_seq_jump", sc.max_seq_jump >= 1, "must be >= 1");
             v.check("trip_after", sc.trip_after >= 1, "must be >= 1");
+        }
+        if let Some(b) = &self.bridge {
+            b.validate(
+                self.controller.u_max_v,
+                r.sample_period_s,
+                &mut v.scope("bridge"),
+            );
         }
         v.check(
             "ipc.prefix",

@@ -5,6 +5,7 @@
 //! comment the meaning and source, `Default` the default, and the struct's `validate` the
 //! valid range. `docs/config.md` tabulates them.
 
+pub mod bridge;
 pub mod closed_loop;
 pub mod error;
 pub mod observers;

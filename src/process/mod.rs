@@ -12,8 +12,10 @@
 //! into pre-sized buffers. Only [`crate::rt`] and [`crate::ipc`] touch the OS.
 
 pub mod bench;
+pub mod bridge;
 pub mod controller;
 pub mod demo;
+pub mod fake_driver;
 pub mod plant;
 pub mod trace;
 

@@ -1,0 +1,399 @@
+//! `ehactl udp-demo`: the whole chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ fake driver as
+//! three real processes, and its run folder (issue 7 "Must show").
+//!
+//! Like `ehactl demo`, the children are this same executable on an iceoryx2 prefix of their
+//! own; the fake driver takes the plant's place behind the bridge. Optionally the fake driver,
+//! and the controller with the bridge, run inside network namespaces (`ip netns exec`), so
+//! the UDP hop crosses a veth pair. After all three have ended, the controller's and the fake
+//! driver's records are merged by `seq` into `trace.csv` with exactly the columns of
+//! `ehactl sim closed-loop`, so a lockstep run can be compared with the in-process simulation
+//! and with `ehactl demo --mode lockstep` byte for byte.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use crate::process::Mode;
+use crate::process::demo::DemoTracking;
+use crate::process::trace::read_csv;
+use crate::sim::closed_loop::{column_names, plot};
+use crate::sim::trace::Trace;
+
+/// The line the bridge prints once its socket is bound and its ports are open.
+pub const BRIDGE_READY: &str = "bridge: listening on";
+/// The line the fake driver prints once its socket is bound.
+pub const DRIVER_READY: &str = "fake-driver: sending from";
+
+/// Why the chain failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ChainError {
+    /// A child could not be started.
+    #[error("cannot start `{what}`: {source}")]
+    Spawn {
+        /// Which child.
+        what: &'static str,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A child failed.
+    #[error("the {what} process failed ({status}); its output is in {log}")]
+    Child {
+        /// Which child.
+        what: &'static str,
+        /// Its exit status.
+        status: String,
+        /// Its log file.
+        log: PathBuf,
+    },
+    /// A child did not end (or get ready) in time.
+    #[error("the {0} process did not end or get ready in time and was killed")]
+    Timeout(&'static str),
+    /// Reading or writing the run folder failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The plot could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] crate::sim::observers::WriteError),
+}
+
+/// The chain's settings.
+#[derive(Clone, Debug)]
+pub struct ChainOptions {
+    /// The config file all three children load (with a `[bridge]` section).
+    pub config: PathBuf,
+    /// `timer`, `triggered` or `lockstep`.
+    pub mode: Mode,
+    /// Simulated time [s].
+    pub duration_s: f64,
+    /// The run folder.
+    pub out: PathBuf,
+    /// The iceoryx2 service prefix (unique per run).
+    pub prefix: String,
+    /// Run the fake driver in this network namespace.
+    pub driver_netns: Option<String>,
+    /// Run the controller and the bridge in this network namespace.
+    pub bridge_netns: Option<String>,
+}
+
+/// `summary.json` of the run folder.
+#[derive(Clone, Debug, Serialize)]
+pub struct ChainSummary {
+    /// The mode.
+    pub mode: Mode,
+    /// Simulated time [s].
+    pub duration_s: f64,
+    /// Wall-clock time of the run [s].
+    pub wall_s: f64,
+    /// Tracking figures of the merged trace.
+    pub tracking: DemoTracking,
+    /// The controller's summary.
+    pub controller: serde_json::Value,
+    /// The bridge's summary.
+    pub bridge: serde_json::Value,
+    /// The fake driver's summary (its `round_trip` is the figure to set beside the plant's
+    /// `end_to_end` of `ehactl demo`).
+    pub driver: serde_json::Value,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ChainError + use<> {
+    let path = path.to_path_buf();
+    move |source| ChainError::Io { path, source }
+}
+
+fn spawn(
+    exe: &Path,
+    what: &'static str,
+    args: &[String],
+    dir: &Path,
+    netns: Option<&str>,
+) -> Result<Child, ChainError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let log = dir.join(format!("{what}.log"));
+    let f = std::fs::File::create(&log).map_err(io_err(&log))?;
+    let f2 = f.try_clone().map_err(io_err(&log))?;
+    let mut cmd = match netns {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns]).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    };
+    cmd.arg(what)
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .stdin(Stdio::null())
+        .stdout(f)
+        .stderr(f2)
+        .spawn()
+        .map_err(|source| ChainError::Spawn { what, source })
+}
+
+/// Wait for `child` to end successfully.
+fn wait(
+    child: &mut Child,
+    what: &'static str,
+    timeout: Duration,
+    log: PathBuf,
+) -> Result<(), ChainError> {
+    let start = Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(st)) if st.success() => return Ok(()),
+            Ok(Some(st)) => {
+                return Err(ChainError::Child {
+                    what,
+                    status: st.to_string(),
+                    log,
+                });
+            }
+            Ok(None) if start.elapsed() > timeout => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(ChainError::Timeout(what));
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            Err(source) => return Err(ChainError::Io { path: log, source }),
+        }
+    }
+}
+
+/// Wait until `log` contains `line` (the child is ready), or the child ends, or `timeout`.
+pub fn wait_ready(
+    child: &mut Child,
+    what: &'static str,
+    log: &Path,
+    line: &str,
+    timeout: Duration,
+) -> Result<(), ChainError> {
+    let start = Instant::now();
+    loop {
+        let mut text = String::new();
+        if let Ok(mut f) = std::fs::File::open(log) {
+            let _ = f.read_to_string(&mut text);
+        }
+        if text.contains(line) {
+            return Ok(());
+        }
+        if let Ok(Some(st)) = child.try_wait() {
+            return Err(ChainError::Child {
+                what,
+                status: st.to_string(),
+                log: log.to_path_buf(),
+            });
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(ChainError::Timeout(what));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Run the three processes, merge their records and write the run folder.
+pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSummary, ChainError> {
+    std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
+    let (cdir, bdir, ddir) = (
+        opts.out.join("controller"),
+        opts.out.join("bridge"),
+        opts.out.join("driver"),
+    );
+    let mode = match opts.mode {
+        Mode::Timer => "timer",
+        Mode::Triggered => "triggered",
+        Mode::Lockstep => "lockstep",
+    };
+    let common = |with_duration: bool, with_prefix: bool| {
+        let mut a = vec![
+            "--config".to_string(),
+            opts.config.to_string_lossy().into_owned(),
+            "--mode".into(),
+            mode.into(),
+        ];
+        if with_prefix {
+            a.extend(["--prefix".into(), opts.prefix.clone()]);
+        }
+        if with_duration {
+            a.extend(["--duration".into(), format!("{}", opts.duration_s)]);
+        }
+        a
+    };
+    let started = Instant::now();
+    let bns = opts.bridge_netns.as_deref();
+    let mut controller = spawn(exe, "controller", &common(true, true), &cdir, bns)?;
+    let mut bridge = match spawn(exe, "bridge", &common(false, true), &bdir, bns) {
+        Ok(b) => b,
+        Err(e) => {
+            let _ = controller.kill();
+            return Err(e);
+        }
+    };
+    let ready = wait_ready(
+        &mut bridge,
+        "bridge",
+        &bdir.join("bridge.log"),
+        BRIDGE_READY,
+        Duration::from_secs(30),
+    );
+    if let Err(e) = ready {
+        let _ = controller.kill();
+        let _ = controller.wait();
+        return Err(e);
+    }
+    let driver = spawn(
+        exe,
+        "fake-driver",
+        &common(true, false),
+        &ddir,
+        opts.driver_netns.as_deref(),
+    );
+    let mut driver = match driver {
+        Ok(d) => d,
+        Err(e) => {
+            for c in [&mut controller, &mut bridge] {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+            return Err(e);
+        }
+    };
+    let budget = Duration::from_secs_f64(opts.duration_s * 3.0 + 60.0);
+    let driver_result = wait(
+        &mut driver,
+        "fake-driver",
+        budget,
+        ddir.join("fake-driver.log"),
+    );
+    if driver_result.is_err() {
+        // The bridge waits for the driver forever; the controller stops when frames stop.
+        let _ = bridge.kill();
+    }
+    let bridge_result = wait(
+        &mut bridge,
+        "bridge",
+        Duration::from_secs(30),
+        bdir.join("bridge.log"),
+    );
+    if bridge_result.is_err() {
+        let _ = controller.kill();
+    }
+    let controller_result = wait(
+        &mut controller,
+        "controller",
+        Duration::from_secs(30),
+        cdir.join("controller.log"),
+    );
+    driver_result?;
+    bridge_result?;
+    controller_result?;
+    let wall_s = started.elapsed().as_secs_f64();
+
+    let (trace, tracking) = merge(
+        &ddir.join("plant_trace.csv"),
+        &cdir.join("controller_trace.csv"),
+        transient_s,
+        opts.duration_s,
+    )?;
+    let p = opts.out.join("trace.csv");
+    trace
+        .write_csv(std::fs::File::create(&p).map_err(io_err(&p))?)
+        .map_err(io_err(&p))?;
+    plot(&trace, &["default".to_string()], &opts.out)?;
+    let read_json = |p: PathBuf| -> serde_json::Value {
+        std::fs::read_to_string(&p)
+            .ok()
+            .and_then(|s| serde_json::from_str(&s).ok())
+            .unwrap_or(serde_json::Value::Null)
+    };
+    let summary = ChainSummary {
+        mode: opts.mode,
+        duration_s: opts.duration_s,
+        wall_s,
+        tracking,
+        controller: read_json(cdir.join("controller_summary.json")),
+        bridge: read_json(bdir.join("bridge_summary.json")),
+        driver: read_json(ddir.join("driver_summary.json")),
+    };
+    let p = opts.out.join("summary.json");
+    crate::telemetry::write_json(&p, &summary).map_err(io_err(&p))?;
+    for (dir, f) in [
+        (&cdir, "wake_lateness.hgrm"),
+        (&cdir, "compute.hgrm"),
+        (&cdir, "sample_age.hgrm"),
+        (&ddir, "round_trip.hgrm"),
+        (&bdir, "turnaround.hgrm"),
+    ] {
+        let _ = std::fs::copy(dir.join(f), opts.out.join(f));
+    }
+    Ok(summary)
+}
+
+/// Merge the driver's `plant_trace.csv` and the controller's `controller_trace.csv` by `seq`
+/// into the trace of `ehactl sim closed-loop` (variant `default`), as `ehactl demo` does with
+/// the plant's, and score it the same way.
+pub fn merge(
+    plant_trace: &Path,
+    controller_trace: &Path,
+    transient_s: f64,
+    duration_s: f64,
+) -> Result<(Trace, DemoTracking), ChainError> {
+    let (_, prows) = read_csv(plant_trace).map_err(io_err(plant_trace))?;
+    let (_, crows) = read_csv(controller_trace).map_err(io_err(controller_trace))?;
+    let cols = column_names(&["default".to_string()]);
+    let mut trace = Trace::new(cols, prows.len());
+    let mut by_seq = std::collections::HashMap::with_capacity(crows.len());
+    for r in &crows {
+        by_seq.insert(r[0] as u64, r);
+    }
+    let mut tr = DemoTracking::default();
+    let (mut sq_after, mut n_after, mut sq_obs, mut tv, mut u_prev) =
+        (0.0, 0usize, 0.0, 0.0, None::<f64>);
+    for p in &prows {
+        let (seq, t, y) = (p[0] as u64, p[1], p[2]);
+        let Some(c) = by_seq.get(&seq) else { continue };
+        let (r, y_hat, u) = (c[1], c[2], c[3]);
+        let e = y - r;
+        trace.push(&[
+            t,
+            r,
+            y,
+            y_hat,
+            e,
+            u,
+            c[4],
+            c[5],
+            c[6],
+            c[7],
+            c[8],
+            c[9],
+            c[10],
+            f64::NAN,
+        ]);
+        if t >= transient_s {
+            sq_after += e * e;
+            n_after += 1;
+            tr.peak_error_m = tr.peak_error_m.max(e.abs());
+        }
+        sq_obs += (y_hat - y) * (y_hat - y);
+        tr.peak_abs_u_v = tr.peak_abs_u_v.max(u.abs());
+        if let Some(up) = u_prev {
+            tv += (u - up).abs();
+        }
+        u_prev = Some(u);
+    }
+    tr.samples = trace.len();
+    tr.rms_error_m = (sq_after / n_after.max(1) as f64).sqrt();
+    tr.observer_rms_y_m = (sq_obs / tr.samples.max(1) as f64).sqrt();
+    tr.chattering_v_per_s = tv / duration_s;
+    Ok((trace, tr))
+}

@@ -1,0 +1,554 @@
+//! The UDP datagrams between the bridge and a rig's driver (issue 7 item 1;
+//! `docs/wire-udp.md` is the third-party description of the same bytes).
+//!
+//! Two fixed-size datagrams, one each way per cycle, every multi-byte field little-endian
+//! whatever the host, no implicit padding, a CRC-32 (IEEE 802.3, the one of zlib and
+//! Python's `zlib.crc32`) over every byte before it:
+//!
+//! * [`SensorDatagram`], driver → bridge, [`SENSOR_LEN`] = 164 bytes, magic `EHAS`;
+//! * [`CommandDatagram`], bridge → driver, [`COMMAND_LEN`] = 92 bytes, magic `EHAC`.
+//!
+//! Decoding is a view, not a copy: [`decode_sensor`] and [`decode_command`] check the
+//! datagram in a fixed order (length enough for the header → magic → version → exact length →
+//! CRC → axis count) and return a reference into the receive buffer (zerocopy, byte-order
+//! types, alignment 1). They never allocate and never panic, whatever the bytes. Encoding
+//! writes into a caller's fixed array. Pure: no I/O, no clock.
+//!
+//! What is not the codec's business: whether the datagram came from the configured peer and
+//! whether its `seq` is fresh ([`SeqGate`]); both are counted in [`MalformedCounts`] beside
+//! the codec's own classes, so one struct tells every reason a datagram was not forwarded.
+
+use serde::Serialize;
+use zerocopy::little_endian::{F64, U16, U32, U64};
+use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout, Unaligned};
+
+use crate::ipc::wire::MAX_AXES;
+
+/// Magic of a sensor datagram: the ASCII bytes `EHAS`.
+pub const SENSOR_MAGIC: [u8; 4] = *b"EHAS";
+/// Magic of a command datagram: the ASCII bytes `EHAC`.
+pub const COMMAND_MAGIC: [u8; 4] = *b"EHAC";
+/// The datagram layout version this build writes and reads.
+pub const UDP_LAYOUT_VERSION: u16 = 1;
+/// Bytes of a sensor datagram (layout version 1).
+pub const SENSOR_LEN: usize = 164;
+/// Bytes of a command datagram (layout version 1).
+pub const COMMAND_LEN: usize = 92;
+/// Bytes of the common header a decoder needs before it can tell anything but "short":
+/// magic, version, axis count.
+pub const HEADER_LEN: usize = 8;
+/// A receive buffer one byte longer than the longest datagram, so an over-long datagram is
+/// seen as such instead of being silently truncated to a valid length.
+pub const RECV_BUF_LEN: usize = SENSOR_LEN + 1;
+
+/// [`CommandDatagram::flags`] bit: the bridge's command watchdog has latched; the `u_v` are
+/// its safe command.
+pub const FLAG_SAFE_COMMAND: u32 = 1 << 0;
+/// [`CommandDatagram::flags`] bit: no fresh command arrived for this sample; the `u_v` repeat
+/// the last one (or are the safe command, with [`FLAG_SAFE_COMMAND`]).
+pub const FLAG_HELD: u32 = 1 << 1;
+/// All flag bits defined in layout version 1; others are zero.
+pub const FLAG_KNOWN_BITS: u32 = FLAG_SAFE_COMMAND | FLAG_HELD;
+
+// ------------------------------------------------------------------------------------------
+// CRC-32
+// ------------------------------------------------------------------------------------------
+
+/// The reflected IEEE 802.3 polynomial.
+const CRC_POLY: u32 = 0xEDB8_8320;
+
+/// The byte-at-a-time table, built at compile time.
+const CRC_TABLE: [u32; 256] = {
+    let mut t = [0u32; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                CRC_POLY ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
+
+/// CRC-32 (IEEE 802.3: reflected, initial value and final XOR `0xFFFF_FFFF`) of `bytes`;
+/// `crc32(b"123456789") == 0xCBF4_3926`, equal to zlib's `crc32`.
+pub const fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    let mut i = 0;
+    while i < bytes.len() {
+        c = CRC_TABLE[((c ^ bytes[i] as u32) & 0xFF) as usize] ^ (c >> 8);
+        i += 1;
+    }
+    !c
+}
+
+// ------------------------------------------------------------------------------------------
+// The datagrams
+// ------------------------------------------------------------------------------------------
+
+/// One axis of a [`SensorDatagram`], 32 bytes: the values and status bits of
+/// [`crate::ipc::wire::SensorAxis`], little-endian.
+#[repr(C)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, FromBytes, IntoBytes, KnownLayout, Immutable, Unaligned,
+)]
+pub struct SensorAxisLe {
+    /// Piston position [m].
+    pub y_m: F64,
+    /// Load pressure `P_L` [Pa].
+    pub p_l_pa: F64,
+    /// Spool signal `v_e` [V].
+    pub v_e_v: F64,
+    /// `STATUS_*` bits of `crate::ipc::wire` (the same bits as the iceoryx2 frame).
+    pub status: U32,
+    /// Zero.
+    pub reserved: U32,
+}
+
+/// Driver → bridge, one per sample, [`SENSOR_LEN`] bytes.
+#[repr(C)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, FromBytes, IntoBytes, KnownLayout, Immutable, Unaligned,
+)]
+pub struct SensorDatagram {
+    /// [`SENSOR_MAGIC`].
+    pub magic: [u8; 4],
+    /// [`UDP_LAYOUT_VERSION`].
+    pub version: U16,
+    /// Axes in use, `1..=MAX_AXES`.
+    pub axis_count: U16,
+    /// +1 per sample; the bridge forwards only increasing values.
+    pub seq: U64,
+    /// Sample instant on the driver's clock [ns].
+    pub t_sample_ns: U64,
+    /// Instant the datagram was sent, driver's clock [ns].
+    pub t_send_ns: U64,
+    /// Axis slots; unused ones are zero.
+    pub axes: [SensorAxisLe; MAX_AXES],
+    /// CRC-32 of bytes `0..160`.
+    pub crc: U32,
+}
+
+/// Bridge → driver, one per sensor datagram, [`COMMAND_LEN`] bytes.
+#[repr(C)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, FromBytes, IntoBytes, KnownLayout, Immutable, Unaligned,
+)]
+pub struct CommandDatagram {
+    /// [`COMMAND_MAGIC`].
+    pub magic: [u8; 4],
+    /// [`UDP_LAYOUT_VERSION`].
+    pub version: U16,
+    /// Axes in use, `1..=MAX_AXES`.
+    pub axis_count: U16,
+    /// +1 per command datagram.
+    pub seq: U64,
+    /// `seq` of the sensor datagram this answers.
+    pub sample_seq: U64,
+    /// That sensor datagram's `t_sample_ns`, echoed (driver's clock) [ns].
+    pub t_sample_ns: U64,
+    /// Instant the datagram was sent, bridge's clock [ns].
+    pub t_command_ns: U64,
+    /// The controller's state ([`crate::ipc::wire::ControllerState`] as u32).
+    pub controller_state: U32,
+    /// The controller's fault code (0 = none).
+    pub fault_code: U32,
+    /// `FLAG_*` bits.
+    pub flags: U32,
+    /// Zero.
+    pub reserved: U32,
+    /// Valve command per axis [V]; unused slots zero.
+    pub u_v: [F64; MAX_AXES],
+    /// CRC-32 of bytes `0..88`.
+    pub crc: U32,
+}
+
+const _: () = assert!(size_of::<SensorAxisLe>() == 32);
+const _: () = assert!(size_of::<SensorDatagram>() == SENSOR_LEN);
+const _: () = assert!(size_of::<CommandDatagram>() == COMMAND_LEN);
+const _: () = assert!(RECV_BUF_LEN > SENSOR_LEN && RECV_BUF_LEN > COMMAND_LEN);
+
+impl SensorAxisLe {
+    /// All zero.
+    pub const ZERO: Self = Self {
+        y_m: F64::ZERO,
+        p_l_pa: F64::ZERO,
+        v_e_v: F64::ZERO,
+        status: U32::ZERO,
+        reserved: U32::ZERO,
+    };
+}
+
+impl SensorDatagram {
+    /// A datagram with the magic and version set, everything else zero.
+    pub const fn new() -> Self {
+        Self {
+            magic: SENSOR_MAGIC,
+            version: U16::new(UDP_LAYOUT_VERSION),
+            axis_count: U16::ZERO,
+            seq: U64::ZERO,
+            t_sample_ns: U64::ZERO,
+            t_send_ns: U64::ZERO,
+            axes: [SensorAxisLe::ZERO; MAX_AXES],
+            crc: U32::ZERO,
+        }
+    }
+
+    /// The CRC of this datagram's bytes before the `crc` field.
+    pub fn compute_crc(&self) -> u32 {
+        crc32(&self.as_bytes()[..SENSOR_LEN - 4])
+    }
+
+    /// Fill in the CRC and return the bytes to send.
+    pub fn seal(&mut self) -> &[u8; SENSOR_LEN] {
+        self.crc = U32::new(self.compute_crc());
+        zerocopy::transmute_ref!(&*self)
+    }
+
+    /// The axes in use (`axis_count` clamped to [`MAX_AXES`]).
+    pub fn active_axes(&self) -> &[SensorAxisLe] {
+        &self.axes[..usize::from(self.axis_count.get()).min(MAX_AXES)]
+    }
+}
+
+impl Default for SensorDatagram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl CommandDatagram {
+    /// A datagram with the magic and version set, everything else zero.
+    pub const fn new() -> Self {
+        Self {
+            magic: COMMAND_MAGIC,
+            version: U16::new(UDP_LAYOUT_VERSION),
+            axis_count: U16::ZERO,
+            seq: U64::ZERO,
+            sample_seq: U64::ZERO,
+            t_sample_ns: U64::ZERO,
+            t_command_ns: U64::ZERO,
+            controller_state: U32::ZERO,
+            fault_code: U32::ZERO,
+            flags: U32::ZERO,
+            reserved: U32::ZERO,
+            u_v: [F64::ZERO; MAX_AXES],
+            crc: U32::ZERO,
+        }
+    }
+
+    /// The CRC of this datagram's bytes before the `crc` field.
+    pub fn compute_crc(&self) -> u32 {
+        crc32(&self.as_bytes()[..COMMAND_LEN - 4])
+    }
+
+    /// Fill in the CRC and return the bytes to send.
+    pub fn seal(&mut self) -> &[u8; COMMAND_LEN] {
+        self.crc = U32::new(self.compute_crc());
+        zerocopy::transmute_ref!(&*self)
+    }
+}
+
+impl Default for CommandDatagram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+// ------------------------------------------------------------------------------------------
+// Decoding
+// ------------------------------------------------------------------------------------------
+
+/// Why the codec refused a datagram, in the order the checks run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, thiserror::Error)]
+pub enum Malformed {
+    /// Fewer bytes than the header, or than this version's datagram.
+    #[error("short datagram")]
+    Short,
+    /// More bytes than this version's datagram.
+    #[error("over-long datagram")]
+    Long,
+    /// Not the magic of the expected datagram kind.
+    #[error("bad magic")]
+    BadMagic,
+    /// A layout version this build does not read.
+    #[error("bad layout version")]
+    BadVersion,
+    /// The CRC does not match the bytes.
+    #[error("bad CRC")]
+    BadCrc,
+    /// `axis_count` outside `1..=MAX_AXES` (in a datagram whose CRC is right).
+    #[error("bad axis count")]
+    BadAxisCount,
+}
+
+/// The checks both kinds share; `len` is the datagram size of `magic`'s kind.
+fn check(bytes: &[u8], magic: [u8; 4], len: usize) -> Result<(), Malformed> {
+    if bytes.len() < HEADER_LEN {
+        return Err(Malformed::Short);
+    }
+    if bytes[0..4] != magic {
+        return Err(Malformed::BadMagic);
+    }
+    if u16::from_le_bytes([bytes[4], bytes[5]]) != UDP_LAYOUT_VERSION {
+        return Err(Malformed::BadVersion);
+    }
+    if bytes.len() < len {
+        return Err(Malformed::Short);
+    }
+    if bytes.len() > len {
+        return Err(Malformed::Long);
+    }
+    let (body, tail) = bytes.split_at(len - 4);
+    if crc32(body) != u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]) {
+        return Err(Malformed::BadCrc);
+    }
+    let axes = u16::from_le_bytes([bytes[6], bytes[7]]);
+    if axes == 0 || usize::from(axes) > MAX_AXES {
+        return Err(Malformed::BadAxisCount);
+    }
+    Ok(())
+}
+
+/// View `bytes` (one received datagram, exactly as long as it came) as a sensor datagram.
+pub fn decode_sensor(bytes: &[u8]) -> Result<&SensorDatagram, Malformed> {
+    check(bytes, SENSOR_MAGIC, SENSOR_LEN)?;
+    // The length was checked above; the conversion cannot fail (alignment is 1).
+    SensorDatagram::ref_from_bytes(bytes).map_err(|_| Malformed::Short)
+}
+
+/// View `bytes` (one received datagram, exactly as long as it came) as a command datagram.
+pub fn decode_command(bytes: &[u8]) -> Result<&CommandDatagram, Malformed> {
+    check(bytes, COMMAND_MAGIC, COMMAND_LEN)?;
+    CommandDatagram::ref_from_bytes(bytes).map_err(|_| Malformed::Short)
+}
+
+// ------------------------------------------------------------------------------------------
+// Freshness and counting
+// ------------------------------------------------------------------------------------------
+
+/// Accepts only strictly increasing `seq` values (the first one is always accepted).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SeqGate {
+    last: Option<u64>,
+}
+
+impl SeqGate {
+    /// A gate that has seen nothing.
+    pub const fn new() -> Self {
+        Self { last: None }
+    }
+
+    /// Whether `seq` is newer than every accepted one; if so it becomes the last accepted.
+    pub fn accept(&mut self, seq: u64) -> bool {
+        match self.last {
+            Some(l) if seq <= l => false,
+            _ => {
+                self.last = Some(seq);
+                true
+            }
+        }
+    }
+
+    /// The last accepted `seq`.
+    pub fn last(&self) -> Option<u64> {
+        self.last
+    }
+}
+
+/// Every reason a received datagram was dropped, one counter each.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct MalformedCounts {
+    /// Shorter than the header or the datagram ([`Malformed::Short`]).
+    pub short: u64,
+    /// Longer than the datagram ([`Malformed::Long`]).
+    pub long: u64,
+    /// [`Malformed::BadMagic`].
+    pub bad_magic: u64,
+    /// [`Malformed::BadVersion`].
+    pub bad_version: u64,
+    /// [`Malformed::BadCrc`].
+    pub bad_crc: u64,
+    /// [`Malformed::BadAxisCount`].
+    pub bad_axis_count: u64,
+    /// From an address other than the configured peer's (checked before decoding).
+    pub wrong_peer: u64,
+    /// Well-formed, but its `seq` is not newer than the last accepted one.
+    pub stale_seq: u64,
+}
+
+impl MalformedCounts {
+    /// Count one codec refusal.
+    pub fn record(&mut self, m: Malformed) {
+        let c = match m {
+            Malformed::Short => &mut self.short,
+            Malformed::Long => &mut self.long,
+            Malformed::BadMagic => &mut self.bad_magic,
+            Malformed::BadVersion => &mut self.bad_version,
+            Malformed::BadCrc => &mut self.bad_crc,
+            Malformed::BadAxisCount => &mut self.bad_axis_count,
+        };
+        *c += 1;
+    }
+
+    /// All dropped datagrams.
+    pub fn total(&self) -> u64 {
+        self.short
+            + self.long
+            + self.bad_magic
+            + self.bad_version
+            + self.bad_crc
+            + self.bad_axis_count
+            + self.wrong_peer
+            + self.stale_seq
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sensor(seq: u64) -> SensorDatagram {
+        let mut d = SensorDatagram::new();
+        d.axis_count = U16::new(1);
+        d.seq = U64::new(seq);
+        d.t_sample_ns = U64::new(1_000_000 * seq);
+        d.t_send_ns = U64::new(1_000_000 * seq + 7);
+        d.axes[0].y_m = F64::new(0.05);
+        d.axes[0].p_l_pa = F64::new(-1.5e5);
+        d.axes[0].v_e_v = F64::new(0.25);
+        d.axes[0].status = U32::new(2);
+        d
+    }
+
+    #[test]
+    fn crc_matches_the_check_value_and_crc32fast() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32(b""), 0);
+        let mut h = crc32fast::Hasher::new();
+        let data: Vec<u8> = (0..=255u8).cycle().take(1000).collect();
+        h.update(&data);
+        assert_eq!(crc32(&data), h.finalize());
+    }
+
+    #[test]
+    fn offsets_match_the_documented_table() {
+        use std::mem::offset_of;
+        assert_eq!(offset_of!(SensorDatagram, version), 4);
+        assert_eq!(offset_of!(SensorDatagram, axis_count), 6);
+        assert_eq!(offset_of!(SensorDatagram, seq), 8);
+        assert_eq!(offset_of!(SensorDatagram, t_sample_ns), 16);
+        assert_eq!(offset_of!(SensorDatagram, t_send_ns), 24);
+        assert_eq!(offset_of!(SensorDatagram, axes), 32);
+        assert_eq!(offset_of!(SensorDatagram, crc), 160);
+        assert_eq!(offset_of!(SensorAxisLe, status), 24);
+        assert_eq!(offset_of!(CommandDatagram, seq), 8);
+        assert_eq!(offset_of!(CommandDatagram, sample_seq), 16);
+        assert_eq!(offset_of!(CommandDatagram, t_sample_ns), 24);
+        assert_eq!(offset_of!(CommandDatagram, t_command_ns), 32);
+        assert_eq!(offset_of!(CommandDatagram, controller_state), 40);
+        assert_eq!(offset_of!(CommandDatagram, fault_code), 44);
+        assert_eq!(offset_of!(CommandDatagram, flags), 48);
+        assert_eq!(offset_of!(CommandDatagram, u_v), 56);
+        assert_eq!(offset_of!(CommandDatagram, crc), 88);
+    }
+
+    #[test]
+    fn round_trips_are_exact_and_little_endian() {
+        let mut d = sensor(0x0102_0304_0506_0708);
+        let bytes = *d.seal();
+        assert_eq!(&bytes[0..4], b"EHAS");
+        assert_eq!(&bytes[4..8], &[1, 0, 1, 0]);
+        assert_eq!(&bytes[8..16], &[8, 7, 6, 5, 4, 3, 2, 1]);
+        assert_eq!(&bytes[32..40], &0.05f64.to_le_bytes());
+        let got = decode_sensor(&bytes).unwrap();
+        assert_eq!(*got, d);
+        assert_eq!(got.active_axes().len(), 1);
+
+        let mut c = CommandDatagram::new();
+        c.axis_count = U16::new(4);
+        c.sample_seq = U64::new(9);
+        c.u_v = [
+            F64::new(1.0),
+            F64::new(-2.5),
+            F64::new(f64::MIN_POSITIVE),
+            F64::new(-0.0),
+        ];
+        c.flags = U32::new(FLAG_HELD);
+        let bytes = *c.seal();
+        let got = decode_command(&bytes).unwrap();
+        assert_eq!(got.u_v[3].get().to_bits(), (-0.0f64).to_bits());
+        assert_eq!(*got, c);
+    }
+
+    #[test]
+    fn each_class_is_told_apart() {
+        let mut d = sensor(3);
+        let good = *d.seal();
+        let mut buf = [0u8; RECV_BUF_LEN];
+        buf[..SENSOR_LEN].copy_from_slice(&good);
+        assert_eq!(decode_sensor(&good[..7]), Err(Malformed::Short));
+        assert_eq!(
+            decode_sensor(&good[..SENSOR_LEN - 1]),
+            Err(Malformed::Short)
+        );
+        assert_eq!(decode_sensor(&buf), Err(Malformed::Long));
+        let mut b = good;
+        b[0] = b'X';
+        assert_eq!(decode_sensor(&b), Err(Malformed::BadMagic));
+        assert_eq!(
+            decode_command(&good[..COMMAND_LEN]),
+            Err(Malformed::BadMagic)
+        );
+        let mut b = good;
+        b[4] = 2;
+        assert_eq!(decode_sensor(&b), Err(Malformed::BadVersion));
+        let mut b = good;
+        b[40] ^= 0x10;
+        assert_eq!(decode_sensor(&b), Err(Malformed::BadCrc));
+        let mut bad_axes = sensor(3);
+        bad_axes.axis_count = U16::new(5);
+        assert_eq!(decode_sensor(bad_axes.seal()), Err(Malformed::BadAxisCount));
+        bad_axes.axis_count = U16::new(0);
+        assert_eq!(decode_sensor(bad_axes.seal()), Err(Malformed::BadAxisCount));
+    }
+
+    #[test]
+    fn seq_gate_accepts_only_increasing() {
+        let mut g = SeqGate::new();
+        assert!(g.accept(5));
+        assert!(!g.accept(5));
+        assert!(!g.accept(4));
+        assert!(g.accept(7));
+        assert_eq!(g.last(), Some(7));
+        let mut g = SeqGate::new();
+        assert!(g.accept(0));
+        assert!(!g.accept(0));
+    }
+
+    #[test]
+    fn counts_add_up() {
+        let mut c = MalformedCounts::default();
+        for m in [
+            Malformed::Short,
+            Malformed::Long,
+            Malformed::BadMagic,
+            Malformed::BadVersion,
+            Malformed::BadCrc,
+            Malformed::BadAxisCount,
+        ] {
+            c.record(m);
+        }
+        c.wrong_peer += 1;
+        c.stale_seq += 1;
+        assert_eq!(c.total(), 8);
+    }
+}
