@@ -521,6 +521,51 @@ mod tests {
         assert_eq!(decode_sensor(bad_axes.seal()), Err(Malformed::BadAxisCount));
     }
 
+    fn hex(b: &[u8]) -> String {
+        b.iter().map(|x| format!("{x:02x}")).collect()
+    }
+
+    /// The worked examples of `docs/wire-udp.md` (computed there with Python's `struct` and
+    /// `zlib.crc32` from the byte table alone).
+    #[test]
+    fn the_documented_worked_examples() {
+        let mut d = SensorDatagram::new();
+        d.axis_count = U16::new(1);
+        d.seq = U64::new(42);
+        d.t_sample_ns = U64::new(1_000_000_000);
+        d.t_send_ns = U64::new(1_000_012_500);
+        d.axes[0].y_m = F64::new(0.05);
+        d.axes[0].p_l_pa = F64::new(-150_000.0);
+        d.axes[0].v_e_v = F64::new(0.25);
+        d.axes[0].status = U32::new(2);
+        let b = *d.seal();
+        assert_eq!(d.crc.get(), 0x46A4_2B8F);
+        assert_eq!(
+            hex(&b[..64]),
+            "45484153010001002a0000000000000000ca9a3b00000000d4fa9a3b00000000\
+             9a9999999999a93f00000000804f02c1000000000000d03f0200000000000000"
+        );
+        assert!(b[64..160].iter().all(|&x| x == 0));
+        assert_eq!(hex(&b[160..]), "8f2ba446");
+
+        let mut c = CommandDatagram::new();
+        c.axis_count = U16::new(1);
+        c.seq = U64::new(42);
+        c.sample_seq = U64::new(42);
+        c.t_sample_ns = U64::new(1_000_000_000);
+        c.t_command_ns = U64::new(1_000_180_000);
+        c.controller_state = U32::new(2);
+        c.u_v[0] = F64::new(1.5);
+        let b = *c.seal();
+        assert_eq!(c.crc.get(), 0xEB4C_1C7B);
+        assert_eq!(
+            hex(&b),
+            "45484143010001002a000000000000002a0000000000000000ca9a3b00000000\
+             20899d3b0000000002000000000000000000000000000000000000000000f83f\
+             0000000000000000000000000000000000000000000000007b1c4ceb"
+        );
+    }
+
     #[test]
     fn seq_gate_accepts_only_increasing() {
         let mut g = SeqGate::new();
