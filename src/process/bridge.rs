@@ -236,7 +236,8 @@ impl Bridge {
                 counts.stale_seq += 1;
                 continue;
             }
-            if !present && last_rx.is_some_and(|t| t_rx - t > driver_timeout_ns) {
+            // A silence the receive timeouts did not see (other senders kept the socket busy).
+            if present && last_rx.is_some_and(|t| t_rx - t > driver_timeout_ns) {
                 losses += 1;
             }
             present = true;
