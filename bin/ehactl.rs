@@ -708,7 +708,9 @@ fn run_udp_demo(a: &UdpDemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
     println!("latency [µs]             p50      p99    p99.9      max");
     for (name, v) in [
         ("UDP round trip", &s.driver["round_trip"]),
+        ("sensor hop", &s.bridge["sensor_hop"]),
         ("bridge turnaround", &s.bridge["turnaround"]),
+        ("command hop", &s.driver["command_hop"]),
         ("controller sample age", &s.controller["sample_age"]),
     ] {
         println!(

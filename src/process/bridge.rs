@@ -130,6 +130,10 @@ pub struct BridgeSummary {
     pub ended: EndReason,
     /// Turnaround: sensor datagram received → command datagram sent [ns].
     pub turnaround: Percentiles,
+    /// The sensor hop: receipt here − the driver's `t_send_ns` [ns]. Meaningful only when the
+    /// driver reads the same `CLOCK_MONOTONIC` (same machine; network namespaces share it),
+    /// as the fake driver does.
+    pub sensor_hop: Percentiles,
     /// What the real-time setup achieved.
     pub rt: Vec<String>,
 }
@@ -140,6 +144,7 @@ pub struct Bridge {
     b: BridgeConfig,
     mode: Mode,
     turnaround: LatencyHistogram,
+    sensor_hop: LatencyHistogram,
     rt_report: Option<RtReport>,
 }
 
@@ -152,6 +157,7 @@ impl Bridge {
             b,
             mode,
             turnaround: LatencyHistogram::new(),
+            sensor_hop: LatencyHistogram::new(),
             rt_report: None,
         })
     }
@@ -242,6 +248,8 @@ impl Bridge {
             }
             present = true;
             last_rx = Some(t_rx);
+            self.sensor_hop
+                .record(t_rx as i64 - d.t_send_ns.get() as i64);
 
             // Publish sample k.
             let n = usize::from(d.axis_count.get());
@@ -367,6 +375,7 @@ impl Bridge {
             last_seq: gate.last(),
             ended,
             turnaround: self.turnaround.percentiles(),
+            sensor_hop: self.sensor_hop.percentiles(),
             rt: self
                 .rt_report
                 .as_ref()

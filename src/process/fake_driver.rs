@@ -114,6 +114,9 @@ pub struct DriverSummary {
     pub malformed: MalformedCounts,
     /// Round trip: sensor datagram sent → command datagram received [ns].
     pub round_trip: Percentiles,
+    /// The command hop: receipt here − the bridge's `t_command_ns` [ns] (the same clock only
+    /// on one machine; network namespaces share it).
+    pub command_hop: Percentiles,
     /// What the real-time setup achieved.
     pub rt: Vec<String>,
 }
@@ -130,6 +133,7 @@ pub struct FakeDriver {
     samples: u64,
     rig: P1Rig,
     round_trip: LatencyHistogram,
+    command_hop: LatencyHistogram,
     trace: Recorder<6>,
     rt_report: Option<RtReport>,
 }
@@ -148,6 +152,7 @@ impl FakeDriver {
             mode,
             samples,
             round_trip: LatencyHistogram::new(),
+            command_hop: LatencyHistogram::new(),
             trace: Recorder::new(DRIVER_COLS, samples.min(1_000_000) as usize),
             rt_report: None,
         })
@@ -261,6 +266,8 @@ impl FakeDriver {
                     continue;
                 }
                 self.round_trip.record(t_rx as i64 - t_send as i64);
+                self.command_hop
+                    .record(t_rx as i64 - c.t_command_ns.get() as i64);
                 let flags = c.flags.get();
                 safe_n += u64::from(flags & FLAG_SAFE_COMMAND != 0);
                 held_n += u64::from(flags & FLAG_HELD != 0);
@@ -308,6 +315,7 @@ impl FakeDriver {
             latched_samples: watchdog.latched_periods(),
             malformed: counts,
             round_trip: self.round_trip.percentiles(),
+            command_hop: self.command_hop.percentiles(),
             rt: self
                 .rt_report
                 .as_ref()
