@@ -844,7 +844,7 @@ fn assert_controller_went_safe(
 
 /// SIGKILL the fake driver mid-run: the bridge receives nothing, publishes no more sensor
 /// frames and counts the loss; the controller's commands stop being Running-fresh and it
-/// goes safe.
+/// goes safe. A restarted driver is then forwarded again.
 #[test]
 fn killing_the_fake_driver_stops_the_sensor_frames_and_the_controller_goes_safe() {
     let _s = serial();
@@ -862,21 +862,11 @@ fn killing_the_fake_driver_stops_the_sensor_frames_and_the_controller_goes_safe(
     while let Some(f) = services::receive_latest(&frames).unwrap() {
         last_frame = last_frame.max(f.seq);
     }
-    let blog = chain.dir.join("bridge.log");
-    assert!(chain.bridge.terminate(&blog).success());
-    let s = json(&chain.dir.join("bridge/bridge_summary.json"));
-    let last_seq = s["last_seq"].as_u64().unwrap();
-    assert!(last_seq >= 100, "{s}");
-    assert_eq!(s["forwarded"].as_u64().unwrap(), last_seq + 1, "{s}");
-    assert!(last_frame <= last_seq, "no frame after the driver died");
     assert_eq!(
         services::receive_latest(&frames).unwrap(),
         None,
-        "no sensor frame after the bridge's last"
+        "no sensor frame while the driver is dead"
     );
-    assert!(s["driver_losses"].as_u64().unwrap() >= 1, "{s}");
-    assert_eq!(s["ended"], "stopped");
-    assert_controller_went_safe(&last, last_seq, 0.0);
     let clog = chain.dir.join("controller.log");
     if chain.controller.0.is_some() {
         // It may end by itself (today) or hold safe (with the state machine): stop it.
@@ -884,6 +874,56 @@ fn killing_the_fake_driver_stops_the_sensor_frames_and_the_controller_goes_safe(
     }
     let c = json(&chain.dir.join("controller/controller_summary.json"));
     assert!(c["counters"]["stale_cycles"].as_u64().unwrap() >= 1, "{c}");
+
+    // A restarted driver (counting from 0 again) is a new session: forwarded again, with the
+    // published seq continuing; with no controller left, the bridge's watchdog answers it
+    // with the latched safe command.
+    let cfg = chain.dir.join("bridge.toml");
+    let dlog = chain.dir.join("fake-driver-2.log");
+    let mut again = Guard(
+        Some(start(
+            &[
+                "fake-driver",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--mode",
+                "timer",
+                "--duration",
+                "0.3s",
+                "--out",
+                "fake-driver-2",
+            ],
+            &chain.dir,
+            &dlog,
+        )),
+        "fake-driver",
+    );
+    assert!(again.wait(Duration::from_secs(30), &dlog).success());
+    let d2 = json(&chain.dir.join("fake-driver-2/driver_summary.json"));
+    assert_eq!(d2["samples"], 301, "{d2}");
+    assert!(d2["round_trip"]["count"].as_u64().unwrap() > 0, "{d2}");
+    assert!(d2["bridge_safe_commands"].as_u64().unwrap() > 0, "{d2}");
+
+    // The restarted driver's last sample is flagged end of run: the bridge answers it and ends.
+    let blog = chain.dir.join("bridge.log");
+    assert!(chain.bridge.wait(Duration::from_secs(20), &blog).success());
+    let s = json(&chain.dir.join("bridge/bridge_summary.json"));
+    let first_session = last_frame.max(last.sample_seq);
+    assert!(first_session >= 100, "{s}");
+    assert_eq!(s["driver_sessions"], 2, "{s}");
+    let last_seq = s["last_seq"].as_u64().unwrap();
+    assert_eq!(s["forwarded"].as_u64().unwrap(), last_seq + 1, "{s}");
+    assert!(
+        last_seq > first_session + 200,
+        "the new session continues the seq: {s}"
+    );
+    assert!(s["driver_losses"].as_u64().unwrap() >= 1, "{s}");
+    assert_eq!(
+        s["malformed"]["stale_seq"], 0,
+        "a restart is not stale: {s}"
+    );
+    assert_eq!(s["ended"], "end_of_run");
+    assert_controller_went_safe(&last, first_session, 0.0);
 }
 
 // ------------------------------------------------------------------------------------------

@@ -20,7 +20,9 @@
 //!
 //! It ends on SIGINT/SIGTERM or after answering a sample flagged `STATUS_END_OF_RUN`. When the
 //! driver goes silent it publishes nothing (the controller sees no new `seq`) and counts the
-//! loss; it keeps waiting for the driver to come back.
+//! loss; it keeps waiting for the driver to come back. A driver that returns after a loss
+//! counting from an earlier `seq` (restarted) starts a new session: its samples are forwarded
+//! again, published as `seq` + offset so the controller's `seq` keeps increasing.
 
 use std::net::SocketAddr;
 use std::path::Path;
@@ -124,8 +126,12 @@ pub struct BridgeSummary {
     pub malformed: MalformedCounts,
     /// Times the driver went silent for longer than `bridge.driver_timeout_ms`.
     pub driver_losses: u64,
-    /// The `seq` of the last forwarded sample.
+    /// The `seq` of the last published sample.
     pub last_seq: Option<u64>,
+    /// Driver sessions: 1, plus one each time the driver came back after a loss counting
+    /// from an earlier `seq` (restarted); its samples are then published as `seq` + offset,
+    /// continuing the published sequence.
+    pub driver_sessions: u64,
     /// Why it ended.
     pub ended: EndReason,
     /// Turnaround: sensor datagram received → command datagram sent [ns].
@@ -199,6 +205,7 @@ impl Bridge {
 
         let mut buf = [0u8; RECV_BUF_LEN];
         let mut gate = SeqGate::new();
+        let (mut seq_offset, mut last_published, mut sessions) = (0u64, None::<u64>, 1u64);
         let mut watchdog = CommandWatchdog::new(self.b.watchdog_periods);
         let mut counts = MalformedCounts::default();
         let mut frame = SensorFrame::zeroed();
@@ -237,15 +244,30 @@ impl Bridge {
                     continue;
                 }
             };
-            let k = d.seq.get();
-            if !gate.accept(k) {
+            let driver_seq = d.seq.get();
+            let silent = last_rx.is_some_and(|t| t_rx - t > driver_timeout_ns);
+            if !present || silent {
+                // A silence (counted here if the receive timeouts did not see it, e.g. other
+                // senders kept the socket busy). A driver that comes back counting from an
+                // earlier `seq` has restarted: a new session, whose samples continue the
+                // published `seq` so the controller sees no step back.
+                if present {
+                    losses += 1;
+                }
+                if let (Some(last), Some(published)) = (gate.last(), last_published)
+                    && driver_seq <= last
+                {
+                    gate = SeqGate::new();
+                    seq_offset = published + 1 - driver_seq;
+                    sessions += 1;
+                }
+            }
+            if !gate.accept(driver_seq) {
                 counts.stale_seq += 1;
                 continue;
             }
-            // A silence the receive timeouts did not see (other senders kept the socket busy).
-            if present && last_rx.is_some_and(|t| t_rx - t > driver_timeout_ns) {
-                losses += 1;
-            }
+            let k = driver_seq + seq_offset;
+            last_published = Some(k);
             present = true;
             last_rx = Some(t_rx);
             self.sensor_hop
@@ -335,7 +357,7 @@ impl Bridge {
             // Answer the driver: exactly one command datagram per forwarded sample.
             answer.axis_count = U16::new(n as u16);
             answer.seq = U64::new(sent);
-            answer.sample_seq = d.seq;
+            answer.sample_seq = d.seq; // the driver's own numbering
             answer.t_sample_ns = d.t_sample_ns;
             answer.controller_state = U32::new(state);
             answer.fault_code = U32::new(fault);
@@ -372,7 +394,8 @@ impl Bridge {
             latched_samples: watchdog.latched_periods(),
             malformed: counts,
             driver_losses: losses,
-            last_seq: gate.last(),
+            last_seq: last_published,
+            driver_sessions: sessions,
             ended,
             turnaround: self.turnaround.percentiles(),
             sensor_hop: self.sensor_hop.percentiles(),

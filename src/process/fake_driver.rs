@@ -31,7 +31,7 @@ use super::Mode;
 use super::trace::Recorder;
 use crate::bridge::socket::{self, Received, UdpPort};
 use crate::bridge::udp_wire::{
-    self, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, RECV_BUF_LEN, SensorDatagram, SeqGate,
+    self, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, RECV_BUF_LEN, SensorDatagram,
 };
 use crate::config::bridge::BridgeConfig;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
@@ -100,8 +100,6 @@ pub struct DriverSummary {
     pub samples: u64,
     /// Samples whose command datagram did not arrive in time.
     pub late_commands: u64,
-    /// Command datagrams that answered an earlier sample (arrived after their period).
-    pub late_answers: u64,
     /// Command datagrams the bridge flagged as its latched safe command.
     pub bridge_safe_commands: u64,
     /// Command datagrams the bridge flagged as held (no fresh command from the controller).
@@ -110,7 +108,8 @@ pub struct DriverSummary {
     pub watchdog_trips: u64,
     /// Samples its safe command was applied for.
     pub latched_samples: u64,
-    /// Datagrams dropped, per class.
+    /// Datagrams dropped, per class (`stale_seq`: answers to another sample than the one
+    /// waited for, i.e. late ones).
     pub malformed: MalformedCounts,
     /// Round trip: sensor datagram sent → command datagram received [ns].
     pub round_trip: Percentiles,
@@ -186,12 +185,11 @@ impl FakeDriver {
         let safe_u = self.b.driver_safe_command_v;
         let mut watchdog = CommandWatchdog::new(self.b.driver_watchdog_periods);
         let mut counts = MalformedCounts::default();
-        let mut gate = SeqGate::new();
         let mut buf = [0u8; RECV_BUF_LEN];
         let mut d = SensorDatagram::new();
         d.axis_count = U16::new(1);
         let mut u_v = 0.0;
-        let (mut sent, mut late, mut late_answers, mut safe_n, mut held_n) = (0, 0, 0, 0, 0);
+        let (mut sent, mut late, mut safe_n, mut held_n) = (0, 0, 0, 0);
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
                 break;
@@ -257,12 +255,11 @@ impl FakeDriver {
                         continue;
                     }
                 };
-                if !gate.accept(c.seq.get()) {
-                    counts.stale_seq += 1;
-                    continue;
-                }
+                // Only the answer to this sample counts; an answer to an earlier one came
+                // after its period (it is not matched by the bridge's own `seq`, so a
+                // restarted bridge, counting from 0 again, is answered at once).
                 if c.sample_seq.get() != k {
-                    late_answers += 1;
+                    counts.stale_seq += 1;
                     continue;
                 }
                 self.round_trip.record(t_rx as i64 - t_send as i64);
@@ -308,7 +305,6 @@ impl FakeDriver {
             bridge: port.peer(),
             samples: sent,
             late_commands: late,
-            late_answers,
             bridge_safe_commands: safe_n,
             bridge_held_commands: held_n,
             watchdog_trips: watchdog.trips(),
