@@ -134,6 +134,10 @@ pub struct ClosedLoopConfig {
     /// Injected faults (`[[faults]]`; the real-time processes only).
     #[serde(default)]
     pub faults: Vec<crate::process::faults::FaultSpec>,
+    /// The UDP bridge to a rig's driver and the fake driver (`ehactl bridge`, `ehactl
+    /// fake-driver`); absent in a config that runs the simulated plant only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<super::bridge::BridgeConfig>,
 }
 
 impl ClosedLoopConfig {
@@ -401,6 +405,13 @@ impl Validate for ClosedLoopConfig {
             for (key, msg) in f.problems() {
                 v.check(key, false, msg);
             }
+        }
+        if let Some(b) = &self.bridge {
+            b.validate(
+                self.controller.u_max_v,
+                r.sample_period_s,
+                &mut v.scope("bridge"),
+            );
         }
         v.check(
             "ipc.prefix",

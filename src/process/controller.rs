@@ -690,12 +690,7 @@ impl Controller {
         if self.supervisor.state() == ControllerState::Starting {
             // Armed: say so once (safe command, no sample answered yet).
             self.supervisor.connected(self.counters.cycles);
-            self.command.controller_state = ControllerState::Armed as u32;
-            self.command.sample_seq = NO_SAMPLE;
-            self.command.t_command_ns = rt::now_ns();
-            services::send_copy(&ports.command, &self.command).map_err(|x| e(&x))?;
-            self.commands_sent += 1;
-            self.loans += 1;
+            self.announce(ports).map_err(|x| e(&x))?;
         }
         let mut loaned = Some(services::loan(&ports.command, &self.command).map_err(|x| e(&x))?);
         self.loans += 1;
@@ -734,8 +729,19 @@ impl Controller {
             let Some(f) = frame else {
                 if self.mode != Mode::Lockstep {
                     self.counters.stale_cycles += 1;
+                    let before = self.supervisor.state();
                     self.supervisor.on_stale_cycle(self.counters.cycles);
                     self.after_rearm();
+                    if self.supervisor.state() != before {
+                        // A change without a frame (SafeHold on staleness, an automatic
+                        // re-arm): the I/O side hears it at once, with the safe command. The
+                        // publisher admits one loan: give the pre-loaned sample back first.
+                        drop(loaned.take());
+                        self.announce(ports).map_err(|x| e(&x))?;
+                        loaned =
+                            Some(services::loan(&ports.command, &self.command).map_err(|x| e(&x))?);
+                        self.loans += 1;
+                    }
                     self.counters.cycles += 1;
                     self.after_cycle(ports);
                 } else if t_taken - idle_since > self.timeout_ns {
@@ -808,6 +814,27 @@ impl Controller {
             counters: self.counters,
             loans: self.loans,
         })
+    }
+
+    /// Publish a command frame that answers no sample: the safe command (outside Running)
+    /// with the state and fault code, on a state change that no frame brought.
+    fn announce(&mut self, ports: &Ports) -> Result<(), services::SendError> {
+        let state = self.supervisor.state();
+        if state != ControllerState::Running {
+            let safe = self.smc.safe_command_v;
+            for a in self.command.axes.iter_mut() {
+                a.u_v = safe;
+            }
+        }
+        self.command.layout_version = LAYOUT_VERSION;
+        self.command.axis_count = self.command.axis_count.clamp(1, MAX_AXES as u32);
+        self.command.controller_state = state as u32;
+        self.command.fault_code = self.supervisor.fault() as u32;
+        self.command.sample_seq = NO_SAMPLE;
+        self.command.t_command_ns = rt::now_ns();
+        self.commands_sent += 1;
+        self.loans += 1;
+        services::send_copy(&ports.command, &self.command).map(|_| ())
     }
 
     /// Publish a status frame on a state change and every `status_every_cycles` cycles.
