@@ -16,6 +16,7 @@ use ehactl::config::manipulator::ManipulatorConfig;
 use ehactl::config::observers::ObserverStudyConfig;
 use ehactl::config::{self, EXIT_BAD_CONFIG, LoadError};
 use ehactl::observer::Form;
+use ehactl::process::faults::FaultSpec;
 use ehactl::sim;
 
 /// The embedded default of `sim closed-loop` (the rig the real-time loop will run).
@@ -58,6 +59,16 @@ enum Command {
     /// The main job: plant and controller as two real processes over iceoryx2, tracking the
     /// default reference on the simulated P1 rig, with latency histograms.
     Demo(DemoArgs),
+    /// A long run of plant and controller, watched for lost frames, bad commands, state
+    /// changes and memory growth, with a progress bar.
+    Soak(SoakArgs),
+    /// Re-arm a controller in SafeHold (re-initialises the observers, starts the reference at
+    /// the measured position).
+    Rearm(OperatorArgs),
+    /// Put a running controller into SafeHold (operator stop; only `rearm` leaves it).
+    Stop(OperatorArgs),
+    /// Print a running controller's state and counters.
+    Status(OperatorArgs),
     /// The UDP bridge to a rig's driver, in the plant's place on iceoryx2 (docs/wire-udp.md).
     Bridge(BridgeArgs),
     /// The driver end of the UDP protocol around the simulated P1 rig (for the bridge).
@@ -125,6 +136,48 @@ struct ProcessArgs {
     /// Simulated time, e.g. `10`, `10s`, `2min`, `1h` (default: the config's `run.duration_s`).
     #[arg(long, value_parser = parse_duration)]
     duration: Option<f64>,
+    /// Inject a fault, `kind@at[:frames[:magnitude]]` (e.g. `nan@2s:10`, `stop@3s`,
+    /// `overrun@2s:20:1500`); repeatable; added to the config's `[[faults]]`.
+    #[arg(long = "fault", value_parser = parse_fault)]
+    faults: Vec<FaultSpec>,
+    /// Rows of the trace to keep (default: the whole run, at most 1 000 000; 0 = none).
+    #[arg(long)]
+    trace_rows: Option<usize>,
+}
+
+#[derive(clap::Args)]
+struct OperatorArgs {
+    /// iceoryx2 service prefix of the controller (default: the config's `ipc.prefix`).
+    #[arg(long)]
+    prefix: Option<String>,
+    /// Config file (for `ipc`); without it the embedded config/rig.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// How long to wait for the controller [s].
+    #[arg(long, default_value_t = 5.0)]
+    timeout_s: f64,
+}
+
+#[derive(clap::Args)]
+struct SoakArgs {
+    /// Config file; without it the embedded config/rig.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// `lockstep` or `timer` (or `triggered`).
+    #[arg(long, default_value = "lockstep")]
+    mode: ehactl::process::Mode,
+    /// Rig time, e.g. `1h` (lockstep) or `10min` (timer).
+    #[arg(long, value_parser = parse_duration, default_value = "60s")]
+    duration: f64,
+    /// The run folder.
+    #[arg(long, default_value = "out/soak")]
+    out: PathBuf,
+    /// Inject a fault (as for `demo`); repeatable.
+    #[arg(long = "fault", value_parser = parse_fault)]
+    faults: Vec<FaultSpec>,
+    /// No progress bar (e.g. in a log file).
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -242,6 +295,24 @@ struct DemoArgs {
     /// The run folder.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
+    /// Inject a fault, `kind@at[:frames[:magnitude]]`, in the plant or the controller (see
+    /// docs/reliability.md); repeatable.
+    #[arg(long = "fault", value_parser = check_fault)]
+    faults: Vec<String>,
+}
+
+/// A `--fault` argument passed through to the children, checked here first.
+fn check_fault(s: &str) -> Result<String, String> {
+    parse_fault(s).map(|_| s.to_string())
+}
+
+/// `kind@at[:frames[:magnitude]]` → a fault, checked.
+fn parse_fault(s: &str) -> Result<FaultSpec, String> {
+    let f = FaultSpec::parse(s, parse_duration).map_err(|e| e.to_string())?;
+    match f.problems().first() {
+        Some((key, msg)) => Err(format!("{key} {msg}")),
+        None => Ok(f),
+    }
 }
 
 /// `10`, `10s`, `250ms`, `2min`, `1h` → seconds.
@@ -576,6 +647,7 @@ fn process_config(a: &ProcessArgs) -> Result<(ClosedLoopConfig, PathBuf), BadCon
     if let Some(d) = a.duration {
         cfg.run.duration_s = d;
     }
+    cfg.faults.extend(a.faults.iter().copied());
     Ok((cfg, base))
 }
 
@@ -591,7 +663,9 @@ fn run_controller(a: &ProcessArgs) -> anyhow::Result<Result<(), BadConfig>> {
     };
     let stop = stop_flag()?;
     let mode = cfg.realtime.mode;
-    let rows = samples_of(&cfg).min(1_000_000) as usize;
+    let rows = a
+        .trace_rows
+        .unwrap_or(samples_of(&cfg).min(1_000_000) as usize);
     let mut c = ehactl::process::controller::Controller::new(&cfg, &base, mode, rows)?;
     for w in c.setup_rt()? {
         eprintln!("warning: {w}");
@@ -619,7 +693,10 @@ fn run_plant(a: &ProcessArgs) -> anyhow::Result<Result<(), BadConfig>> {
         Err(e) => return Ok(Err(e)),
     };
     let stop = stop_flag()?;
-    let mut p = ehactl::process::plant::Plant::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
+    let samples = samples_of(&cfg);
+    let rows = a.trace_rows.unwrap_or(samples.min(1_000_000) as usize);
+    let mut p =
+        ehactl::process::plant::Plant::new(&cfg, cfg.realtime.mode, samples)?.with_trace_rows(rows);
     for w in p.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -665,6 +742,11 @@ fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
         duration_s: a.duration,
         out: a.out.clone(),
         prefix,
+        child_args: a
+            .faults
+            .iter()
+            .flat_map(|f| ["--fault".to_string(), f.clone()])
+            .collect(),
     };
     let exe = std::env::current_exe().context("finding this executable")?;
     println!(
@@ -936,6 +1018,7 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
         duration_s: a.duration,
         out: loop_dir.clone(),
         prefix: format!("{}-bench-{}", cfg.ipc.prefix, std::process::id()),
+        child_args: Vec::new(),
     };
     println!("controller loop: {} s, same CPU and priority …", a.duration);
     let demo = ehactl::process::demo::run(&exe, &opts, 0.0)?;
@@ -975,6 +1058,165 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
     let p = a.out.join("summary.json");
     std::fs::write(&p, serde_json::to_string_pretty(&v)? + "\n")?;
     println!("wrote {}", p.display());
+    Ok(Ok(()))
+}
+
+/// The controller's `ipc` settings for an operator command.
+fn operator_ipc(a: &OperatorArgs) -> Result<ehactl::ipc::IpcConfig, BadConfig> {
+    let (cfg, _) = load_closed_loop(a.config.as_deref())?;
+    let mut ipc = cfg.ipc;
+    if let Some(p) = &a.prefix {
+        ipc.prefix = p.clone();
+    }
+    Ok(ipc)
+}
+
+fn run_operator(
+    a: &OperatorArgs,
+    request: Option<ehactl::ipc::wire::ControlRequest>,
+) -> anyhow::Result<Result<(), BadConfig>> {
+    use ehactl::process::operator;
+    let ipc = match operator_ipc(a) {
+        Ok(i) => i,
+        Err(e) => return Ok(Err(e)),
+    };
+    let timeout = std::time::Duration::from_secs_f64(a.timeout_s.max(0.1));
+    let s = match request {
+        None => operator::read_status(&ipc, timeout)?,
+        Some(r) => operator::request(&ipc, r, timeout)?,
+    };
+    println!("{}: {}", ipc.prefix, operator::describe(&s));
+    Ok(Ok(()))
+}
+
+fn run_soak(a: &SoakArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    use ehactl::process::soak;
+    use std::io::Write as _;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let config = match &a.config {
+        Some(p) => p.clone(),
+        None => {
+            let p = a.out.join("rig.toml");
+            std::fs::write(&p, DEFAULT_RIG.1)
+                .with_context(|| format!("writing {}", p.display()))?;
+            p
+        }
+    };
+    let (cfg, _) = match load_closed_loop(Some(&config)) {
+        Ok(c) => c,
+        Err(e) => return Ok(Err(e)),
+    };
+    let opts = soak::SoakOptions {
+        config,
+        mode: a.mode,
+        duration_s: a.duration,
+        sample_period_s: cfg.run.sample_period_s,
+        out: a.out.clone(),
+        prefix: format!("{}-soak-{}", cfg.ipc.prefix, std::process::id()),
+        fault_args: a
+            .faults
+            .iter()
+            .flat_map(|f| {
+                [
+                    "--fault".to_string(),
+                    format!(
+                        "{}@{}:{}:{}",
+                        serde_json::to_value(f.kind)
+                            .ok()
+                            .and_then(|v| v.as_str().map(str::to_string))
+                            .unwrap_or_default(),
+                        f.at_s,
+                        f.frames,
+                        f.magnitude
+                    ),
+                ]
+            })
+            .collect(),
+    };
+    let exe = std::env::current_exe().context("finding this executable")?;
+    eprintln!(
+        "soak: {:?} mode, {} s of rig time, run folder {}",
+        a.mode,
+        a.duration,
+        a.out.display()
+    );
+    let mut last_print = Instant::now();
+    let s = soak::run(&exe, &opts, |p| {
+        if a.quiet || last_print.elapsed().as_millis() < 250 {
+            return;
+        }
+        last_print = Instant::now();
+        let frac = (p.rig_s / p.total_s).clamp(0.0, 1.0);
+        let width = 30;
+        let done = (frac * width as f64).round() as usize;
+        let eta = if frac > 0.01 {
+            format!("{:.0} s", p.wall_s * (1.0 - frac) / frac)
+        } else {
+            "?".into()
+        };
+        let (state, lost, rej) = p.status.map_or(("-", 0, 0), |s| {
+            (soak::state_name(&s), s.lost_frames, s.rejected_frames)
+        });
+        let mb = |b: Option<u64>| b.map_or("-".into(), |b| format!("{:.1}", b as f64 / 1048576.0));
+        eprint!(
+            "\r[{}{}] {:5.1} %  rig {:.0}/{:.0} s  wall {:.0} s  ETA {}  {}  lost {}  rejected {}  RSS ctl {} MiB plant {} MiB   ",
+            "#".repeat(done),
+            ".".repeat(width - done),
+            100.0 * frac,
+            p.rig_s,
+            p.total_s,
+            p.wall_s,
+            eta,
+            state,
+            lost,
+            rej,
+            mb(p.rss.0),
+            mb(p.rss.1)
+        );
+        let _ = std::io::stderr().flush();
+    })?;
+    if !a.quiet {
+        eprintln!();
+    }
+    let mib = |b: u64| b as f64 / 1048576.0;
+    println!(
+        "soak: {} samples in {:.1} s wall ({:.0}x real time), {} commands",
+        s.samples,
+        s.wall_s,
+        s.duration_s / s.wall_s,
+        s.commands
+    );
+    println!(
+        "  lost frames {}, late commands {}, non-finite inputs {}, bad commands {}, state changes {}, safe holds {} (last fault {})",
+        s.lost_frames,
+        s.late_commands,
+        s.non_finite_inputs,
+        s.bad_commands,
+        s.state_changes,
+        s.safe_holds,
+        s.fault.name()
+    );
+    for (who, m) in [
+        ("controller", &s.controller_memory),
+        ("plant", &s.plant_memory),
+    ] {
+        println!(
+            "  {who} RSS after warm-up {:.2} MiB, max after {:.2} MiB, growth {:.1} KiB: {}",
+            mib(m.after_warmup_bytes),
+            mib(m.max_after_warmup_bytes),
+            m.growth_bytes as f64 / 1024.0,
+            if m.grew { "GREW" } else { "flat" }
+        );
+    }
+    println!(
+        "  {}; wrote {}/soak_summary.json",
+        if s.anything_lost {
+            "SOMETHING WAS LOST"
+        } else {
+            "nothing lost"
+        },
+        a.out.display()
+    );
     Ok(Ok(()))
 }
 
@@ -1183,6 +1425,7 @@ fn main() -> ExitCode {
         duration: 10.0,
         mode: ehactl::process::Mode::Timer,
         out: PathBuf::from("out/demo"),
+        faults: Vec::new(),
     }));
     let outcome = match &command {
         Command::Sim(SimCommand::Observers(a)) => run_observers(a),
@@ -1197,6 +1440,10 @@ fn main() -> ExitCode {
         Command::UdpDemo(a) => run_udp_demo(a),
         Command::Bench(BenchCommand::Latency(a)) => run_bench_latency(a),
         Command::CheckConfig { file } => Ok(check_config(file)),
+        Command::Soak(a) => run_soak(a),
+        Command::Rearm(a) => run_operator(a, Some(ehactl::ipc::wire::ControlRequest::Rearm)),
+        Command::Stop(a) => run_operator(a, Some(ehactl::ipc::wire::ControlRequest::Stop)),
+        Command::Status(a) => run_operator(a, None),
         Command::WireLayout { json } => wire_layout(*json),
         // Its own exit status: 0 fit for strict mode, 3 unfit.
         Command::CheckRt(a) => {

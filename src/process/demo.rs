@@ -68,6 +68,8 @@ pub struct DemoOptions {
     pub out: PathBuf,
     /// The iceoryx2 service prefix (unique per run).
     pub prefix: String,
+    /// More arguments for both children (e.g. `--fault …`, `--trace-rows 0`).
+    pub child_args: Vec<String>,
 }
 
 /// Tracking and observer figures of the merged trace.
@@ -104,7 +106,9 @@ pub struct DemoSummary {
     pub plant: serde_json::Value,
 }
 
-fn spawn(
+/// Start `ehactl {what} --config … --out {dir} --mode … --prefix … --duration …` with its
+/// output in `{dir}/{what}.log`.
+pub(crate) fn spawn(
     exe: &Path,
     what: &'static str,
     opts: &DemoOptions,
@@ -137,6 +141,7 @@ fn spawn(
         .args(["--mode", mode, "--prefix", &opts.prefix])
         .arg("--duration")
         .arg(format!("{}", opts.duration_s))
+        .args(&opts.child_args)
         .stdin(Stdio::null())
         .stdout(f)
         .stderr(f2)
@@ -144,7 +149,7 @@ fn spawn(
         .map_err(|source| DemoError::Spawn { what, source })
 }
 
-fn wait(
+pub(crate) fn wait(
     child: &mut Child,
     what: &'static str,
     timeout: Duration,
@@ -172,6 +177,26 @@ fn wait(
     }
 }
 
+/// Wait up to 2 s for `child` to end by itself, then SIGTERM it and wait for a clean exit.
+pub(crate) fn wait_or_terminate(
+    child: &mut Child,
+    what: &'static str,
+    log: PathBuf,
+) -> Result<(), DemoError> {
+    let start = Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(_)) => return wait(child, what, Duration::ZERO, log),
+            Ok(None) if start.elapsed() > Duration::from_secs(2) => {
+                crate::rt::terminate(child.id());
+                return wait(child, what, Duration::from_secs(30), log);
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            Err(source) => return Err(DemoError::Io { path: log, source }),
+        }
+    }
+}
+
 /// Run both processes, merge their records and write the run folder.
 pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSummary, DemoError> {
     let io = |path: &Path| {
@@ -188,12 +213,10 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
     if plant_result.is_err() {
         let _ = controller.kill();
     }
-    let controller_result = wait(
-        &mut controller,
-        "controller",
-        Duration::from_secs(30),
-        cdir.join("controller.log"),
-    );
+    // The controller ends on the plant's end-of-run frame; one that never saw it (the plant
+    // stopped publishing, or died) holds safe until told to stop: SIGTERM after 2 s.
+    let controller_result =
+        wait_or_terminate(&mut controller, "controller", cdir.join("controller.log"));
     plant_result?;
     controller_result?;
     let wall_s = started.elapsed().as_secs_f64();

@@ -19,6 +19,7 @@ pub mod fake_driver;
 pub mod faults;
 pub mod operator;
 pub mod plant;
+pub mod soak;
 pub mod trace;
 
 use serde::{Deserialize, Serialize};

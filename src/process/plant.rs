@@ -149,6 +149,12 @@ impl Plant {
         })
     }
 
+    /// Keep at most `rows` rows of `plant_trace.csv` (0 for a soak: no trace, flat memory).
+    pub fn with_trace_rows(mut self, rows: usize) -> Self {
+        self.trace = Recorder::new(PLANT_COLS, rows);
+        self
+    }
+
     /// Pin and prioritise the calling thread as `[realtime.plant]` says; returns the warnings.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, PlantError> {
         let report = rt::setup_current_thread(&self.mode.rt_config(&self.cfg.realtime.plant))?;

@@ -835,6 +835,25 @@ impl DmaLatencyGuard {
 // The clock
 // ------------------------------------------------------------------------------------------
 
+/// Ask process `pid` to end: SIGTERM (the controller and the plant then publish their safe
+/// command, write their outputs and exit 0). Returns whether the signal was delivered.
+pub fn terminate(pid: u32) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: kill(2) only sends a signal; it reads no memory of ours.
+    unsafe { libc::kill(pid, libc::SIGTERM) == 0 }
+}
+
+/// Resident memory of process `pid` [bytes] (`VmRSS` of `/proc/{pid}/status`), or `None`
+/// when it is gone or the file cannot be read.
+pub fn rss_bytes(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 /// `CLOCK_MONOTONIC` now [ns]: the time base of every deadline and frame timestamp.
 pub fn now_ns() -> u64 {
     // SAFETY: `timespec` is a plain C struct of integers, for which all-zero is valid.

@@ -1,0 +1,349 @@
+//! `ehactl soak`: a long run of the plant and the controller as two real processes, watched
+//! for lost frames, non-finite or out-of-limit commands, state changes and memory growth
+//! (issue 5 item 7).
+//!
+//! When it runs: by hand (an hour of rig time in lockstep, ten minutes in timer mode) and
+//! briefly in the test suite. The children are `ehactl plant` and `ehactl controller` with
+//! `--trace-rows 0` (a trace would grow memory by design); this process reads the
+//! controller's status service for the progress bar and, once the controller is Running,
+//! samples both children's resident memory (`VmRSS`). Memory counts as grown when the largest sample after the warm-up (the
+//! first tenth of the run, at least one sample) exceeds the last warm-up sample by more than
+//! [`GROWTH_TOLERANCE_BYTES`].
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use super::Mode;
+use super::demo::{DemoError, DemoOptions, spawn, wait, wait_or_terminate};
+use crate::ipc::services::{self, IpcConfig};
+use crate::ipc::wire::{ControllerState, FaultCode, StatusFrame};
+use crate::rt;
+
+/// Growth of the resident memory after warm-up that still counts as flat [bytes]: a few
+/// pages of allocator and stdio slack.
+pub const GROWTH_TOLERANCE_BYTES: u64 = 256 * 1024;
+
+/// Why the soak failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SoakError {
+    /// A child failed or could not be started.
+    #[error(transparent)]
+    Child(#[from] DemoError),
+    /// The status service could not be opened.
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+/// The soak's settings.
+#[derive(Clone, Debug)]
+pub struct SoakOptions {
+    /// The config file both children load.
+    pub config: PathBuf,
+    /// `lockstep`, `timer` or `triggered`.
+    pub mode: Mode,
+    /// Rig time [s].
+    pub duration_s: f64,
+    /// Sample period [s] (for the progress).
+    pub sample_period_s: f64,
+    /// The run folder.
+    pub out: PathBuf,
+    /// The iceoryx2 prefix (unique per run).
+    pub prefix: String,
+    /// `--fault …` arguments for both children.
+    pub fault_args: Vec<String>,
+}
+
+/// What the progress callback is told, about every 200 ms.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    /// Rig time done [s].
+    pub rig_s: f64,
+    /// Rig time in all [s].
+    pub total_s: f64,
+    /// Wall time so far [s].
+    pub wall_s: f64,
+    /// The controller's newest status, once one arrived.
+    pub status: Option<StatusFrame>,
+    /// The newest resident-memory samples (controller, plant) [bytes].
+    pub rss: (Option<u64>, Option<u64>),
+}
+
+/// One resident-memory sample.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct RssSample {
+    /// Wall time since the start [s].
+    pub wall_s: f64,
+    /// The controller's `VmRSS` [bytes] (0 once it ended).
+    pub controller_bytes: u64,
+    /// The plant's `VmRSS` [bytes] (0 once it ended).
+    pub plant_bytes: u64,
+}
+
+/// Memory figures of one process.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct MemoryVerdict {
+    /// The last sample of the warm-up [bytes].
+    pub after_warmup_bytes: u64,
+    /// The largest sample after it [bytes].
+    pub max_after_warmup_bytes: u64,
+    /// Their difference (0 if it shrank) [bytes].
+    pub growth_bytes: u64,
+    /// Growth beyond [`GROWTH_TOLERANCE_BYTES`].
+    pub grew: bool,
+}
+
+/// `soak_summary.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct SoakSummary {
+    /// The mode.
+    pub mode: Mode,
+    /// Rig time [s].
+    pub duration_s: f64,
+    /// Wall time [s].
+    pub wall_s: f64,
+    /// Sensor frames the plant published.
+    pub samples: u64,
+    /// Commands the controller published.
+    pub commands: u64,
+    /// Sensor frames the controller never saw (`seq` gaps).
+    pub lost_frames: u64,
+    /// Samples the plant's command did not arrive in time for (timer mode).
+    pub late_commands: u64,
+    /// Non-finite sensor values the controller refused.
+    pub non_finite_inputs: u64,
+    /// Commands published or applied that were not finite or outside the limits.
+    pub bad_commands: u64,
+    /// State changes of the controller (Armed → Running → … → Stopped).
+    pub state_changes: u64,
+    /// Entries into SafeHold.
+    pub safe_holds: u64,
+    /// The last SafeHold reason.
+    pub fault: FaultCode,
+    /// True when any frame was lost, any command was bad, or it entered SafeHold.
+    pub anything_lost: bool,
+    /// The controller's memory.
+    pub controller_memory: MemoryVerdict,
+    /// The plant's memory.
+    pub plant_memory: MemoryVerdict,
+    /// Every memory sample.
+    pub rss: Vec<RssSample>,
+    /// The controller's summary.
+    pub controller: serde_json::Value,
+    /// The plant's summary.
+    pub plant: serde_json::Value,
+}
+
+fn verdict(samples: &[RssSample], pick: impl Fn(&RssSample) -> u64) -> MemoryVerdict {
+    let live: Vec<u64> = samples.iter().map(&pick).filter(|&b| b > 0).collect();
+    if live.is_empty() {
+        return MemoryVerdict::default();
+    }
+    let warm = (live.len() / 10).max(1).min(live.len()) - 1;
+    let after = live[warm];
+    let max = live[warm..].iter().copied().max().unwrap_or(after);
+    let growth = max.saturating_sub(after);
+    MemoryVerdict {
+        after_warmup_bytes: after,
+        max_after_warmup_bytes: max,
+        growth_bytes: growth,
+        grew: growth > GROWTH_TOLERANCE_BYTES,
+    }
+}
+
+fn read_json(p: &Path) -> serde_json::Value {
+    std::fs::read_to_string(p)
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or(serde_json::Value::Null)
+}
+
+/// Run the soak; `progress` is called about every 200 ms.
+pub fn run(
+    exe: &Path,
+    opts: &SoakOptions,
+    mut progress: impl FnMut(&Progress),
+) -> Result<SoakSummary, SoakError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| SoakError::Io { path, source }
+    };
+    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
+    let mut child_args = vec!["--trace-rows".to_string(), "0".to_string()];
+    child_args.extend(opts.fault_args.iter().cloned());
+    let demo = DemoOptions {
+        config: opts.config.clone(),
+        mode: opts.mode,
+        duration_s: opts.duration_s,
+        out: opts.out.clone(),
+        prefix: opts.prefix.clone(),
+        child_args,
+    };
+    let (cdir, pdir) = (opts.out.join("controller"), opts.out.join("plant"));
+    let ipc = IpcConfig {
+        prefix: opts.prefix.clone(),
+        ..IpcConfig::default()
+    };
+    let node = services::create_node(&ipc, &format!("soak-{}", std::process::id()))
+        .map_err(|e| SoakError::Ipc(e.to_string()))?;
+    let status =
+        services::status_subscriber(&node, &ipc).map_err(|e| SoakError::Ipc(e.to_string()))?;
+    let started = Instant::now();
+    let mut controller = spawn(exe, "controller", &demo, &cdir)?;
+    let mut plant = spawn(exe, "plant", &demo, &pdir)?;
+    let (cpid, ppid) = (controller.id(), plant.id());
+    // Memory: about 200 samples per run, at least every 5 s, at most every 100 ms.
+    let expect_wall_s = if opts.mode == Mode::Lockstep {
+        opts.duration_s / 100.0
+    } else {
+        opts.duration_s
+    };
+    let every = Duration::from_secs_f64((expect_wall_s / 200.0).clamp(0.1, 5.0));
+    let mut rss = Vec::new();
+    let mut last_rss = started;
+    let mut newest: Option<StatusFrame> = None;
+    let mut now_rss = (None, None);
+    let budget = Duration::from_secs_f64(expect_wall_s * 3.0 + 60.0);
+    let plant_result = loop {
+        match plant.try_wait() {
+            Ok(Some(_)) => break wait(&mut plant, "plant", Duration::ZERO, pdir.join("plant.log")),
+            Ok(None) if started.elapsed() > budget => {
+                break wait(&mut plant, "plant", Duration::ZERO, pdir.join("plant.log"));
+            }
+            Ok(None) => {}
+            Err(source) => {
+                break Err(DemoError::Io {
+                    path: pdir.clone(),
+                    source,
+                });
+            }
+        }
+        if let Ok(Some(s)) = services::receive_latest(&status) {
+            newest = Some(s);
+        }
+        // Memory is sampled once the loop runs (before that the children are still starting).
+        let running = newest.is_some_and(|s| s.state == ControllerState::Running as u32);
+        if running && (last_rss.elapsed() >= every || rss.is_empty()) {
+            last_rss = Instant::now();
+            now_rss = (rt::rss_bytes(cpid), rt::rss_bytes(ppid));
+            rss.push(RssSample {
+                wall_s: started.elapsed().as_secs_f64(),
+                controller_bytes: now_rss.0.unwrap_or(0),
+                plant_bytes: now_rss.1.unwrap_or(0),
+            });
+        }
+        let wall_s = started.elapsed().as_secs_f64();
+        let rig_s = match (opts.mode, newest) {
+            (Mode::Lockstep, Some(s)) => s.last_sample_seq as f64 * opts.sample_period_s,
+            (Mode::Lockstep, None) => 0.0,
+            _ => wall_s.min(opts.duration_s),
+        };
+        progress(&Progress {
+            rig_s,
+            total_s: opts.duration_s,
+            wall_s,
+            status: newest,
+            rss: now_rss,
+        });
+        std::thread::sleep(Duration::from_millis(200).min(every));
+    };
+    if plant_result.is_err() {
+        let _ = controller.kill();
+    }
+    let controller_result =
+        wait_or_terminate(&mut controller, "controller", cdir.join("controller.log"));
+    plant_result?;
+    controller_result?;
+    let wall_s = started.elapsed().as_secs_f64();
+    let c = read_json(&cdir.join("controller_summary.json"));
+    let p = read_json(&pdir.join("plant_summary.json"));
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let state_changes = n(&c["supervisor"]["state_changes"]);
+    let safe_holds = n(&c["supervisor"]["safe_holds"]);
+    let lost_frames = n(&c["counters"]["lost_frames"]);
+    let bad_commands = n(&c["commands_out_of_limits"]) + n(&p["bad_commands"]);
+    let fault = match c["fault"].as_str() {
+        Some(name) => FaultCode::ALL
+            .iter()
+            .copied()
+            .find(|f| f.name() == name)
+            .unwrap_or(FaultCode::None),
+        None => FaultCode::None,
+    };
+    let summary = SoakSummary {
+        mode: opts.mode,
+        duration_s: opts.duration_s,
+        wall_s,
+        samples: n(&p["samples"]),
+        commands: n(&c["commands_sent"]),
+        lost_frames,
+        late_commands: n(&p["late_commands"]),
+        non_finite_inputs: n(&c["rejections"]["non_finite"]),
+        bad_commands,
+        state_changes,
+        safe_holds,
+        fault,
+        anything_lost: lost_frames > 0 || bad_commands > 0 || safe_holds > 0,
+        controller_memory: verdict(&rss, |s| s.controller_bytes),
+        plant_memory: verdict(&rss, |s| s.plant_bytes),
+        rss,
+        controller: c,
+        plant: p,
+    };
+    let path = opts.out.join("soak_summary.json");
+    crate::telemetry::write_json(&path, &summary).map_err(io(&path))?;
+    Ok(summary)
+}
+
+/// The controller's state name for a status frame (for the progress line).
+pub fn state_name(s: &StatusFrame) -> &'static str {
+    match ControllerState::from_u32(s.state) {
+        Some(ControllerState::Starting) => "Starting",
+        Some(ControllerState::Armed) => "Armed",
+        Some(ControllerState::Running) => "Running",
+        Some(ControllerState::SafeHold) => "SafeHold",
+        Some(ControllerState::Stopped) => "Stopped",
+        None => "?",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn samples(c: &[u64]) -> Vec<RssSample> {
+        c.iter()
+            .enumerate()
+            .map(|(i, &b)| RssSample {
+                wall_s: i as f64,
+                controller_bytes: b,
+                plant_bytes: 0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn memory_growth_is_judged_after_the_warm_up() {
+        let mb = 1 << 20;
+        // Warm-up growth (first tenth) does not count; flat after it is flat.
+        let mut flat = vec![10 * mb; 20];
+        flat[0] = 5 * mb;
+        let v = verdict(&samples(&flat), |s| s.controller_bytes);
+        assert!(!v.grew && v.growth_bytes == 0, "{v:?}");
+        let rising: Vec<u64> = (0..20).map(|i| 10 * mb + i * mb / 10).collect();
+        let v = verdict(&samples(&rising), |s| s.controller_bytes);
+        assert!(v.grew, "{v:?}");
+        assert_eq!(v.growth_bytes, 19 * mb / 10 - mb / 10, "{v:?}");
+        let v = verdict(&samples(&[0, 0]), |s| s.controller_bytes);
+        assert!(!v.grew);
+    }
+}
