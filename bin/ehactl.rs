@@ -1284,10 +1284,18 @@ fn check_config(file: &Path) -> Result<(), BadConfig> {
             source,
         })
     })?;
+    let manipulator = src.lines().any(|l| {
+        let l = l.split('#').next().unwrap_or("").replace(' ', "");
+        l == "kind=\"two_link\"" || l == "kind=\"single_link\""
+    });
     let closed_loop = src
         .lines()
         .any(|l| l.trim_start().starts_with("[controller"));
-    let printed = if closed_loop {
+    let printed = if manipulator {
+        let c: ManipulatorConfig =
+            config::from_str(file, &src).map_err(|e| BadConfig(LoadError::Invalid(e)))?;
+        toml::to_string_pretty(&c)
+    } else if closed_loop {
         let c: ClosedLoopConfig =
             config::from_str(file, &src).map_err(|e| BadConfig(LoadError::Invalid(e)))?;
         toml::to_string_pretty(&c)

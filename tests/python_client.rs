@@ -316,7 +316,7 @@ fn the_controller_opens_services_that_python_peers_created() {
     let ready: serde_json::Value = serde_json::from_str(&mon.wait_for("\"ready\"")).unwrap();
     assert_eq!(
         ready["sources"],
-        serde_json::json!(["command", "telemetry"])
+        serde_json::json!(["command", "status", "telemetry"])
     );
     let frames = 1500u64;
     let n = frames.to_string();
@@ -356,6 +356,10 @@ fn the_controller_opens_services_that_python_peers_created() {
             > 0,
         "{summary}"
     );
+    // The status service: the controller's last status frame is Stopped, counters included.
+    assert_eq!(summary["status"]["state"], "Stopped", "{summary}");
+    assert_eq!(summary["status"]["fault"], "none", "{summary}");
+    assert_eq!(summary["status"]["rejected_frames"], 0, "{summary}");
     let frames_seen = summary["telemetry"]["frames"].as_u64().unwrap();
     let lost = summary["telemetry"]["lost"].as_u64().unwrap();
     assert!(frames_seen > 0, "{summary}");

@@ -158,17 +158,46 @@ class TelemetrySource(Source):
         return {"frames": self.total_frames + self.frames, "lost": self.total_lost + self.lost}
 
 
-# A status subscriber goes here when the controller's status service lands:
-#
-#     class StatusSource(Source):
-#         name = "status"
-#         def __init__(self, client, args): self.sub = client.status_subscriber()
-#         def poll(self, now_ns): ...
-#         def report(self): return {...counters...}
-#
-# and ``lambda client, args: StatusSource(client, args)`` in SOURCES.
+class StatusSource(Source):
+    """``{prefix}/status``: the controller's state machine and counters (latest value,
+    published every ``safety.status_every_cycles`` cycles and on every state change)."""
+
+    name = "status"
+
+    def __init__(self, client: services.Client) -> None:
+        self.sub = client.status_subscriber()
+        self.newest: Optional[wire.StatusFrame] = None
+
+    def poll(self, now_ns: int) -> None:
+        s = services.receive_latest(self.sub, wire.StatusFrame)
+        if s is not None:
+            self.newest = s
+
+    def report(self) -> dict:
+        s = self.newest
+        if s is None:
+            return {}
+        return {
+            "state": wire.ControllerState.describe(s.state),
+            "fault": wire.FaultCode.describe(s.fault_code),
+            "cycles": s.cycles,
+            "stale_cycles": s.stale_cycles,
+            "rejected_frames": s.rejected_frames,
+            "rejections": dict(zip(wire.REJECTION_CLASSES, list(s.rejections))),
+            "lost_frames": s.lost_frames,
+            "overruns": s.overruns,
+            "safe_holds": s.safe_holds,
+            "rearms": s.rearms,
+            "compute_max_us": s.compute_max_ns / 1e3,
+        }
+
+    def totals(self) -> dict:
+        return self.report()
+
+
 SOURCES = [
     lambda client, args: CommandSource(client),
+    lambda client, args: StatusSource(client),
     lambda client, args: TelemetrySource(client, args.telemetry_buffer),
 ]
 
@@ -186,6 +215,12 @@ def human(t_s: float, r: dict) -> str:
         f"p50/p99/max µs: compute {us(t.get('compute_us'))}, sample age {us(t.get('sample_age_us'))}, "
         f"wake->take {us(t.get('wake_to_take_us'))}"
         + (f"  | rms(ref - y_hat) {e * 1e6:.1f} µm" if e is not None else "")
+        + (
+            f"  | status: fault {st['fault']}, safe holds {st['safe_holds']}, re-arms {st['rearms']}, "
+            f"stale {st['stale_cycles']}, rejected {st['rejected_frames']}, lost {st['lost_frames']}"
+            if (st := r.get("status"))
+            else ""
+        )
     )
 
 
