@@ -376,3 +376,67 @@ fn sim_manipulator_refuses_a_wrong_number_of_joints() {
     assert!(err.contains("needs one value per joint (2)"), "{err}");
     assert!(!dir.join("out").exists());
 }
+
+/// The safety and fault keys of the real-time processes are refused before any service is
+/// opened, naming the line and the key: a zero stale threshold, a limit table with max < min, a
+/// fault starting before 0, an unknown fault kind; the controller and the plant exit 78.
+#[test]
+fn bad_safety_and_fault_keys_are_refused_before_any_service() {
+    let rig = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
+    let cases = [
+        (
+            "stale",
+            "[safety]\nstale_after_cycles = 0\n",
+            "stale_after_cycles = 0",
+            "`safety.stale_after_cycles`",
+        ),
+        (
+            "limits",
+            "[[safety.limits]]\ny_min_m = 0.1\ny_max_m = 0.05\n",
+            "y_max_m = 0.05",
+            "`safety.limits[0].y_max_m`",
+        ),
+        (
+            "fault-at",
+            "[[faults]]\nkind = \"nan\"\nat_s = -1.0\n",
+            "at_s = -1.0",
+            "`faults[0].at_s`",
+        ),
+        (
+            "fault-kind",
+            "[[faults]]\nkind = \"gremlin\"\nat_s = 1.0\n",
+            "kind = \"gremlin\"",
+            "faults",
+        ),
+    ];
+    for (name, extra, needle, key) in cases {
+        let text = format!("{rig}\n{extra}");
+        let line = text.lines().position(|l| l.contains(needle)).unwrap() + 1;
+        let dir = common::scratch(&format!("cli-bad-safety-{name}"));
+        let file = dir.join("rig.toml");
+        std::fs::write(&file, &text).unwrap();
+        let f = file.to_str().unwrap();
+        let prefix = format!("ehactl-bad-{name}-{}", std::process::id());
+        for what in ["controller", "plant", "check-config"] {
+            let args: Vec<&str> = if what == "check-config" {
+                vec!["check-config", f]
+            } else {
+                vec![what, "--config", f, "--prefix", &prefix, "--out", "out"]
+            };
+            let o = ehactl(&args, &dir);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(78), "{name} {what}: {err}");
+            assert!(
+                err.contains(&format!("{f}:{line}:")),
+                "{name} {what}: {err}"
+            );
+            assert!(err.contains(key), "{name} {what}: no {key} in {err}");
+            assert!(!dir.join("out").exists(), "{name} {what}: wrote outputs");
+        }
+    }
+    // A malformed --fault is refused by the command line parser, naming the form.
+    let dir = common::scratch("cli-bad-fault-arg");
+    let o = ehactl(&["demo", "--fault", "nan", "--duration", "1s"], &dir);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("kind@at"));
+}
