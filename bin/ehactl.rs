@@ -710,32 +710,41 @@ fn run_plant(a: &ProcessArgs) -> anyhow::Result<Result<(), BadConfig>> {
     Ok(Ok(()))
 }
 
-fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    // The children load the same file: the given one, or the embedded default written out.
-    let config = match &a.config {
-        Some(p) => p.clone(),
+/// The config file two child processes load — the given one, or the embedded default written
+/// into the run folder `out` — and its parsed, validated contents.
+fn children_config(
+    given: Option<&Path>,
+    out: &Path,
+) -> anyhow::Result<Result<(PathBuf, ClosedLoopConfig), BadConfig>> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let config = match given {
+        Some(p) => p.to_path_buf(),
         None => {
-            let p = a.out.join("rig.toml");
+            let p = out.join("rig.toml");
             std::fs::write(&p, DEFAULT_RIG.1)
                 .with_context(|| format!("writing {}", p.display()))?;
             p
         }
     };
-    let (cfg, _) = match load_closed_loop(Some(&config)) {
+    Ok(load_closed_loop(Some(&config)).map(|(cfg, _)| (config, cfg)))
+}
+
+/// A service prefix no other run uses: `{base}-{kind}-{pid}-{ns}`.
+fn unique_prefix(base: &str, kind: &str) -> String {
+    let ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0)
+        % 1_000_000_000;
+    format!("{base}-{kind}-{}-{ns}", std::process::id())
+}
+
+fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
+    let (config, cfg) = match children_config(a.config.as_deref(), &a.out)? {
         Ok(c) => c,
         Err(e) => return Ok(Err(e)),
     };
-    let prefix = format!(
-        "{}-demo-{}-{}",
-        cfg.ipc.prefix,
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0)
-            % 1_000_000_000
-    );
+    let prefix = unique_prefix(&cfg.ipc.prefix, "demo");
     let opts = ehactl::process::demo::DemoOptions {
         config,
         mode: a.mode,
@@ -881,16 +890,7 @@ fn run_udp_demo(a: &UdpDemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
         Ok(c) => c,
         Err(e) => return Ok(Err(e)),
     };
-    let prefix = format!(
-        "{}-udp-{}-{}",
-        cfg.ipc.prefix,
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0)
-            % 1_000_000_000
-    );
+    let prefix = unique_prefix(&cfg.ipc.prefix, "udp");
     let opts = ehactl::bridge::chain::ChainOptions {
         config,
         mode: a.mode,
@@ -1092,17 +1092,7 @@ fn run_operator(
 fn run_soak(a: &SoakArgs) -> anyhow::Result<Result<(), BadConfig>> {
     use ehactl::process::soak;
     use std::io::Write as _;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let config = match &a.config {
-        Some(p) => p.clone(),
-        None => {
-            let p = a.out.join("rig.toml");
-            std::fs::write(&p, DEFAULT_RIG.1)
-                .with_context(|| format!("writing {}", p.display()))?;
-            p
-        }
-    };
-    let (cfg, _) = match load_closed_loop(Some(&config)) {
+    let (config, cfg) = match children_config(a.config.as_deref(), &a.out)? {
         Ok(c) => c,
         Err(e) => return Ok(Err(e)),
     };
@@ -1112,7 +1102,7 @@ fn run_soak(a: &SoakArgs) -> anyhow::Result<Result<(), BadConfig>> {
         duration_s: a.duration,
         sample_period_s: cfg.run.sample_period_s,
         out: a.out.clone(),
-        prefix: format!("{}-soak-{}", cfg.ipc.prefix, std::process::id()),
+        prefix: unique_prefix(&cfg.ipc.prefix, "soak"),
         fault_args: a
             .faults
             .iter()

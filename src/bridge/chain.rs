@@ -18,9 +18,7 @@ use serde::Serialize;
 
 use crate::process::Mode;
 use crate::process::demo::DemoTracking;
-use crate::process::trace::read_csv;
-use crate::sim::closed_loop::{column_names, plot};
-use crate::sim::trace::Trace;
+use crate::sim::closed_loop::plot;
 
 /// The line the bridge prints once its socket is bound and its ports are open.
 pub const BRIDGE_READY: &str = "bridge: listening on";
@@ -62,6 +60,12 @@ pub enum ChainError {
     /// The plot could not be drawn.
     #[error(transparent)]
     Plot(#[from] crate::sim::observers::WriteError),
+    /// A child's trace could not be read.
+    #[error(transparent)]
+    Trace(#[from] crate::process::demo::TraceReadError),
+    /// A child failed or did not end (as `ehactl demo` reports it).
+    #[error(transparent)]
+    Process(#[from] crate::process::demo::DemoError),
 }
 
 /// The chain's settings.
@@ -138,33 +142,14 @@ fn spawn(
         .map_err(|source| ChainError::Spawn { what, source })
 }
 
-/// Wait for `child` to end successfully.
+/// Wait for `child` to end successfully (killed after `timeout`).
 fn wait(
     child: &mut Child,
     what: &'static str,
     timeout: Duration,
     log: PathBuf,
 ) -> Result<(), ChainError> {
-    let start = Instant::now();
-    loop {
-        match child.try_wait() {
-            Ok(Some(st)) if st.success() => return Ok(()),
-            Ok(Some(st)) => {
-                return Err(ChainError::Child {
-                    what,
-                    status: st.to_string(),
-                    log,
-                });
-            }
-            Ok(None) if start.elapsed() > timeout => {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(ChainError::Timeout(what));
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
-            Err(source) => return Err(ChainError::Io { path: log, source }),
-        }
-    }
+    Ok(crate::process::demo::wait(child, what, timeout, log)?)
 }
 
 /// Wait until `log` contains `line` (the child is ready), or the child ends, or `timeout`.
@@ -275,7 +260,7 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         ddir.join("fake-driver.log"),
     );
     if driver_result.is_err() {
-        // The bridge waits for the driver forever; the controller stops when frames stop.
+        // The bridge waits for the driver forever.
         let _ = bridge.kill();
     }
     let bridge_result = wait(
@@ -287,18 +272,20 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
     if bridge_result.is_err() {
         let _ = controller.kill();
     }
-    let controller_result = wait(
+    // The controller ends on the end-of-run frame; one that never saw it holds safe until
+    // told to stop.
+    let controller_result: Result<(), ChainError> = crate::process::demo::wait_or_terminate(
         &mut controller,
         "controller",
-        Duration::from_secs(30),
         cdir.join("controller.log"),
-    );
+    )
+    .map_err(Into::into);
     driver_result?;
     bridge_result?;
     controller_result?;
     let wall_s = started.elapsed().as_secs_f64();
 
-    let (trace, tracking) = merge(
+    let (trace, tracking) = crate::process::demo::merge(
         &ddir.join("plant_trace.csv"),
         &cdir.join("controller_trace.csv"),
         transient_s,
@@ -336,64 +323,4 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         let _ = std::fs::copy(dir.join(f), opts.out.join(f));
     }
     Ok(summary)
-}
-
-/// Merge the driver's `plant_trace.csv` and the controller's `controller_trace.csv` by `seq`
-/// into the trace of `ehactl sim closed-loop` (variant `default`), as `ehactl demo` does with
-/// the plant's, and score it the same way.
-pub fn merge(
-    plant_trace: &Path,
-    controller_trace: &Path,
-    transient_s: f64,
-    duration_s: f64,
-) -> Result<(Trace, DemoTracking), ChainError> {
-    let (_, prows) = read_csv(plant_trace).map_err(io_err(plant_trace))?;
-    let (_, crows) = read_csv(controller_trace).map_err(io_err(controller_trace))?;
-    let cols = column_names(&["default".to_string()]);
-    let mut trace = Trace::new(cols, prows.len());
-    let mut by_seq = std::collections::HashMap::with_capacity(crows.len());
-    for r in &crows {
-        by_seq.insert(r[0] as u64, r);
-    }
-    let mut tr = DemoTracking::default();
-    let (mut sq_after, mut n_after, mut sq_obs, mut tv, mut u_prev) =
-        (0.0, 0usize, 0.0, 0.0, None::<f64>);
-    for p in &prows {
-        let (seq, t, y) = (p[0] as u64, p[1], p[2]);
-        let Some(c) = by_seq.get(&seq) else { continue };
-        let (r, y_hat, u) = (c[1], c[2], c[3]);
-        let e = y - r;
-        trace.push(&[
-            t,
-            r,
-            y,
-            y_hat,
-            e,
-            u,
-            c[4],
-            c[5],
-            c[6],
-            c[7],
-            c[8],
-            c[9],
-            c[10],
-            f64::NAN,
-        ]);
-        if t >= transient_s {
-            sq_after += e * e;
-            n_after += 1;
-            tr.peak_error_m = tr.peak_error_m.max(e.abs());
-        }
-        sq_obs += (y_hat - y) * (y_hat - y);
-        tr.peak_abs_u_v = tr.peak_abs_u_v.max(u.abs());
-        if let Some(up) = u_prev {
-            tv += (u - up).abs();
-        }
-        u_prev = Some(u);
-    }
-    tr.samples = trace.len();
-    tr.rms_error_m = (sq_after / n_after.max(1) as f64).sqrt();
-    tr.observer_rms_y_m = (sq_obs / tr.samples.max(1) as f64).sqrt();
-    tr.chattering_v_per_s = tv / duration_s;
-    Ok((trace, tr))
 }

@@ -53,6 +53,9 @@ pub enum DemoError {
     /// The plot could not be drawn.
     #[error(transparent)]
     Plot(#[from] crate::sim::observers::WriteError),
+    /// A child's trace could not be read.
+    #[error(transparent)]
+    Trace(#[from] TraceReadError),
 }
 
 /// The demo's settings.
@@ -177,6 +180,88 @@ pub(crate) fn wait(
     }
 }
 
+/// A trace file could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {source}")]
+pub struct TraceReadError {
+    /// The file.
+    pub path: PathBuf,
+    /// The cause.
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// Merge a plant's `plant_trace.csv` (the simulated plant's, or the fake driver's) and the
+/// controller's `controller_trace.csv` by `seq` into the trace of `ehactl sim closed-loop`
+/// (variant `default`), and score it: tracking after `transient_s`, the observer, the command.
+/// Rows where the controller was not Running (held or safe) are in the trace, not the figures.
+pub fn merge(
+    plant_trace: &Path,
+    controller_trace: &Path,
+    transient_s: f64,
+    duration_s: f64,
+) -> Result<(Trace, DemoTracking), TraceReadError> {
+    let read = |p: &Path| {
+        read_csv(p).map_err(|source| TraceReadError {
+            path: p.to_path_buf(),
+            source,
+        })
+    };
+    let (_, prows) = read(plant_trace)?;
+    let (_, crows) = read(controller_trace)?;
+    let cols = column_names(&["default".to_string()]);
+    let mut trace = Trace::new(cols, prows.len());
+    let mut by_seq = std::collections::HashMap::with_capacity(crows.len());
+    for r in &crows {
+        by_seq.insert(r[0] as u64, r);
+    }
+    let mut tr = DemoTracking::default();
+    let (mut sq_after, mut n_after, mut sq_obs, mut tv, mut u_prev) =
+        (0.0, 0usize, 0.0, 0.0, None::<f64>);
+    let running_state = f64::from(crate::ipc::wire::ControllerState::Running as u32);
+    for p in &prows {
+        let (seq, t, y) = (p[0] as u64, p[1], p[2]);
+        let Some(c) = by_seq.get(&seq) else { continue };
+        let (r, y_hat, u) = (c[1], c[2], c[3]);
+        let e = y - r;
+        trace.push(&[
+            t,
+            r,
+            y,
+            y_hat,
+            e,
+            u,
+            c[4],
+            c[5],
+            c[6],
+            c[7],
+            c[8],
+            c[9],
+            c[10],
+            f64::NAN,
+        ]);
+        if c.get(11).is_some_and(|&s| s != running_state) {
+            continue;
+        }
+        if t >= transient_s {
+            sq_after += e * e;
+            n_after += 1;
+            tr.peak_error_m = tr.peak_error_m.max(e.abs());
+        }
+        sq_obs += (y_hat - y) * (y_hat - y);
+        tr.peak_abs_u_v = tr.peak_abs_u_v.max(u.abs());
+        if let Some(up) = u_prev {
+            tv += (u - up).abs();
+        }
+        u_prev = Some(u);
+    }
+    tr.samples = trace.len();
+    tr.rms_error_m = (sq_after / n_after.max(1) as f64).sqrt();
+    tr.observer_rms_y_m = (sq_obs / tr.samples.max(1) as f64).sqrt();
+    tr.chattering_v_per_s = tv / duration_s;
+    Ok((trace, tr))
+}
+
 /// Wait up to 2 s for `child` to end by itself, then SIGTERM it and wait for a clean exit.
 pub(crate) fn wait_or_terminate(
     child: &mut Child,
@@ -220,61 +305,13 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
     plant_result?;
     controller_result?;
     let wall_s = started.elapsed().as_secs_f64();
-    // Merge by seq into the columns of `sim closed-loop`.
-    let (_, prows) = read_csv(&pdir.join("plant_trace.csv")).map_err(io(&pdir))?;
-    let (_, crows) = read_csv(&cdir.join("controller_trace.csv")).map_err(io(&cdir))?;
+    let (trace, tr) = merge(
+        &pdir.join("plant_trace.csv"),
+        &cdir.join("controller_trace.csv"),
+        transient_s,
+        opts.duration_s,
+    )?;
     let names = vec!["default".to_string()];
-    let cols = column_names(&names);
-    let mut trace = Trace::new(cols, prows.len());
-    let mut by_seq = std::collections::HashMap::with_capacity(crows.len());
-    for r in &crows {
-        by_seq.insert(r[0] as u64, r);
-    }
-    let mut tr = DemoTracking::default();
-    let (mut sq_after, mut n_after, mut sq_obs, mut tv, mut u_prev) =
-        (0.0, 0usize, 0.0, 0.0, None::<f64>);
-    for p in &prows {
-        let (seq, t, y) = (p[0] as u64, p[1], p[2]);
-        let Some(c) = by_seq.get(&seq) else { continue };
-        let (r, y_hat, u) = (c[1], c[2], c[3]);
-        let e = y - r;
-        let running = c[11] == f64::from(crate::ipc::wire::ControllerState::Running as u32);
-        trace.push(&[
-            t,
-            r,
-            y,
-            y_hat,
-            e,
-            u,
-            c[4],
-            c[5],
-            c[6],
-            c[7],
-            c[8],
-            c[9],
-            c[10],
-            f64::NAN,
-        ]);
-        if !running {
-            // Held or safe cycles carry no estimates: they are in the trace, not the figures.
-            continue;
-        }
-        if t >= transient_s {
-            sq_after += e * e;
-            n_after += 1;
-            tr.peak_error_m = tr.peak_error_m.max(e.abs());
-        }
-        sq_obs += (y_hat - y) * (y_hat - y);
-        tr.peak_abs_u_v = tr.peak_abs_u_v.max(u.abs());
-        if let Some(up) = u_prev {
-            tv += (u - up).abs();
-        }
-        u_prev = Some(u);
-    }
-    tr.samples = trace.len();
-    tr.rms_error_m = (sq_after / n_after.max(1) as f64).sqrt();
-    tr.observer_rms_y_m = (sq_obs / tr.samples.max(1) as f64).sqrt();
-    tr.chattering_v_per_s = tv / opts.duration_s;
     let p = opts.out.join("trace.csv");
     trace
         .write_csv(std::fs::File::create(&p).map_err(io(&p))?)
