@@ -1,6 +1,7 @@
 //! The wire types exchanged over iceoryx2 (DESIGN §3): one sensor frame per sample from the
 //! plant or bridge, one command frame per cycle from the controller, one telemetry frame per
-//! cycle for recorders.
+//! cycle for recorders, the controller's status frames for monitors, and operator requests
+//! (control frames) to the controller.
 //!
 //! Every type is `#[repr(C)]`, made of fixed-width fields only, has **no implicit padding**
 //! (checked at compile time below and by the layout test), and carries an explicit iceoryx2
