@@ -241,6 +241,13 @@ fn a_wrong_layout_version_is_refused() {
     assert_trips_on_fifth(&run, 500);
 }
 
+#[test]
+fn a_reading_the_driver_flags_invalid_is_refused() {
+    let run = lockstep("flag", "", &["flag@0.5s:5"]);
+    assert_eq!(run.rejections("flagged"), 5);
+    assert_trips_on_fifth(&run, 500);
+}
+
 // ---- item 4: the other injected faults ------------------------------------------------------
 
 #[test]

@@ -117,7 +117,7 @@
 //! | 48 | u64 | `t_command_ns` | instant the command was published [ns] |
 //! | 56 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `56 + 168·i`) |
 //!
-//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v1`, size 208, align 8
+//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v1`, size 216, align 8
 //!
 //! The controller's state and counters, published every `safety.status_every_cycles` cycles
 //! and on every state change (latest value: a reader sees the newest).
@@ -144,7 +144,7 @@
 //! | 120 | u64 | `compute_last_ns` | compute time of the last cycle [ns] |
 //! | 128 | u64 | `compute_max_ns` | largest compute time [ns] |
 //! | 136 | u64 | `wake_late_max_ns` | largest wake-up lateness (timer mode) [ns] |
-//! | 144 | u64[8] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen |
+//! | 144 | u64[9] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen, flagged by the driver |
 //!
 //! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v1`, size 24, align 8
 //!
@@ -622,7 +622,7 @@ pub struct StatusFrame {
     /// Largest wake-up lateness [ns].
     pub wake_late_max_ns: u64,
     /// Refusals per class (see the byte table).
-    pub rejections: [u64; 8],
+    pub rejections: [u64; 9],
 }
 
 impl StatusFrame {
@@ -649,7 +649,7 @@ impl StatusFrame {
             compute_last_ns: 0,
             compute_max_ns: 0,
             wake_late_max_ns: 0,
-            rejections: [0; 8],
+            rejections: [0; 9],
         }
     }
 }
@@ -712,7 +712,7 @@ const _: () = {
     assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 2 * 4 + MAX_AXES * 8);
     assert!(size_of::<TelemetryAxis>() == 21 * 8);
     assert!(size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + MAX_AXES * size_of::<TelemetryAxis>());
-    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 8 * 8);
+    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8);
     assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);
 };
 
@@ -932,7 +932,7 @@ pub fn layout_table() -> WireLayout {
                 field!(StatusFrame, compute_last_ns, u64),
                 field!(StatusFrame, compute_max_ns, u64),
                 field!(StatusFrame, wake_late_max_ns, u64),
-                field!(StatusFrame, rejections, [u64; 8]),
+                field!(StatusFrame, rejections, [u64; 9]),
             ],
         ),
         type_layout::<ControlFrame>(
@@ -1173,7 +1173,7 @@ mod tests {
     fn status_and_control_layouts_are_pinned() {
         assert_eq!(
             (size_of::<StatusFrame>(), align_of::<StatusFrame>()),
-            (208, 8)
+            (216, 8)
         );
         macro_rules! f {
             ($t:ty, $($name:ident: $size:expr),*) => {
@@ -1184,7 +1184,7 @@ mod tests {
             seq: 8, t_status_ns: 8, last_sample_seq: 8, cycles: 8, stale_cycles: 8,
             rejected_frames: 8, lost_frames: 8, overruns: 8, skipped_periods: 8,
             deadline_misses: 8, state_changes: 8, safe_holds: 8, rearms: 8,
-            compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 64);
+            compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 72);
         assert_eq!(
             st.map(|x| x.1),
             [
@@ -1242,7 +1242,7 @@ mod tests {
                 (80, 8),
                 (168, 8),
                 (728, 8),
-                (208, 8),
+                (216, 8),
                 (24, 8)
             ]
         );

@@ -13,7 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::ipc::wire::{LAYOUT_VERSION, MAX_AXES, SensorFrame};
+use crate::ipc::wire::{LAYOUT_VERSION, MAX_AXES, STATUS_SENSOR_FAULT, SensorFrame};
 
 /// What a fault does.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -37,6 +37,8 @@ pub enum FaultKind {
     TimeBack,
     /// `layout_version` is wrong.
     Layout,
+    /// The driver flags the axis's reading as invalid (`STATUS_SENSOR_FAULT`).
+    Flag,
     /// The frame is not published.
     Drop,
     /// The frame is published `magnitude` µs late (default 3000; timer and triggered modes).
@@ -67,7 +69,7 @@ impl FaultKind {
         matches!(self, Self::Delay | Self::Stop | Self::Overrun)
     }
 
-    const NAMES: [(&'static str, FaultKind); 13] = [
+    const NAMES: [(&'static str, FaultKind); 14] = [
         ("nan", Self::Nan),
         ("inf", Self::Inf),
         ("spike", Self::Spike),
@@ -77,6 +79,7 @@ impl FaultKind {
         ("seq_jump", Self::SeqJump),
         ("time_back", Self::TimeBack),
         ("layout", Self::Layout),
+        ("flag", Self::Flag),
         ("drop", Self::Drop),
         ("delay", Self::Delay),
         ("stop", Self::Stop),
@@ -300,6 +303,7 @@ impl SensorFaults {
                 FaultKind::SeqJump => f.seq = f.seq.saturating_add(m as u64),
                 FaultKind::TimeBack => f.t_sample_ns = self.prev_t_ns.saturating_sub(m as u64),
                 FaultKind::Layout => f.layout_version = LAYOUT_VERSION + 1,
+                FaultKind::Flag => a.status |= STATUS_SENSOR_FAULT,
                 FaultKind::Drop | FaultKind::Stop => publish = Publish::Never,
                 FaultKind::Delay => {
                     if publish == Publish::Now {
@@ -408,6 +412,7 @@ mod tests {
             FaultKind::SeqJump,
             FaultKind::TimeBack,
             FaultKind::Layout,
+            FaultKind::Flag,
             FaultKind::Drop,
             FaultKind::Delay,
         ] {
@@ -422,6 +427,7 @@ mod tests {
                     || f.layout_version != honest.layout_version
                     || f.axes[0].y_m.to_bits() != honest.axes[0].y_m.to_bits()
                     || f.axes[0].p_l_pa.to_bits() != honest.axes[0].p_l_pa.to_bits()
+                    || f.axes[0].status != honest.axes[0].status
                     || publish != Publish::Now;
                 // A frozen sensor's first frame is still the honest one.
                 let expect = inside && !(kind == FaultKind::Freeze && k == 5);

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::ipc::wire::{LAYOUT_VERSION, MAX_AXES, SensorFrame};
+use crate::ipc::wire::{LAYOUT_VERSION, MAX_AXES, STATUS_SENSOR_FAULT, SensorFrame};
 
 /// `[safety]`: limits and thresholds of the input validation.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -144,6 +144,9 @@ pub enum Rejection {
     /// The values of an axis have not changed for `frozen_after_frames` frames.
     #[error("sensor frozen")]
     Frozen,
+    /// The driver flags an axis's reading as invalid (`STATUS_SENSOR_FAULT`).
+    #[error("reading flagged invalid by the driver")]
+    Flagged,
 }
 
 /// Refusals per class.
@@ -165,6 +168,8 @@ pub struct RejectionCounts {
     pub time_backwards: u64,
     /// Sensor frozen.
     pub frozen: u64,
+    /// Flagged invalid by the driver.
+    pub flagged: u64,
 }
 
 impl RejectionCounts {
@@ -178,10 +183,11 @@ impl RejectionCounts {
             + self.jump
             + self.time_backwards
             + self.frozen
+            + self.flagged
     }
 
     /// The counts in the order of the status frame's `rejections` field.
-    pub fn as_array(&self) -> [u64; 8] {
+    pub fn as_array(&self) -> [u64; 9] {
         [
             self.layout,
             self.non_finite,
@@ -191,6 +197,7 @@ impl RejectionCounts {
             self.jump,
             self.time_backwards,
             self.frozen,
+            self.flagged,
         ]
     }
 
@@ -204,6 +211,7 @@ impl RejectionCounts {
             Rejection::Jump => &mut self.jump,
             Rejection::TimeBackwards => &mut self.time_backwards,
             Rejection::Frozen => &mut self.frozen,
+            Rejection::Flagged => &mut self.flagged,
         };
         *c += 1;
     }
@@ -263,7 +271,10 @@ impl Validator {
                 if plausible_seq
                     && matches!(
                         r,
-                        Rejection::NonFinite | Rejection::OutOfRange | Rejection::Frozen
+                        Rejection::NonFinite
+                            | Rejection::OutOfRange
+                            | Rejection::Frozen
+                            | Rejection::Flagged
                     )
                 {
                     if let Some(s) = self.seen {
@@ -297,6 +308,9 @@ impl Validator {
                 || a.v_e_v.abs() > c.v_e_max_v
         }) {
             return Err(Rejection::OutOfRange);
+        }
+        if axes.iter().any(|a| a.status & STATUS_SENSOR_FAULT != 0) {
+            return Err(Rejection::Flagged);
         }
         if let Some((seq, t)) = self.last {
             if f.seq == seq {
@@ -432,7 +446,7 @@ mod tests {
         for (f, want) in cases {
             assert_eq!(v.check(&f), Err(want), "{want:?}");
         }
-        let c = v.counts();
+        let c = *v.counts();
         assert_eq!(
             [
                 c.layout,
@@ -445,7 +459,11 @@ mod tests {
             ],
             [2, 2, 1, 1, 1, 1, 1]
         );
-        assert_eq!(c.as_array(), [2, 2, 1, 1, 1, 1, 1, 0]);
+        assert_eq!(c.as_array(), [2, 2, 1, 1, 1, 1, 1, 0, 0]);
+        let mut flagged = frame(11, 2000);
+        flagged.axes[0].status = STATUS_SENSOR_FAULT;
+        assert_eq!(v.check(&flagged), Err(Rejection::Flagged));
+        assert_eq!(v.counts().flagged, 1);
         assert_eq!(c.total(), 9);
         assert!(v.tripped(), "9 refusals in a row trip (trip_after = 5)");
         // A good frame resets the run. Frame 11 was delivered (refused for its values), so

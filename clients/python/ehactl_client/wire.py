@@ -227,6 +227,7 @@ REJECTION_CLASSES = (
     "jump",
     "time_backwards",
     "frozen",
+    "flagged",
 )
 
 
@@ -254,7 +255,7 @@ class StatusFrame(ctypes.Structure):
         ("compute_last_ns", ctypes.c_uint64),
         ("compute_max_ns", ctypes.c_uint64),
         ("wake_late_max_ns", ctypes.c_uint64),
-        ("rejections", ctypes.c_uint64 * 8),  # REJECTION_CLASSES
+        ("rejections", ctypes.c_uint64 * 9),  # REJECTION_CLASSES
     ]
 
     @staticmethod
@@ -301,7 +302,7 @@ PINNED_SIZES = {
     "CommandFrame": 80,
     "TelemetryAxis": 168,
     "TelemetryFrame": 728,
-    "StatusFrame": 208,
+    "StatusFrame": 216,
     "ControlFrame": 24,
 }
 
