@@ -173,8 +173,8 @@ struct SoakArgs {
     #[arg(long, default_value = "out/soak")]
     out: PathBuf,
     /// Inject a fault (as for `demo`); repeatable.
-    #[arg(long = "fault", value_parser = parse_fault)]
-    faults: Vec<FaultSpec>,
+    #[arg(long = "fault", value_parser = check_fault)]
+    faults: Vec<String>,
     /// No progress bar (e.g. in a log file).
     #[arg(long)]
     quiet: bool,
@@ -304,6 +304,14 @@ struct DemoArgs {
 /// A `--fault` argument passed through to the children, checked here first.
 fn check_fault(s: &str) -> Result<String, String> {
     parse_fault(s).map(|_| s.to_string())
+}
+
+/// `--fault` arguments for the children.
+fn fault_args(faults: &[String]) -> Vec<String> {
+    faults
+        .iter()
+        .flat_map(|f| ["--fault".to_string(), f.clone()])
+        .collect()
 }
 
 /// `kind@at[:frames[:magnitude]]` → a fault, checked.
@@ -751,11 +759,7 @@ fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
         duration_s: a.duration,
         out: a.out.clone(),
         prefix,
-        child_args: a
-            .faults
-            .iter()
-            .flat_map(|f| ["--fault".to_string(), f.clone()])
-            .collect(),
+        child_args: fault_args(&a.faults),
     };
     let exe = std::env::current_exe().context("finding this executable")?;
     println!(
@@ -1103,25 +1107,7 @@ fn run_soak(a: &SoakArgs) -> anyhow::Result<Result<(), BadConfig>> {
         sample_period_s: cfg.run.sample_period_s,
         out: a.out.clone(),
         prefix: unique_prefix(&cfg.ipc.prefix, "soak"),
-        fault_args: a
-            .faults
-            .iter()
-            .flat_map(|f| {
-                [
-                    "--fault".to_string(),
-                    format!(
-                        "{}@{}:{}:{}",
-                        serde_json::to_value(f.kind)
-                            .ok()
-                            .and_then(|v| v.as_str().map(str::to_string))
-                            .unwrap_or_default(),
-                        f.at_s,
-                        f.frames,
-                        f.magnitude
-                    ),
-                ]
-            })
-            .collect(),
+        fault_args: fault_args(&a.faults),
     };
     let exe = std::env::current_exe().context("finding this executable")?;
     eprintln!(

@@ -8,10 +8,12 @@
 
 mod common;
 
+use common::{ehactl, ok};
+
 use std::cell::Cell;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use ehactl::bridge::chain::{BRIDGE_READY, DRIVER_READY, wait_ready};
@@ -83,24 +85,6 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 fn exe() -> &'static str {
     env!("CARGO_BIN_EXE_ehactl")
-}
-
-fn ehactl(args: &[&str], cwd: &Path) -> Output {
-    Command::new(exe())
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("ehactl runs")
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 /// Start `ehactl args…` in `cwd`, its output into `log`.
@@ -822,11 +806,7 @@ fn killing_the_bridge_latches_the_fake_drivers_safe_command() {
 
 /// What the controller does when its sensor frames stop: SafeHold(sensor stale), announced
 /// with the safe command in a frame that answers no sample.
-fn assert_controller_went_safe(
-    last: &ehactl::ipc::wire::CommandFrame,
-    _last_sample: u64,
-    safe_command_v: f64,
-) {
+fn assert_controller_went_safe(last: &ehactl::ipc::wire::CommandFrame, safe_command_v: f64) {
     assert_eq!(
         last.controller_state,
         ControllerState::SafeHold as u32,
@@ -925,7 +905,7 @@ fn killing_the_fake_driver_stops_the_sensor_frames_and_the_controller_goes_safe(
         "a restart is not stale: {s}"
     );
     assert_eq!(s["ended"], "end_of_run");
-    assert_controller_went_safe(&last, first_session, 0.0);
+    assert_controller_went_safe(&last, 0.0);
 }
 
 // ------------------------------------------------------------------------------------------

@@ -3,16 +3,7 @@
 
 mod common;
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn ehactl(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ehactl"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("ehactl runs")
-}
+use common::ehactl;
 
 #[test]
 fn sim_observers_writes_summary_trace_and_plots() {

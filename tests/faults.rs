@@ -9,8 +9,10 @@
 
 mod common;
 
+use common::{ehactl, ok};
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -25,24 +27,6 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 fn exe() -> &'static str {
     env!("CARGO_BIN_EXE_ehactl")
-}
-
-fn ehactl(args: &[&str], cwd: &Path) -> Output {
-    Command::new(exe())
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("ehactl runs")
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 /// `config/rig.toml` plus `extra` TOML, written into `dir`.

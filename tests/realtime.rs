@@ -4,26 +4,7 @@
 
 mod common;
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn ehactl(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ehactl"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("ehactl runs")
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
+use common::{ehactl, ok};
 
 /// `ehactl demo --mode lockstep` (plant and controller as two processes over iceoryx2) and the
 /// in-process `ehactl sim closed-loop` on the same config and seed give byte-identical traces.

@@ -296,20 +296,14 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         .write_csv(std::fs::File::create(&p).map_err(io_err(&p))?)
         .map_err(io_err(&p))?;
     plot(&trace, &["default".to_string()], &opts.out)?;
-    let read_json = |p: PathBuf| -> serde_json::Value {
-        std::fs::read_to_string(&p)
-            .ok()
-            .and_then(|s| serde_json::from_str(&s).ok())
-            .unwrap_or(serde_json::Value::Null)
-    };
     let summary = ChainSummary {
         mode: opts.mode,
         duration_s: opts.duration_s,
         wall_s,
         tracking,
-        controller: read_json(cdir.join("controller_summary.json")),
-        bridge: read_json(bdir.join("bridge_summary.json")),
-        driver: read_json(ddir.join("driver_summary.json")),
+        controller: crate::process::demo::read_json(&cdir.join("controller_summary.json")),
+        bridge: crate::process::demo::read_json(&bdir.join("bridge_summary.json")),
+        driver: crate::process::demo::read_json(&ddir.join("driver_summary.json")),
     };
     let p = opts.out.join("summary.json");
     crate::telemetry::write_json(&p, &summary).map_err(io_err(&p))?;

@@ -42,7 +42,7 @@ use crate::control::smc::SmcParams;
 use crate::ipc::services::{self, IpcConfig};
 use crate::ipc::wire::{
     CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION,
-    MAX_AXES, NO_SAMPLE, STATUS_END_OF_RUN, SensorFrame, StatusFrame, TelemetryFrame,
+    MAX_AXES, NO_SAMPLE, STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusFrame, TelemetryFrame,
 };
 use crate::metrics::latency::{LatencyHistogram, LoopCounters, Percentiles};
 use crate::model::eha::Measurement;
@@ -222,6 +222,16 @@ pub struct Ports {
     listener: iceoryx2::port::listener::Listener<iceoryx2::service::ipc::Service>,
 }
 
+/// The measurement of one axis of a sensor frame.
+#[inline]
+fn measurement(a: &SensorAxis) -> Measurement {
+    Measurement {
+        y_m: a.y_m,
+        p_l_pa: a.p_l_pa,
+        v_e_v: a.v_e_v,
+    }
+}
+
 /// The counters after [`Controller::run_with`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RunStats {
@@ -341,11 +351,7 @@ impl Controller {
         let mut offset_m = [0.0; MAX_AXES];
         let r0 = self.reference.at(0.0).y_m;
         for (i, a) in f.axes[..n].iter().enumerate() {
-            let z = Measurement {
-                y_m: a.y_m,
-                p_l_pa: a.p_l_pa,
-                v_e_v: a.v_e_v,
-            };
+            let z = measurement(a);
             self.pipes[i] = Some(AxisPipeline::new(self.observer, self.smc, self.mapping, &z));
             offset_m[i] = a.y_m - r0;
             if !first {
@@ -368,24 +374,14 @@ impl Controller {
     #[inline]
     fn step_axes(&mut self, f: &SensorFrame) -> Option<FaultCode> {
         let n = f.axis_count as usize;
-        for i in 0..n {
-            let a = &f.axes[i];
-            let z = Measurement {
-                y_m: a.y_m,
-                p_l_pa: a.p_l_pa,
-                v_e_v: a.v_e_v,
-            };
-            if let Some(fault) = self.limits[i].check_measurement(&z) {
+        for (a, limits) in f.axes[..n].iter().zip(&self.limits) {
+            if let Some(fault) = limits.check_measurement(&measurement(a)) {
                 return Some(fault);
             }
         }
         for i in 0..n {
             let a = &f.axes[i];
-            let z = Measurement {
-                y_m: a.y_m,
-                p_l_pa: a.p_l_pa,
-                v_e_v: a.v_e_v,
-            };
+            let z = measurement(a);
             let r = self.reference_at(f.seq, i);
             let (observer, smc, mapping) = (self.observer, self.smc, self.mapping);
             let pipe =
@@ -645,11 +641,7 @@ impl Controller {
         if let (Some(pipe), Some(f)) = (self.pipes[0], self.last_frame) {
             let mut copy = pipe;
             let a = &f.axes[0];
-            let z = Measurement {
-                y_m: a.y_m,
-                p_l_pa: a.p_l_pa,
-                v_e_v: a.v_e_v,
-            };
+            let z = measurement(a);
             let r = self.reference_at(f.seq + 1, 0);
             std::hint::black_box(copy.step(&z, &r, self.u_applied[0]).control.u_v);
             std::hint::black_box((&self.command, &self.telemetry));

@@ -180,6 +180,15 @@ pub(crate) fn wait(
     }
 }
 
+/// A child's JSON summary, or `null` when it is missing or unreadable (the child failed; its
+/// log says why).
+pub fn read_json(p: &Path) -> serde_json::Value {
+    std::fs::read_to_string(p)
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or(serde_json::Value::Null)
+}
+
 /// A trace file could not be read.
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {source}")]
@@ -317,19 +326,13 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
         .write_csv(std::fs::File::create(&p).map_err(io(&p))?)
         .map_err(io(&p))?;
     plot(&trace, &names, &opts.out)?;
-    let read_json = |p: PathBuf| -> serde_json::Value {
-        std::fs::read_to_string(&p)
-            .ok()
-            .and_then(|s| serde_json::from_str(&s).ok())
-            .unwrap_or(serde_json::Value::Null)
-    };
     let summary = DemoSummary {
         mode: opts.mode,
         duration_s: opts.duration_s,
         wall_s,
         tracking: tr,
-        controller: read_json(cdir.join("controller_summary.json")),
-        plant: read_json(pdir.join("plant_summary.json")),
+        controller: read_json(&cdir.join("controller_summary.json")),
+        plant: read_json(&pdir.join("plant_summary.json")),
     };
     let p = opts.out.join("summary.json");
     crate::telemetry::write_json(&p, &summary).map_err(io(&p))?;

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use super::Mode;
-use super::demo::{DemoError, DemoOptions, spawn, wait, wait_or_terminate};
+use super::demo::{DemoError, DemoOptions, read_json, spawn, wait, wait_or_terminate};
 use crate::ipc::services::{self, IpcConfig};
 use crate::ipc::wire::{ControllerState, FaultCode, StatusFrame};
 use crate::rt;
@@ -158,13 +158,6 @@ fn verdict(samples: &[RssSample], pick: impl Fn(&RssSample) -> u64) -> MemoryVer
         growth_bytes: growth,
         grew: growth > GROWTH_TOLERANCE_BYTES,
     }
-}
-
-fn read_json(p: &Path) -> serde_json::Value {
-    std::fs::read_to_string(p)
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok())
-        .unwrap_or(serde_json::Value::Null)
 }
 
 /// Run the soak; `progress` is called about every 200 ms.

@@ -7,6 +7,26 @@ use ehactl::config::observers::ObserverStudyConfig;
 use ehactl::model::friction::Friction;
 use ehactl::model::p1::{FlowLaw, IsolatorLoad, P1RigParams, SensorNoise};
 
+/// Run `ehactl args…` in `cwd` and collect its output.
+pub fn ehactl(args: &[&str], cwd: &Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_ehactl"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("ehactl runs")
+}
+
+/// Assert a run succeeded, showing its output if not.
+pub fn ok(o: &std::process::Output) {
+    assert!(
+        o.status.success(),
+        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
 /// The repository root.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
