@@ -193,10 +193,14 @@ impl Plant {
             if stop.load(Ordering::Relaxed) {
                 break;
             }
-            let t_publish = if self.mode == Mode::Lockstep {
-                rt::now_ns()
+            // The sample's time stamp is when it is taken; the answer window is anchored to
+            // the clock's deadline, so one late wake-up cannot shift the samples after it.
+            let (t_publish, deadline_ns) = if self.mode == Mode::Lockstep {
+                let now = rt::now_ns();
+                (now, now)
             } else {
-                ticker.wait().deadline_ns.max(rt::now_ns())
+                let d = ticker.wait().deadline_ns;
+                (d.max(rt::now_ns()), d)
             };
             let z = self.rig.measure();
             frame.layout_version = LAYOUT_VERSION;
@@ -232,7 +236,7 @@ impl Plant {
                 let give_up = if self.mode == Mode::Lockstep {
                     t_publish + timeout_ns
                 } else {
-                    t_publish + period_ns * 9 / 10
+                    deadline_ns + period_ns * 9 / 10
                 };
                 let mut spins = 0u32;
                 loop {
