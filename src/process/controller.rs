@@ -104,6 +104,9 @@ pub struct ControllerSummary {
     pub compute: Percentiles,
     /// The part of it spent validating and stepping the pipelines (before the send) [ns].
     pub pipeline_step: Percentiles,
+    /// The whole cycle's work: frame taken → command sent, telemetry published and the next
+    /// command's sample loaned [ns].
+    pub cycle_busy: Percentiles,
     /// Sample age: command sent − sample timestamp [ns].
     pub sample_age: Percentiles,
     /// Refused frames per class (`counters.rejected_frames` is their total).
@@ -191,6 +194,10 @@ pub struct Controller {
     wake: LatencyHistogram,
     compute: LatencyHistogram,
     step_time: LatencyHistogram,
+    busy: LatencyHistogram,
+    /// This cycle's reference per axis, kept from the step until the command is out and it
+    /// goes into telemetry and the trace with the pipeline's outputs.
+    refs: [RefSample; MAX_AXES],
     age: LatencyHistogram,
     compute_max_ns: u64,
     wake_max_ns: u64,
@@ -247,6 +254,10 @@ struct Cycle {
     end_of_run: bool,
     /// The pipelines ran (the command is theirs).
     stepped: bool,
+    /// Axes in the command.
+    n: usize,
+    /// The state the command was sent in.
+    state: ControllerState,
 }
 
 impl Controller {
@@ -300,6 +311,8 @@ impl Controller {
             wake: LatencyHistogram::new(),
             compute: LatencyHistogram::new(),
             step_time: LatencyHistogram::new(),
+            busy: LatencyHistogram::new(),
+            refs: [RefSample::default(); MAX_AXES],
             age: LatencyHistogram::new(),
             compute_max_ns: 0,
             wake_max_ns: 0,
@@ -396,53 +409,18 @@ impl Controller {
             }
             self.u_applied[i] = c.u_v;
             self.command.axes[i].u_v = c.u_v;
-            let o = &tel.observer;
-            let t = &mut self.telemetry.axes[i];
-            t.ref_y_m = r.y_m;
-            t.ref_y_dot_m_s = r.y_dot_m_s;
-            t.y_hat_m = o.x_hat[0];
-            t.y_dot_hat_m_s = o.x_hat[1];
-            t.p_l_hat_pa = o.x_hat[2];
-            t.v_e_hat_v = o.x_hat[3];
-            t.v_e_dot_hat_v_s = o.x_hat[4];
-            t.x3_hat_m_s2 = tel.x[2];
-            t.phi2_hat_m_s2 = o.phi_hat[1];
-            t.phi3_hat_pa_s = o.phi_hat[2];
-            t.phi5_hat_v_s2 = o.phi_hat[4];
-            [t.m_y, t.m_p_l, t.m_v_e] = o.gains;
-            t.s_m_s2 = c.s;
-            t.q_m_s3 = c.q;
-            t.phi_bl_m_s2 = c.phi;
-            t.d_hat_m_s3 = c.d_hat;
-            t.d_f_m_s3 = c.d_f;
-            t.bias_filtered_v = tel.spool_bias_filtered_v;
-            t.u_v = c.u_v;
-            if i == 0 {
-                self.trace.push([
-                    f.seq as f64,
-                    r.y_m,
-                    tel.x[0],
-                    c.u_v,
-                    c.s,
-                    c.q,
-                    c.phi,
-                    c.d_hat,
-                    c.d_f,
-                    tel.x[2],
-                    tel.spool_bias_filtered_v,
-                    ControllerState::Running as u32 as f64,
-                    0.0,
-                ]);
-            }
+            // Telemetry and the trace are filled after the command is out (`record`).
+            self.refs[i] = r;
         }
         None
     }
 
-    /// One cycle on the newest frame `f` taken at `t_taken`: validate, let the state machine
-    /// decide, step or hold, and fill the command and telemetry frames. A refused frame
+    /// One cycle on the newest frame `f`: validate, let the state machine decide, step or
+    /// hold, and fill the command frame; [`Controller::record`] does the rest once the command
+    /// is out. A refused frame
     /// (crate::safety::validate) never reaches the pipelines or the command.
     #[inline]
-    fn cycle(&mut self, f: &SensorFrame, t_taken: u64) -> Cycle {
+    fn cycle(&mut self, f: &SensorFrame) -> Cycle {
         let cyc = self.counters.cycles;
         let valid = self.validator.check(f).is_ok();
         self.counters.rejected_frames = self.validator.counts().total();
@@ -486,7 +464,49 @@ impl Controller {
                 *u = safe;
             }
         }
-        if !stepped {
+        let cmd = &mut self.command;
+        cmd.layout_version = LAYOUT_VERSION;
+        cmd.axis_count = n as u32;
+        cmd.seq = self.cycles;
+        cmd.sample_seq = f.seq;
+        cmd.t_sample_ns = f.t_sample_ns;
+        cmd.controller_state = state as u32;
+        cmd.fault_code = if state == ControllerState::Running {
+            0
+        } else {
+            self.supervisor.fault() as u32
+        };
+        self.cycles += 1;
+        let end = valid
+            && f.axes[..f.axis_count as usize]
+                .iter()
+                .any(|a| a.status & STATUS_END_OF_RUN != 0);
+        Cycle {
+            end_of_run: end,
+            stepped,
+            n,
+            state,
+        }
+    }
+
+    /// After the command is out: count an out-of-limit command, and fill the telemetry frame
+    /// and the trace from what the cycle computed (`c`, the pipelines, `self.refs`).
+    #[inline]
+    fn record(&mut self, f: &SensorFrame, c: &Cycle, t_taken: u64) {
+        let n = c.n;
+        for (i, a) in self.command.axes[..n].iter().enumerate() {
+            if self.limits[i].check_command(a.u_v).is_some() {
+                self.commands_bad += 1;
+            }
+        }
+        let tm = &mut self.telemetry;
+        tm.layout_version = LAYOUT_VERSION;
+        tm.axis_count = n as u32;
+        tm.seq = self.command.seq;
+        tm.sample_seq = f.seq;
+        tm.t_sample_ns = f.t_sample_ns;
+        tm.t_taken_ns = t_taken;
+        if !c.stepped {
             let nan = f64::NAN;
             self.trace.push([
                 f.seq as f64,
@@ -500,45 +520,57 @@ impl Controller {
                 nan,
                 nan,
                 nan,
-                state as u32 as f64,
+                c.state as u32 as f64,
                 self.supervisor.fault() as u32 as f64,
             ]);
+            return;
         }
-        let cmd = &mut self.command;
-        cmd.layout_version = LAYOUT_VERSION;
-        cmd.axis_count = n as u32;
-        cmd.seq = self.cycles;
-        cmd.sample_seq = f.seq;
-        cmd.t_sample_ns = f.t_sample_ns;
-        cmd.controller_state = state as u32;
-        cmd.fault_code = if state == ControllerState::Running {
-            0
-        } else {
-            self.supervisor.fault() as u32
-        };
-        for (i, a) in cmd.axes[..n].iter().enumerate() {
-            if self.limits[i].check_command(a.u_v).is_some() {
-                self.commands_bad += 1;
+        for i in 0..n {
+            let Some(pipe) = self.pipes[i].as_ref() else {
+                continue;
+            };
+            let (r, tel) = (self.refs[i], pipe.telemetry());
+            let c = tel.control;
+            let o = &tel.observer;
+            let t = &mut self.telemetry.axes[i];
+            t.ref_y_m = r.y_m;
+            t.ref_y_dot_m_s = r.y_dot_m_s;
+            t.y_hat_m = o.x_hat[0];
+            t.y_dot_hat_m_s = o.x_hat[1];
+            t.p_l_hat_pa = o.x_hat[2];
+            t.v_e_hat_v = o.x_hat[3];
+            t.v_e_dot_hat_v_s = o.x_hat[4];
+            t.x3_hat_m_s2 = tel.x[2];
+            t.phi2_hat_m_s2 = o.phi_hat[1];
+            t.phi3_hat_pa_s = o.phi_hat[2];
+            t.phi5_hat_v_s2 = o.phi_hat[4];
+            [t.m_y, t.m_p_l, t.m_v_e] = o.gains;
+            t.s_m_s2 = c.s;
+            t.q_m_s3 = c.q;
+            t.phi_bl_m_s2 = c.phi;
+            t.d_hat_m_s3 = c.d_hat;
+            t.d_f_m_s3 = c.d_f;
+            t.bias_filtered_v = tel.spool_bias_filtered_v;
+            t.u_v = c.u_v;
+            if i == 0 {
+                self.trace.push([
+                    f.seq as f64,
+                    r.y_m,
+                    tel.x[0],
+                    c.u_v,
+                    c.s,
+                    c.q,
+                    c.phi,
+                    c.d_hat,
+                    c.d_f,
+                    tel.x[2],
+                    tel.spool_bias_filtered_v,
+                    ControllerState::Running as u32 as f64,
+                    0.0,
+                ]);
             }
         }
-        let tm = &mut self.telemetry;
-        tm.layout_version = LAYOUT_VERSION;
-        tm.axis_count = n as u32;
-        tm.seq = self.cycles;
-        tm.sample_seq = f.seq;
-        tm.t_sample_ns = f.t_sample_ns;
-        tm.t_taken_ns = t_taken;
-        self.cycles += 1;
-        let end = valid
-            && f.axes[..f.axis_count as usize]
-                .iter()
-                .any(|a| a.status & STATUS_END_OF_RUN != 0);
-        Cycle {
-            end_of_run: end,
-            stepped,
-        }
     }
-
     /// Run the loop until `stop`, the plant's end-of-run flag, or `max_cycles` cycles. Ports
     /// are created here, on the calling thread (they are `!Send`).
     pub fn run(
@@ -695,10 +727,18 @@ impl Controller {
                     if self.prewarm_ns > 0 && rt::now_ns() + self.prewarm_ns < next {
                         rt::sleep_until_ns(next - self.prewarm_ns);
                         self.prewarm();
-                        // Touch the loaned sample's memory too.
-                        if let Some(s) = loaned.as_mut() {
-                            s.payload_mut().t_command_ns = 0;
+                        // Loan the command's sample now: the loan takes back the samples the
+                        // I/O side has released since the last send, so the send does not.
+                        if loaned.is_none() {
+                            loaned = Some(
+                                services::loan(&ports.command, &self.command).map_err(|x| e(&x))?,
+                            );
+                            self.loans += 1;
                         }
+                        // And the publishers' view of their subscribers, which every send
+                        // reads first (it also connects a late subscriber, as a send would).
+                        let _ = services::update_connections(&ports.command);
+                        let _ = services::update_connections(&ports.telemetry);
                     }
                     let t = ticker.wait();
                     self.wake.record(t.lateness_ns);
@@ -752,7 +792,7 @@ impl Controller {
             if self.mode == Mode::Triggered {
                 self.wake.record(wake_ns as i64 - f.t_sample_ns as i64);
             }
-            let outcome = self.cycle(&f, t_taken);
+            let outcome = self.cycle(&f);
             let extra_ns = self.injected.extra_ns(f.seq);
             if extra_ns > 0 {
                 // Injected fault: the cycle takes longer (sleeping, never spinning under FIFO).
@@ -761,29 +801,34 @@ impl Controller {
             }
             let t_stepped = rt::now_ns();
             self.command.t_command_ns = rt::now_ns();
-            // The command goes out in the sample loaned at the end of the last cycle.
+            // The command goes out in the sample loaned before the frame was taken.
             let sample = match loaned.take() {
                 Some(s) => s,
                 None => services::loan(&ports.command, &self.command).map_err(|x| e(&x))?,
             };
             services::send_loaned(sample, &self.command).map_err(|x| e(&x))?;
             self.commands_sent += 1;
-            // Compute time ends when the command is out; telemetry follows it.
+            // Compute time ends when the command is out; the records and telemetry follow it.
             let t_sent = rt::now_ns();
+            self.record(&f, &outcome, t_taken);
             if outcome.stepped {
                 self.telemetry.t_wake_ns = wake_ns;
                 self.telemetry.t_command_ns = t_sent;
                 services::send_copy(&ports.telemetry, &self.telemetry).map_err(|x| e(&x))?;
                 self.loans += 1;
             }
-            // Loan the next command's sample now, outside the next cycle's compute time.
-            loaned = Some(services::loan(&ports.command, &self.command).map_err(|x| e(&x))?);
-            self.loans += 1;
+            // Loan the next command's sample outside the next cycle's compute time: in timer
+            // mode at the pre-warm wake-up, otherwise now.
+            if !(self.mode == Mode::Timer && self.prewarm_ns > 0) {
+                loaned = Some(services::loan(&ports.command, &self.command).map_err(|x| e(&x))?);
+                self.loans += 1;
+            }
             let compute_ns = t_sent.saturating_sub(t_taken);
             self.compute.record(compute_ns as i64);
             self.compute_max_ns = self.compute_max_ns.max(compute_ns);
             self.status.compute_last_ns = compute_ns;
             self.step_time.record(t_stepped as i64 - t_taken as i64);
+            self.busy.record(rt::now_ns() as i64 - t_taken as i64);
             self.age.record(t_sent as i64 - f.t_sample_ns as i64);
             if t_sent > f.t_sample_ns + self.budget_ns && self.mode != Mode::Lockstep {
                 self.counters.deadline_misses += 1;
@@ -850,6 +895,7 @@ impl Controller {
             wake_lateness: self.wake.percentiles(),
             compute: self.compute.percentiles(),
             pipeline_step: self.step_time.percentiles(),
+            cycle_busy: self.busy.percentiles(),
             sample_age: self.age.percentiles(),
             rejections: *self.validator.counts(),
             input_tripped: self.validator.tripped(),
