@@ -7,7 +7,12 @@
 //! | `{prefix}/command` | [`CommandFrame`] | history 1, buffer 1, safe overflow, 1 publisher |
 //! | `{prefix}/telemetry` | [`TelemetryFrame`] | history 0, buffer `telemetry_buffer`, safe overflow, 1 publisher |
 //! | `{prefix}/sensor_ready` | event | notified by the plant after each sensor frame |
-//! | `{prefix}/command_ready` | event | notified by the controller after each command frame |
+//! | `{prefix}/command_ready` | event | reserved: the controller does not notify it; the I/O side polls the command queue |
+//!
+//! Why `command_ready` stays silent: with the plant blocked on it instead of polling, the
+//! controller's compute time got worse, not better (timer demo, 60 s: p99 7.0 µs against
+//! 5.7 µs), since each notify is a system call on the real-time thread; and the listener's
+//! timed wait counts scheduler ticks, so a sub-millisecond give-up instant cannot be kept.
 //!
 //! Every constructor uses `open_or_create`, so either process may start first, and both sides
 //! request the same settings (the tables' constants); iceoryx2 rejects an open whose requested
@@ -748,7 +753,8 @@ pub fn sensor_ready_listener<S: Service>(
     listener(node, cfg, Endpoint::SensorReady)
 }
 
-/// The `command_ready` notifier (controller side: notify after each command frame).
+/// The `command_ready` notifier (reserved; the controller does not notify it, see the module
+/// docs).
 pub fn command_ready_notifier<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
@@ -756,7 +762,7 @@ pub fn command_ready_notifier<S: Service>(
     notifier(node, cfg, Endpoint::CommandReady)
 }
 
-/// The `command_ready` listener (plant side, `lockstep` mode).
+/// The `command_ready` listener (reserved, see the module docs).
 pub fn command_ready_listener<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
