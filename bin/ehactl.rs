@@ -276,6 +276,11 @@ struct LatencyArgs {
     /// Loop rate [Hz].
     #[arg(long, default_value_t = 1000.0)]
     rate_hz: f64,
+    /// Alternate the sides this many times (each round: cyclictest, then the loop, for
+    /// duration / rounds each), so that both meet the same minutes of the VM's weather; the
+    /// histograms are merged.
+    #[arg(long, default_value_t = 6)]
+    rounds: u32,
     /// Output directory.
     #[arg(long, default_value = "out/bench-latency")]
     out: PathBuf,
@@ -966,6 +971,10 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
         a.rate_hz > 0.0 && a.rate_hz <= 20_000.0,
         "--rate-hz must be in (0, 20000]"
     );
+    anyhow::ensure!(
+        a.rounds >= 1 && a.duration / f64::from(a.rounds) >= 2.0,
+        "--rounds must be at least 1 and leave at least 2 s per side and round"
+    );
     cfg.run.sample_period_s = 1.0 / a.rate_hz;
     if let ehactl::config::closed_loop::PlantConfig::P1(p) = &mut cfg.plant {
         // Keep whole RK4 sub-steps per period.
@@ -981,55 +990,85 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
         duration_s: a.duration,
     };
     println!(
-        "cyclictest: {} s, CPU {}, SCHED_FIFO {}, interval {} µs, mlockall, the plant process beside it …",
-        a.duration, settings.cpu, settings.priority, settings.interval_us
+        "{} rounds of cyclictest then the controller loop, {} s each side in all: CPU {}, SCHED_FIFO {}, interval {} µs, mlockall, the plant process beside both …",
+        a.rounds, a.duration, settings.cpu, settings.priority, settings.interval_us
     );
     let config = a.out.join("bench.toml");
     std::fs::write(
         &config,
         toml::to_string_pretty(&cfg).context("writing the effective config")?,
     )?;
-    // The same conditions for both sides: the plant process runs on its CPU during
-    // cyclictest too (publishing, and waiting for commands that never come).
+    let round_s = (a.duration / f64::from(a.rounds)).round();
     let exe = std::env::current_exe().context("finding this executable")?;
-    let plant_dir = a.out.join("cyclictest_plant");
-    std::fs::create_dir_all(&plant_dir)?;
-    let mut plant = std::process::Command::new(&exe)
-        .args(["plant", "--mode", "timer", "--prefix"])
-        .arg(format!(
-            "{}-bench-cyc-{}",
-            cfg.ipc.prefix,
-            std::process::id()
-        ))
-        .arg("--config")
-        .arg(&config)
-        .arg("--out")
-        .arg(&plant_dir)
-        .arg("--duration")
-        .arg(format!("{}", a.duration + 2.0))
-        .stdout(std::fs::File::create(plant_dir.join("plant.log"))?)
-        .stderr(std::fs::File::create(plant_dir.join("plant.err"))?)
-        .spawn()
-        .context("starting the plant beside cyclictest")?;
-    let cyc = bench::run_cyclictest(&settings, &a.out);
-    let _ = plant.kill();
-    let _ = plant.wait();
-    let cyc = cyc?;
-    let loop_dir = a.out.join("loop");
-    let opts = ehactl::process::demo::DemoOptions {
-        config,
-        mode: ehactl::process::Mode::Timer,
-        duration_s: a.duration,
-        out: loop_dir.clone(),
-        prefix: format!("{}-bench-{}", cfg.ipc.prefix, std::process::id()),
-        child_args: Vec::new(),
-    };
-    println!("controller loop: {} s, same CPU and priority …", a.duration);
-    let demo = ehactl::process::demo::run(&exe, &opts, 0.0)?;
-    let text = std::fs::read_to_string(loop_dir.join("wake_lateness_histogram.txt"))
-        .context("reading the loop's histogram")?;
-    let lp = ehactl::metrics::latency::LatencyHistogram::from_cyclictest_histogram(&text);
-    let cmp = bench::compare(&cyc, &lp, settings);
+    let (mut cyc_all, mut loop_all) = (
+        ehactl::metrics::latency::LatencyHistogram::new(),
+        ehactl::metrics::latency::LatencyHistogram::new(),
+    );
+    let mut rounds = Vec::new();
+    let mut demos = Vec::new();
+    for r in 1..=a.rounds {
+        let dir = a.out.join(format!("round-{r}"));
+        let round_settings = bench::Settings {
+            duration_s: round_s,
+            ..settings.clone()
+        };
+        // The same conditions for both sides: the plant process runs on its CPU during
+        // cyclictest too (publishing, and waiting for commands that never come).
+        let plant_dir = dir.join("cyclictest_plant");
+        std::fs::create_dir_all(&plant_dir)?;
+        let mut plant = std::process::Command::new(&exe)
+            .args(["plant", "--mode", "timer", "--prefix"])
+            .arg(format!(
+                "{}-bench-cyc-{}-{r}",
+                cfg.ipc.prefix,
+                std::process::id()
+            ))
+            .arg("--config")
+            .arg(&config)
+            .arg("--out")
+            .arg(&plant_dir)
+            .arg("--duration")
+            .arg(format!("{}", round_s + 2.0))
+            .stdout(std::fs::File::create(plant_dir.join("plant.log"))?)
+            .stderr(std::fs::File::create(plant_dir.join("plant.err"))?)
+            .spawn()
+            .context("starting the plant beside cyclictest")?;
+        let cyc = bench::run_cyclictest(&round_settings, &dir);
+        let _ = plant.kill();
+        let _ = plant.wait();
+        let cyc = cyc?;
+        let loop_dir = dir.join("loop");
+        let opts = ehactl::process::demo::DemoOptions {
+            config: config.clone(),
+            mode: ehactl::process::Mode::Timer,
+            duration_s: round_s,
+            out: loop_dir.clone(),
+            prefix: format!("{}-bench-{}-{r}", cfg.ipc.prefix, std::process::id()),
+            child_args: Vec::new(),
+        };
+        let demo = ehactl::process::demo::run(&exe, &opts, 0.0)?;
+        let text = std::fs::read_to_string(loop_dir.join("wake_lateness_histogram.txt"))
+            .context("reading the loop's histogram")?;
+        let lp = ehactl::metrics::latency::LatencyHistogram::from_cyclictest_histogram(&text);
+        let one = bench::compare(&cyc, &lp, round_settings);
+        println!(
+            "  round {r}/{}: wake-up p50 {:.0}/{:.0} µs, p99 {:.0}/{:.0} µs (loop/cyclictest); compute p99 {:.2} µs",
+            a.rounds,
+            one.loop_.p50_ns as f64 / 1e3,
+            one.cyclictest.p50_ns as f64 / 1e3,
+            one.loop_.p99_ns as f64 / 1e3,
+            one.cyclictest.p99_ns as f64 / 1e3,
+            demo.controller["compute"]["p99_ns"]
+                .as_f64()
+                .unwrap_or(f64::NAN)
+                / 1e3
+        );
+        cyc_all.add(&cyc);
+        loop_all.add(&lp);
+        rounds.push(one);
+        demos.push(demo);
+    }
+    let cmp = bench::compare(&cyc_all, &loop_all, settings);
     println!("wake-up lateness [µs]       p50      p99    p99.9      max  samples");
     for (name, p) in [
         ("cyclictest", &cmp.cyclictest),
@@ -1049,16 +1088,24 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
         "  ratio loop/cyclictest {:>6.2}× {:>7.2}× {:>7.2}× {:>7.2}×",
         r.p50, r.p99, r.p999, r.max
     );
+    let compute_p99: Vec<f64> = demos
+        .iter()
+        .filter_map(|d| d.controller["compute"]["p99_ns"].as_f64())
+        .collect();
+    let worst = compute_p99.iter().copied().fold(f64::NAN, f64::max);
+    let misses: u64 = demos
+        .iter()
+        .filter_map(|d| d.controller["counters"]["deadline_misses"].as_u64())
+        .sum();
     println!(
-        "  compute time p99 {:.2} µs; deadline misses {}",
-        demo.controller["compute"]["p99_ns"]
-            .as_f64()
-            .unwrap_or(f64::NAN)
-            / 1e3,
-        demo.controller["counters"]["deadline_misses"]
+        "  compute time p99 {:.2} µs (worst of {} rounds); deadline misses {misses}",
+        worst / 1e3,
+        a.rounds
     );
     let mut v = serde_json::to_value(&cmp)?;
-    v["loop_run"] = serde_json::to_value(&demo)?;
+    v["rounds"] = serde_json::to_value(&rounds)?;
+    v["compute_p99_ns_worst_round"] = serde_json::to_value(worst)?;
+    v["loop_runs"] = serde_json::to_value(&demos)?;
     let p = a.out.join("summary.json");
     std::fs::write(&p, serde_json::to_string_pretty(&v)? + "\n")?;
     println!("wrote {}", p.display());
@@ -1224,6 +1271,7 @@ fn print_demo(s: &ehactl::process::demo::DemoSummary, ts: f64) {
     for (name, v) in [
         ("wake-up", &c["wake_lateness"]),
         ("compute", &c["compute"]),
+        ("cycle busy", &c["cycle_busy"]),
         ("sample age", &c["sample_age"]),
         ("end to end", &s.plant["end_to_end"]),
     ] {

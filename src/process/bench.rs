@@ -2,11 +2,16 @@
 //! same run on the same CPU, priority, interval, memory locking and PM QoS (issue 4 item 7;
 //! `tools/rt-baseline.sh` in the shared folder holds the reference settings).
 //!
-//! First cyclictest runs for the duration (`-t1 -a CPU -p PRIO --policy=fifo -m -i INTERVAL
-//! -q -h 20000`, its own `/dev/cpu_dma_latency` request) while the plant process runs on its
-//! own CPU as it will during the loop, then the demo in timer mode with the controller on that
-//! CPU and priority; both histograms are read as 1 µs buckets
-//! (floor(latency/1 µs), as cyclictest reports) and compared at p50, p99, p99.9 and max.
+//! In each of `--rounds` rounds (default 6) cyclictest runs for duration / rounds (`-t1 -a CPU
+//! -p PRIO --policy=fifo -m -i INTERVAL -q -h 20000`, its own `/dev/cpu_dma_latency` request)
+//! while the plant process runs on its own CPU as it will during the loop, then the demo in
+//! timer mode with the controller on that CPU and priority for as long. Both histograms are
+//! read as 1 µs buckets (floor(latency/1 µs), as cyclictest reports), merged over the rounds
+//! and compared at p50, p99, p99.9 and max; each round's comparison is kept too.
+//!
+//! Why rounds: on a shared VM the tail moves with the neighbours over minutes (cyclictest's own
+//! p99 was 42–137 µs between 10 s rounds of one run). One long run of each side compares two
+//! different stretches of that weather; alternating short rounds gives both sides the same.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
