@@ -723,9 +723,14 @@ impl Controller {
             // 1. Wait: for the clock, the event, or (lockstep) the next frame.
             let (wake_ns, deadline_ns) = match self.mode {
                 Mode::Timer => {
-                    let next = ticker.next_deadline_ns();
-                    if self.prewarm_ns > 0 && rt::now_ns() + self.prewarm_ns < next {
-                        rt::sleep_until_ns(next - self.prewarm_ns);
+                    // One sleep per period, as cyclictest: wake `prewarm_us` early (that
+                    // wake-up's lateness is the figure), pre-warm, then spin the rest of the
+                    // lead to the deadline (bounded by the lead).
+                    let t = ticker.wait_lead(self.prewarm_ns);
+                    self.wake.record(t.lateness_ns);
+                    self.wake_max_ns = self.wake_max_ns.max(t.lateness_ns.max(0) as u64);
+                    self.counters.skipped_periods += t.skipped;
+                    if self.prewarm_ns > 0 {
                         self.prewarm();
                         // Loan the command's sample now: the loan takes back the samples the
                         // I/O side has released since the last send, so the send does not.
@@ -740,10 +745,7 @@ impl Controller {
                         let _ = services::update_connections(&ports.command);
                         let _ = services::update_connections(&ports.telemetry);
                     }
-                    let t = ticker.wait();
-                    self.wake.record(t.lateness_ns);
-                    self.wake_max_ns = self.wake_max_ns.max(t.lateness_ns.max(0) as u64);
-                    self.counters.skipped_periods += t.skipped;
+                    ticker.finish_lead(&t, self.prewarm_ns);
                     (t.woke_ns, Some(t.deadline_ns))
                 }
                 Mode::Triggered => {

@@ -64,8 +64,10 @@ pub struct RealtimeConfig {
     /// (the plant's own wake-up is tens of µs late at p99 on this VM, hundreds at p99.9).
     pub phase_us: f64,
     /// Timer mode: wake this long before each deadline to run the pipeline once on a copy of
-    /// its state (discarded), so code and data are in cache when the real cycle starts;
-    /// 0 disables it [µs]. Default 50.
+    /// its state (discarded), loan the command's sample and refresh the publishers, so code
+    /// and data are in cache when the real cycle starts; what is left of the lead is spun to
+    /// the deadline (bounded by the lead: one sleep per period, as cyclictest). 0 disables it
+    /// (and the spin) [µs]. Default 50.
     pub prewarm_us: f64,
     /// A command later than sample time + this budget is a deadline miss [µs]. Default 500.
     pub deadline_budget_us: f64,

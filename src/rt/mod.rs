@@ -1074,6 +1074,42 @@ impl Ticker {
         (index, deadline, skipped)
     }
 
+    /// Wake `lead_ns` before the next deadline, for work that should run just before it (the
+    /// controller's pre-warm); then call [`Ticker::finish_lead`]. The returned tick's
+    /// `deadline_ns` is the period's deadline; `woke_ns` and `lateness_ns` are the wake-up's,
+    /// against the early target `deadline_ns − lead_ns`: the latency `cyclictest` measures, one
+    /// sleep per period as in `cyclictest`. A lead at or above the period is clamped below it.
+    pub fn wait_lead(&mut self, lead_ns: u64) -> Tick {
+        let lead = lead_ns.min(self.period_ns.saturating_sub(1));
+        let (index, deadline_ns, skipped) = self.plan(now_ns().saturating_add(lead));
+        let target = deadline_ns.saturating_sub(lead);
+        sleep_until(target);
+        let woke_ns = now_ns();
+        Tick {
+            index,
+            deadline_ns,
+            woke_ns,
+            lateness_ns: woke_ns.wrapping_sub(target) as i64,
+            skipped,
+        }
+    }
+
+    /// The rest of a [`Ticker::wait_lead`]: the last stretch to the deadline, spun rather
+    /// than slept (a second sleep would add a second wake-up's lateness). Bounded by the lead:
+    /// it returns at once when the deadline has passed, and never spins longer than the
+    /// lead even if the clock misbehaves, so a `SCHED_FIFO` thread is never throttled by it.
+    /// Returns when the cycle starts [ns].
+    pub fn finish_lead(&self, tick: &Tick, lead_ns: u64) -> u64 {
+        let limit = tick.woke_ns.saturating_add(lead_ns);
+        loop {
+            let now = now_ns();
+            if now >= tick.deadline_ns || now >= limit {
+                return now;
+            }
+            std::hint::spin_loop();
+        }
+    }
+
     /// Sleep until the next deadline and report the wake-up.
     pub fn wait(&mut self) -> Tick {
         let (index, deadline_ns, skipped) = self.plan(now_ns());
@@ -1375,6 +1411,39 @@ mod tests {
             assert!(t >= prev);
             prev = t;
         }
+    }
+
+    #[test]
+    fn a_lead_wakes_before_the_deadline_and_the_cycle_starts_at_it() {
+        const LEAD: u64 = 200_000;
+        let mut t = Ticker::aligned(P, 300_000).unwrap();
+        let first = t.next_deadline_ns();
+        let mut prev: Option<Tick> = None;
+        for _ in 0..50 {
+            let tick = t.wait_lead(LEAD);
+            // The deadline stays the period's; the wake-up is measured against the early
+            // target and is never before it.
+            assert_eq!(tick.deadline_ns, first + tick.index * P);
+            assert!(tick.woke_ns >= tick.deadline_ns - LEAD, "{tick:?}");
+            assert_eq!(
+                tick.lateness_ns as u64,
+                tick.woke_ns - (tick.deadline_ns - LEAD)
+            );
+            let start = t.finish_lead(&tick, LEAD);
+            // Not before the deadline, unless the spin hit its bound (the lead).
+            assert!(
+                start >= tick.deadline_ns || start >= tick.woke_ns + LEAD,
+                "{tick:?} {start}"
+            );
+            if let Some(p) = prev {
+                assert_eq!(tick.index, p.index + 1 + tick.skipped);
+            }
+            prev = Some(tick);
+        }
+        // A lead of a whole period or more is clamped below it (no skipped period by itself).
+        let mut t = Ticker::aligned(P, 0).unwrap();
+        let tick = t.wait_lead(5 * P);
+        assert!(tick.woke_ns + P > tick.deadline_ns, "{tick:?}");
     }
 
     #[test]
