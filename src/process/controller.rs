@@ -98,7 +98,8 @@ pub struct ControllerSummary {
     pub supervisor: SupervisorCounters,
     /// The first state changes, with the cycle and sample they happened at.
     pub transitions: Vec<Transition>,
-    /// Wake-up lateness: actual wake − deadline (timer), or wake − sample time (triggered) [ns].
+    /// Wake-up lateness: actual wake − the instant slept to, deadline − `prewarm_us` (timer),
+    /// or wake − sample time (triggered) [ns].
     pub wake_lateness: Percentiles,
     /// Compute time: frame taken → command sent [ns].
     pub compute: Percentiles,
