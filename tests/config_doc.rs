@@ -3,27 +3,6 @@
 
 mod common;
 
-fn leaf_keys(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
-    match v {
-        toml::Value::Table(t) => {
-            for (k, v) in t {
-                let p = if prefix.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                leaf_keys(&p, v, out);
-            }
-        }
-        toml::Value::Array(a) if a.iter().all(toml::Value::is_table) && !a.is_empty() => {
-            for v in a {
-                leaf_keys(prefix, v, out);
-            }
-        }
-        _ => out.push(prefix.to_string()),
-    }
-}
-
 #[test]
 fn every_effective_key_is_documented() {
     let doc = std::fs::read_to_string(common::root().join("docs/config.md")).unwrap();
@@ -40,7 +19,7 @@ fn every_effective_key_is_documented() {
             toml::Value::try_from(common::closed_loop(preset)).unwrap()
         };
         let mut keys = Vec::new();
-        leaf_keys("", &value, &mut keys);
+        common::leaf_keys("", &value, &mut keys);
         assert!(keys.len() > 30, "{preset}: {keys:?}");
         for key in keys {
             let leaf = key.rsplit('.').next().unwrap();

@@ -163,27 +163,6 @@ fn the_adaptive_ndo_in_the_rig_loop_converges_to_the_fixed_ndo_with_gain_eta() {
     assert_eq!(to40.saturated_samples, 0);
 }
 
-fn leaf_keys(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
-    match v {
-        toml::Value::Table(t) => {
-            for (k, v) in t {
-                let p = if prefix.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{prefix}.{k}")
-                };
-                leaf_keys(&p, v, out);
-            }
-        }
-        toml::Value::Array(a) if a.iter().all(toml::Value::is_table) && !a.is_empty() => {
-            for v in a {
-                leaf_keys(prefix, v, out);
-            }
-        }
-        _ => out.push(prefix.to_string()),
-    }
-}
-
 /// Every key of the P3 presets' effective configs is in `docs/config.md` (as
 /// `tests/config_doc.rs` checks for the other presets), and the adaptive NDO's keys too.
 #[test]
@@ -191,14 +170,14 @@ fn every_p3_config_key_is_documented() {
     let doc = std::fs::read_to_string(common::root().join("docs/config.md")).unwrap();
     let mut keys = Vec::new();
     for name in ["p3-two-link.toml", "p3-single-link.toml"] {
-        leaf_keys("", &toml::Value::try_from(preset(name)).unwrap(), &mut keys);
+        common::leaf_keys("", &toml::Value::try_from(preset(name)).unwrap(), &mut keys);
     }
     let mut rig = common::closed_loop("rig.toml");
     rig.controller.ndo = NdoGain::Adaptive {
         eta_per_s: 40.0,
         mu_per_s: 2.0,
     };
-    leaf_keys("", &toml::Value::try_from(rig).unwrap(), &mut keys);
+    common::leaf_keys("", &toml::Value::try_from(rig).unwrap(), &mut keys);
     assert!(keys.len() > 60);
     for key in keys {
         let leaf = key.rsplit('.').next().unwrap();

@@ -746,7 +746,7 @@ impl Controller {
                         let _ = services::update_connections(&ports.command);
                         let _ = services::update_connections(&ports.telemetry);
                     }
-                    ticker.finish_lead(&t, self.prewarm_ns);
+                    t.finish_lead(self.prewarm_ns);
                     (t.woke_ns, Some(t.deadline_ns))
                 }
                 Mode::Triggered => {

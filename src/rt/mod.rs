@@ -965,6 +965,24 @@ pub struct Tick {
     pub skipped: u64,
 }
 
+impl Tick {
+    /// The rest of a [`Ticker::wait_lead`]: the last stretch to the deadline, spun rather
+    /// than slept (a second sleep would add a second wake-up's lateness). Bounded by the lead:
+    /// it returns at once when the deadline has passed, and never spins longer than the
+    /// lead even if the clock misbehaves, so a `SCHED_FIFO` thread is never throttled by it.
+    /// Returns when the cycle starts [ns].
+    pub fn finish_lead(&self, lead_ns: u64) -> u64 {
+        let limit = self.woke_ns.saturating_add(lead_ns);
+        loop {
+            let now = now_ns();
+            if now >= self.deadline_ns || now >= limit {
+                return now;
+            }
+            std::hint::spin_loop();
+        }
+    }
+}
+
 /// Why a [`Ticker`] could not be made.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum TickerError {
@@ -1075,7 +1093,7 @@ impl Ticker {
     }
 
     /// Wake `lead_ns` before the next deadline, for work that should run just before it (the
-    /// controller's pre-warm); then call [`Ticker::finish_lead`]. The returned tick's
+    /// controller's pre-warm); then call [`Tick::finish_lead`]. The returned tick's
     /// `deadline_ns` is the period's deadline; `woke_ns` and `lateness_ns` are the wake-up's,
     /// against the early target `deadline_ns − lead_ns`: the latency `cyclictest` measures, one
     /// sleep per period as in `cyclictest`. A lead at or above the period is clamped below it.
@@ -1091,22 +1109,6 @@ impl Ticker {
             woke_ns,
             lateness_ns: woke_ns.wrapping_sub(target) as i64,
             skipped,
-        }
-    }
-
-    /// The rest of a [`Ticker::wait_lead`]: the last stretch to the deadline, spun rather
-    /// than slept (a second sleep would add a second wake-up's lateness). Bounded by the lead:
-    /// it returns at once when the deadline has passed, and never spins longer than the
-    /// lead even if the clock misbehaves, so a `SCHED_FIFO` thread is never throttled by it.
-    /// Returns when the cycle starts [ns].
-    pub fn finish_lead(&self, tick: &Tick, lead_ns: u64) -> u64 {
-        let limit = tick.woke_ns.saturating_add(lead_ns);
-        loop {
-            let now = now_ns();
-            if now >= tick.deadline_ns || now >= limit {
-                return now;
-            }
-            std::hint::spin_loop();
         }
     }
 
@@ -1429,7 +1431,7 @@ mod tests {
                 tick.lateness_ns as u64,
                 tick.woke_ns - (tick.deadline_ns - LEAD)
             );
-            let start = t.finish_lead(&tick, LEAD);
+            let start = tick.finish_lead(LEAD);
             // Not before the deadline, unless the spin hit its bound (the lead).
             assert!(
                 start >= tick.deadline_ns || start >= tick.woke_ns + LEAD,

@@ -74,3 +74,26 @@ pub fn closed_loop(name: &str) -> ehactl::config::closed_loop::ClosedLoopConfig 
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
         .0
 }
+
+/// Every leaf key of a TOML value, dotted (`controller.ndo.eta_per_s`); the tables of an array of
+/// tables are walked under the array's name.
+pub fn leaf_keys(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                let p = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                leaf_keys(&p, v, out);
+            }
+        }
+        toml::Value::Array(a) if a.iter().all(toml::Value::is_table) && !a.is_empty() => {
+            for v in a {
+                leaf_keys(prefix, v, out);
+            }
+        }
+        _ => out.push(prefix.to_string()),
+    }
+}
