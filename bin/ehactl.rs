@@ -15,8 +15,8 @@ use ehactl::config::closed_loop::ClosedLoopConfig;
 use ehactl::config::manipulator::ManipulatorConfig;
 use ehactl::config::observers::ObserverStudyConfig;
 use ehactl::config::{self, EXIT_BAD_CONFIG, LoadError};
+use ehactl::faults::FaultSpec;
 use ehactl::observer::Form;
-use ehactl::process::faults::FaultSpec;
 use ehactl::sim;
 
 /// The embedded default of `sim closed-loop` (the rig the real-time loop will run).
@@ -129,7 +129,7 @@ struct ProcessArgs {
     out: Option<PathBuf>,
     /// `timer`, `triggered` or `lockstep` (default: the config's `realtime.mode`).
     #[arg(long)]
-    mode: Option<ehactl::process::Mode>,
+    mode: Option<ehactl::config::realtime::Mode>,
     /// iceoryx2 service prefix (default: the config's `ipc.prefix`).
     #[arg(long)]
     prefix: Option<String>,
@@ -165,7 +165,7 @@ struct SoakArgs {
     config: Option<PathBuf>,
     /// `lockstep` or `timer` (or `triggered`).
     #[arg(long, default_value = "lockstep")]
-    mode: ehactl::process::Mode,
+    mode: ehactl::config::realtime::Mode,
     /// Rig time, e.g. `1h` (lockstep) or `10min` (timer).
     #[arg(long, value_parser = parse_duration, default_value = "60s")]
     duration: f64,
@@ -203,7 +203,7 @@ struct BridgeArgs {
     out: Option<PathBuf>,
     /// `timer`, `triggered` or `lockstep` (default: the config's `realtime.mode`).
     #[arg(long)]
-    mode: Option<ehactl::process::Mode>,
+    mode: Option<ehactl::config::realtime::Mode>,
     /// iceoryx2 service prefix (default: the config's `ipc.prefix`).
     #[arg(long)]
     prefix: Option<String>,
@@ -225,7 +225,7 @@ struct FakeDriverArgs {
     out: Option<PathBuf>,
     /// `timer`, `triggered` or `lockstep` (default: the config's `realtime.mode`).
     #[arg(long)]
-    mode: Option<ehactl::process::Mode>,
+    mode: Option<ehactl::config::realtime::Mode>,
     /// Simulated time, e.g. `10s` (default: the config's `run.duration_s`).
     #[arg(long, value_parser = parse_duration)]
     duration: Option<f64>,
@@ -247,7 +247,7 @@ struct UdpDemoArgs {
     duration: f64,
     /// `timer` (default), `triggered` or `lockstep`.
     #[arg(long, default_value = "timer")]
-    mode: ehactl::process::Mode,
+    mode: ehactl::config::realtime::Mode,
     /// The run folder.
     #[arg(long, default_value = "out/udp-demo")]
     out: PathBuf,
@@ -296,7 +296,7 @@ struct DemoArgs {
     duration: f64,
     /// `timer` (default) or `lockstep`.
     #[arg(long, default_value = "timer")]
-    mode: ehactl::process::Mode,
+    mode: ehactl::config::realtime::Mode,
     /// The run folder.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
@@ -758,7 +758,7 @@ fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
         Err(e) => return Ok(Err(e)),
     };
     let prefix = unique_prefix(&cfg.ipc.prefix, "demo");
-    let opts = ehactl::process::demo::DemoOptions {
+    let opts = ehactl::orchestrate::demo::DemoOptions {
         config,
         mode: a.mode,
         duration_s: a.duration,
@@ -771,7 +771,7 @@ fn run_demo(a: &DemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
         "demo: plant and controller over iceoryx2, {:?} mode, {} s of rig time …",
         a.mode, a.duration
     );
-    let s = ehactl::process::demo::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
+    let s = ehactl::orchestrate::demo::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
     print_demo(&s, cfg.run.sample_period_s);
     println!(
         "wrote {}/{{summary.json, trace.csv, closed_loop.png, *.hgrm, wake_lateness_histogram.txt}}",
@@ -813,7 +813,7 @@ fn run_bridge(a: &BridgeArgs) -> anyhow::Result<Result<(), BadConfig>> {
         b.driver = a.driver_addr.unwrap_or(b.driver);
     }
     let stop = stop_flag()?;
-    let mut bridge = ehactl::process::bridge::Bridge::new(&cfg, cfg.realtime.mode)?;
+    let mut bridge = ehactl::bridge::node::Bridge::new(&cfg, cfg.realtime.mode)?;
     for w in bridge.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -821,7 +821,7 @@ fn run_bridge(a: &BridgeArgs) -> anyhow::Result<Result<(), BadConfig>> {
     let summary = bridge.run(&cfg.ipc, &stop, |addr| {
         eprintln!(
             "{} {addr}, driver {}, iceoryx2 prefix {}",
-            ehactl::bridge::chain::BRIDGE_READY,
+            ehactl::orchestrate::udp_chain::BRIDGE_READY,
             driver.map_or("-".into(), |d| d.to_string()),
             cfg.ipc.prefix
         );
@@ -856,7 +856,7 @@ fn run_fake_driver(a: &FakeDriverArgs) -> anyhow::Result<Result<(), BadConfig>> 
     }
     let stop = stop_flag()?;
     let mut driver =
-        ehactl::process::fake_driver::FakeDriver::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
+        ehactl::bridge::fake_driver::FakeDriver::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
     for w in driver.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -864,7 +864,7 @@ fn run_fake_driver(a: &FakeDriverArgs) -> anyhow::Result<Result<(), BadConfig>> 
     let summary = driver.run(&stop, |addr| {
         eprintln!(
             "{} {addr} to the bridge at {}",
-            ehactl::bridge::chain::DRIVER_READY,
+            ehactl::orchestrate::udp_chain::DRIVER_READY,
             bridge.map_or("-".into(), |b| b.to_string())
         );
     })?;
@@ -900,7 +900,7 @@ fn run_udp_demo(a: &UdpDemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
         Err(e) => return Ok(Err(e)),
     };
     let prefix = unique_prefix(&cfg.ipc.prefix, "udp");
-    let opts = ehactl::bridge::chain::ChainOptions {
+    let opts = ehactl::orchestrate::udp_chain::ChainOptions {
         config,
         mode: a.mode,
         duration_s: a.duration,
@@ -914,7 +914,11 @@ fn run_udp_demo(a: &UdpDemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
         "udp-demo: controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ fake driver, {:?} mode, {} s of rig time …",
         a.mode, a.duration
     );
-    let s = ehactl::bridge::chain::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
+    let s = ehactl::orchestrate::udp_chain::run(
+        &exe,
+        &opts,
+        cfg.run.transient_s.min(0.5 * a.duration),
+    )?;
     let t = &s.tracking;
     println!(
         "ran {:.1} s of rig time in {:.2} s wall; tracking RMS error {:.3} mm, peak {:.3} mm ({} samples)",
@@ -962,7 +966,7 @@ fn run_udp_demo(a: &UdpDemoArgs) -> anyhow::Result<Result<(), BadConfig>> {
 }
 
 fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
-    use ehactl::process::bench;
+    use ehactl::orchestrate::bench;
     let (mut cfg, _) = match load_closed_loop(a.config.as_deref()) {
         Ok(c) => c,
         Err(e) => return Ok(Err(e)),
@@ -1038,15 +1042,15 @@ fn run_bench_latency(a: &LatencyArgs) -> anyhow::Result<Result<(), BadConfig>> {
         let _ = plant.wait();
         let cyc = cyc?;
         let loop_dir = dir.join("loop");
-        let opts = ehactl::process::demo::DemoOptions {
+        let opts = ehactl::orchestrate::demo::DemoOptions {
             config: config.clone(),
-            mode: ehactl::process::Mode::Timer,
+            mode: ehactl::config::realtime::Mode::Timer,
             duration_s: round_s,
             out: loop_dir.clone(),
             prefix: format!("{}-bench-{}-{r}", cfg.ipc.prefix, std::process::id()),
             child_args: Vec::new(),
         };
-        let demo = ehactl::process::demo::run(&exe, &opts, 0.0)?;
+        let demo = ehactl::orchestrate::demo::run(&exe, &opts, 0.0)?;
         let text = std::fs::read_to_string(loop_dir.join("wake_lateness_histogram.txt"))
             .context("reading the loop's histogram")?;
         let lp = ehactl::metrics::latency::LatencyHistogram::from_cyclictest_histogram(&text);
@@ -1141,7 +1145,7 @@ fn run_operator(
 }
 
 fn run_soak(a: &SoakArgs) -> anyhow::Result<Result<(), BadConfig>> {
-    use ehactl::process::soak;
+    use ehactl::orchestrate::soak;
     use std::io::Write as _;
     let (config, cfg) = match children_config(a.config.as_deref(), &a.out)? {
         Ok(c) => c,
@@ -1243,7 +1247,7 @@ fn run_soak(a: &SoakArgs) -> anyhow::Result<Result<(), BadConfig>> {
     Ok(Ok(()))
 }
 
-fn print_demo(s: &ehactl::process::demo::DemoSummary, ts: f64) {
+fn print_demo(s: &ehactl::orchestrate::demo::DemoSummary, ts: f64) {
     let t = &s.tracking;
     println!(
         "ran {:.1} s of rig time in {:.2} s wall ({:.0}× real time)",
@@ -1455,7 +1459,7 @@ fn main() -> ExitCode {
     let command = cli.command.unwrap_or(Command::Demo(DemoArgs {
         config: None,
         duration: 10.0,
-        mode: ehactl::process::Mode::Timer,
+        mode: ehactl::config::realtime::Mode::Timer,
         out: PathBuf::from("out/demo"),
         faults: Vec::new(),
     }));

@@ -16,13 +16,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use ehactl::bridge::chain::{BRIDGE_READY, DRIVER_READY, wait_ready};
 use ehactl::bridge::udp_wire::{
     self, COMMAND_LEN, CommandDatagram, FLAG_HELD, FLAG_SAFE_COMMAND, Malformed, RECV_BUF_LEN,
     SENSOR_LEN, SensorDatagram,
 };
 use ehactl::ipc::services::{self, IpcConfig};
 use ehactl::ipc::wire::{ControllerState, STATUS_END_OF_RUN};
+use ehactl::orchestrate::udp_chain::{BRIDGE_READY, DRIVER_READY, wait_ready};
 use zerocopy::little_endian::{F64, U16, U32, U64};
 
 // ------------------------------------------------------------------------------------------
@@ -775,7 +775,8 @@ fn killing_the_bridge_latches_the_fake_drivers_safe_command() {
     let s = json(&chain.dir.join("fake-driver/driver_summary.json"));
     assert!(s["watchdog_trips"].as_u64().unwrap() >= 1, "{s}");
     let (_, rows) =
-        ehactl::process::trace::read_csv(&chain.dir.join("fake-driver/plant_trace.csv")).unwrap();
+        ehactl::telemetry::records::read_csv(&chain.dir.join("fake-driver/plant_trace.csv"))
+            .unwrap();
     // Columns: seq, t_s, y_m, u_applied_v, fresh, latched.
     let last_fresh = rows
         .iter()

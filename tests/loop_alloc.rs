@@ -52,7 +52,7 @@ fn the_loop_allocates_only_iceoryx2s_one_allocation_per_loan() {
     let dir = common::scratch("rt-alloc");
     let mut cfg = common::closed_loop("rig.toml");
     cfg.ipc.prefix = format!("ehactl-alloc-test-{}", std::process::id());
-    cfg.realtime.mode = ehactl::process::Mode::Lockstep;
+    cfg.realtime.mode = ehactl::config::realtime::Mode::Lockstep;
     cfg.realtime.controller.lock_memory = false;
     cfg.realtime.controller.hold_dma_latency = false;
     let cycles = 11_001u64;

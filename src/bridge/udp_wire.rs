@@ -22,7 +22,7 @@ use serde::Serialize;
 use zerocopy::little_endian::{F64, U16, U32, U64};
 use zerocopy::{FromBytes, Immutable, IntoBytes, KnownLayout, Unaligned};
 
-use crate::ipc::wire::MAX_AXES;
+use crate::wire::MAX_AXES;
 
 /// Magic of a sensor datagram: the ASCII bytes `EHAS`.
 pub const SENSOR_MAGIC: [u8; 4] = *b"EHAS";
@@ -95,7 +95,7 @@ pub const fn crc32(bytes: &[u8]) -> u32 {
 // ------------------------------------------------------------------------------------------
 
 /// One axis of a [`SensorDatagram`], 32 bytes: the values and status bits of
-/// [`crate::ipc::wire::SensorAxis`], little-endian.
+/// [`crate::wire::SensorAxis`], little-endian.
 #[repr(C)]
 #[derive(
     Clone, Copy, Debug, PartialEq, FromBytes, IntoBytes, KnownLayout, Immutable, Unaligned,
@@ -107,7 +107,7 @@ pub struct SensorAxisLe {
     pub p_l_pa: F64,
     /// Spool signal `v_e` [V].
     pub v_e_v: F64,
-    /// `STATUS_*` bits of `crate::ipc::wire` (the same bits as the iceoryx2 frame).
+    /// `STATUS_*` bits of `crate::wire` (the same bits as the iceoryx2 frame).
     pub status: U32,
     /// Zero.
     pub reserved: U32,
@@ -157,7 +157,7 @@ pub struct CommandDatagram {
     pub t_sample_ns: U64,
     /// Instant the datagram was sent, bridge's clock [ns].
     pub t_command_ns: U64,
-    /// The controller's state ([`crate::ipc::wire::ControllerState`] as u32).
+    /// The controller's state ([`crate::wire::ControllerState`] as u32).
     pub controller_state: U32,
     /// The controller's fault code (0 = none).
     pub fault_code: U32,

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::observers::{GainConfig, ObserverCommon};
 use super::{Scoped, Validate, validate_rig};
+use crate::config::realtime::RealtimeConfig;
 use crate::control::ndo::NdoGain;
 use crate::control::reference::ReferenceConfig;
 use crate::control::smc::{BoundaryLayer, Law, SmcParams, Surface, SwitchingGain};
@@ -18,7 +19,6 @@ use crate::model::p1::P1RigParams;
 use crate::model::p2::P2CylinderParams;
 use crate::observer::ObserverParams;
 use crate::pipeline::MappingParams;
-use crate::process::RealtimeConfig;
 use crate::safety::SafetyConfig;
 
 /// Which plant closes the loop.
@@ -133,7 +133,7 @@ pub struct ClosedLoopConfig {
     pub safety: SafetyConfig,
     /// Injected faults (`[[faults]]`; the real-time processes only).
     #[serde(default)]
-    pub faults: Vec<crate::process::faults::FaultSpec>,
+    pub faults: Vec<crate::faults::FaultSpec>,
     /// The UDP bridge to a rig's driver and the fake driver (`ehactl bridge`, `ehactl
     /// fake-driver`); absent in a config that runs the simulated plant only.
     #[serde(default, skip_serializing_if = "Option::is_none")]

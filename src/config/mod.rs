@@ -10,6 +10,7 @@ pub mod closed_loop;
 pub mod error;
 pub mod manipulator;
 pub mod observers;
+pub mod realtime;
 
 pub use error::{ConfigError, ConfigErrors, LoadError, Scoped, Validator};
 

@@ -1,10 +1,9 @@
 //! Inter-process communication over iceoryx2 0.10 (DESIGN §3): the wire types of the sensor,
 //! command and telemetry frames ([`wire`]) and the services that carry them ([`services`]).
 //!
-//! This module and `rt` are the only ones that touch the OS. It needs no `unsafe` of its own:
-//! the `ZeroCopySend` derive expands to an `unsafe impl` whose spans belong to the macro, which
-//! the crate's `#![deny(unsafe_code)]` does not flag, and the derive itself checks at compile
-//! time that every field is `ZeroCopySend`.
+//! This module and `rt` are the only ones that touch the OS. Its one `unsafe` is the
+//! `ZeroCopySend` implementation of each pure wire type of [`crate::wire`] ([`wire`]), which
+//! says why the bytes mean the same in every peer.
 //!
 //! All peers must run exactly iceoryx2 0.10.0 (pinned `=0.10.0`; `iceoryx2==0.10.0` for
 //! Python) and use the same service prefix and root path ([`IpcConfig`]).

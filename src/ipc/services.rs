@@ -942,7 +942,7 @@ pub fn wait_events<S: Service>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::wire::{LAYOUT_VERSION, MAX_AXES, SensorAxis, TelemetryAxis};
+    use crate::wire::{LAYOUT_VERSION, MAX_AXES, SensorAxis, TelemetryAxis};
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     /// A unique service prefix and root path per test; removes the root directory when

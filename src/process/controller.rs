@@ -33,17 +33,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::Serialize;
 
-use super::Mode;
-use super::faults::{FaultKind, OverrunFaults};
-use super::trace::Recorder;
 use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::realtime::Mode;
 use crate::control::reference::{RefSample, Reference, ReferenceError};
 use crate::control::smc::SmcParams;
+use crate::faults::{FaultKind, OverrunFaults};
 use crate::ipc::services::{self, IpcConfig};
-use crate::ipc::wire::{
-    CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION,
-    MAX_AXES, NO_SAMPLE, STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusFrame, TelemetryFrame,
-};
 use crate::metrics::latency::{LatencyHistogram, LoopCounters, Percentiles};
 use crate::model::eha::Measurement;
 use crate::observer::ObserverParams;
@@ -51,6 +46,11 @@ use crate::pipeline::{AxisPipeline, MappingParams};
 use crate::rt::{self, RtReport, Ticker};
 use crate::safety::state::{StateName, SupervisorCounters, Transition};
 use crate::safety::{Action, AxisLimits, RejectionCounts, Supervisor, SupervisorConfig, Validator};
+use crate::telemetry::records::Recorder;
+use crate::wire::{
+    CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION,
+    MAX_AXES, NO_SAMPLE, STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusFrame, TelemetryFrame,
+};
 
 /// Why the controller could not run.
 #[derive(Debug, thiserror::Error)]

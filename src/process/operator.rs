@@ -10,10 +10,10 @@
 use std::time::{Duration, Instant};
 
 use crate::ipc::services::{self, IpcConfig};
-use crate::ipc::wire::{
+use crate::rt;
+use crate::wire::{
     ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION, StatusFrame,
 };
-use crate::rt;
 
 /// Why an operator request failed.
 #[derive(Debug, thiserror::Error)]

@@ -27,19 +27,19 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::Serialize;
 
-use super::Mode;
-use super::faults::{Publish, SensorFaults};
-use super::trace::Recorder;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+use crate::config::realtime::Mode;
+use crate::faults::{Publish, SensorFaults};
 use crate::ipc::services::{self, IpcConfig};
-use crate::ipc::wire::{
-    ControllerState, LAYOUT_VERSION, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
-    STATUS_SIMULATED, SensorFrame,
-};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::model::p1::P1Rig;
 use crate::rt::{self, RtReport, Ticker};
 use crate::safety::CommandWatchdog;
+use crate::telemetry::records::Recorder;
+use crate::wire::{
+    ControllerState, LAYOUT_VERSION, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
+    STATUS_SIMULATED, SensorFrame,
+};
 
 /// Why the plant process stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -55,7 +55,7 @@ pub enum PlantError {
     Rt(#[from] rt::RtError),
     /// A fault needs the wall clock, which lockstep does not have.
     #[error("fault `{0:?}` needs timer or triggered mode (lockstep has no clock)")]
-    FaultNeedsClock(super::faults::FaultKind),
+    FaultNeedsClock(crate::faults::FaultKind),
     /// Lockstep: the controller did not answer in time.
     #[error(
         "lockstep: no command for sample {seq} within {timeout_s} s (is the controller running with the same prefix?)"
@@ -132,7 +132,7 @@ impl Plant {
             && let Some(f) = cfg
                 .faults
                 .iter()
-                .find(|f| f.kind.needs_clock() && f.kind != super::faults::FaultKind::Overrun)
+                .find(|f| f.kind.needs_clock() && f.kind != crate::faults::FaultKind::Overrun)
         {
             return Err(PlantError::FaultNeedsClock(f.kind));
         }

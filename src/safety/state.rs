@@ -19,8 +19,8 @@
 use serde::Serialize;
 
 use super::validate::AxisLimits;
-use crate::ipc::wire::{ControllerState, FaultCode};
 use crate::model::eha::Measurement;
+use crate::wire::{ControllerState, FaultCode};
 
 /// The thresholds of the state machine, in cycles.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::ipc::wire::{LAYOUT_VERSION, MAX_AXES, STATUS_SENSOR_FAULT, SensorFrame};
+use crate::wire::{LAYOUT_VERSION, MAX_AXES, STATUS_SENSOR_FAULT, SensorFrame};
 
 /// `[safety]`: limits and thresholds of the input validation.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -1,6 +1,8 @@
-//! Recording and presentation: plots, and the JSON summaries' writer.
+//! Recording and presentation: plots, the processes' pre-sized per-cycle records
+//! ([`records`]), and the JSON summaries' writer.
 
 pub mod plot;
+pub mod records;
 
 /// Write `value` as pretty JSON with a trailing newline (every `summary.json` of the project).
 pub fn write_json<T: serde::Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {

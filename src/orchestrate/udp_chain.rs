@@ -16,8 +16,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::process::Mode;
-use crate::process::demo::DemoTracking;
+use crate::config::realtime::Mode;
+use crate::orchestrate::demo::DemoTracking;
 use crate::sim::closed_loop::plot;
 
 /// The line the bridge prints once its socket is bound and its ports are open.
@@ -62,10 +62,10 @@ pub enum ChainError {
     Plot(#[from] crate::sim::observers::WriteError),
     /// A child's trace could not be read.
     #[error(transparent)]
-    Trace(#[from] crate::process::demo::TraceReadError),
+    Trace(#[from] crate::orchestrate::demo::TraceReadError),
     /// A child failed or did not end (as `ehactl demo` reports it).
     #[error(transparent)]
-    Process(#[from] crate::process::demo::DemoError),
+    Process(#[from] crate::orchestrate::demo::DemoError),
 }
 
 /// The chain's settings.
@@ -149,7 +149,7 @@ fn wait(
     timeout: Duration,
     log: PathBuf,
 ) -> Result<(), ChainError> {
-    Ok(crate::process::demo::wait(child, what, timeout, log)?)
+    Ok(crate::orchestrate::demo::wait(child, what, timeout, log)?)
 }
 
 /// Wait until `log` contains `line` (the child is ready), or the child ends, or `timeout`.
@@ -274,7 +274,7 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
     }
     // The controller ends on the end-of-run frame; one that never saw it holds safe until
     // told to stop.
-    let controller_result: Result<(), ChainError> = crate::process::demo::wait_or_terminate(
+    let controller_result: Result<(), ChainError> = crate::orchestrate::demo::wait_or_terminate(
         &mut controller,
         "controller",
         cdir.join("controller.log"),
@@ -285,7 +285,7 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
     controller_result?;
     let wall_s = started.elapsed().as_secs_f64();
 
-    let (trace, tracking) = crate::process::demo::merge(
+    let (trace, tracking) = crate::orchestrate::demo::merge(
         &ddir.join("plant_trace.csv"),
         &cdir.join("controller_trace.csv"),
         transient_s,
@@ -301,9 +301,9 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         duration_s: opts.duration_s,
         wall_s,
         tracking,
-        controller: crate::process::demo::read_json(&cdir.join("controller_summary.json")),
-        bridge: crate::process::demo::read_json(&bdir.join("bridge_summary.json")),
-        driver: crate::process::demo::read_json(&ddir.join("driver_summary.json")),
+        controller: crate::orchestrate::demo::read_json(&cdir.join("controller_summary.json")),
+        bridge: crate::orchestrate::demo::read_json(&bdir.join("bridge_summary.json")),
+        driver: crate::orchestrate::demo::read_json(&ddir.join("driver_summary.json")),
     };
     let p = opts.out.join("summary.json");
     crate::telemetry::write_json(&p, &summary).map_err(io_err(&p))?;

@@ -32,21 +32,21 @@ use std::time::Duration;
 use serde::Serialize;
 use zerocopy::little_endian::{F64, U16, U32, U64};
 
-use super::Mode;
 use crate::bridge::socket::{self, Received, UdpPort};
 use crate::bridge::udp_wire::{
     self, CommandDatagram, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, RECV_BUF_LEN, SeqGate,
 };
 use crate::config::bridge::BridgeConfig;
 use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::realtime::Mode;
 use crate::ipc::services::{self, IpcConfig};
-use crate::ipc::wire::{
-    ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
-    SensorFrame,
-};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::rt::{self, RtReport};
 use crate::safety::CommandWatchdog;
+use crate::wire::{
+    ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
+    SensorFrame,
+};
 
 /// Why the bridge stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -294,7 +294,7 @@ impl Bridge {
                     slot.status = a.status.get() | latched_bit;
                     end_of_run |= slot.status & STATUS_END_OF_RUN != 0;
                 } else {
-                    *slot = crate::ipc::wire::SensorAxis::ZERO;
+                    *slot = crate::wire::SensorAxis::ZERO;
                 }
             }
             services::send_copy(&sensor, &frame).map_err(|x| e(&x))?;

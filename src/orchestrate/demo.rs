@@ -13,10 +13,10 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::Mode;
-use super::trace::read_csv;
+use crate::config::realtime::Mode;
 use crate::sim::closed_loop::{column_names, plot};
 use crate::sim::trace::Trace;
+use crate::telemetry::records::read_csv;
 
 /// Why the demo failed.
 #[derive(Debug, thiserror::Error)]
@@ -227,7 +227,7 @@ pub fn merge(
     let mut tr = DemoTracking::default();
     let (mut sq_after, mut n_after, mut sq_obs, mut tv, mut u_prev) =
         (0.0, 0usize, 0.0, 0.0, None::<f64>);
-    let running_state = f64::from(crate::ipc::wire::ControllerState::Running as u32);
+    let running_state = f64::from(crate::wire::ControllerState::Running as u32);
     for p in &prows {
         let (seq, t, y) = (p[0] as u64, p[1], p[2]);
         let Some(c) = by_seq.get(&seq) else { continue };

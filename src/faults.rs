@@ -13,7 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::ipc::wire::{LAYOUT_VERSION, MAX_AXES, STATUS_SENSOR_FAULT, SensorFrame};
+use crate::wire::{LAYOUT_VERSION, MAX_AXES, STATUS_SENSOR_FAULT, SensorFrame};
 
 /// What a fault does.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

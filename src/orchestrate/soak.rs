@@ -15,11 +15,11 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::Mode;
-use super::demo::{DemoError, DemoOptions, read_json, spawn, wait, wait_or_terminate};
+use crate::config::realtime::Mode;
 use crate::ipc::services::{self, IpcConfig};
-use crate::ipc::wire::{ControllerState, FaultCode, StatusFrame};
+use crate::orchestrate::demo::{DemoError, DemoOptions, read_json, spawn, wait, wait_or_terminate};
 use crate::rt;
+use crate::wire::{ControllerState, FaultCode, StatusFrame};
 
 /// Growth of the resident memory after warm-up that still counts as flat [bytes]: a few
 /// pages of allocator and stdio slack.

@@ -27,19 +27,19 @@ use std::time::Duration;
 use serde::Serialize;
 use zerocopy::little_endian::{F64, U16, U32, U64};
 
-use super::Mode;
-use super::trace::Recorder;
 use crate::bridge::socket::{self, Received, UdpPort};
 use crate::bridge::udp_wire::{
     self, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, RECV_BUF_LEN, SensorDatagram,
 };
 use crate::config::bridge::BridgeConfig;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
-use crate::ipc::wire::{STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED, STATUS_SIMULATED};
+use crate::config::realtime::Mode;
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::model::p1::P1Rig;
 use crate::rt::{self, RtReport, Ticker};
 use crate::safety::CommandWatchdog;
+use crate::telemetry::records::Recorder;
+use crate::wire::{STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED, STATUS_SIMULATED};
 
 /// Why the fake driver stopped early.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,988 @@
+//! The wire types exchanged over iceoryx2 (DESIGN §3): one sensor frame per sample from the
+//! plant or bridge, one command frame per cycle from the controller, one telemetry frame per
+//! cycle for recorders, the controller's status frames for monitors, and operator requests
+//! (control frames) to the controller.
+//!
+//! Every type is `#[repr(C)]`, made of fixed-width fields only, has **no implicit padding**
+//! (checked at compile time below and by the layout test), and carries an explicit iceoryx2
+//! type name. Every frame starts with `layout_version: u32` ([`LAYOUT_VERSION`]) and carries
+//! `seq` (+1 per frame, per publisher) and `CLOCK_MONOTONIC` timestamps in nanoseconds.
+//! Frames hold [`MAX_AXES`] axis slots; only the first `axis_count` are meaningful, the rest
+//! are zero.
+//!
+//! # Compatibility rules
+//!
+//! iceoryx2 0.10 lets two peers share a service only if the payload's type name, size and
+//! variant match, and the opener's alignment is ≤ the creator's. It does **not** compare field
+//! layouts. So: any change to a field (order, type, meaning, unit) bumps [`LAYOUT_VERSION`]
+//! *and* the `.vN` suffix of every changed type name, which makes old and new peers fail
+//! loudly with `IncompatibleTypes` instead of misreading each other's bytes. A reader
+//! should still check `layout_version` and `axis_count` (see [`SensorFrame::is_well_formed`]).
+//!
+//! # Byte layout (for C, Python `ctypes`, and other third parties)
+//!
+//! All offsets and sizes in bytes. Byte order is the host's native order: little-endian on
+//! x86-64 and AArch64 Linux, the only targets supported (iceoryx2 shares memory between
+//! processes of one machine; mixed 32/64-bit peers are not supported). `f64` is IEEE-754
+//! binary64, `u32`/`u64` unsigned. No field is implicitly padded; fields named `_reserved`
+//! are explicit padding, written as zero and ignored on reading. Times are
+//! `CLOCK_MONOTONIC` nanoseconds of the machine both processes run on.
+//!
+//! ## `SensorAxis` — type name `ehactl.SensorAxis.v1`, size 32, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | f64 | `y_m` | piston position [m] |
+//! | 8 | f64 | `p_l_pa` | load pressure `P_L` [Pa] |
+//! | 16 | f64 | `v_e_v` | spool signal `v_e` [V] |
+//! | 24 | u32 | `status` | bit set, `STATUS_*` constants |
+//! | 28 | u32 | `_reserved` | zero |
+//!
+//! Status bits: bit 0 [`STATUS_SAFE_COMMAND_LATCHED`] (the I/O side applies its safe command
+//! because no new command `seq` arrived in time, latched), bit 1 [`STATUS_SIMULATED`] (the
+//! sample comes from the simulated plant), bit 2 [`STATUS_SENSOR_FAULT`] (the driver flags
+//! this axis's reading as invalid), bit 3 [`STATUS_END_OF_RUN`] (the last sample of a finite
+//! run). Other bits are reserved, zero.
+//!
+//! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v1`, size 152, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 8 | u64 | `seq` | +1 per frame |
+//! | 16 | u64 | `t_sample_ns` | sample instant, `CLOCK_MONOTONIC` [ns] |
+//! | 24 | `SensorAxis[4]` | `axes` | 4 × 32 bytes (axis `i` at `24 + 32·i`) |
+//!
+//! ## `CommandAxis` — type name `ehactl.CommandAxis.v1`, size 8, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | f64 | `u_v` | valve command [V], saturated |
+//!
+//! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v1`, size 80, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 8 | u64 | `seq` | +1 per frame |
+//! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers; `u64::MAX` ([`NO_SAMPLE`]) answers none |
+//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns] |
+//! | 32 | u64 | `t_command_ns` | instant the command was published, `CLOCK_MONOTONIC` [ns] |
+//! | 40 | u32 | `controller_state` | [`ControllerState`]: 0 Starting, 1 Armed, 2 Running, 3 SafeHold, 4 Stopped |
+//! | 44 | u32 | `fault_code` | 0 = none; otherwise the SafeHold reason code |
+//! | 48 | `CommandAxis[4]` | `axes` | 4 × 8 bytes (axis `i` at `48 + 8·i`) |
+//!
+//! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v1`, size 168, align 8
+//!
+//! 21 × f64, in this order (offset = 8 × index). Gains `m_*` are in the units of reading A
+//! of the observer (`spec/math.md` Table 2): m/s³, Pa/s², V/s³.
+//!
+//! | offset | field | unit / meaning |
+//! |---:|---|---|
+//! | 0 | `ref_y_m` | reference position [m] |
+//! | 8 | `ref_y_dot_m_s` | reference velocity [m/s] |
+//! | 16 | `y_hat_m` | estimated position [m] |
+//! | 24 | `y_dot_hat_m_s` | estimated velocity [m/s] |
+//! | 32 | `p_l_hat_pa` | estimated load pressure [Pa] |
+//! | 40 | `v_e_hat_v` | estimated spool signal [V] |
+//! | 48 | `v_e_dot_hat_v_s` | estimated spool-signal rate [V/s] |
+//! | 56 | `x3_hat_m_s2` | acceleration fed to the controller, `x̂₃` [m/s²] |
+//! | 64 | `phi2_hat_m_s2` | disturbance estimate `φ̂₂` [m/s²] |
+//! | 72 | `phi3_hat_pa_s` | disturbance estimate `φ̂₃` [Pa/s] |
+//! | 80 | `phi5_hat_v_s2` | disturbance estimate `φ̂₅` [V/s²] |
+//! | 88 | `m_y` | observer gain `M` of the y channel [m/s³] |
+//! | 96 | `m_p_l` | observer gain `M` of the P_L channel [Pa/s²] |
+//! | 104 | `m_v_e` | observer gain `M` of the v_e channel [V/s³] |
+//! | 112 | `s_m_s2` | sliding variable `S` [m/s²] |
+//! | 120 | `q_m_s3` | switching gain `Q` [m/s³] |
+//! | 128 | `phi_bl_m_s2` | boundary layer `φ` [m/s²] (0 = sign) |
+//! | 136 | `d_hat_m_s3` | NDO disturbance estimate `D̂` [m/s³] |
+//! | 144 | `d_f_m_s3` | reference disturbance `D_f` [m/s³] |
+//! | 152 | `bias_filtered_v` | low-passed spool-bias estimate `v̂_e0ᶠ` [V] |
+//! | 160 | `u_v` | command sent [V] |
+//!
+//! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v1`, size 728, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 8 | u64 | `seq` | +1 per frame; a reader detects lost frames by gaps |
+//! | 16 | u64 | `sample_seq` | `seq` of the sensor frame used |
+//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns] |
+//! | 32 | u64 | `t_wake_ns` | controller wake-up instant [ns] |
+//! | 40 | u64 | `t_taken_ns` | instant the sensor frame was taken from the service [ns] |
+//! | 48 | u64 | `t_command_ns` | instant the command was published [ns] |
+//! | 56 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `56 + 168·i`) |
+//!
+//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v1`, size 216, align 8
+//!
+//! The controller's state and counters, published every `safety.status_every_cycles` cycles
+//! and on every state change (latest value: a reader sees the newest).
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 4 | u32 | `state` | [`ControllerState`] |
+//! | 8 | u32 | `fault_code` | [`FaultCode`] of the latched SafeHold (or of the last one, once re-armed), 0 = none |
+//! | 12 | u32 | `axis_count` | axes of the last accepted frame |
+//! | 16 | u64 | `seq` | +1 per status frame |
+//! | 24 | u64 | `t_status_ns` | publish instant [ns] |
+//! | 32 | u64 | `last_sample_seq` | `seq` of the last accepted sensor frame |
+//! | 40 | u64 | `cycles` | loop cycles so far |
+//! | 48 | u64 | `stale_cycles` | cycles without a new sensor frame |
+//! | 56 | u64 | `rejected_frames` | sensor frames refused (sum of `rejections`) |
+//! | 64 | u64 | `lost_frames` | sensor `seq` gaps |
+//! | 72 | u64 | `overruns` | cycles that ended after the next period began |
+//! | 80 | u64 | `skipped_periods` | periods skipped by the overrun policy |
+//! | 88 | u64 | `deadline_misses` | commands later than the deadline budget |
+//! | 96 | u64 | `state_changes` | state transitions |
+//! | 104 | u64 | `safe_holds` | entries into SafeHold |
+//! | 112 | u64 | `rearms` | re-arms (operator or automatic) |
+//! | 120 | u64 | `compute_last_ns` | compute time of the last cycle [ns] |
+//! | 128 | u64 | `compute_max_ns` | largest compute time [ns] |
+//! | 136 | u64 | `wake_late_max_ns` | largest wake-up lateness (timer mode) [ns] |
+//! | 144 | u64[9] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen, flagged by the driver |
+//!
+//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v1`, size 24, align 8
+//!
+//! Operator requests to the controller (`ehactl rearm`, `ehactl stop`), read at the cycle
+//! boundary. A request is acted on once per `request_id`.
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop (SafeHold, operator stop) |
+//! | 8 | u64 | `request_id` | chosen by the sender; repeats of one id are ignored |
+//! | 16 | u64 | `t_request_ns` | send instant [ns] |
+//!
+//! ## Python mirror (sketch)
+//!
+//! ```text
+//! class SensorAxis(ctypes.Structure):
+//!     _fields_ = [("y_m", ctypes.c_double), ("p_l_pa", ctypes.c_double),
+//!                 ("v_e_v", ctypes.c_double), ("status", ctypes.c_uint32),
+//!                 ("_reserved", ctypes.c_uint32)]
+//!
+//! class SensorFrame(ctypes.Structure):
+//!     _fields_ = [("layout_version", ctypes.c_uint32), ("axis_count", ctypes.c_uint32),
+//!                 ("seq", ctypes.c_uint64), ("t_sample_ns", ctypes.c_uint64),
+//!                 ("axes", SensorAxis * 4)]
+//!     @staticmethod
+//!     def type_name() -> str:
+//!         return "ehactl.SensorFrame.v1"
+//! ```
+//!
+//! and check `ctypes.sizeof(SensorFrame) == 152` before opening the service.
+
+/// Axis slots in every frame; `axis_count` says how many are used.
+pub const MAX_AXES: usize = 4;
+
+/// Value of `layout_version` in every frame this build writes. Bumped with the `.vN` suffix of
+/// the type names whenever any wire type changes.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// [`CommandFrame::sample_seq`] of a command that answers no sample (the controller's
+/// announcement on arming and its last frame on stopping).
+pub const NO_SAMPLE: u64 = u64::MAX;
+
+/// [`SensorAxis::status`] bit: the I/O side applies its safe command (command timeout),
+/// latched until it is reset there.
+pub const STATUS_SAFE_COMMAND_LATCHED: u32 = 1 << 0;
+/// [`SensorAxis::status`] bit: the sample comes from the simulated plant, not a rig.
+pub const STATUS_SIMULATED: u32 = 1 << 1;
+/// [`SensorAxis::status`] bit: the driver flags this axis's reading as invalid.
+pub const STATUS_SENSOR_FAULT: u32 = 1 << 2;
+/// [`SensorAxis::status`] bit: the last sample of a finite run (the simulated plant sets it so
+/// the controller can end cleanly after answering it).
+pub const STATUS_END_OF_RUN: u32 = 1 << 3;
+/// All status bits defined in layout version 1; others must be zero.
+pub const STATUS_KNOWN_BITS: u32 =
+    STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED | STATUS_SENSOR_FAULT | STATUS_END_OF_RUN;
+
+/// The controller's state as published in [`CommandFrame::controller_state`] (DESIGN §4).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ControllerState {
+    /// Process up, services being opened; the safe command is published.
+    Starting = 0,
+    /// Waiting for fresh, valid samples; the safe command is published.
+    Armed = 1,
+    /// Closed loop.
+    Running = 2,
+    /// A fault was detected; the safe command is published until re-armed.
+    SafeHold = 3,
+    /// Shut down on request; the safe command is published.
+    Stopped = 4,
+}
+
+impl ControllerState {
+    /// The state with wire value `v`, or `None` for an unknown value.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Starting),
+            1 => Some(Self::Armed),
+            2 => Some(Self::Running),
+            3 => Some(Self::SafeHold),
+            4 => Some(Self::Stopped),
+            _ => None,
+        }
+    }
+
+    /// The wire value.
+    pub const fn as_u32(self) -> u32 {
+        self as u32
+    }
+}
+
+/// One axis of a [`SensorFrame`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorAxis {
+    /// Piston position [m].
+    pub y_m: f64,
+    /// Load pressure `P_L` [Pa].
+    pub p_l_pa: f64,
+    /// Spool signal `v_e` [V].
+    pub v_e_v: f64,
+    /// `STATUS_*` bits.
+    pub status: u32,
+    /// Explicit padding, zero.
+    pub _reserved: u32,
+}
+
+impl SensorAxis {
+    /// All zero.
+    pub const ZERO: Self = Self {
+        y_m: 0.0,
+        p_l_pa: 0.0,
+        v_e_v: 0.0,
+        status: 0,
+        _reserved: 0,
+    };
+
+    /// True when every bit of `mask` is set in `status`.
+    pub const fn has_status(&self, mask: u32) -> bool {
+        self.status & mask == mask
+    }
+}
+
+/// One sample of every axis, plant/bridge → controller.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// Axes in use, `1..=MAX_AXES`.
+    pub axis_count: u32,
+    /// +1 per frame.
+    pub seq: u64,
+    /// Sample instant, `CLOCK_MONOTONIC` [ns].
+    pub t_sample_ns: u64,
+    /// Axis slots; only the first `axis_count` are meaningful.
+    pub axes: [SensorAxis; MAX_AXES],
+}
+
+impl SensorFrame {
+    /// All zero except `layout_version`.
+    pub const fn zeroed() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            axis_count: 0,
+            seq: 0,
+            t_sample_ns: 0,
+            axes: [SensorAxis::ZERO; MAX_AXES],
+        }
+    }
+
+    /// The axes in use (`axis_count` clamped to [`MAX_AXES`]).
+    pub fn active_axes(&self) -> &[SensorAxis] {
+        &self.axes[..clamp_axes(self.axis_count)]
+    }
+
+    /// True for a frame of this layout version with `1..=MAX_AXES` axes.
+    pub const fn is_well_formed(&self) -> bool {
+        well_formed(self.layout_version, self.axis_count)
+    }
+}
+
+/// One axis of a [`CommandFrame`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandAxis {
+    /// Valve command [V], saturated.
+    pub u_v: f64,
+}
+
+impl CommandAxis {
+    /// All zero.
+    pub const ZERO: Self = Self { u_v: 0.0 };
+}
+
+/// The controller's answer to one sensor frame, controller → plant/bridge.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// Axes in use, `1..=MAX_AXES`.
+    pub axis_count: u32,
+    /// +1 per frame.
+    pub seq: u64,
+    /// `seq` of the sensor frame this command answers.
+    pub sample_seq: u64,
+    /// `t_sample_ns` of that sensor frame [ns].
+    pub t_sample_ns: u64,
+    /// Publish instant, `CLOCK_MONOTONIC` [ns].
+    pub t_command_ns: u64,
+    /// [`ControllerState`] as `u32`.
+    pub controller_state: u32,
+    /// 0 = no fault, otherwise the SafeHold reason code.
+    pub fault_code: u32,
+    /// Axis slots; only the first `axis_count` are meaningful.
+    pub axes: [CommandAxis; MAX_AXES],
+}
+
+impl CommandFrame {
+    /// All zero except `layout_version` (state `Starting`, no fault).
+    pub const fn zeroed() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            axis_count: 0,
+            seq: 0,
+            sample_seq: 0,
+            t_sample_ns: 0,
+            t_command_ns: 0,
+            controller_state: ControllerState::Starting.as_u32(),
+            fault_code: 0,
+            axes: [CommandAxis::ZERO; MAX_AXES],
+        }
+    }
+
+    /// The axes in use (`axis_count` clamped to [`MAX_AXES`]).
+    pub fn active_axes(&self) -> &[CommandAxis] {
+        &self.axes[..clamp_axes(self.axis_count)]
+    }
+
+    /// The decoded controller state, `None` for an unknown value.
+    pub const fn state(&self) -> Option<ControllerState> {
+        ControllerState::from_u32(self.controller_state)
+    }
+
+    /// True for a frame of this layout version with `1..=MAX_AXES` axes.
+    pub const fn is_well_formed(&self) -> bool {
+        well_formed(self.layout_version, self.axis_count)
+    }
+}
+
+/// One axis of a [`TelemetryFrame`]: the cycle's estimates, gains and controller internals.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TelemetryAxis {
+    /// Reference position [m].
+    pub ref_y_m: f64,
+    /// Reference velocity [m/s].
+    pub ref_y_dot_m_s: f64,
+    /// Estimated position `ŷ` [m].
+    pub y_hat_m: f64,
+    /// Estimated velocity `ŷ̇` [m/s].
+    pub y_dot_hat_m_s: f64,
+    /// Estimated load pressure `P̂_L` [Pa].
+    pub p_l_hat_pa: f64,
+    /// Estimated spool signal `v̂_e` [V].
+    pub v_e_hat_v: f64,
+    /// Estimated spool-signal rate `v̂̇_e` [V/s].
+    pub v_e_dot_hat_v_s: f64,
+    /// Acceleration fed to the controller `x̂₃` [m/s²].
+    pub x3_hat_m_s2: f64,
+    /// Disturbance estimate `φ̂₂` [m/s²].
+    pub phi2_hat_m_s2: f64,
+    /// Disturbance estimate `φ̂₃` [Pa/s].
+    pub phi3_hat_pa_s: f64,
+    /// Disturbance estimate `φ̂₅` [V/s²].
+    pub phi5_hat_v_s2: f64,
+    /// Observer gain `M` of the y channel [m/s³].
+    pub m_y: f64,
+    /// Observer gain `M` of the P_L channel [Pa/s²].
+    pub m_p_l: f64,
+    /// Observer gain `M` of the v_e channel [V/s³].
+    pub m_v_e: f64,
+    /// Sliding variable `S` [m/s²].
+    pub s_m_s2: f64,
+    /// Switching gain `Q` [m/s³].
+    pub q_m_s3: f64,
+    /// Boundary layer `φ` [m/s²] (0 = sign).
+    pub phi_bl_m_s2: f64,
+    /// NDO disturbance estimate `D̂` [m/s³].
+    pub d_hat_m_s3: f64,
+    /// Reference disturbance `D_f` [m/s³].
+    pub d_f_m_s3: f64,
+    /// Low-passed spool-bias estimate `v̂_e0ᶠ` [V].
+    pub bias_filtered_v: f64,
+    /// Command sent [V].
+    pub u_v: f64,
+}
+
+impl TelemetryAxis {
+    /// All zero.
+    pub const ZERO: Self = Self {
+        ref_y_m: 0.0,
+        ref_y_dot_m_s: 0.0,
+        y_hat_m: 0.0,
+        y_dot_hat_m_s: 0.0,
+        p_l_hat_pa: 0.0,
+        v_e_hat_v: 0.0,
+        v_e_dot_hat_v_s: 0.0,
+        x3_hat_m_s2: 0.0,
+        phi2_hat_m_s2: 0.0,
+        phi3_hat_pa_s: 0.0,
+        phi5_hat_v_s2: 0.0,
+        m_y: 0.0,
+        m_p_l: 0.0,
+        m_v_e: 0.0,
+        s_m_s2: 0.0,
+        q_m_s3: 0.0,
+        phi_bl_m_s2: 0.0,
+        d_hat_m_s3: 0.0,
+        d_f_m_s3: 0.0,
+        bias_filtered_v: 0.0,
+        u_v: 0.0,
+    };
+}
+
+/// One controller cycle for recorders, controller → telemetry readers.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TelemetryFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// Axes in use, `1..=MAX_AXES`.
+    pub axis_count: u32,
+    /// +1 per frame; readers detect lost frames by gaps.
+    pub seq: u64,
+    /// `seq` of the sensor frame used.
+    pub sample_seq: u64,
+    /// `t_sample_ns` of that sensor frame [ns].
+    pub t_sample_ns: u64,
+    /// Controller wake-up instant, `CLOCK_MONOTONIC` [ns].
+    pub t_wake_ns: u64,
+    /// Instant the sensor frame was taken from the service [ns].
+    pub t_taken_ns: u64,
+    /// Instant the command was published [ns].
+    pub t_command_ns: u64,
+    /// Axis slots; only the first `axis_count` are meaningful.
+    pub axes: [TelemetryAxis; MAX_AXES],
+}
+
+impl TelemetryFrame {
+    /// All zero except `layout_version`.
+    pub const fn zeroed() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            axis_count: 0,
+            seq: 0,
+            sample_seq: 0,
+            t_sample_ns: 0,
+            t_wake_ns: 0,
+            t_taken_ns: 0,
+            t_command_ns: 0,
+            axes: [TelemetryAxis::ZERO; MAX_AXES],
+        }
+    }
+
+    /// The axes in use (`axis_count` clamped to [`MAX_AXES`]).
+    pub fn active_axes(&self) -> &[TelemetryAxis] {
+        &self.axes[..clamp_axes(self.axis_count)]
+    }
+
+    /// True for a frame of this layout version with `1..=MAX_AXES` axes.
+    pub const fn is_well_formed(&self) -> bool {
+        well_formed(self.layout_version, self.axis_count)
+    }
+}
+
+/// Why the controller is in (or last entered) SafeHold: [`CommandFrame::fault_code`] and
+/// [`StatusFrame::fault_code`] (DESIGN §4).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultCode {
+    /// No fault.
+    None = 0,
+    /// No new sensor `seq` for `safety.stale_after_cycles` cycles.
+    SensorStale = 1,
+    /// `safety.trip_after` sensor frames in a row refused by the input validation.
+    SensorInvalid = 2,
+    /// A measured position outside `safety.limits`.
+    PositionLimit = 3,
+    /// A measured load pressure outside `safety.limits`.
+    PressureLimit = 4,
+    /// A computed command outside `safety.limits` or not finite.
+    CommandLimit = 5,
+    /// The observer refused the sample (non-finite or diverged state).
+    ObserverDiverged = 6,
+    /// `safety.overrun_trip_after` overruns in a row.
+    Overruns = 7,
+    /// The operator asked for a stop (`ehactl stop`).
+    OperatorStop = 8,
+}
+
+impl FaultCode {
+    /// Every code, in wire order.
+    pub const ALL: [FaultCode; 9] = [
+        Self::None,
+        Self::SensorStale,
+        Self::SensorInvalid,
+        Self::PositionLimit,
+        Self::PressureLimit,
+        Self::CommandLimit,
+        Self::ObserverDiverged,
+        Self::Overruns,
+        Self::OperatorStop,
+    ];
+
+    /// The code with wire value `v`, or `None` for an unknown value.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        if (v as usize) < Self::ALL.len() {
+            Some(Self::ALL[v as usize])
+        } else {
+            None
+        }
+    }
+
+    /// A short name (`sensor_stale`, …).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::SensorStale => "sensor_stale",
+            Self::SensorInvalid => "sensor_invalid",
+            Self::PositionLimit => "position_limit",
+            Self::PressureLimit => "pressure_limit",
+            Self::CommandLimit => "command_limit",
+            Self::ObserverDiverged => "observer_diverged",
+            Self::Overruns => "overruns",
+            Self::OperatorStop => "operator_stop",
+        }
+    }
+}
+
+/// The controller's state and counters, controller → monitors (non-RT readers).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StatusFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`ControllerState`] as `u32`.
+    pub state: u32,
+    /// [`FaultCode`] as `u32`.
+    pub fault_code: u32,
+    /// Axes of the last accepted frame.
+    pub axis_count: u32,
+    /// +1 per status frame.
+    pub seq: u64,
+    /// Publish instant, `CLOCK_MONOTONIC` [ns].
+    pub t_status_ns: u64,
+    /// `seq` of the last accepted sensor frame.
+    pub last_sample_seq: u64,
+    /// Loop cycles so far.
+    pub cycles: u64,
+    /// Cycles without a new sensor frame.
+    pub stale_cycles: u64,
+    /// Sensor frames refused.
+    pub rejected_frames: u64,
+    /// Sensor `seq` gaps.
+    pub lost_frames: u64,
+    /// Cycles that ended after the next period began.
+    pub overruns: u64,
+    /// Periods skipped by the overrun policy.
+    pub skipped_periods: u64,
+    /// Commands later than the deadline budget.
+    pub deadline_misses: u64,
+    /// State transitions.
+    pub state_changes: u64,
+    /// Entries into SafeHold.
+    pub safe_holds: u64,
+    /// Re-arms.
+    pub rearms: u64,
+    /// Compute time of the last cycle [ns].
+    pub compute_last_ns: u64,
+    /// Largest compute time [ns].
+    pub compute_max_ns: u64,
+    /// Largest wake-up lateness [ns].
+    pub wake_late_max_ns: u64,
+    /// Refusals per class (see the byte table).
+    pub rejections: [u64; 9],
+}
+
+impl StatusFrame {
+    /// All zero except `layout_version` (state `Starting`).
+    pub const fn zeroed() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            state: 0,
+            fault_code: 0,
+            axis_count: 0,
+            seq: 0,
+            t_status_ns: 0,
+            last_sample_seq: 0,
+            cycles: 0,
+            stale_cycles: 0,
+            rejected_frames: 0,
+            lost_frames: 0,
+            overruns: 0,
+            skipped_periods: 0,
+            deadline_misses: 0,
+            state_changes: 0,
+            safe_holds: 0,
+            rearms: 0,
+            compute_last_ns: 0,
+            compute_max_ns: 0,
+            wake_late_max_ns: 0,
+            rejections: [0; 9],
+        }
+    }
+}
+
+/// An operator request, [`ControlFrame::request`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ControlRequest {
+    /// Leave SafeHold: re-initialise and arm (ignored unless in SafeHold).
+    Rearm = 1,
+    /// Enter SafeHold with [`FaultCode::OperatorStop`].
+    Stop = 2,
+}
+
+impl ControlRequest {
+    /// The request with wire value `v`, or `None`.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(Self::Rearm),
+            2 => Some(Self::Stop),
+            _ => None,
+        }
+    }
+}
+
+/// An operator request, operator tools → controller.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`ControlRequest`] as `u32`.
+    pub request: u32,
+    /// Chosen by the sender; repeats of one id are acted on once.
+    pub request_id: u64,
+    /// Send instant, `CLOCK_MONOTONIC` [ns].
+    pub t_request_ns: u64,
+}
+
+const fn clamp_axes(axis_count: u32) -> usize {
+    if axis_count as usize > MAX_AXES {
+        MAX_AXES
+    } else {
+        axis_count as usize
+    }
+}
+
+const fn well_formed(layout_version: u32, axis_count: u32) -> bool {
+    layout_version == LAYOUT_VERSION && axis_count >= 1 && axis_count as usize <= MAX_AXES
+}
+
+/// A wire type: its iceoryx2 type name, which peers compare when they open a service. Any
+/// change to a field bumps [`LAYOUT_VERSION`] and the name's `.vN` suffix.
+pub trait WireType: Copy {
+    /// The type name recorded for a service (`ehactl.<Type>.v<N>`).
+    const TYPE_NAME: &'static str;
+}
+
+impl WireType for SensorAxis {
+    const TYPE_NAME: &'static str = "ehactl.SensorAxis.v1";
+}
+impl WireType for SensorFrame {
+    const TYPE_NAME: &'static str = "ehactl.SensorFrame.v1";
+}
+impl WireType for CommandAxis {
+    const TYPE_NAME: &'static str = "ehactl.CommandAxis.v1";
+}
+impl WireType for CommandFrame {
+    const TYPE_NAME: &'static str = "ehactl.CommandFrame.v1";
+}
+impl WireType for TelemetryAxis {
+    const TYPE_NAME: &'static str = "ehactl.TelemetryAxis.v1";
+}
+impl WireType for TelemetryFrame {
+    const TYPE_NAME: &'static str = "ehactl.TelemetryFrame.v1";
+}
+impl WireType for StatusFrame {
+    const TYPE_NAME: &'static str = "ehactl.StatusFrame.v1";
+}
+impl WireType for ControlFrame {
+    const TYPE_NAME: &'static str = "ehactl.ControlFrame.v1";
+}
+
+// No implicit padding: every type's size is the sum of its fields' sizes. A compile error
+// here means a field change introduced padding; add an explicit `_reserved` field.
+const _: () = {
+    use core::mem::size_of;
+    assert!(size_of::<SensorAxis>() == 3 * 8 + 2 * 4);
+    assert!(size_of::<SensorFrame>() == 2 * 4 + 2 * 8 + MAX_AXES * size_of::<SensorAxis>());
+    assert!(size_of::<CommandAxis>() == 8);
+    assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 2 * 4 + MAX_AXES * 8);
+    assert!(size_of::<TelemetryAxis>() == 21 * 8);
+    assert!(size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + MAX_AXES * size_of::<TelemetryAxis>());
+    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8);
+    assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);
+};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of};
+
+    /// `(offset, size)` of each field, in declaration order; checks they tile the type.
+    fn assert_tiles<T>(fields: &[(&str, usize, usize)]) {
+        let mut end = 0;
+        for &(name, offset, size) in fields {
+            assert_eq!(offset, end, "{name}: gap or overlap before it");
+            end = offset + size;
+        }
+        assert_eq!(end, size_of::<T>(), "trailing padding");
+        let sum: usize = fields.iter().map(|f| f.2).sum();
+        assert_eq!(sum, size_of::<T>(), "sum of field sizes != size");
+    }
+
+    #[test]
+    fn sensor_layout_is_pinned() {
+        assert_eq!((size_of::<SensorAxis>(), align_of::<SensorAxis>()), (32, 8));
+        let axis = [
+            ("y_m", offset_of!(SensorAxis, y_m), 8),
+            ("p_l_pa", offset_of!(SensorAxis, p_l_pa), 8),
+            ("v_e_v", offset_of!(SensorAxis, v_e_v), 8),
+            ("status", offset_of!(SensorAxis, status), 4),
+            ("_reserved", offset_of!(SensorAxis, _reserved), 4),
+        ];
+        assert_eq!(axis.map(|f| f.1), [0, 8, 16, 24, 28]);
+        assert_tiles::<SensorAxis>(&axis);
+
+        assert_eq!(
+            (size_of::<SensorFrame>(), align_of::<SensorFrame>()),
+            (152, 8)
+        );
+        let frame = [
+            ("layout_version", offset_of!(SensorFrame, layout_version), 4),
+            ("axis_count", offset_of!(SensorFrame, axis_count), 4),
+            ("seq", offset_of!(SensorFrame, seq), 8),
+            ("t_sample_ns", offset_of!(SensorFrame, t_sample_ns), 8),
+            ("axes", offset_of!(SensorFrame, axes), 4 * 32),
+        ];
+        assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24]);
+        assert_tiles::<SensorFrame>(&frame);
+    }
+
+    #[test]
+    fn command_layout_is_pinned() {
+        assert_eq!(
+            (size_of::<CommandAxis>(), align_of::<CommandAxis>()),
+            (8, 8)
+        );
+        let axis = [("u_v", offset_of!(CommandAxis, u_v), 8)];
+        assert_eq!(axis.map(|f| f.1), [0]);
+        assert_tiles::<CommandAxis>(&axis);
+
+        assert_eq!(
+            (size_of::<CommandFrame>(), align_of::<CommandFrame>()),
+            (80, 8)
+        );
+        let frame = [
+            (
+                "layout_version",
+                offset_of!(CommandFrame, layout_version),
+                4,
+            ),
+            ("axis_count", offset_of!(CommandFrame, axis_count), 4),
+            ("seq", offset_of!(CommandFrame, seq), 8),
+            ("sample_seq", offset_of!(CommandFrame, sample_seq), 8),
+            ("t_sample_ns", offset_of!(CommandFrame, t_sample_ns), 8),
+            ("t_command_ns", offset_of!(CommandFrame, t_command_ns), 8),
+            (
+                "controller_state",
+                offset_of!(CommandFrame, controller_state),
+                4,
+            ),
+            ("fault_code", offset_of!(CommandFrame, fault_code), 4),
+            ("axes", offset_of!(CommandFrame, axes), 4 * 8),
+        ];
+        assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24, 32, 40, 44, 48]);
+        assert_tiles::<CommandFrame>(&frame);
+    }
+
+    #[test]
+    fn telemetry_layout_is_pinned() {
+        assert_eq!(
+            (size_of::<TelemetryAxis>(), align_of::<TelemetryAxis>()),
+            (168, 8)
+        );
+        let axis = [
+            ("ref_y_m", offset_of!(TelemetryAxis, ref_y_m), 8),
+            ("ref_y_dot_m_s", offset_of!(TelemetryAxis, ref_y_dot_m_s), 8),
+            ("y_hat_m", offset_of!(TelemetryAxis, y_hat_m), 8),
+            ("y_dot_hat_m_s", offset_of!(TelemetryAxis, y_dot_hat_m_s), 8),
+            ("p_l_hat_pa", offset_of!(TelemetryAxis, p_l_hat_pa), 8),
+            ("v_e_hat_v", offset_of!(TelemetryAxis, v_e_hat_v), 8),
+            (
+                "v_e_dot_hat_v_s",
+                offset_of!(TelemetryAxis, v_e_dot_hat_v_s),
+                8,
+            ),
+            ("x3_hat_m_s2", offset_of!(TelemetryAxis, x3_hat_m_s2), 8),
+            ("phi2_hat_m_s2", offset_of!(TelemetryAxis, phi2_hat_m_s2), 8),
+            ("phi3_hat_pa_s", offset_of!(TelemetryAxis, phi3_hat_pa_s), 8),
+            ("phi5_hat_v_s2", offset_of!(TelemetryAxis, phi5_hat_v_s2), 8),
+            ("m_y", offset_of!(TelemetryAxis, m_y), 8),
+            ("m_p_l", offset_of!(TelemetryAxis, m_p_l), 8),
+            ("m_v_e", offset_of!(TelemetryAxis, m_v_e), 8),
+            ("s_m_s2", offset_of!(TelemetryAxis, s_m_s2), 8),
+            ("q_m_s3", offset_of!(TelemetryAxis, q_m_s3), 8),
+            ("phi_bl_m_s2", offset_of!(TelemetryAxis, phi_bl_m_s2), 8),
+            ("d_hat_m_s3", offset_of!(TelemetryAxis, d_hat_m_s3), 8),
+            ("d_f_m_s3", offset_of!(TelemetryAxis, d_f_m_s3), 8),
+            (
+                "bias_filtered_v",
+                offset_of!(TelemetryAxis, bias_filtered_v),
+                8,
+            ),
+            ("u_v", offset_of!(TelemetryAxis, u_v), 8),
+        ];
+        let expected: Vec<usize> = (0..21).map(|i| 8 * i).collect();
+        assert_eq!(axis.map(|f| f.1).to_vec(), expected);
+        assert_tiles::<TelemetryAxis>(&axis);
+
+        assert_eq!(
+            (size_of::<TelemetryFrame>(), align_of::<TelemetryFrame>()),
+            (728, 8)
+        );
+        let frame = [
+            (
+                "layout_version",
+                offset_of!(TelemetryFrame, layout_version),
+                4,
+            ),
+            ("axis_count", offset_of!(TelemetryFrame, axis_count), 4),
+            ("seq", offset_of!(TelemetryFrame, seq), 8),
+            ("sample_seq", offset_of!(TelemetryFrame, sample_seq), 8),
+            ("t_sample_ns", offset_of!(TelemetryFrame, t_sample_ns), 8),
+            ("t_wake_ns", offset_of!(TelemetryFrame, t_wake_ns), 8),
+            ("t_taken_ns", offset_of!(TelemetryFrame, t_taken_ns), 8),
+            ("t_command_ns", offset_of!(TelemetryFrame, t_command_ns), 8),
+            ("axes", offset_of!(TelemetryFrame, axes), 4 * 168),
+        ];
+        assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24, 32, 40, 48, 56]);
+        assert_tiles::<TelemetryFrame>(&frame);
+    }
+
+    #[test]
+    fn zeroed_frames_carry_the_layout_version_only() {
+        let s = SensorFrame::zeroed();
+        assert_eq!(s.layout_version, LAYOUT_VERSION);
+        assert_eq!((s.axis_count, s.seq, s.t_sample_ns), (0, 0, 0));
+        assert!(s.axes.iter().all(|a| *a == SensorAxis::ZERO));
+        assert!(!s.is_well_formed(), "zero axes is not a usable frame");
+
+        let c = CommandFrame::zeroed();
+        assert_eq!(c.layout_version, LAYOUT_VERSION);
+        assert_eq!(c.state(), Some(ControllerState::Starting));
+        assert_eq!(c.fault_code, 0);
+
+        let t = TelemetryFrame::zeroed();
+        assert_eq!(t.layout_version, LAYOUT_VERSION);
+        assert!(t.axes.iter().all(|a| *a == TelemetryAxis::ZERO));
+    }
+
+    #[test]
+    fn helpers() {
+        let mut s = SensorFrame::zeroed();
+        s.axis_count = 2;
+        assert!(s.is_well_formed());
+        assert_eq!(s.active_axes().len(), 2);
+        s.axis_count = 99;
+        assert!(!s.is_well_formed());
+        assert_eq!(s.active_axes().len(), MAX_AXES, "clamped, never panics");
+        s.axis_count = 1;
+        s.layout_version = 2;
+        assert!(!s.is_well_formed());
+
+        let a = SensorAxis {
+            status: STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED,
+            ..SensorAxis::ZERO
+        };
+        assert!(a.has_status(STATUS_SIMULATED));
+        assert!(a.has_status(STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED));
+        assert!(!a.has_status(STATUS_SENSOR_FAULT));
+        assert_eq!(STATUS_KNOWN_BITS, 0b1111);
+    }
+
+    #[test]
+    fn controller_state_round_trips() {
+        for (v, s) in [
+            (0, ControllerState::Starting),
+            (1, ControllerState::Armed),
+            (2, ControllerState::Running),
+            (3, ControllerState::SafeHold),
+            (4, ControllerState::Stopped),
+        ] {
+            assert_eq!(ControllerState::from_u32(v), Some(s));
+            assert_eq!(s.as_u32(), v);
+        }
+        assert_eq!(ControllerState::from_u32(5), None);
+        assert_eq!(ControllerState::from_u32(u32::MAX), None);
+    }
+
+    #[test]
+    fn status_and_control_layouts_are_pinned() {
+        assert_eq!(
+            (size_of::<StatusFrame>(), align_of::<StatusFrame>()),
+            (216, 8)
+        );
+        macro_rules! f {
+            ($t:ty, $($name:ident: $size:expr),*) => {
+                [$((stringify!($name), offset_of!($t, $name), $size)),*]
+            };
+        }
+        let st = f!(StatusFrame, layout_version: 4, state: 4, fault_code: 4, axis_count: 4,
+            seq: 8, t_status_ns: 8, last_sample_seq: 8, cycles: 8, stale_cycles: 8,
+            rejected_frames: 8, lost_frames: 8, overruns: 8, skipped_periods: 8,
+            deadline_misses: 8, state_changes: 8, safe_holds: 8, rearms: 8,
+            compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 72);
+        assert_eq!(
+            st.map(|x| x.1),
+            [
+                0, 4, 8, 12, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136,
+                144
+            ]
+        );
+        assert_tiles::<StatusFrame>(&st);
+        assert_eq!(
+            (size_of::<ControlFrame>(), align_of::<ControlFrame>()),
+            (24, 8)
+        );
+        let c = f!(ControlFrame, layout_version: 4, request: 4, request_id: 8, t_request_ns: 8);
+        assert_eq!(c.map(|x| x.1), [0, 4, 8, 16]);
+        assert_tiles::<ControlFrame>(&c);
+    }
+
+    #[test]
+    fn fault_codes_and_requests_round_trip() {
+        for (i, c) in FaultCode::ALL.iter().enumerate() {
+            assert_eq!(FaultCode::from_u32(i as u32), Some(*c));
+            assert_eq!(*c as u32, i as u32);
+        }
+        assert_eq!(FaultCode::from_u32(9), None);
+        assert_eq!(ControlRequest::from_u32(1), Some(ControlRequest::Rearm));
+        assert_eq!(ControlRequest::from_u32(2), Some(ControlRequest::Stop));
+        assert_eq!(ControlRequest::from_u32(0), None);
+    }
+}
