@@ -8,11 +8,13 @@
 pub mod bridge;
 pub mod closed_loop;
 pub mod error;
+pub mod kind;
 pub mod manipulator;
 pub mod observers;
 pub mod realtime;
 
 pub use error::{ConfigError, ConfigErrors, LoadError, Scoped, Validator};
+pub use kind::{ConfigKind, kind_of};
 
 use std::path::Path;
 

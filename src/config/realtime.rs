@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::rt::{OverrunPolicy, RtConfig};
 
 /// Who keeps time (DESIGN §2).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// The controller wakes on its own absolute clock, a phase after each sample instant; the
@@ -16,20 +16,6 @@ pub enum Mode {
     Triggered,
     /// The plant publishes sample k and waits for command k; no wall clock.
     Lockstep,
-}
-
-impl std::str::FromStr for Mode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "timer" => Ok(Mode::Timer),
-            "triggered" => Ok(Mode::Triggered),
-            "lockstep" => Ok(Mode::Lockstep),
-            _ => Err(format!(
-                "expected `timer`, `triggered` or `lockstep`, got `{s}`"
-            )),
-        }
-    }
 }
 
 /// `[realtime]`: how the two processes run.

@@ -1,8 +1,7 @@
 //! `ehactl bench latency`: the loop's wake-up lateness beside cyclictest's, measured in the
-//! same run on the same CPU, priority, interval, memory locking and PM QoS (issue 4 item 7;
-//! `tools/rt-baseline.sh` in the shared folder holds the reference settings).
+//! same run on the same CPU, priority, interval, memory locking and PM QoS.
 //!
-//! In each of `--rounds` rounds (default 6) cyclictest runs for duration / rounds (`-t1 -a CPU
+//! In each of `--rounds` rounds ([`Bench::run`]) cyclictest runs for duration / rounds (`-t1 -a CPU
 //! -p PRIO --policy=fifo -m -i INTERVAL -q -h 20000`, its own `/dev/cpu_dma_latency` request)
 //! while the plant process runs on its own CPU as it will during the loop, then the demo in
 //! timer mode with the controller on that CPU and priority for as long. Both histograms are
@@ -18,7 +17,14 @@ use std::process::Command;
 
 use serde::Serialize;
 
+use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+use crate::config::realtime::Mode;
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
+use crate::orchestrate::demo::{self, DemoError, DemoOptions, DemoSummary};
+use crate::rt::RtConfig;
+
+/// The shortest side of one round [s]: duration / rounds must leave at least this.
+pub const MIN_ROUND_S: f64 = 2.0;
 
 /// Why the benchmark could not run.
 #[derive(Debug, thiserror::Error)]
@@ -42,6 +48,18 @@ pub enum BenchError {
         /// The cause.
         source: std::io::Error,
     },
+    /// The plant beside cyclictest could not be started.
+    #[error("cannot start the plant beside cyclictest: {0}")]
+    Plant(std::io::Error),
+    /// The loop's side (a demo run) failed.
+    #[error(transparent)]
+    Loop(#[from] DemoError),
+    /// The effective config could not be written as TOML.
+    #[error("writing the effective config: {0}")]
+    Toml(#[from] toml::ser::Error),
+    /// The summary could not be written as JSON.
+    #[error("writing the summary: {0}")]
+    Json(#[from] serde_json::Error),
 }
 
 /// The two sides and their ratios.
@@ -142,5 +160,181 @@ pub fn compare(
             max: r(l.max_ns, c.max_ns),
         },
         settings,
+    }
+}
+
+/// `summary.json` of the benchmark: the comparison of the merged histograms, each round's,
+/// and each round's loop run.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchSummary {
+    /// Both sides merged over the rounds.
+    #[serde(flatten)]
+    pub merged: LatencyComparison,
+    /// Each round's comparison.
+    pub rounds: Vec<LatencyComparison>,
+    /// The worst round's compute-time p99 [ns] (NaN when no round reported one).
+    pub compute_p99_ns_worst_round: f64,
+    /// Each round's loop run (the demo's summary).
+    pub loop_runs: Vec<DemoSummary>,
+}
+
+impl BenchSummary {
+    /// The controller's deadline misses over every round.
+    pub fn deadline_misses(&self) -> u64 {
+        self.loop_runs
+            .iter()
+            .filter_map(|d| d.controller["counters"]["deadline_misses"].as_u64())
+            .sum()
+    }
+}
+
+/// A round's compute-time p99 [ns] from its loop run (NaN when missing).
+pub fn compute_p99_ns(run: &DemoSummary) -> f64 {
+    run.controller["compute"]["p99_ns"]
+        .as_f64()
+        .unwrap_or(f64::NAN)
+}
+
+/// The benchmark, ready to run: the effective config at the loop rate and the settings both
+/// sides share.
+#[derive(Clone, Debug)]
+pub struct Bench {
+    cfg: ClosedLoopConfig,
+    settings: Settings,
+    rounds: u32,
+    out: PathBuf,
+}
+
+impl Bench {
+    /// The benchmark of `cfg` at `rate_hz` for `duration_s` per side in all, alternated in
+    /// `rounds` rounds, writing into `out`. The sample period becomes 1 / `rate_hz`, with
+    /// whole RK4 sub-steps per period and the timer phase at most half a period; CPU and
+    /// priority are the controller's (`[realtime.controller]`, else its defaults).
+    pub fn new(
+        mut cfg: ClosedLoopConfig,
+        rate_hz: f64,
+        duration_s: f64,
+        rounds: u32,
+        out: PathBuf,
+    ) -> Self {
+        cfg.run.sample_period_s = 1.0 / rate_hz;
+        if let PlantConfig::P1(p) = &mut cfg.plant {
+            // Keep whole RK4 sub-steps per period.
+            let n = (cfg.run.sample_period_s / p.substep_s).round().max(1.0);
+            p.substep_s = cfg.run.sample_period_s / n;
+        }
+        cfg.realtime.phase_us = cfg.realtime.phase_us.min(0.5e6 * cfg.run.sample_period_s);
+        let (rc, default) = (&cfg.realtime.controller, RtConfig::default());
+        let settings = Settings {
+            cpu: rc.cpu.or(default.cpu).unwrap_or_default(),
+            priority: rc
+                .fifo_priority
+                .or(default.fifo_priority)
+                .unwrap_or_default(),
+            interval_us: (cfg.run.sample_period_s * 1e6).round() as u64,
+            duration_s,
+        };
+        Self {
+            cfg,
+            settings,
+            rounds: rounds.max(1),
+            out,
+        }
+    }
+
+    /// What both sides run with (`duration_s` in all).
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The rounds.
+    pub fn rounds(&self) -> u32 {
+        self.rounds
+    }
+
+    /// Run the rounds with `exe` (this ehactl), calling `round_done(r, comparison, loop_run)`
+    /// after each, and write `bench.toml` (the effective config), `round-{r}/` and
+    /// `summary.json` into the output folder.
+    pub fn run(
+        &self,
+        exe: &Path,
+        mut round_done: impl FnMut(u32, &LatencyComparison, &DemoSummary),
+    ) -> Result<BenchSummary, BenchError> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| BenchError::Io { path, source }
+        };
+        std::fs::create_dir_all(&self.out).map_err(io(&self.out))?;
+        let config = self.out.join("bench.toml");
+        std::fs::write(&config, toml::to_string_pretty(&self.cfg)?).map_err(io(&config))?;
+        let round_s = (self.settings.duration_s / f64::from(self.rounds)).round();
+        let prefix = &self.cfg.ipc.prefix;
+        let pid = std::process::id();
+        let (mut cyc_all, mut loop_all) = (LatencyHistogram::new(), LatencyHistogram::new());
+        let mut rounds = Vec::new();
+        let mut loop_runs = Vec::new();
+        for r in 1..=self.rounds {
+            let dir = self.out.join(format!("round-{r}"));
+            let round_settings = Settings {
+                duration_s: round_s,
+                ..self.settings.clone()
+            };
+            // The same conditions for both sides: the plant process runs on its CPU during
+            // cyclictest too (publishing, and waiting for commands that never come).
+            let plant_dir = dir.join("cyclictest_plant");
+            std::fs::create_dir_all(&plant_dir).map_err(io(&plant_dir))?;
+            let log = |name: &str| {
+                let p = plant_dir.join(name);
+                std::fs::File::create(&p).map_err(io(&p))
+            };
+            let mut plant = Command::new(exe)
+                .args(["plant", "--mode", "timer", "--prefix"])
+                .arg(format!("{prefix}-bench-cyc-{pid}-{r}"))
+                .arg("--config")
+                .arg(&config)
+                .arg("--out")
+                .arg(&plant_dir)
+                .arg("--duration")
+                .arg(format!("{}", round_s + 2.0))
+                .stdout(log("plant.log")?)
+                .stderr(log("plant.err")?)
+                .spawn()
+                .map_err(BenchError::Plant)?;
+            let cyc = run_cyclictest(&round_settings, &dir);
+            let _ = plant.kill();
+            let _ = plant.wait();
+            let cyc = cyc?;
+            let loop_dir = dir.join("loop");
+            let opts = DemoOptions {
+                config: config.clone(),
+                mode: Mode::Timer,
+                duration_s: round_s,
+                out: loop_dir.clone(),
+                prefix: format!("{prefix}-bench-{pid}-{r}"),
+                child_args: Vec::new(),
+            };
+            let run = demo::run(exe, &opts, 0.0)?;
+            let hist = loop_dir.join("wake_lateness_histogram.txt");
+            let text = std::fs::read_to_string(&hist).map_err(io(&hist))?;
+            let lp = LatencyHistogram::from_cyclictest_histogram(&text);
+            let one = compare(&cyc, &lp, round_settings);
+            round_done(r, &one, &run);
+            cyc_all.add(&cyc);
+            loop_all.add(&lp);
+            rounds.push(one);
+            loop_runs.push(run);
+        }
+        let summary = BenchSummary {
+            merged: compare(&cyc_all, &loop_all, self.settings.clone()),
+            rounds,
+            compute_p99_ns_worst_round: loop_runs
+                .iter()
+                .map(compute_p99_ns)
+                .fold(f64::NAN, f64::max),
+            loop_runs,
+        };
+        let p = self.out.join("summary.json");
+        std::fs::write(&p, serde_json::to_string_pretty(&summary)? + "\n").map_err(io(&p))?;
+        Ok(summary)
     }
 }

@@ -1,5 +1,5 @@
 //! `ehactl demo`: the plant and the controller as two real processes over iceoryx2, and the
-//! run folder (issue 4 item 6).
+//! run folder.
 //!
 //! The two children are this same executable (`ehactl plant …`, `ehactl controller …`) on an
 //! iceoryx2 service prefix of their own, so parallel runs never meet. After both have ended,

@@ -7,3 +7,14 @@ pub mod bench;
 pub mod demo;
 pub mod soak;
 pub mod udp_chain;
+
+/// An iceoryx2 service prefix no other run uses: `{base}-{kind}-{pid}-{ns}`, so parallel
+/// runs never meet.
+pub fn unique_prefix(base: &str, kind: &str) -> String {
+    let ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0)
+        % 1_000_000_000;
+    format!("{base}-{kind}-{}-{ns}", std::process::id())
+}

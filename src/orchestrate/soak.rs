@@ -1,6 +1,5 @@
 //! `ehactl soak`: a long run of the plant and the controller as two real processes, watched
-//! for lost frames, non-finite or out-of-limit commands, state changes and memory growth
-//! (issue 5 item 7).
+//! for lost frames, non-finite or out-of-limit commands, state changes and memory growth.
 //!
 //! When it runs: by hand (an hour of rig time in lockstep, ten minutes in timer mode) and
 //! briefly in the test suite. The children are `ehactl plant` and `ehactl controller` with
@@ -76,6 +75,46 @@ pub struct Progress {
     pub status: Option<StatusFrame>,
     /// The newest resident-memory samples (controller, plant) [bytes].
     pub rss: (Option<u64>, Option<u64>),
+}
+
+/// Width of [`Progress::line`]'s bar [characters].
+pub const BAR_WIDTH: usize = 30;
+
+/// The shortest time between two progress lines a terminal is shown.
+pub const PROGRESS_EVERY: Duration = Duration::from_millis(250);
+
+impl Progress {
+    /// The progress as one line for a terminal: a bar, the percentage, rig and wall time, the
+    /// estimated time left, the controller's state, lost and rejected frames, and both
+    /// children's resident memory.
+    pub fn line(&self) -> String {
+        let frac = (self.rig_s / self.total_s).clamp(0.0, 1.0);
+        let done = (frac * BAR_WIDTH as f64).round() as usize;
+        let eta = if frac > 0.01 {
+            format!("{:.0} s", self.wall_s * (1.0 - frac) / frac)
+        } else {
+            "?".into()
+        };
+        let (state, lost, rej) = self.status.map_or(("-", 0, 0), |s| {
+            (state_name(&s), s.lost_frames, s.rejected_frames)
+        });
+        let mb = |b: Option<u64>| b.map_or("-".into(), |b| format!("{:.1}", b as f64 / 1048576.0));
+        format!(
+            "[{}{}] {:5.1} %  rig {:.0}/{:.0} s  wall {:.0} s  ETA {}  {}  lost {}  rejected {}  RSS ctl {} MiB plant {} MiB",
+            "#".repeat(done),
+            ".".repeat(BAR_WIDTH - done),
+            100.0 * frac,
+            self.rig_s,
+            self.total_s,
+            self.wall_s,
+            eta,
+            state,
+            lost,
+            rej,
+            mb(self.rss.0),
+            mb(self.rss.1)
+        )
+    }
 }
 
 /// One resident-memory sample.
@@ -322,6 +361,29 @@ mod tests {
                 plant_bytes: 0,
             })
             .collect()
+    }
+
+    #[test]
+    fn the_progress_line_has_a_bar_and_the_figures() {
+        let p = Progress {
+            rig_s: 30.0,
+            total_s: 60.0,
+            wall_s: 10.0,
+            status: None,
+            rss: (Some(3 << 20), None),
+        };
+        let l = p.line();
+        let bar = format!(
+            "[{}{}]",
+            "#".repeat(BAR_WIDTH / 2),
+            ".".repeat(BAR_WIDTH / 2)
+        );
+        assert!(l.starts_with(&bar), "{l}");
+        assert!(
+            l.contains(" 50.0 %  rig 30/60 s  wall 10 s  ETA 10 s  -  lost 0"),
+            "{l}"
+        );
+        assert!(l.ends_with("RSS ctl 3.0 MiB plant - MiB"), "{l}");
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! `ehactl udp-demo`: the whole chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ fake driver as
-//! three real processes, and its run folder (issue 7 "Must show").
+//! three real processes, and its run folder.
 //!
 //! Like `ehactl demo`, the children are this same executable on an iceoryx2 prefix of their
 //! own; the fake driver takes the plant's place behind the bridge. Optionally the fake driver,
