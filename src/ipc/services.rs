@@ -326,9 +326,9 @@ pub struct ServiceTable {
 pub struct UserHeader {
     /// iceoryx2's type name.
     pub type_name: String,
-    /// Size [bytes].
+    /// Size \[bytes\].
     pub size: usize,
-    /// Alignment [bytes].
+    /// Alignment \[bytes\].
     pub align: usize,
 }
 

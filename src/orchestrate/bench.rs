@@ -23,7 +23,7 @@ use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::orchestrate::demo::{self, DemoError, DemoOptions, DemoSummary};
 use crate::rt::RtConfig;
 
-/// The shortest side of one round [s]: duration / rounds must leave at least this.
+/// The shortest side of one round \[s\]: duration / rounds must leave at least this.
 pub const MIN_ROUND_S: f64 = 2.0;
 
 /// Why the benchmark could not run.
@@ -96,9 +96,9 @@ pub struct Settings {
     pub cpu: usize,
     /// SCHED_FIFO priority.
     pub priority: u8,
-    /// Interval [µs].
+    /// Interval \[µs\].
     pub interval_us: u64,
-    /// Duration of each side [s].
+    /// Duration of each side \[s\].
     pub duration_s: f64,
 }
 
@@ -172,7 +172,7 @@ pub struct BenchSummary {
     pub merged: LatencyComparison,
     /// Each round's comparison.
     pub rounds: Vec<LatencyComparison>,
-    /// The worst round's compute-time p99 [ns] (NaN when no round reported one).
+    /// The worst round's compute-time p99 \[ns\] (NaN when no round reported one).
     pub compute_p99_ns_worst_round: f64,
     /// Each round's loop run (the demo's summary).
     pub loop_runs: Vec<DemoSummary>,
@@ -188,7 +188,7 @@ impl BenchSummary {
     }
 }
 
-/// A round's compute-time p99 [ns] from its loop run (NaN when missing).
+/// A round's compute-time p99 \[ns\] from its loop run (NaN when missing).
 pub fn compute_p99_ns(run: &DemoSummary) -> f64 {
     run.controller["compute"]["p99_ns"]
         .as_f64()

@@ -65,7 +65,7 @@ pub struct DemoOptions {
     pub config: PathBuf,
     /// `timer` or `lockstep` (or `triggered`).
     pub mode: Mode,
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub duration_s: f64,
     /// The run folder.
     pub out: PathBuf,
@@ -80,13 +80,13 @@ pub struct DemoOptions {
 pub struct DemoTracking {
     /// Samples in the merged trace.
     pub samples: usize,
-    /// RMS of `y − y_d` after `transient_s` [m].
+    /// RMS of `y − y_d` after `transient_s` \[m\].
     pub rms_error_m: f64,
-    /// Largest `|y − y_d|` after `transient_s` [m].
+    /// Largest `|y − y_d|` after `transient_s` \[m\].
     pub peak_error_m: f64,
-    /// RMS of `ŷ − y` over the run [m].
+    /// RMS of `ŷ − y` over the run \[m\].
     pub observer_rms_y_m: f64,
-    /// Largest `|u|` [V].
+    /// Largest `|u|` \[V\].
     pub peak_abs_u_v: f64,
     /// Total variation of `u` per second [V/s].
     pub chattering_v_per_s: f64,
@@ -97,9 +97,9 @@ pub struct DemoTracking {
 pub struct DemoSummary {
     /// The mode.
     pub mode: Mode,
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub duration_s: f64,
-    /// Wall-clock time of the run [s].
+    /// Wall-clock time of the run \[s\].
     pub wall_s: f64,
     /// Tracking figures.
     pub tracking: DemoTracking,

@@ -20,7 +20,7 @@ use crate::orchestrate::demo::{DemoError, DemoOptions, read_json, spawn, wait, w
 use crate::rt;
 use crate::wire::{ControllerState, FaultCode, StatusFrame};
 
-/// Growth of the resident memory after warm-up that still counts as flat [bytes]: a few
+/// Growth of the resident memory after warm-up that still counts as flat \[bytes\]: a few
 /// pages of allocator and stdio slack.
 pub const GROWTH_TOLERANCE_BYTES: u64 = 256 * 1024;
 
@@ -50,9 +50,9 @@ pub struct SoakOptions {
     pub config: PathBuf,
     /// `lockstep`, `timer` or `triggered`.
     pub mode: Mode,
-    /// Rig time [s].
+    /// Rig time \[s\].
     pub duration_s: f64,
-    /// Sample period [s] (for the progress).
+    /// Sample period \[s\] (for the progress).
     pub sample_period_s: f64,
     /// The run folder.
     pub out: PathBuf,
@@ -65,19 +65,19 @@ pub struct SoakOptions {
 /// What the progress callback is told, about every 200 ms.
 #[derive(Clone, Copy, Debug)]
 pub struct Progress {
-    /// Rig time done [s].
+    /// Rig time done \[s\].
     pub rig_s: f64,
-    /// Rig time in all [s].
+    /// Rig time in all \[s\].
     pub total_s: f64,
-    /// Wall time so far [s].
+    /// Wall time so far \[s\].
     pub wall_s: f64,
     /// The controller's newest status, once one arrived.
     pub status: Option<StatusFrame>,
-    /// The newest resident-memory samples (controller, plant) [bytes].
+    /// The newest resident-memory samples (controller, plant) \[bytes\].
     pub rss: (Option<u64>, Option<u64>),
 }
 
-/// Width of [`Progress::line`]'s bar [characters].
+/// Width of [`Progress::line`]'s bar \[characters\].
 pub const BAR_WIDTH: usize = 30;
 
 /// The shortest time between two progress lines a terminal is shown.
@@ -120,22 +120,22 @@ impl Progress {
 /// One resident-memory sample.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct RssSample {
-    /// Wall time since the start [s].
+    /// Wall time since the start \[s\].
     pub wall_s: f64,
-    /// The controller's `VmRSS` [bytes] (0 once it ended).
+    /// The controller's `VmRSS` \[bytes\] (0 once it ended).
     pub controller_bytes: u64,
-    /// The plant's `VmRSS` [bytes] (0 once it ended).
+    /// The plant's `VmRSS` \[bytes\] (0 once it ended).
     pub plant_bytes: u64,
 }
 
 /// Memory figures of one process.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct MemoryVerdict {
-    /// The last sample of the warm-up [bytes].
+    /// The last sample of the warm-up \[bytes\].
     pub after_warmup_bytes: u64,
-    /// The largest sample after it [bytes].
+    /// The largest sample after it \[bytes\].
     pub max_after_warmup_bytes: u64,
-    /// Their difference (0 if it shrank) [bytes].
+    /// Their difference (0 if it shrank) \[bytes\].
     pub growth_bytes: u64,
     /// Growth beyond [`GROWTH_TOLERANCE_BYTES`].
     pub grew: bool,
@@ -146,9 +146,9 @@ pub struct MemoryVerdict {
 pub struct SoakSummary {
     /// The mode.
     pub mode: Mode,
-    /// Rig time [s].
+    /// Rig time \[s\].
     pub duration_s: f64,
-    /// Wall time [s].
+    /// Wall time \[s\].
     pub wall_s: f64,
     /// Sensor frames the plant published.
     pub samples: u64,

@@ -75,7 +75,7 @@ pub struct ChainOptions {
     pub config: PathBuf,
     /// `timer`, `triggered` or `lockstep`.
     pub mode: Mode,
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub duration_s: f64,
     /// The run folder.
     pub out: PathBuf,
@@ -92,9 +92,9 @@ pub struct ChainOptions {
 pub struct ChainSummary {
     /// The mode.
     pub mode: Mode,
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub duration_s: f64,
-    /// Wall-clock time of the run [s].
+    /// Wall-clock time of the run \[s\].
     pub wall_s: f64,
     /// Tracking figures of the merged trace.
     pub tracking: DemoTracking,
