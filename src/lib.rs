@@ -10,11 +10,12 @@
 //! socket of [`bridge::socket`]. [`config`] loads and validates the TOML presets and builds
 //! each process's settings; [`sim`] runs the offline studies; [`process`] holds the controller
 //! and the simulated plant, [`bridge`] the UDP bridge and the fake driver; [`orchestrate`]
-//! runs several of them as child processes (demo, soak, benchmarks, the UDP chain).
+//! runs several of them as child processes (demo, soak, benchmarks, the UDP chain); [`cli`]
+//! is the command line over all of it.
 //!
 //! Layers, bottom to top: `math` < `model` < `observer` < `control` < `pipeline` < `wire` <
 //! `safety` < `faults` < `metrics`, `telemetry` < `rt`, `ipc` < `config` < `sim` <
-//! `process`, `bridge` < `orchestrate`.
+//! `process`, `bridge` < `orchestrate` < `cli`.
 //!
 //! A module uses only modules of the layers below its own (`tests/layering.rs` checks it);
 //! the architecture as built is `docs/design.md`.
@@ -23,6 +24,7 @@
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod cli;
 pub mod config;
 pub mod control;
 pub mod faults;

@@ -1,0 +1,240 @@
+//! `ehactl bridge`, `fake-driver` and `udp-demo`: the UDP bridge to a rig's driver, the
+//! driver end around the simulated rig, and the whole chain as three processes.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use super::{
+    BRIDGE, CliError, config_for_children, current_exe, load_closed_loop, parse_duration,
+    samples_of, stop_flag, us,
+};
+use crate::bridge::fake_driver::FakeDriver;
+use crate::bridge::node::Bridge;
+use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::realtime::Mode;
+use crate::config::{ConfigError, ConfigErrors, LoadError};
+use crate::orchestrate::udp_chain::{self, BRIDGE_READY, ChainOptions, DRIVER_READY};
+use crate::orchestrate::unique_prefix;
+
+/// `udp-demo`'s default rig time.
+pub const UDP_DEMO_DURATION: &str = super::orchestrate::DEMO_DURATION;
+
+/// `ehactl bridge`.
+#[derive(clap::Args, Debug)]
+pub struct BridgeArgs {
+    /// Config file with a `[bridge]` section (e.g. config/bridge.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Output directory.
+    #[arg(long, default_value = "out/bridge")]
+    pub out: PathBuf,
+    /// Who keeps time (default: the config's `realtime.mode`).
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// iceoryx2 service prefix (default: the config's `ipc.prefix`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Override `bridge.bind`.
+    #[arg(long)]
+    pub bridge_addr: Option<SocketAddr>,
+    /// Override `bridge.driver`.
+    #[arg(long)]
+    pub driver_addr: Option<SocketAddr>,
+}
+
+/// `ehactl fake-driver`.
+#[derive(clap::Args, Debug)]
+pub struct FakeDriverArgs {
+    /// Config file with a `[bridge]` section (e.g. config/bridge.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Output directory.
+    #[arg(long, default_value = "out/fake-driver")]
+    pub out: PathBuf,
+    /// Who keeps time (default: the config's `realtime.mode`).
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// Simulated time, e.g. `10s` (default: the config's `run.duration_s`).
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: Option<f64>,
+    /// Override `bridge.bind` (where the sensor datagrams go).
+    #[arg(long)]
+    pub bridge_addr: Option<SocketAddr>,
+    /// Override `bridge.driver` (this process's own address).
+    #[arg(long)]
+    pub driver_addr: Option<SocketAddr>,
+}
+
+/// `ehactl udp-demo`.
+#[derive(clap::Args, Debug)]
+pub struct UdpDemoArgs {
+    /// Config file with a `[bridge]` section; without it the embedded config/bridge.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Simulated time, e.g. `10s`.
+    #[arg(long, value_parser = parse_duration, default_value = UDP_DEMO_DURATION)]
+    pub duration: f64,
+    /// Who keeps time.
+    #[arg(long, value_enum, default_value_t = Mode::Timer)]
+    pub mode: Mode,
+    /// The run folder.
+    #[arg(long, default_value = "out/udp-demo")]
+    pub out: PathBuf,
+    /// Run the fake driver in this network namespace (`ip netns exec`; root).
+    #[arg(long)]
+    pub driver_netns: Option<String>,
+    /// Run the controller and the bridge in this network namespace (`ip netns exec`; root).
+    #[arg(long)]
+    pub bridge_netns: Option<String>,
+}
+
+/// A closed-loop config that must have a `[bridge]` section (a bad config otherwise), with
+/// the address overrides applied.
+fn bridge_config(
+    path: &Path,
+    bind: Option<SocketAddr>,
+    driver: Option<SocketAddr>,
+) -> Result<ClosedLoopConfig, CliError> {
+    let (mut cfg, _) = load_closed_loop(Some(path))?;
+    let Some(b) = cfg.bridge.as_mut() else {
+        return Err(LoadError::Invalid(ConfigErrors(vec![ConfigError {
+            file: path.to_path_buf(),
+            line: 1,
+            column: 1,
+            key: "bridge".into(),
+            message: "this command needs a [bridge] section (see config/bridge.toml)".into(),
+        }]))
+        .into());
+    };
+    b.bind = bind.unwrap_or(b.bind);
+    b.driver = driver.unwrap_or(b.driver);
+    Ok(cfg)
+}
+
+/// Run the bridge until the run ends or a signal stops it.
+pub fn bridge(a: &BridgeArgs) -> Result<(), CliError> {
+    let mut cfg = bridge_config(&a.config, a.bridge_addr, a.driver_addr)?;
+    if let Some(m) = a.mode {
+        cfg.realtime.mode = m;
+    }
+    if let Some(p) = &a.prefix {
+        cfg.ipc.prefix = p.clone();
+    }
+    let stop = stop_flag()?;
+    let mut bridge = Bridge::new(&cfg, cfg.realtime.mode)?;
+    for w in bridge.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let driver = cfg.bridge.as_ref().map(|b| b.driver);
+    let summary = bridge.run(&cfg.ipc, &stop, |addr| {
+        eprintln!(
+            "{BRIDGE_READY} {addr}, driver {}, iceoryx2 prefix {}",
+            driver.map_or("-".into(), |d| d.to_string()),
+            cfg.ipc.prefix
+        );
+    })?;
+    bridge.write_outputs(&summary, &a.out)?;
+    eprintln!(
+        "bridge: {} forwarded, {} commands sent ({} held), {} dropped, watchdog trips {}",
+        summary.forwarded,
+        summary.commands_sent,
+        summary.held_commands,
+        summary.malformed.total(),
+        summary.watchdog_trips
+    );
+    Ok(())
+}
+
+/// Run the fake driver for the run's samples or until a signal stops it.
+pub fn fake_driver(a: &FakeDriverArgs) -> Result<(), CliError> {
+    let mut cfg = bridge_config(&a.config, a.bridge_addr, a.driver_addr)?;
+    if let Some(m) = a.mode {
+        cfg.realtime.mode = m;
+    }
+    if let Some(d) = a.duration {
+        cfg.run.duration_s = d;
+    }
+    let stop = stop_flag()?;
+    let mut driver = FakeDriver::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
+    for w in driver.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let bridge = cfg.bridge.as_ref().map(|b| b.bind);
+    let summary = driver.run(&stop, |addr| {
+        eprintln!(
+            "{DRIVER_READY} {addr} to the bridge at {}",
+            bridge.map_or("-".into(), |b| b.to_string())
+        );
+    })?;
+    driver.write_outputs(&summary, &a.out)?;
+    eprintln!(
+        "fake-driver: {} samples, {} late commands, round trip p50 {:.1} µs p99 {:.1} µs",
+        summary.samples,
+        summary.late_commands,
+        summary.round_trip.p50_ns as f64 / 1e3,
+        summary.round_trip.p99_ns as f64 / 1e3
+    );
+    Ok(())
+}
+
+/// Run the whole chain and print its figures.
+pub fn udp_demo(a: &UdpDemoArgs) -> Result<(), CliError> {
+    let config = config_for_children(a.config.as_deref(), &a.out, BRIDGE)?;
+    let config = std::path::absolute(&config).unwrap_or(config);
+    let cfg = bridge_config(&config, None, None)?;
+    let opts = ChainOptions {
+        config,
+        mode: a.mode,
+        duration_s: a.duration,
+        out: a.out.clone(),
+        prefix: unique_prefix(&cfg.ipc.prefix, "udp"),
+        driver_netns: a.driver_netns.clone(),
+        bridge_netns: a.bridge_netns.clone(),
+    };
+    let exe = current_exe()?;
+    println!(
+        "udp-demo: controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ fake driver, {:?} mode, {} s of rig time …",
+        a.mode, a.duration
+    );
+    let s = udp_chain::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
+    let t = &s.tracking;
+    println!(
+        "ran {:.1} s of rig time in {:.2} s wall; tracking RMS error {:.3} mm, peak {:.3} mm ({} samples)",
+        s.duration_s,
+        s.wall_s,
+        t.rms_error_m * 1e3,
+        t.peak_error_m * 1e3,
+        t.samples
+    );
+    println!("latency [µs]             p50      p99    p99.9      max");
+    for (name, v) in [
+        ("UDP round trip", &s.driver["round_trip"]),
+        ("sensor hop", &s.bridge["sensor_hop"]),
+        ("bridge turnaround", &s.bridge["turnaround"]),
+        ("command hop", &s.driver["command_hop"]),
+        ("controller sample age", &s.controller["sample_age"]),
+    ] {
+        println!(
+            "  {name:<21} {:>8} {:>8} {:>8} {:>8}",
+            us(&v["p50_ns"]),
+            us(&v["p99_ns"]),
+            us(&v["p999_ns"]),
+            us(&v["max_ns"])
+        );
+    }
+    println!(
+        "driver: {} samples, {} late commands; bridge: {} forwarded, {} held, {} dropped",
+        s.driver["samples"],
+        s.driver["late_commands"],
+        s.bridge["forwarded"],
+        s.bridge["held_commands"],
+        s.bridge["malformed"]
+            .as_object()
+            .map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum::<u64>())
+    );
+    println!(
+        "wrote {}/{{summary.json, trace.csv, closed_loop.png, round_trip.hgrm, turnaround.hgrm, …}}",
+        a.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,133 @@
+//! `ehactl check-config`, `check-rt` and `wire-layout`: checks and contracts, no processes.
+
+use std::path::PathBuf;
+
+use super::{CliError, Context};
+use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::manipulator::ManipulatorConfig;
+use crate::config::observers::ObserverStudyConfig;
+use crate::config::{self, ConfigKind, LoadError};
+use crate::ipc::services::service_table;
+use crate::ipc::wire::layout_table;
+use crate::rt::RtConfig;
+
+/// `ehactl check-config`.
+#[derive(clap::Args, Debug)]
+pub struct CheckConfigArgs {
+    /// The file: an observer-study, closed-loop or manipulator config (told by its sections).
+    pub file: PathBuf,
+}
+
+/// `ehactl check-rt`.
+#[derive(clap::Args, Debug)]
+pub struct CheckRtArgs {
+    /// The CPU the controller would be pinned to (default: `rt.cpu`'s default).
+    #[arg(long, default_value_t = RtConfig::default().cpu.unwrap_or_default())]
+    pub cpu: usize,
+    /// The SCHED_FIFO priority it would run at (default: `rt.fifo_priority`'s default).
+    #[arg(long, default_value_t = RtConfig::default().fifo_priority.unwrap_or_default())]
+    pub priority: u8,
+    /// Machine-readable JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `ehactl wire-layout`.
+#[derive(clap::Args, Debug)]
+pub struct WireLayoutArgs {
+    /// Machine-readable JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Parse and validate the file as the kind its sections tell ([`config::kind_of`]) and print
+/// the effective config.
+pub fn check_config(a: &CheckConfigArgs) -> Result<(), CliError> {
+    let file = &a.file;
+    let src = std::fs::read_to_string(file).map_err(|source| LoadError::Read {
+        path: file.clone(),
+        source,
+    })?;
+    let invalid = |e| CliError::BadConfig(LoadError::Invalid(e));
+    let printed = match config::kind_of(&src) {
+        ConfigKind::Manipulator => toml::to_string_pretty(
+            &config::from_str::<ManipulatorConfig>(file, &src).map_err(invalid)?,
+        ),
+        ConfigKind::ClosedLoop => toml::to_string_pretty(
+            &config::from_str::<ClosedLoopConfig>(file, &src).map_err(invalid)?,
+        ),
+        ConfigKind::ObserverStudy => toml::to_string_pretty(
+            &config::from_str::<ObserverStudyConfig>(file, &src).map_err(invalid)?,
+        ),
+    };
+    match printed {
+        Ok(s) => print!("{s}"),
+        Err(e) => eprintln!("(cannot print the effective config: {e})"),
+    }
+    Ok(())
+}
+
+/// Print the preflight report; unfit ([`CliError::Unfit`]) when a check is bad.
+pub fn check_rt(a: &CheckRtArgs) -> Result<(), CliError> {
+    let report = crate::rt::check::run(a.cpu, a.priority)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.to_text());
+    }
+    if report.fit_for_strict {
+        Ok(())
+    } else {
+        Err(CliError::Unfit {
+            bad: report.counts.bad,
+        })
+    }
+}
+
+/// Print the wire layout and the services, as a table or as JSON.
+pub fn wire_layout(a: &WireLayoutArgs) -> Result<(), CliError> {
+    let wire = layout_table();
+    // Through a JSON value, so that keys print in the same (sorted) order as ever.
+    let services = serde_json::to_value(service_table()).context("the services table")?;
+    if a.json {
+        let v = serde_json::json!({"wire": wire, "services": services});
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!(
+        "layout version {}, {} axis slots, native byte order",
+        wire.layout_version, wire.max_axes
+    );
+    for t in &wire.types {
+        println!(
+            "\n{} — type name {}, size {}, align {}",
+            t.name, t.type_name, t.size, t.align
+        );
+        for f in &t.fields {
+            println!(
+                "  {:>4}  {:>4}  {:<16} {}",
+                f.offset, f.size, f.kind, f.name
+            );
+        }
+    }
+    println!();
+    for (name, bit) in &wire.status_bits {
+        println!("{name} = {bit:#x}");
+    }
+    let mut states: Vec<_> = wire.controller_states.iter().collect();
+    states.sort_by_key(|(_, v)| **v);
+    for (name, v) in states {
+        println!("controller state {v} = {name}");
+    }
+    println!();
+    for e in services["services"].as_array().into_iter().flatten() {
+        println!(
+            "{{prefix}}/{:<14} {:<17} {:<15} {}",
+            e["suffix"].as_str().unwrap_or(""),
+            e["kind"].as_str().unwrap_or(""),
+            e["payload"].as_str().unwrap_or(""),
+            e["qos"]
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,164 @@
+//! The CLI's one error type and its exit statuses.
+
+use std::error::Error as StdError;
+
+use crate::config::{EXIT_BAD_CONFIG, LoadError};
+
+/// The exit statuses of `ehactl`, each with what it means (the `--help` text is made from
+/// this table).
+pub const EXIT_STATUSES: [(u8, &str); 5] = [
+    (
+        exit::SUCCESS,
+        "success (check-rt: fit for `rt.strict = true`)",
+    ),
+    (
+        exit::RUNTIME,
+        "runtime failure (a service, a child process, a file, a signal handler)",
+    ),
+    (
+        exit::UNFIT,
+        "check-rt: a check is bad, a real-time setup step would fail",
+    ),
+    (exit::USAGE, "usage error: bad arguments (EX_USAGE)"),
+    (
+        exit::BAD_CONFIG,
+        "bad configuration: every error with file, line and key (EX_CONFIG)",
+    ),
+];
+
+/// The exit statuses by name.
+pub mod exit {
+    /// Success.
+    pub const SUCCESS: u8 = 0;
+    /// A runtime failure.
+    pub const RUNTIME: u8 = 1;
+    /// `check-rt`: unfit for strict real-time mode.
+    pub const UNFIT: u8 = crate::rt::check::EXIT_UNFIT_FOR_STRICT;
+    /// Bad arguments (`EX_USAGE` of sysexits.h).
+    pub const USAGE: u8 = 64;
+    /// A bad configuration (`EX_CONFIG` of sysexits.h).
+    pub const BAD_CONFIG: u8 = super::EXIT_BAD_CONFIG as u8;
+}
+
+/// Why a command failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// A config file is missing, unreadable or invalid: exit [`exit::BAD_CONFIG`].
+    #[error("bad configuration\n{0}")]
+    BadConfig(#[from] LoadError),
+    /// Arguments that parse but do not fit together: exit [`exit::USAGE`].
+    #[error("{0}")]
+    Usage(String),
+    /// `check-rt` found a bad check (its report says which): exit [`exit::UNFIT`].
+    #[error("not fit for `rt.strict = true`: {bad} check(s) bad")]
+    Unfit {
+        /// How many checks are bad.
+        bad: usize,
+    },
+    /// A runtime failure, with what was being done: exit [`exit::RUNTIME`].
+    #[error("{context}")]
+    Context {
+        /// What was being done.
+        context: String,
+        /// The cause.
+        #[source]
+        source: Box<dyn StdError + Send + Sync>,
+    },
+    /// A runtime failure: exit [`exit::RUNTIME`].
+    #[error(transparent)]
+    Runtime(Box<dyn StdError + Send + Sync>),
+}
+
+impl CliError {
+    /// The process exit status.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::BadConfig(_) => exit::BAD_CONFIG,
+            CliError::Usage(_) => exit::USAGE,
+            CliError::Unfit { .. } => exit::UNFIT,
+            CliError::Context { .. } | CliError::Runtime(_) => exit::RUNTIME,
+        }
+    }
+
+    /// The message for stderr: this error and, for a runtime failure, each cause after a
+    /// `: ` (a bad config's errors are complete as they are).
+    pub fn report(&self) -> String {
+        let mut s = format!("error: {self}");
+        if !matches!(self, CliError::BadConfig(_)) {
+            let mut cause = self.source();
+            while let Some(c) = cause {
+                s.push_str(&format!(": {c}"));
+                cause = c.source();
+            }
+        }
+        s
+    }
+}
+
+/// Errors that become a [`CliError::Runtime`] by `?`.
+macro_rules! runtime_errors {
+    ($($t:ty),* $(,)?) => {$(
+        impl From<$t> for CliError {
+            fn from(e: $t) -> Self {
+                CliError::Runtime(Box::new(e))
+            }
+        }
+    )*};
+}
+
+runtime_errors!(
+    std::io::Error,
+    serde_json::Error,
+    crate::bridge::fake_driver::FakeDriverError,
+    crate::bridge::node::BridgeError,
+    crate::orchestrate::bench::BenchError,
+    crate::orchestrate::demo::DemoError,
+    crate::orchestrate::soak::SoakError,
+    crate::orchestrate::udp_chain::ChainError,
+    crate::process::controller::ControllerError,
+    crate::process::operator::OperatorError,
+    crate::process::plant::PlantError,
+    crate::rt::check::CheckRtError,
+);
+
+/// `.context(…)` on any result: its error becomes a [`CliError::Context`].
+pub trait Context<T> {
+    /// Say what was being done when it failed.
+    fn context(self, context: impl Into<String>) -> Result<T, CliError>;
+}
+
+impl<T, E: StdError + Send + Sync + 'static> Context<T> for Result<T, E> {
+    fn context(self, context: impl Into<String>) -> Result<T, CliError> {
+        self.map_err(|e| CliError::Context {
+            context: context.into(),
+            source: Box::new(e),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_error_has_its_documented_status_and_a_runtime_one_its_causes() {
+        let io = || std::io::Error::other("disk full");
+        let e = Err::<(), _>(io()).context("writing out/x").unwrap_err();
+        assert_eq!(e.exit_code(), 1);
+        assert_eq!(e.report(), "error: writing out/x: disk full");
+        assert_eq!(CliError::from(io()).report(), "error: disk full");
+        assert_eq!(CliError::Usage("no".into()).exit_code(), 64);
+        assert_eq!(CliError::Unfit { bad: 2 }.exit_code(), 3);
+        let bad = CliError::from(LoadError::Read {
+            path: "x.toml".into(),
+            source: io(),
+        });
+        assert_eq!(bad.exit_code(), 78);
+        assert_eq!(
+            bad.report(),
+            "error: bad configuration\ncannot read x.toml: disk full"
+        );
+        let codes: Vec<u8> = EXIT_STATUSES.iter().map(|(c, _)| *c).collect();
+        assert_eq!(codes, [0, 1, 3, 64, 78]);
+    }
+}

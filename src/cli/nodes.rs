@@ -1,0 +1,131 @@
+//! `ehactl controller` and `ehactl plant`: one real-time process each (normally children of
+//! `demo`, `soak` or `bench`).
+
+use std::path::PathBuf;
+
+use super::{CliError, load_closed_loop, parse_duration, parse_fault, samples_of, stop_flag};
+use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::realtime::Mode;
+use crate::faults::FaultSpec;
+use crate::process::controller::Controller;
+use crate::process::plant::Plant;
+
+/// The most trace rows a process keeps unless `--trace-rows` says otherwise.
+pub const MAX_TRACE_ROWS: u64 = 1_000_000;
+
+fn trace_rows_help() -> String {
+    format!(
+        "Rows of the trace to keep (default: the whole run, at most {MAX_TRACE_ROWS}; 0 = none)"
+    )
+}
+
+/// What the controller and the plant share.
+#[derive(clap::Args, Debug)]
+pub struct ProcessArgs {
+    /// Config file; without it the embedded config/rig.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Who keeps time (default: the config's `realtime.mode`).
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// iceoryx2 service prefix (default: the config's `ipc.prefix`).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Simulated time, e.g. `10`, `10s`, `2min`, `1h` (default: the config's `run.duration_s`).
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: Option<f64>,
+    /// Inject a fault, `kind@at[:frames[:magnitude]]` (e.g. `nan@2s:10`, `stop@3s`,
+    /// `overrun@2s:20:1500`); repeatable; added to the config's `[[faults]]`.
+    #[arg(long = "fault", value_parser = parse_fault)]
+    pub faults: Vec<FaultSpec>,
+    /// Rows of the trace to keep.
+    #[arg(long, help = trace_rows_help())]
+    pub trace_rows: Option<usize>,
+}
+
+impl ProcessArgs {
+    /// The config, with the command line's overrides applied, and its base folder.
+    fn load(&self) -> Result<(ClosedLoopConfig, PathBuf), CliError> {
+        let (mut cfg, base) = load_closed_loop(self.config.as_deref())?;
+        if let Some(m) = self.mode {
+            cfg.realtime.mode = m;
+        }
+        if let Some(p) = &self.prefix {
+            cfg.ipc.prefix = p.clone();
+        }
+        if let Some(d) = self.duration {
+            cfg.run.duration_s = d;
+        }
+        cfg.faults.extend(self.faults.iter().copied());
+        Ok((cfg, base))
+    }
+
+    /// `--trace-rows`, else the whole run of `samples` up to [`MAX_TRACE_ROWS`].
+    fn trace_rows(&self, samples: u64) -> usize {
+        self.trace_rows
+            .unwrap_or(samples.min(MAX_TRACE_ROWS) as usize)
+    }
+}
+
+/// `ehactl controller`.
+#[derive(clap::Args, Debug)]
+pub struct ControllerArgs {
+    /// What the controller and the plant share.
+    #[command(flatten)]
+    pub process: ProcessArgs,
+    /// Output directory.
+    #[arg(long, default_value = "out/controller")]
+    pub out: PathBuf,
+}
+
+/// `ehactl plant`.
+#[derive(clap::Args, Debug)]
+pub struct PlantArgs {
+    /// What the controller and the plant share.
+    #[command(flatten)]
+    pub process: ProcessArgs,
+    /// Output directory.
+    #[arg(long, default_value = "out/plant")]
+    pub out: PathBuf,
+}
+
+/// Run the controller until the run ends or a signal stops it.
+pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
+    let (cfg, base) = a.process.load()?;
+    let stop = stop_flag()?;
+    let rows = a.process.trace_rows(samples_of(&cfg));
+    let mut c = Controller::new(&cfg, &base, cfg.realtime.mode, rows)?;
+    for w in c.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let summary = c.run(&cfg.ipc, &stop, u64::MAX)?;
+    c.write_outputs(&summary, &a.out)?;
+    eprintln!(
+        "controller: {} cycles, {} stale, {} rejected, {} lost; compute p99 {:.1} µs",
+        summary.counters.cycles,
+        summary.counters.stale_cycles,
+        summary.counters.rejected_frames,
+        summary.counters.lost_frames,
+        summary.compute.p99_ns as f64 / 1e3
+    );
+    Ok(())
+}
+
+/// Run the simulated plant for the run's samples or until a signal stops it.
+pub fn plant(a: &PlantArgs) -> Result<(), CliError> {
+    let (cfg, _) = a.process.load()?;
+    let stop = stop_flag()?;
+    let samples = samples_of(&cfg);
+    let rows = a.process.trace_rows(samples);
+    let mut p = Plant::new(&cfg, cfg.realtime.mode, samples)?.with_trace_rows(rows);
+    for w in p.setup_rt()? {
+        eprintln!("warning: {w}");
+    }
+    let summary = p.run(&cfg.ipc, &stop)?;
+    p.write_outputs(&summary, &a.out)?;
+    eprintln!(
+        "plant: {} samples, {} late commands",
+        summary.samples, summary.late_commands
+    );
+    Ok(())
+}

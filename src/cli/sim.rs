@@ -1,0 +1,299 @@
+//! `ehactl sim …`: the offline, deterministic studies (observers, the observer sweep, the
+//! closed loop, the manipulator).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use super::{Context, MANIPULATOR, OBSERVERS, load_closed_loop, load_or, parse_duration};
+use crate::cli::CliError;
+use crate::config::manipulator::ManipulatorConfig;
+use crate::config::observers::ObserverStudyConfig;
+use crate::observer::Form;
+use crate::sim;
+
+/// The simulations.
+#[derive(clap::Subcommand)]
+pub enum SimCommand {
+    /// P1's HSMO, AHSMO and A+HSMO on one simulated rig trajectory.
+    Observers(ObserversArgs),
+    /// Sweep the A+HSMO's M(0) per channel (the evidence for p1-tuned.toml).
+    ObserverSweep(ObserversArgs),
+    /// The NDO-SMC closing the loop on the P1 rig (through the A+HSMO) or P2's cylinder.
+    ClosedLoop(ClosedLoopArgs),
+    /// P3's ANDO, BSMC and OBSMC on its two-link or single-link arm.
+    Manipulator(ManipulatorArgs),
+}
+
+/// The observer's reading, as `--form` names it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FormArg {
+    /// Reading A: differentiators on the outputs plus the algebraic eq. (13).
+    Differentiator,
+    /// Reading B: the nominal model injected into the channels.
+    Model,
+}
+
+impl From<FormArg> for Form {
+    fn from(f: FormArg) -> Self {
+        match f {
+            FormArg::Differentiator => Form::Differentiator,
+            FormArg::Model => Form::Model,
+        }
+    }
+}
+
+/// `sim observers` and `sim observer-sweep`.
+#[derive(clap::Args, Debug)]
+pub struct ObserversArgs {
+    /// Config file; without it the embedded config/p1-tuned.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/observers")]
+    pub out: PathBuf,
+    /// Override the config's observer reading.
+    #[arg(long, value_enum)]
+    pub form: Option<FormArg>,
+}
+
+impl ObserversArgs {
+    /// The config, with `--form` applied.
+    fn load(&self) -> Result<ObserverStudyConfig, CliError> {
+        let mut cfg: ObserverStudyConfig = load_or(self.config.as_deref(), OBSERVERS)?;
+        if let Some(f) = self.form {
+            cfg.observer.form = f.into();
+        }
+        Ok(cfg)
+    }
+}
+
+/// `sim closed-loop`.
+#[derive(clap::Args, Debug)]
+pub struct ClosedLoopArgs {
+    /// Config file; without it the embedded config/rig.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/closed-loop")]
+    pub out: PathBuf,
+    /// Override `run.duration_s`, e.g. `10s`.
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: Option<f64>,
+}
+
+/// `sim manipulator`.
+#[derive(clap::Args, Debug)]
+pub struct ManipulatorArgs {
+    /// Config file; without it the embedded config/p3-two-link.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/manipulator")]
+    pub out: PathBuf,
+}
+
+/// Run one simulation.
+pub fn run(c: SimCommand) -> Result<(), CliError> {
+    match c {
+        SimCommand::Observers(a) => observers(&a),
+        SimCommand::ObserverSweep(a) => sweep(&a),
+        SimCommand::ClosedLoop(a) => closed_loop(&a),
+        SimCommand::Manipulator(a) => manipulator(&a),
+    }
+}
+
+fn observers(args: &ObserversArgs) -> Result<(), CliError> {
+    let cfg = args.load()?;
+    let started = Instant::now();
+    let result = sim::observers::run(&cfg);
+    let compute_s = started.elapsed().as_secs_f64();
+    sim::observers::write_outputs(&result, &args.out)
+        .context(format!("writing the results into {}", args.out.display()))?;
+    let total_s = started.elapsed().as_secs_f64();
+    let s = &result.summary;
+    println!(
+        "simulated {:.1} s ({} samples, {:?} reading) in {:.3} s compute ({:.0}× real time), {:.3} s with outputs",
+        s.duration_s,
+        s.samples,
+        s.form,
+        compute_s,
+        s.duration_s / compute_s,
+        total_s
+    );
+    println!(
+        "{:<6} {:>11} {:>11} {:>11} {:>11} {:>11}   (RMS after transient)",
+        "", "y [m]", "ẏ [m/s]", "P_L [Pa]", "v_e [V]", "v̇_e [V/s]"
+    );
+    for (name, o) in [
+        ("hsmo", &s.observers.hsmo),
+        ("ahsmo", &s.observers.ahsmo),
+        ("aplus", &s.observers.aplus),
+    ] {
+        let r = o.rms_after_transient;
+        println!(
+            "{name:<6} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e}",
+            r.y_m, r.y_dot_m_s, r.p_l_pa, r.v_e_v, r.v_e_dot_v_s
+        );
+    }
+    println!(
+        "wrote {}/{{summary.json, trace.csv, states.png, gains.png, disturbances.png}}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn sweep(args: &ObserversArgs) -> Result<(), CliError> {
+    let cfg = args.load()?;
+    let points = sim::sweep::sweep(&cfg, |done, total| {
+        eprint!("\rsweep: {done}/{total} runs");
+        if done == total {
+            eprintln!();
+        }
+    });
+    sim::sweep::write_sweep(&points, &args.out)
+        .context(format!("writing the sweep into {}", args.out.display()))?;
+    for c in ["y", "p_l", "v_e"] {
+        let best = points.iter().filter(|p| p.channel == c).min_by(|a, b| {
+            let key = |p: &sim::sweep::SweepPoint| match c {
+                "y" => p.rms.y_dot_m_s,
+                "p_l" => p.rms.p_l_pa,
+                _ => p.rms.v_e_dot_v_s,
+            };
+            key(a).total_cmp(&key(b))
+        });
+        if let Some(b) = best {
+            println!("{c:>4}: best M(0) = {:.3e}  (RMS {:?})", b.m0, b.rms);
+        }
+    }
+    println!("wrote {}/{{sweep.csv, sweep.png}}", args.out.display());
+    Ok(())
+}
+
+fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
+    let (mut cfg, base) = load_closed_loop(args.config.as_deref())?;
+    if let Some(d) = args.duration {
+        cfg.run.duration_s = d;
+        cfg.run.transient_s = cfg.run.transient_s.min(0.5 * d);
+    }
+    let started = Instant::now();
+    let r = sim::closed_loop::run(&cfg, &base).context("running the closed loop")?;
+    let compute_s = started.elapsed().as_secs_f64();
+    sim::closed_loop::write_outputs(&r, &args.out)
+        .context(format!("writing the results into {}", args.out.display()))?;
+    let s = &r.summary;
+    let sim_s = s.duration_s * s.variants.0.len() as f64;
+    println!(
+        "simulated {} variant(s) × {:.1} s on the {} plant in {:.3} s ({:.0}× real time)",
+        s.variants.0.len(),
+        s.duration_s,
+        s.plant,
+        compute_s,
+        sim_s / compute_s
+    );
+    println!(
+        "{:<14} {:>12} {:>12} {:>10} {:>12} {:>12} {:>12}",
+        "variant",
+        "rms e [mm]",
+        "peak e [mm]",
+        "peak|u| V",
+        "TV(u) [V/s]",
+        "SSTE [mm²]",
+        "SSCI [V²]"
+    );
+    for (name, v) in &s.variants.0 {
+        let t = &v.tracking;
+        println!(
+            "{name:<14} {:>12.4} {:>12.4} {:>10.3} {:>12.2} {:>12.4e} {:>12.4e}",
+            t.rms_error_m * 1e3,
+            t.peak_error_m * 1e3,
+            t.peak_abs_u_v,
+            t.chattering_v_per_s,
+            v.sste,
+            v.ssci
+        );
+    }
+    println!(
+        "wrote {}/{{summary.json, trace.csv, closed_loop.png}}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn manipulator(args: &ManipulatorArgs) -> Result<(), CliError> {
+    let cfg: ManipulatorConfig = load_or(args.config.as_deref(), MANIPULATOR)?;
+    let started = Instant::now();
+    let r = sim::manipulator::run(&cfg);
+    let compute_s = started.elapsed().as_secs_f64();
+    sim::manipulator::write_outputs(&r, &args.out)
+        .context(format!("writing the results into {}", args.out.display()))?;
+    let s = &r.summary;
+    println!(
+        "simulated {} case(s) × {:.1} s on the {} arm in {:.3} s",
+        s.cases.0.len(),
+        s.duration_s,
+        s.plant,
+        compute_s
+    );
+    println!(
+        "{:<30} {:>6} {:>11} {:>11} {:>13} {:>11} {:>12} {:>8}",
+        "case",
+        "law",
+        "ISTE rad²s",
+        "ISCT N²m²s",
+        "TV(τ) N·m/s",
+        "max settle",
+        "|Δ̃| end kg",
+        "frozen"
+    );
+    for (name, c) in &s.cases.0 {
+        let settle = c
+            .estimation
+            .max_settle_time_after_change_s
+            .map_or("-".to_string(), |x| format!("{x:.3} s"));
+        let end = c
+            .estimation
+            .final_error_kg
+            .iter()
+            .fold(0.0f64, |m, x| m.max(x.abs()));
+        println!(
+            "{name:<30} {:>6} {:>11.4e} {:>11.4e} {:>13.3} {:>11} {:>12.2e} {:>8}",
+            format!("{:?}", c.law).to_lowercase(),
+            c.iste_rad2_s,
+            c.isct_n2m2_s,
+            c.chattering_nm_per_s,
+            settle,
+            end,
+            c.gain.frozen_samples
+        );
+    }
+    if let Some(f) = &s.frequency {
+        println!(
+            "frequency study (L = {}, η = {}, μ = {}): max |d − d̂| after {} s [rad/s²]",
+            f.ndo_gain_per_s, f.eta_per_s, f.mu_per_s, f.steady_from_s
+        );
+        println!(
+            "{:>8} {:>10} {:>10} {:>10} {:>12}",
+            "ω rad/s", "NDO", "ANDO", "theory", "|NDO−ANDO|"
+        );
+        for c in &f.cases {
+            println!(
+                "{:>8} {:>10.4} {:>10.4} {:>10.4} {:>12.2e}",
+                c.omega_rad_s,
+                c.ndo_max_error_rad_s2,
+                c.ando_max_error_rad_s2,
+                c.ndo_theory_rad_s2,
+                c.max_ndo_ando_difference_rad_s2
+            );
+        }
+    }
+    println!(
+        "wrote {}/{{summary.json, trace.csv, payload.png, tracking.png{}}}",
+        args.out.display(),
+        if s.frequency.is_some() {
+            ", frequency.csv, frequency.png, frequency_max_error.png"
+        } else {
+            ""
+        }
+    );
+    Ok(())
+}
