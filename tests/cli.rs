@@ -1,5 +1,5 @@
-//! The `ehactl` executable: outputs of `sim observers`, and bad configs refused with the file,
-//! line and key and exit code 78 (issue 2 "Must show"; DESIGN §5).
+//! The `ehactl` executable: outputs of `sim observers`, bad configs refused with the file,
+//! line and key and exit code 78, and the other exit statuses `--help` documents.
 
 mod common;
 
@@ -425,9 +425,102 @@ fn bad_safety_and_fault_keys_are_refused_before_any_service() {
             assert!(!dir.join("out").exists(), "{name} {what}: wrote outputs");
         }
     }
-    // A malformed --fault is refused by the command line parser, naming the form.
+    // A malformed --fault is refused by the command line parser (a usage error), naming the
+    // form.
     let dir = common::scratch("cli-bad-fault-arg");
     let o = ehactl(&["demo", "--fault", "nan", "--duration", "1s"], &dir);
-    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(o.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&o.stderr).contains("kind@at"));
+}
+
+/// `--help` lists the exit statuses, and it and `--version` exit 0 on stdout.
+#[test]
+fn help_documents_the_exit_statuses() {
+    let dir = common::scratch("cli-help");
+    let o = ehactl(&["--help"], &dir);
+    assert_eq!(o.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("Exit status:"), "{text}");
+    for (code, what) in ehactl::cli::EXIT_STATUSES {
+        let line = format!("{code:>3}  {what}");
+        assert!(text.contains(&line), "no `{line}` in:\n{text}");
+    }
+    let o = ehactl(&["--version"], &dir);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("ehactl "));
+}
+
+/// Arguments the parser refuses exit 64 (`EX_USAGE`), not clap's own 2, and write nothing.
+#[test]
+fn a_usage_error_exits_64() {
+    let dir = common::scratch("cli-usage");
+    for args in [
+        vec!["no-such-command"],
+        vec!["demo", "--duration", "soon"],
+        vec!["demo", "--mode", "sometimes"],
+        vec!["sim", "observers", "--form", "guess"],
+        vec!["bench", "latency", "--rounds", "0"],
+        vec!["bench", "latency", "--rate-hz", "50000"],
+        vec!["check-config"],
+    ] {
+        let o = ehactl(&args, &dir);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(64), "{args:?}: {err}");
+        assert!(err.starts_with("error: "), "{args:?}: {err}");
+    }
+    // Arguments that parse but do not fit together are usage errors too.
+    let o = ehactl(
+        &[
+            "bench",
+            "latency",
+            "--duration",
+            "3s",
+            "--rounds",
+            "2",
+            "--out",
+            "out",
+        ],
+        &dir,
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(64), "{err}");
+    assert!(err.contains("per side and round"), "{err}");
+    assert!(!dir.join("out").exists());
+}
+
+/// A config file that cannot be read is a bad configuration (78), named in the message.
+#[test]
+fn a_missing_config_file_exits_78() {
+    let dir = common::scratch("cli-missing-config");
+    for args in [
+        vec!["controller", "--config", "missing.toml", "--out", "out"],
+        vec![
+            "sim",
+            "closed-loop",
+            "--config",
+            "missing.toml",
+            "--out",
+            "out",
+        ],
+        vec!["check-config", "missing.toml"],
+    ] {
+        let o = ehactl(&args, &dir);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(78), "{args:?}: {err}");
+        assert!(err.contains("error: bad configuration"), "{args:?}: {err}");
+        assert!(err.contains("cannot read missing.toml"), "{args:?}: {err}");
+    }
+    assert!(!dir.join("out").exists());
+}
+
+/// A runtime failure exits 1 with what was being done and why: here the demo's run folder
+/// cannot be created, since a file stands where its parent should be.
+#[test]
+fn a_runtime_failure_exits_1_with_its_cause() {
+    let dir = common::scratch("cli-runtime");
+    std::fs::write(dir.join("blocker"), "").unwrap();
+    let o = ehactl(&["demo", "--duration", "1s", "--out", "blocker/demo"], &dir);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.starts_with("error: creating blocker/demo: "), "{err}");
 }
