@@ -319,8 +319,8 @@ fn check_rt_json_has_one_judged_line_per_check_and_a_consistent_exit_status() {
     );
 }
 
-/// A CPU that is not there is bad (exit 3) on any machine; an impossible priority is a usage
-/// error (exit 1) before anything is tried.
+/// A CPU that is not there is bad (exit 3) on any machine; an impossible priority is refused
+/// by the check itself (exit 1) before anything is tried.
 #[test]
 fn check_rt_judges_the_cpu_asked_for() {
     let dir = common::scratch("cli-check-rt-cpu");
