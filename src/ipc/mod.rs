@@ -1,5 +1,7 @@
 //! Inter-process communication over iceoryx2 0.10 (DESIGN §3): the wire types of the sensor,
-//! command and telemetry frames ([`wire`]) and the services that carry them ([`services`]).
+//! command and telemetry frames ([`wire`]) and the services that carry them ([`services`]);
+//! [`answer`] is the I/O side's wait for the answer to a frame (poll, spin, yield or sleep to
+//! a deadline), shared by the plant, the bridge and the fake driver.
 //!
 //! This module and `rt` are the only ones that touch the OS. Its one `unsafe` is the
 //! `ZeroCopySend` implementation of each pure wire type of [`crate::wire`] ([`wire`]), which
@@ -8,6 +10,7 @@
 //! All peers must run exactly iceoryx2 0.10.0 (pinned `=0.10.0`; `iceoryx2==0.10.0` for
 //! Python) and use the same service prefix and root path ([`IpcConfig`]).
 
+pub mod answer;
 pub mod services;
 pub mod wire;
 

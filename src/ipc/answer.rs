@@ -1,0 +1,244 @@
+//! Waiting for the answer to one frame: the plant and the bridge wait for the controller's
+//! command for sample k, the fake driver for the bridge's command datagram. The policy — how
+//! long to spin, when to read the clock, when to yield or sleep, when to give up — is written
+//! once here; what "an answer" is, and the clock, are the caller's.
+//!
+//! No iceoryx2 and no clock of its own: the caller supplies a `poll` closure (receive, decide
+//! whether it is the answer), a `clock` (`CLOCK_MONOTONIC` in the processes, a counter in
+//! tests) and an `idle` hook run at every clock check (the plant and the bridge refresh their
+//! publisher's connections there, so a controller that attached late still gets the frame).
+//! The only system calls made here are the pauses of [`Pause`]; the loop allocates nothing.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// What a spinning wait does at each clock check, once the deadline has not passed yet.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pause {
+    /// `sched_yield`: let others run (lockstep runs SCHED_OTHER, and its peer may share the
+    /// CPU).
+    Yield,
+    /// Sleep this long [ns] (under SCHED_FIFO a spinning thread is throttled by the kernel).
+    SleepNs(u64),
+}
+
+/// How to wait for the answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WaitPolicy {
+    /// Poll without blocking (`poll(0)`), checking the stop flag after every poll; every
+    /// `check_every` polls read the clock, give up past the deadline, run `idle` and pause.
+    Spin {
+        /// Polls between clock checks (at least 1).
+        check_every: u32,
+        /// What to do at a clock check.
+        pause: Pause,
+    },
+    /// Read the clock and the stop flag first, then let the poll block for the time left, in
+    /// slices of at most `slice_ns` so a stop request is seen (`poll(ns)` must return within
+    /// `ns`). For a socket with a receive timeout.
+    Block {
+        /// The longest single blocking poll [ns].
+        slice_ns: u64,
+    },
+}
+
+impl WaitPolicy {
+    /// The plant's and the bridge's spin: in lockstep, yield every 512 polls (no clock keeps
+    /// the pace, the peer may need the CPU); on a clock, sleep 10 µs every 64 polls.
+    pub const fn spin(lockstep: bool) -> Self {
+        if lockstep {
+            WaitPolicy::Spin {
+                check_every: 512,
+                pause: Pause::Yield,
+            }
+        } else {
+            WaitPolicy::Spin {
+                check_every: 64,
+                pause: Pause::SleepNs(10_000),
+            }
+        }
+    }
+
+    /// The fake driver's blocking receive, in slices of at most 100 ms.
+    pub const BLOCK_100_MS: Self = WaitPolicy::Block {
+        slice_ns: 100_000_000,
+    };
+}
+
+/// How a wait ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Waited<T> {
+    /// The poll returned the answer.
+    Answer(T),
+    /// The deadline passed without one.
+    GaveUp,
+    /// The stop flag was set.
+    Stopped,
+}
+
+/// Wait for the answer until `give_up_ns` (on `clock`'s scale) or `stop`, as `policy` says.
+/// `poll(block_ns)` looks once (blocking at most `block_ns`; 0 under [`WaitPolicy::Spin`])
+/// and returns `Some` when it has the answer; its error ends the wait at once.
+///
+/// Real-time path: no allocation; the only system calls are the policy's pauses (and whatever
+/// `poll`, `clock` and `idle` make).
+pub fn wait_for_answer<T, E>(
+    policy: WaitPolicy,
+    give_up_ns: u64,
+    stop: &AtomicBool,
+    mut clock: impl FnMut() -> u64,
+    mut poll: impl FnMut(u64) -> Result<Option<T>, E>,
+    mut idle: impl FnMut(),
+) -> Result<Waited<T>, E> {
+    match policy {
+        WaitPolicy::Spin { check_every, pause } => {
+            let check_every = check_every.max(1);
+            let mut polls = 0u32;
+            loop {
+                if let Some(a) = poll(0)? {
+                    return Ok(Waited::Answer(a));
+                }
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(Waited::Stopped);
+                }
+                polls = polls.wrapping_add(1);
+                if polls.is_multiple_of(check_every) {
+                    if clock() > give_up_ns {
+                        return Ok(Waited::GaveUp);
+                    }
+                    idle();
+                    match pause {
+                        Pause::Yield => std::thread::yield_now(),
+                        Pause::SleepNs(ns) => std::thread::sleep(Duration::from_nanos(ns)),
+                    }
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+        }
+        WaitPolicy::Block { slice_ns } => loop {
+            let now = clock();
+            if stop.load(Ordering::Relaxed) {
+                return Ok(Waited::Stopped);
+            }
+            if now >= give_up_ns {
+                return Ok(Waited::GaveUp);
+            }
+            if let Some(a) = poll((give_up_ns - now).min(slice_ns))? {
+                return Ok(Waited::Answer(a));
+            }
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::Cell;
+
+    /// A clock that advances 1 ns per reading.
+    fn ticking() -> impl FnMut() -> u64 {
+        let mut t = 0;
+        move || {
+            t += 1;
+            t
+        }
+    }
+
+    #[test]
+    fn spin_returns_the_answer_and_reads_the_clock_only_every_check() {
+        let stop = AtomicBool::new(false);
+        let reads = Cell::new(0u32);
+        let polls = Cell::new(0u32);
+        let r: Result<_, ()> = wait_for_answer(
+            WaitPolicy::Spin {
+                check_every: 4,
+                pause: Pause::Yield,
+            },
+            u64::MAX,
+            &stop,
+            || {
+                reads.set(reads.get() + 1);
+                0
+            },
+            |block_ns| {
+                assert_eq!(block_ns, 0);
+                polls.set(polls.get() + 1);
+                Ok((polls.get() == 10).then_some(7))
+            },
+            || {},
+        );
+        assert_eq!(r, Ok(Waited::Answer(7)));
+        assert_eq!(reads.get(), 2, "after polls 4 and 8");
+    }
+
+    #[test]
+    fn spin_gives_up_past_the_deadline_and_runs_idle_before_each_pause() {
+        let stop = AtomicBool::new(false);
+        let idles = Cell::new(0u32);
+        let r: Result<Waited<()>, ()> = wait_for_answer(
+            WaitPolicy::spin(true),
+            3,
+            &stop,
+            ticking(),
+            |_| Ok(None),
+            || idles.set(idles.get() + 1),
+        );
+        assert_eq!(r, Ok(Waited::GaveUp));
+        assert_eq!(idles.get(), 3, "clock 1, 2, 3 are not past 3; 4 is");
+    }
+
+    #[test]
+    fn stop_and_poll_errors_end_the_wait() {
+        let stop = AtomicBool::new(true);
+        let r: Result<Waited<()>, ()> = wait_for_answer(
+            WaitPolicy::spin(false),
+            u64::MAX,
+            &stop,
+            ticking(),
+            |_| Ok(None),
+            || {},
+        );
+        assert_eq!(r, Ok(Waited::Stopped));
+        let go = AtomicBool::new(false);
+        let r: Result<Waited<()>, &str> = wait_for_answer(
+            WaitPolicy::spin(false),
+            u64::MAX,
+            &go,
+            ticking(),
+            |_| Err("x"),
+            || {},
+        );
+        assert_eq!(r, Err("x"));
+    }
+
+    #[test]
+    fn block_hands_the_poll_the_time_left_in_slices() {
+        let stop = AtomicBool::new(false);
+        let mut asked = Vec::new();
+        let t = Cell::new(0u64);
+        let r: Result<Waited<()>, ()> = wait_for_answer(
+            WaitPolicy::Block { slice_ns: 40 },
+            100,
+            &stop,
+            || t.get(),
+            |ns| {
+                asked.push(ns);
+                t.set(t.get() + ns); // the poll blocked for all it was given
+                Ok(None)
+            },
+            || {},
+        );
+        assert_eq!(r, Ok(Waited::GaveUp));
+        assert_eq!(asked, [40, 40, 20]);
+        let r: Result<_, ()> = wait_for_answer(
+            WaitPolicy::BLOCK_100_MS,
+            100,
+            &stop,
+            || 0,
+            |_| Ok(Some(1)),
+            || {},
+        );
+        assert_eq!(r, Ok(Waited::Answer(1)));
+    }
+}
