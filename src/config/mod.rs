@@ -8,6 +8,7 @@
 pub mod bridge;
 pub mod closed_loop;
 pub mod error;
+pub mod io_nodes;
 pub mod manipulator;
 pub mod observers;
 pub mod realtime;
