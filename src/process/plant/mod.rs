@@ -1,4 +1,4 @@
-//! `ehactl plant`: the simulated P1 rig as the other end of the loop (issue 4 item 4).
+//! `ehactl plant`: the simulated P1 rig as the other end of the loop.
 //!
 //! Each period: publish the sensor frame of sample k (true state plus seeded noise), take the
 //! command, apply it zero-order-held over `[t_k, t_{k+1})` (RK4 sub-steps), measure the
@@ -21,25 +21,47 @@
 //!
 //! The true position of every sample is recorded (`plant_trace.csv`) so the demo can build
 //! the same `trace.csv` as `ehactl sim closed-loop`.
+//!
+//! # Core and shell
+//!
+//! [`PlantCore`] ([`core`]) is the rig, its faults and its watchdog, one period at a time,
+//! with every instant an argument; [`Plant::run`] is the shell around it: wait for the clock
+//! (or not, in lockstep) → [`PlantCore::sample`] → publish and notify → wait for the answer
+//! ([`crate::ipc::answer`], receiving into [`PlantCore::offer`]) → [`PlantCore::end_period`]
+//! → record. Its settings are [`PlantSettings`].
+//!
+//! # `sensor_ready` and a third-party plant
+//!
+//! The plant notifies `sensor_ready` after every published frame, in every mode. Only the
+//! controller's `triggered` mode waits on it (`services::wait_events`, 1 ms timeout): a plant
+//! that does not notify leaves a triggered controller waking on that timeout, taking frames
+//! up to a millisecond late and counting stale cycles. In `timer` mode the controller wakes
+//! on its own clock and in `lockstep` it polls the sensor service for the next frame, so
+//! neither reads the event. A third-party lockstep plant therefore need not notify; what it
+//! must do is publish sample k on the sensor service (history 1, so a controller that
+//! attaches late still gets it once the publisher updates its connections), then poll the
+//! command service until a command with `sample_seq == k` arrives (or one with state
+//! `Stopped`, the controller's last), ignoring commands with `sample_seq == NO_SAMPLE` (state
+//! announcements), and only then publish sample k + 1. Notifying anyway does no harm (the
+//! event is not queued per notification), and keeps the plant usable in triggered mode.
+
+pub mod core;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::Serialize;
 
-use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+pub use self::core::{Offered, PlantCore, PlantCounts};
+use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::io_nodes::{IoSettingsError, PlantSettings};
 use crate::config::realtime::Mode;
-use crate::faults::{Publish, SensorFaults};
+use crate::faults::Publish;
+use crate::ipc::answer::{self, WaitPolicy, Waited};
 use crate::ipc::services::{self, IpcConfig};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
-use crate::model::p1::P1Rig;
 use crate::rt::{self, RtReport, Ticker};
-use crate::safety::CommandWatchdog;
 use crate::telemetry::records::Recorder;
-use crate::wire::{
-    ControllerState, LAYOUT_VERSION, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
-    STATUS_SIMULATED, SensorFrame,
-};
 
 /// Why the plant process stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -107,46 +129,46 @@ pub struct PlantSummary {
 /// `latched` is 1 while the watchdog's safe command applies.
 pub const PLANT_COLS: [&str; 5] = ["seq", "t_s", "y_m", "u_applied_v", "latched"];
 
-/// The plant process, built (all allocation done) and ready to run.
+/// The plant process, built (all allocation done) and ready to run: the shell around a
+/// [`PlantCore`].
 pub struct Plant {
-    cfg: ClosedLoopConfig,
-    mode: Mode,
+    s: PlantSettings,
     samples: u64,
-    rig: P1Rig,
+    core: PlantCore,
     e2e: LatencyHistogram,
     trace: Recorder<5>,
-    faults: SensorFaults,
-    late: u64,
     rt_report: Option<RtReport>,
 }
 
-impl Plant {
-    /// A plant for `samples` samples (k = 0 … samples − 1).
-    pub fn new(cfg: &ClosedLoopConfig, mode: Mode, samples: u64) -> Result<Self, PlantError> {
-        let PlantConfig::P1(p) = &cfg.plant else {
-            return Err(PlantError::NotP1);
-        };
-        let rig = P1Rig::new(*p, cfg.run.sample_period_s, cfg.run.seed);
-        let faults = SensorFaults::new(&cfg.faults, cfg.run.sample_period_s);
-        if mode == Mode::Lockstep
-            && let Some(f) = cfg
-                .faults
-                .iter()
-                .find(|f| f.kind.needs_clock() && f.kind != crate::faults::FaultKind::Overrun)
-        {
-            return Err(PlantError::FaultNeedsClock(f.kind));
+impl From<IoSettingsError> for PlantError {
+    fn from(e: IoSettingsError) -> Self {
+        match e {
+            IoSettingsError::FaultNeedsClock(k) => PlantError::FaultNeedsClock(k),
+            IoSettingsError::NotP1 | IoSettingsError::NoBridgeSection => PlantError::NotP1,
         }
-        Ok(Self {
-            cfg: cfg.clone(),
-            mode,
+    }
+}
+
+impl Plant {
+    /// A plant for `samples` samples (k = 0 … samples − 1): [`Plant::with_settings`] on
+    /// [`PlantSettings::from_config`].
+    pub fn new(cfg: &ClosedLoopConfig, mode: Mode, samples: u64) -> Result<Self, PlantError> {
+        Ok(Self::with_settings(
+            PlantSettings::from_config(cfg, mode)?,
             samples,
-            rig,
+        ))
+    }
+
+    /// A plant for `samples` samples with these settings.
+    pub fn with_settings(s: PlantSettings, samples: u64) -> Self {
+        Self {
+            core: PlantCore::new(&s, samples),
+            s,
+            samples,
             e2e: LatencyHistogram::new(),
             trace: Recorder::new(PLANT_COLS, samples.min(1_000_000) as usize),
-            faults,
-            late: 0,
             rt_report: None,
-        })
+        }
     }
 
     /// Keep at most `rows` rows of `plant_trace.csv` (0 for a soak: no trace, flat memory).
@@ -157,7 +179,7 @@ impl Plant {
 
     /// Pin and prioritise the calling thread as `[realtime.plant]` says; returns the warnings.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, PlantError> {
-        let report = rt::setup_current_thread(&self.mode.rt_config(&self.cfg.realtime.plant))?;
+        let report = rt::setup_current_thread(&self.s.rt)?;
         let w = report.warnings();
         self.rt_report = Some(report);
         Ok(w)
@@ -166,180 +188,107 @@ impl Plant {
     /// Run until all samples are done or `stop` is set. Ports are created here, on the
     /// calling thread.
     pub fn run(&mut self, ipc: &IpcConfig, stop: &AtomicBool) -> Result<PlantSummary, PlantError> {
-        let node =
-            services::create_node(ipc, "plant").map_err(|e| PlantError::Ipc(e.to_string()))?;
-        let sensor =
-            services::sensor_publisher(&node, ipc).map_err(|e| PlantError::Ipc(e.to_string()))?;
-        let command =
-            services::command_subscriber(&node, ipc).map_err(|e| PlantError::Ipc(e.to_string()))?;
-        let ready = services::sensor_ready_notifier(&node, ipc)
-            .map_err(|e| PlantError::Ipc(e.to_string()))?;
-        let ts = self.cfg.run.sample_period_s;
-        let period_ns = (ts * 1e9).round() as u64;
-        let timeout_ns = (self.cfg.realtime.lockstep_timeout_s * 1e9) as u64;
+        let e = |x: &dyn std::fmt::Display| PlantError::Ipc(x.to_string());
+        let node = services::create_node(ipc, "plant").map_err(|x| e(&x))?;
+        let sensor = services::sensor_publisher(&node, ipc).map_err(|x| e(&x))?;
+        let command = services::command_subscriber(&node, ipc).map_err(|x| e(&x))?;
+        let ready = services::sensor_ready_notifier(&node, ipc).map_err(|x| e(&x))?;
+        let lockstep = self.s.mode == Mode::Lockstep;
+        let period_ns = (self.s.sample_period_s * 1e9).round() as u64;
+        let timeout_ns = (self.s.lockstep_timeout_s * 1e9) as u64;
         let mut ticker = Ticker::aligned(period_ns, 0)
-            .map_err(|e| PlantError::Ipc(format!("clock: {e}")))?
-            .with_overrun_policy(self.cfg.realtime.overrun);
-        let mut frame = SensorFrame::zeroed();
-        frame.axis_count = 1;
-        let mut u_v = 0.0;
-        let mut published = 0;
-        let safe_u = self.cfg.realtime.plant_safe_command_v;
-        let u_max = self.cfg.controller.u_max_v;
-        let mut watchdog = CommandWatchdog::new(self.cfg.realtime.watchdog_periods);
-        let (mut not_running, mut worst_ns, mut bad) = (0u64, 0u64, 0u64);
-        let mut last_fresh_ns = rt::now_ns();
+            .map_err(|x| PlantError::Ipc(format!("clock: {x}")))?
+            .with_overrun_policy(self.s.overrun);
+        let policy = WaitPolicy::spin(lockstep);
+        self.core.start(rt::now_ns());
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
                 break;
             }
             // The sample's time stamp is when it is taken; the answer window is anchored to
             // the clock's deadline, so one late wake-up cannot shift the samples after it.
-            let (t_publish, deadline_ns) = if self.mode == Mode::Lockstep {
+            let (t_publish, deadline_ns) = if lockstep {
                 let now = rt::now_ns();
                 (now, now)
             } else {
                 let d = ticker.wait().deadline_ns;
                 (d.max(rt::now_ns()), d)
             };
-            let z = self.rig.measure();
-            frame.layout_version = LAYOUT_VERSION;
-            frame.seq = k;
-            frame.t_sample_ns = t_publish;
-            frame.axes[0].y_m = z.y_m;
-            frame.axes[0].p_l_pa = z.p_l_pa;
-            frame.axes[0].v_e_v = z.v_e_v;
-            frame.axes[0].status = STATUS_SIMULATED
-                | if k + 1 == self.samples {
-                    STATUS_END_OF_RUN
-                } else {
-                    0
-                }
-                | if watchdog.latched() {
-                    STATUS_SAFE_COMMAND_LATCHED
-                } else {
-                    0
-                };
-            let y_true = self.rig.state()[0];
-            let publish = self.faults.apply(k, &mut frame);
+            let publish = self.core.sample(k, t_publish);
             if let Publish::Late(ns) = publish {
                 rt::sleep_until_ns(t_publish + ns);
             }
-            let mut answered = false;
-            let mut fresh = false;
             if publish != Publish::Never {
-                services::send_copy(&sensor, &frame).map_err(|e| PlantError::Ipc(e.to_string()))?;
+                services::send_copy(&sensor, self.core.frame()).map_err(|x| e(&x))?;
                 let _ = services::notify(&ready);
-                published += 1;
                 // Wait for the answer to this frame: in lockstep as long as it takes, otherwise
                 // until 90 % of the period has passed (then the previous command is held).
-                let give_up = if self.mode == Mode::Lockstep {
+                let give_up = if lockstep {
                     t_publish + timeout_ns
                 } else {
                     deadline_ns + period_ns * 9 / 10
                 };
-                let mut spins = 0u32;
-                loop {
-                    match services::receive_latest(&command) {
-                        // The answer to this frame, or the controller's last frame (Stopped,
-                        // which may overwrite the answer in the latest-value buffer).
-                        Ok(Some(c))
-                            if c.layout_version == LAYOUT_VERSION
-                                && (c.sample_seq == frame.seq
-                                    || c.controller_state == ControllerState::Stopped as u32) =>
-                        {
-                            let now = rt::now_ns();
-                            self.e2e.record(now as i64 - t_publish as i64);
-                            answered = true;
-                            let u = c.axes[0].u_v;
-                            // Only a Running controller's finite command is applied and counts
-                            // as fresh; any other answer gets the plant's safe command now.
-                            if u.is_finite()
-                                && c.controller_state == ControllerState::Running as u32
-                            {
-                                u_v = u;
-                                fresh = true;
-                                last_fresh_ns = now;
-                            } else {
-                                u_v = safe_u;
-                                not_running += 1;
-                            }
-                            break;
+                let (core, e2e) = (&mut self.core, &mut self.e2e);
+                let waited = answer::wait_for_answer(
+                    policy,
+                    give_up,
+                    stop,
+                    rt::now_ns,
+                    |_| -> Result<_, PlantError> {
+                        let Some(c) = services::receive_latest(&command).map_err(|x| e(&x))? else {
+                            return Ok(None);
+                        };
+                        let now = rt::now_ns();
+                        if core.offer(&c, now) == Offered::Ignored {
+                            return Ok(None);
                         }
-                        Ok(_) => {}
-                        Err(e) => return Err(PlantError::Ipc(e.to_string())),
-                    }
-                    if stop.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    spins += 1;
-                    if spins.is_multiple_of(if self.mode == Mode::Lockstep { 512 } else { 64 }) {
-                        if rt::now_ns() > give_up {
-                            break;
-                        }
-                        // A subscriber that attached after the send gets the history sample
-                        // only when the publisher updates its connections (iceoryx2 has no
-                        // background thread), so a controller started late still sees it.
+                        e2e.record(now as i64 - t_publish as i64);
+                        Ok(Some(()))
+                    },
+                    // A subscriber that attached after the send gets the history sample only
+                    // when the publisher updates its connections (iceoryx2 has no background
+                    // thread), so a controller started late still sees it.
+                    || {
                         let _ = services::update_connections(&sensor);
-                        if self.mode == Mode::Lockstep {
-                            std::thread::yield_now();
-                        } else {
-                            std::thread::sleep(std::time::Duration::from_micros(10));
-                        }
-                    } else {
-                        std::hint::spin_loop();
-                    }
-                }
-                if !answered {
-                    if self.mode == Mode::Lockstep && !stop.load(Ordering::Relaxed) {
+                    },
+                )?;
+                if waited != Waited::Answer(()) {
+                    if lockstep && !stop.load(Ordering::Relaxed) {
                         return Err(PlantError::NoAnswer {
-                            seq: frame.seq,
-                            timeout_s: self.cfg.realtime.lockstep_timeout_s,
+                            seq: self.core.frame().seq,
+                            timeout_s: self.s.lockstep_timeout_s,
                         });
                     }
-                    self.late += 1;
+                    self.core.missed();
                 }
             }
-            // The command watchdog (DESIGN §4): no fresh command for `watchdog_periods`
-            // periods → the safe command, latched and flagged in the sensor frames, until a
-            // Running controller answers again. (Lockstep has no clock: a missing answer
-            // ended the run above.)
-            let trips = watchdog.trips();
-            if watchdog.period(fresh || self.mode == Mode::Lockstep) {
-                u_v = safe_u;
-                if watchdog.trips() > trips {
-                    worst_ns = worst_ns.max(rt::now_ns().saturating_sub(last_fresh_ns));
-                }
-            }
-            if !(u_v.is_finite() && u_v.abs() <= u_max) {
-                bad += 1;
-            }
-            self.trace.push([
-                k as f64,
-                k as f64 * ts,
-                y_true,
-                u_v,
-                f64::from(u8::from(watchdog.latched())),
-            ]);
-            self.rig.step(u_v);
+            let row = self.core.end_period(k, rt::now_ns());
+            self.trace.push(row);
         }
-        Ok(PlantSummary {
-            mode: self.mode,
-            samples: published,
-            late_commands: self.late,
-            watchdog_trips: watchdog.trips(),
-            latched_samples: watchdog.latched_periods(),
-            not_running_answers: not_running,
-            watchdog_worst_ns: worst_ns,
-            faults_injected: self.faults.injected(),
-            bad_commands: bad,
+        Ok(self.summary())
+    }
+
+    /// The summary so far.
+    pub fn summary(&self) -> PlantSummary {
+        let c = self.core.counts();
+        let w = self.core.watchdog();
+        PlantSummary {
+            mode: self.s.mode,
+            samples: c.published,
+            late_commands: c.late,
+            watchdog_trips: w.trips(),
+            latched_samples: w.latched_periods(),
+            not_running_answers: c.not_running,
+            watchdog_worst_ns: c.watchdog_worst_ns,
+            faults_injected: self.core.faults_injected(),
+            bad_commands: c.bad,
             end_to_end: self.e2e.percentiles(),
             rt: self
                 .rt_report
                 .as_ref()
                 .map(|r| vec![r.summary()])
                 .unwrap_or_default(),
-        })
+        }
     }
 
     /// Write `plant_summary.json`, `plant_trace.csv` and `end_to_end.hgrm` into `dir`.
