@@ -1,5 +1,4 @@
-//! `ehactl bridge`: the I/O side of the loop for a real rig's driver (issue 7 item 1). It
-//! takes the simulated plant's place on iceoryx2 — the same sensor publisher, command
+//! `ehactl bridge`: the I/O side of the loop for a real rig's driver. It takes the simulated plant's place on iceoryx2 — the same sensor publisher, command
 //! subscriber and sensor-ready event — and talks to the driver over UDP
 //! (`docs/wire-udp.md`), so the controller cannot tell the difference.
 //!
@@ -12,9 +11,9 @@
 //!
 //! The driver keeps the clock: the bridge has none. In `timer` and `triggered` mode it waits
 //! `bridge.command_timeout_us` for the command, then answers with the last command, flagged
-//! [`FLAG_HELD`]; the command watchdog (the plant's [`CommandWatchdog`]) latches the safe
+//! [`FLAG_HELD`](crate::bridge::udp_wire::FLAG_HELD); the command watchdog (the plant's [`CommandWatchdog`]) latches the safe
 //! command after `bridge.watchdog_periods` such samples, flags it in the command datagrams
-//! ([`FLAG_SAFE_COMMAND`]) and in the sensor frames (`STATUS_SAFE_COMMAND_LATCHED`), until a
+//! ([`FLAG_SAFE_COMMAND`](crate::bridge::udp_wire::FLAG_SAFE_COMMAND)) and in the sensor frames (`STATUS_SAFE_COMMAND_LATCHED`), until a
 //! Running controller answers again. In `lockstep` it waits `realtime.lockstep_timeout_s`
 //! and fails with a clear error if the controller never answers.
 //!
@@ -23,6 +22,13 @@
 //! loss; it keeps waiting for the driver to come back. A driver that returns after a loss
 //! counting from an earlier `seq` (restarted) starts a new session: its samples are forwarded
 //! again, published as `seq` + offset so the controller's `seq` keeps increasing.
+//!
+//! [`BridgeCore`] ([`core`]) holds all of that logic without socket, ports or clock; [`Bridge::run`]
+//! is the shell: receive a datagram → [`BridgeCore::datagram`] → publish and notify → wait for
+//! the answer ([`crate::ipc::answer`], receiving into [`BridgeCore::offer`]) →
+//! [`BridgeCore::answer`] → send → record. Its settings are [`BridgeSettings`].
+
+pub mod core;
 
 use std::net::SocketAddr;
 use std::path::Path;
@@ -30,23 +36,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use serde::Serialize;
-use zerocopy::little_endian::{F64, U16, U32, U64};
 
+pub use self::core::{BridgeCore, BridgeCounts, Forward};
 use crate::bridge::socket::{self, Received, UdpPort};
-use crate::bridge::udp_wire::{
-    self, CommandDatagram, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, RECV_BUF_LEN, SeqGate,
-};
-use crate::config::bridge::BridgeConfig;
+use crate::bridge::udp_wire::{MalformedCounts, RECV_BUF_LEN};
 use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::io_nodes::{BridgeSettings, IoSettingsError};
 use crate::config::realtime::Mode;
+use crate::ipc::answer::{self, WaitPolicy, Waited};
 use crate::ipc::services::{self, IpcConfig};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::rt::{self, RtReport};
 use crate::safety::CommandWatchdog;
-use crate::wire::{
-    ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
-    SensorFrame,
-};
 
 /// Why the bridge stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -144,33 +145,39 @@ pub struct BridgeSummary {
     pub rt: Vec<String>,
 }
 
-/// The bridge process, built and ready to run.
+/// The bridge process, built and ready to run: the shell around a [`BridgeCore`].
 pub struct Bridge {
-    cfg: ClosedLoopConfig,
-    b: BridgeConfig,
-    mode: Mode,
+    s: BridgeSettings,
     turnaround: LatencyHistogram,
     sensor_hop: LatencyHistogram,
     rt_report: Option<RtReport>,
 }
 
 impl Bridge {
-    /// A bridge for `cfg` (which must have a `[bridge]` section) in `mode`.
+    /// A bridge for `cfg` (which must have a `[bridge]` section) in `mode`:
+    /// [`Bridge::with_settings`] on [`BridgeSettings::from_config`].
     pub fn new(cfg: &ClosedLoopConfig, mode: Mode) -> Result<Self, BridgeError> {
-        let b = cfg.bridge.clone().ok_or(BridgeError::NoBridgeSection)?;
-        Ok(Self {
-            cfg: cfg.clone(),
-            b,
-            mode,
+        let s = BridgeSettings::from_config(cfg, mode).map_err(|e| match e {
+            IoSettingsError::NoBridgeSection
+            | IoSettingsError::NotP1
+            | IoSettingsError::FaultNeedsClock(_) => BridgeError::NoBridgeSection,
+        })?;
+        Ok(Self::with_settings(s))
+    }
+
+    /// A bridge with these settings.
+    pub fn with_settings(s: BridgeSettings) -> Self {
+        Self {
+            s,
             turnaround: LatencyHistogram::new(),
             sensor_hop: LatencyHistogram::new(),
             rt_report: None,
-        })
+        }
     }
 
     /// Pin and prioritise the calling thread as `[bridge.rt]` says; returns the warnings.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, BridgeError> {
-        let report = rt::setup_current_thread(&self.mode.rt_config(&self.b.rt))?;
+        let report = rt::setup_current_thread(&self.s.rt)?;
         let w = report.warnings();
         self.rt_report = Some(report);
         Ok(w)
@@ -189,213 +196,85 @@ impl Bridge {
         let sensor = services::sensor_publisher(&node, ipc).map_err(|x| e(&x))?;
         let command = services::command_subscriber(&node, ipc).map_err(|x| e(&x))?;
         let notifier = services::sensor_ready_notifier(&node, ipc).map_err(|x| e(&x))?;
-        let mut port = UdpPort::bind(self.b.bind, self.b.driver)?;
+        let mut port = UdpPort::bind(self.s.bind, self.s.driver)?;
         ready(port.local_addr());
 
-        let lockstep = self.mode == Mode::Lockstep;
-        let timeout_s = self.cfg.realtime.lockstep_timeout_s;
-        let wait_ns = if lockstep {
-            (timeout_s * 1e9) as u64
-        } else {
-            (self.b.command_timeout_us * 1e3) as u64
-        };
-        let driver_timeout_ns = (self.b.driver_timeout_ms * 1e6) as u64;
-        let poll = Duration::from_nanos(driver_timeout_ns.min(100_000_000));
-        let safe_u = self.b.safe_command_v;
-
+        let lockstep = self.s.mode == Mode::Lockstep;
+        let wait_ns = self.s.command_wait_ns();
+        let poll = Duration::from_nanos(self.s.driver_timeout_ns().min(100_000_000));
+        let policy = WaitPolicy::spin(lockstep);
+        let mut core = BridgeCore::new(&self.s);
         let mut buf = [0u8; RECV_BUF_LEN];
-        let mut gate = SeqGate::new();
-        let (mut seq_offset, mut last_published, mut sessions) = (0u64, None::<u64>, 1u64);
-        let mut watchdog = CommandWatchdog::new(self.b.watchdog_periods);
-        let mut counts = MalformedCounts::default();
-        let mut frame = SensorFrame::zeroed();
-        let mut answer = CommandDatagram::new();
-        let mut u = [safe_u; MAX_AXES];
-        let (mut state, mut fault) = (ControllerState::Starting as u32, 0u32);
-        let (mut received, mut forwarded, mut sent, mut fresh_n, mut held_n) = (0, 0, 0, 0, 0);
-        let mut losses = 0u64;
-        let mut last_rx: Option<u64> = None;
-        let mut present = false;
         let mut ended = EndReason::Stopped;
 
         while !stop.load(Ordering::Relaxed) {
-            let len = match port.recv(&mut buf, poll)? {
+            let (len, from_peer) = match port.recv(&mut buf, poll)? {
                 Received::Timeout => {
-                    if present && last_rx.is_some_and(|t| rt::now_ns() - t > driver_timeout_ns) {
-                        present = false;
-                        losses += 1;
-                    }
+                    core.quiet(rt::now_ns());
                     continue;
                 }
-                Received::Datagram { from_peer, len } => {
-                    received += 1;
-                    if !from_peer {
-                        counts.wrong_peer += 1;
-                        continue;
-                    }
-                    len
-                }
+                Received::Datagram { from_peer, len } => (len, from_peer),
             };
             let t_rx = rt::now_ns();
-            let d = match udp_wire::decode_sensor(&buf[..len]) {
-                Ok(d) => *d,
-                Err(m) => {
-                    counts.record(m);
-                    continue;
-                }
-            };
-            let driver_seq = d.seq.get();
-            let silent = last_rx.is_some_and(|t| t_rx - t > driver_timeout_ns);
-            if !present || silent {
-                // A silence (counted here if the receive timeouts did not see it, e.g. other
-                // senders kept the socket busy). A driver that comes back counting from an
-                // earlier `seq` has restarted: a new session, whose samples continue the
-                // published `seq` so the controller sees no step back.
-                if present {
-                    losses += 1;
-                }
-                if let (Some(last), Some(published)) = (gate.last(), last_published)
-                    && driver_seq <= last
-                {
-                    gate = SeqGate::new();
-                    seq_offset = published + 1 - driver_seq;
-                    sessions += 1;
-                }
-            }
-            if !gate.accept(driver_seq) {
-                counts.stale_seq += 1;
+            let Some(fwd) = core.datagram(&buf[..len], from_peer, t_rx) else {
                 continue;
-            }
-            let k = driver_seq + seq_offset;
-            last_published = Some(k);
-            present = true;
-            last_rx = Some(t_rx);
-            self.sensor_hop
-                .record(t_rx as i64 - d.t_send_ns.get() as i64);
-
-            // Publish sample k.
-            let n = usize::from(d.axis_count.get());
-            frame.layout_version = LAYOUT_VERSION;
-            frame.axis_count = n as u32;
-            frame.seq = k;
-            frame.t_sample_ns = t_rx;
-            let latched_bit = if watchdog.latched() {
-                STATUS_SAFE_COMMAND_LATCHED
-            } else {
-                0
             };
-            let mut end_of_run = false;
-            for (i, slot) in frame.axes.iter_mut().enumerate() {
-                let a = &d.axes[i];
-                if i < n {
-                    slot.y_m = a.y_m.get();
-                    slot.p_l_pa = a.p_l_pa.get();
-                    slot.v_e_v = a.v_e_v.get();
-                    slot.status = a.status.get() | latched_bit;
-                    end_of_run |= slot.status & STATUS_END_OF_RUN != 0;
-                } else {
-                    *slot = crate::wire::SensorAxis::ZERO;
-                }
-            }
-            services::send_copy(&sensor, &frame).map_err(|x| e(&x))?;
+            self.sensor_hop.record(fwd.sensor_hop_ns);
+            services::send_copy(&sensor, fwd.frame).map_err(|x| e(&x))?;
             let _ = services::notify(&notifier);
-            forwarded += 1;
+            let k = core.frame().seq;
 
             // Wait for command k (polling, as the plant does).
-            let give_up = t_rx + wait_ns;
-            let mut replied = false;
-            let mut fresh = false;
-            let mut spins = 0u32;
-            loop {
-                match services::receive_latest(&command) {
-                    Ok(Some(c)) if c.sample_seq == k && c.layout_version == LAYOUT_VERSION => {
-                        replied = true;
-                        state = c.controller_state;
-                        fault = c.fault_code;
-                        let finite = c.axes[..n].iter().all(|a| a.u_v.is_finite());
-                        if finite && state == ControllerState::Running as u32 {
-                            for (ui, a) in u.iter_mut().zip(&c.axes[..n]) {
-                                *ui = a.u_v;
-                            }
-                            fresh = true;
-                        }
-                        break;
+            let waited = answer::wait_for_answer(
+                policy,
+                t_rx + wait_ns,
+                stop,
+                rt::now_ns,
+                |_| -> Result<_, BridgeError> {
+                    match services::receive_latest(&command).map_err(|x| e(&x))? {
+                        Some(c) if core.offer(&c) => Ok(Some(())),
+                        _ => Ok(None),
                     }
-                    Ok(_) => {}
-                    Err(x) => return Err(e(&x)),
-                }
-                if stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                spins += 1;
-                if spins.is_multiple_of(if lockstep { 512 } else { 64 }) {
-                    if rt::now_ns() > give_up {
-                        break;
-                    }
-                    // A controller that subscribed after the send gets the history sample
-                    // only when the publisher updates its connections.
+                },
+                // A controller that subscribed after the send gets the history sample only
+                // when the publisher updates its connections.
+                || {
                     let _ = services::update_connections(&sensor);
-                    if lockstep {
-                        std::thread::yield_now();
-                    } else {
-                        std::thread::sleep(Duration::from_micros(10));
-                    }
-                } else {
-                    std::hint::spin_loop();
-                }
-            }
-            if !replied && lockstep && !stop.load(Ordering::Relaxed) {
-                return Err(BridgeError::NoAnswer { seq: k, timeout_s });
-            }
-            // The command watchdog (DESIGN §4), as the plant's. Lockstep has no clock: a
-            // missing answer ended the run above.
-            let latched = watchdog.period(fresh || lockstep);
-            if latched {
-                u = [safe_u; MAX_AXES];
+                },
+            )?;
+            if waited != Waited::Answer(()) && lockstep && !stop.load(Ordering::Relaxed) {
+                return Err(BridgeError::NoAnswer {
+                    seq: k,
+                    timeout_s: self.s.lockstep_timeout_s,
+                });
             }
 
             // Answer the driver: exactly one command datagram per forwarded sample.
-            answer.axis_count = U16::new(n as u16);
-            answer.seq = U64::new(sent);
-            answer.sample_seq = d.seq; // the driver's own numbering
-            answer.t_sample_ns = d.t_sample_ns;
-            answer.controller_state = U32::new(state);
-            answer.fault_code = U32::new(fault);
-            answer.flags = U32::new(
-                if latched { FLAG_SAFE_COMMAND } else { 0 } | if fresh { 0 } else { FLAG_HELD },
-            );
-            for (i, slot) in answer.u_v.iter_mut().enumerate() {
-                *slot = F64::new(if i < n { u[i] } else { 0.0 });
-            }
-            answer.t_command_ns = U64::new(rt::now_ns());
-            port.send(answer.seal())?;
+            let (bytes, end_of_run) = core.answer(rt::now_ns());
+            port.send(bytes)?;
             self.turnaround.record(rt::now_ns() as i64 - t_rx as i64);
-            sent += 1;
-            if fresh {
-                fresh_n += 1;
-            } else {
-                held_n += 1;
-            }
             if end_of_run {
                 ended = EndReason::EndOfRun;
                 break;
             }
         }
+        let c = core.counts();
+        let w: &CommandWatchdog = core.watchdog();
         Ok(BridgeSummary {
-            mode: self.mode,
+            mode: self.s.mode,
             bind: port.local_addr(),
             driver: port.peer(),
-            datagrams_received: received,
-            forwarded,
-            commands_sent: sent,
-            fresh_commands: fresh_n,
-            held_commands: held_n,
-            watchdog_trips: watchdog.trips(),
-            latched_samples: watchdog.latched_periods(),
-            malformed: counts,
-            driver_losses: losses,
-            last_seq: last_published,
-            driver_sessions: sessions,
+            datagrams_received: c.received,
+            forwarded: c.forwarded,
+            commands_sent: c.sent,
+            fresh_commands: c.fresh,
+            held_commands: c.held,
+            watchdog_trips: w.trips(),
+            latched_samples: w.latched_periods(),
+            malformed: core.malformed(),
+            driver_losses: c.driver_losses,
+            last_seq: core.last_published(),
+            driver_sessions: c.driver_sessions,
             ended,
             turnaround: self.turnaround.percentiles(),
             sensor_hop: self.sensor_hop.percentiles(),

@@ -1,0 +1,286 @@
+//! The bridge's core: the driver's datagrams in, sensor frames out; the controller's commands
+//! in, command datagrams out; the watchdog, the driver's sessions and the malformed-datagram
+//! counts in between. No iceoryx2, no socket, no clock: every instant is an argument.
+//!
+//! A sample, in order: [`BridgeCore::datagram`] (accept or refuse what the socket received;
+//! `Some` is the sensor frame to publish), then for each command frame received while
+//! waiting [`BridgeCore::offer`] (is it the answer?), then [`BridgeCore::answer`] (the
+//! watchdog and the command datagram to send). [`BridgeCore::quiet`] accounts a receive
+//! timeout. All run on the real-time path: no allocation, no system call.
+
+use zerocopy::little_endian::{F64, U16, U32, U64};
+
+use crate::bridge::udp_wire::{
+    self, COMMAND_LEN, CommandDatagram, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, SeqGate,
+};
+use crate::config::io_nodes::BridgeSettings;
+use crate::config::realtime::Mode;
+use crate::safety::CommandWatchdog;
+use crate::wire::{
+    CommandFrame, ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN,
+    STATUS_SAFE_COMMAND_LATCHED, SensorAxis, SensorFrame,
+};
+
+/// A sample accepted by [`BridgeCore::datagram`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Forward<'a> {
+    /// The sensor frame to publish (sample `frame.seq`).
+    pub frame: &'a SensorFrame,
+    /// The sensor hop: receipt − the driver's `t_send_ns` [ns].
+    pub sensor_hop_ns: i64,
+}
+
+/// The counters of a run so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BridgeCounts {
+    /// Datagrams received, from anyone, valid or not.
+    pub received: u64,
+    /// Sensor frames published.
+    pub forwarded: u64,
+    /// Command datagrams sent.
+    pub sent: u64,
+    /// Of those, with a fresh command of a Running controller.
+    pub fresh: u64,
+    /// Of those, without one.
+    pub held: u64,
+    /// Times the driver went silent for longer than `driver_timeout_ms`.
+    pub driver_losses: u64,
+    /// Driver sessions (1, plus one per restart of the driver).
+    pub driver_sessions: u64,
+}
+
+/// The bridge without its socket and ports.
+#[derive(Clone, Debug)]
+pub struct BridgeCore {
+    lockstep: bool,
+    safe_u: f64,
+    driver_timeout_ns: u64,
+    gate: SeqGate,
+    seq_offset: u64,
+    last_published: Option<u64>,
+    watchdog: CommandWatchdog,
+    malformed: MalformedCounts,
+    frame: SensorFrame,
+    answer: CommandDatagram,
+    u: [f64; MAX_AXES],
+    state: u32,
+    fault: u32,
+    counts: BridgeCounts,
+    last_rx: Option<u64>,
+    present: bool,
+    // The sample being answered.
+    n: usize,
+    driver_seq: U64,
+    driver_t_sample: U64,
+    end_of_run: bool,
+    fresh: bool,
+}
+
+impl BridgeCore {
+    /// A core with these settings. Not real-time.
+    pub fn new(s: &BridgeSettings) -> Self {
+        Self {
+            lockstep: s.mode == Mode::Lockstep,
+            safe_u: s.safe_command_v,
+            driver_timeout_ns: s.driver_timeout_ns(),
+            gate: SeqGate::new(),
+            seq_offset: 0,
+            last_published: None,
+            watchdog: CommandWatchdog::new(s.watchdog_periods),
+            malformed: MalformedCounts::default(),
+            frame: SensorFrame::zeroed(),
+            answer: CommandDatagram::new(),
+            u: [s.safe_command_v; MAX_AXES],
+            state: ControllerState::Starting as u32,
+            fault: 0,
+            counts: BridgeCounts {
+                driver_sessions: 1,
+                ..BridgeCounts::default()
+            },
+            last_rx: None,
+            present: false,
+            n: 0,
+            driver_seq: U64::new(0),
+            driver_t_sample: U64::new(0),
+            end_of_run: false,
+            fresh: false,
+        }
+    }
+
+    /// Nothing arrived within a receive timeout, at `now_ns`: a driver silent for longer
+    /// than `driver_timeout_ms` counts as one loss. Real-time path.
+    pub fn quiet(&mut self, now_ns: u64) {
+        if self.present
+            && self
+                .last_rx
+                .is_some_and(|t| now_ns - t > self.driver_timeout_ns)
+        {
+            self.present = false;
+            self.counts.driver_losses += 1;
+        }
+    }
+
+    /// A datagram `bytes` received at `t_rx_ns`, `from_peer` if its source is the configured
+    /// driver. Refused (counted by class, never forwarded): a wrong source, a malformed
+    /// datagram, a `seq` not newer than the last. A driver that comes back after a silence
+    /// counting from an earlier `seq` has restarted: a new session, whose samples are
+    /// published as `seq` + offset so the published `seq` keeps increasing. Returns the
+    /// sensor frame to publish (its `t_sample_ns` is `t_rx_ns`, the controller's time base).
+    /// Real-time path.
+    pub fn datagram(&mut self, bytes: &[u8], from_peer: bool, t_rx_ns: u64) -> Option<Forward<'_>> {
+        self.counts.received += 1;
+        if !from_peer {
+            self.malformed.wrong_peer += 1;
+            return None;
+        }
+        let d = match udp_wire::decode_sensor(bytes) {
+            Ok(d) => *d,
+            Err(m) => {
+                self.malformed.record(m);
+                return None;
+            }
+        };
+        let driver_seq = d.seq.get();
+        let silent = self
+            .last_rx
+            .is_some_and(|t| t_rx_ns - t > self.driver_timeout_ns);
+        if !self.present || silent {
+            // A silence (counted here if the receive timeouts did not see it, e.g. other
+            // senders kept the socket busy).
+            if self.present {
+                self.counts.driver_losses += 1;
+            }
+            if let (Some(last), Some(published)) = (self.gate.last(), self.last_published)
+                && driver_seq <= last
+            {
+                self.gate = SeqGate::new();
+                self.seq_offset = published + 1 - driver_seq;
+                self.counts.driver_sessions += 1;
+            }
+        }
+        if !self.gate.accept(driver_seq) {
+            self.malformed.stale_seq += 1;
+            return None;
+        }
+        let k = driver_seq + self.seq_offset;
+        self.last_published = Some(k);
+        self.present = true;
+        self.last_rx = Some(t_rx_ns);
+
+        let n = usize::from(d.axis_count.get());
+        let f = &mut self.frame;
+        f.layout_version = LAYOUT_VERSION;
+        f.axis_count = n as u32;
+        f.seq = k;
+        f.t_sample_ns = t_rx_ns;
+        let latched_bit = if self.watchdog.latched() {
+            STATUS_SAFE_COMMAND_LATCHED
+        } else {
+            0
+        };
+        let mut end_of_run = false;
+        for (i, slot) in f.axes.iter_mut().enumerate() {
+            let a = &d.axes[i];
+            if i < n {
+                slot.y_m = a.y_m.get();
+                slot.p_l_pa = a.p_l_pa.get();
+                slot.v_e_v = a.v_e_v.get();
+                slot.status = a.status.get() | latched_bit;
+                end_of_run |= slot.status & STATUS_END_OF_RUN != 0;
+            } else {
+                *slot = SensorAxis::ZERO;
+            }
+        }
+        self.n = n;
+        self.driver_seq = d.seq;
+        self.driver_t_sample = d.t_sample_ns;
+        self.end_of_run = end_of_run;
+        self.fresh = false;
+        self.counts.forwarded += 1;
+        Some(Forward {
+            frame: &self.frame,
+            sensor_hop_ns: t_rx_ns as i64 - d.t_send_ns.get() as i64,
+        })
+    }
+
+    /// A command frame received while waiting for the answer to the forwarded sample: true if
+    /// it is the answer (its `sample_seq` is the published `seq`); then its state and fault
+    /// code are kept, and a Running controller's finite command becomes the command (fresh).
+    /// Real-time path.
+    pub fn offer(&mut self, c: &CommandFrame) -> bool {
+        if c.sample_seq != self.frame.seq || c.layout_version != LAYOUT_VERSION {
+            return false;
+        }
+        self.state = c.controller_state;
+        self.fault = c.fault_code;
+        let n = self.n;
+        let finite = c.axes[..n].iter().all(|a| a.u_v.is_finite());
+        if finite && self.state == ControllerState::Running as u32 {
+            for (ui, a) in self.u.iter_mut().zip(&c.axes[..n]) {
+                *ui = a.u_v;
+            }
+            self.fresh = true;
+        }
+        true
+    }
+
+    /// The answer to the driver for the forwarded sample, stamped `t_command_ns`: the
+    /// watchdog first (no fresh command for `watchdog_periods` samples → the safe command,
+    /// latched; lockstep has no clock, so its samples count as fresh), then exactly one
+    /// command datagram — the fresh command, or the last one held ([`FLAG_HELD`]), or the
+    /// safe command ([`FLAG_SAFE_COMMAND`]) — numbered by the driver's own `seq`. Returns the
+    /// bytes to send and whether the sample ended the run. Real-time path.
+    pub fn answer(&mut self, t_command_ns: u64) -> (&[u8; COMMAND_LEN], bool) {
+        let latched = self.watchdog.period(self.fresh || self.lockstep);
+        if latched {
+            self.u = [self.safe_u; MAX_AXES];
+        }
+        let n = self.n;
+        let a = &mut self.answer;
+        a.axis_count = U16::new(n as u16);
+        a.seq = U64::new(self.counts.sent);
+        a.sample_seq = self.driver_seq;
+        a.t_sample_ns = self.driver_t_sample;
+        a.controller_state = U32::new(self.state);
+        a.fault_code = U32::new(self.fault);
+        a.flags = U32::new(
+            if latched { FLAG_SAFE_COMMAND } else { 0 } | if self.fresh { 0 } else { FLAG_HELD },
+        );
+        for (i, slot) in a.u_v.iter_mut().enumerate() {
+            *slot = F64::new(if i < n { self.u[i] } else { 0.0 });
+        }
+        a.t_command_ns = U64::new(t_command_ns);
+        self.counts.sent += 1;
+        if self.fresh {
+            self.counts.fresh += 1;
+        } else {
+            self.counts.held += 1;
+        }
+        (self.answer.seal(), self.end_of_run)
+    }
+
+    /// The sensor frame of the sample being answered.
+    pub fn frame(&self) -> &SensorFrame {
+        &self.frame
+    }
+
+    /// The watchdog.
+    pub fn watchdog(&self) -> &CommandWatchdog {
+        &self.watchdog
+    }
+
+    /// Datagrams refused so far, per class.
+    pub fn malformed(&self) -> MalformedCounts {
+        self.malformed
+    }
+
+    /// The `seq` of the last published sample.
+    pub fn last_published(&self) -> Option<u64> {
+        self.last_published
+    }
+
+    /// The counters so far.
+    pub fn counts(&self) -> BridgeCounts {
+        self.counts
+    }
+}
