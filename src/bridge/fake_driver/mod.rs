@@ -1,5 +1,5 @@
 //! `ehactl fake-driver`: the rig's driver end of the UDP protocol, around the simulated P1
-//! rig (issue 7 item 2), so the whole chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ driver
+//! rig, so the whole chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ driver
 //! runs on one machine (or across two network namespaces).
 //!
 //! It is the plant process with UDP in place of iceoryx2: the same [`P1Rig`], the same seed,
@@ -18,6 +18,14 @@
 //! [`LatencyHistogram`], comparable with the plant's `end_to_end`, and the true position of
 //! every sample in `plant_trace.csv` (the plant's columns, plus whether a command arrived and
 //! whether the safe command was latched).
+//!
+//! [`DriverCore`] ([`core`]) is the rig and the watchdog without socket or clock;
+//! [`FakeDriver::run`] is the shell: wait for the clock → [`DriverCore::sample`] →
+//! [`DriverCore::seal`] → send → wait for the answer ([`crate::ipc::answer`], a blocking
+//! receive into [`DriverCore::datagram`]) → [`DriverCore::end_period`] → record. Its settings
+//! are [`FakeDriverSettings`].
+
+pub mod core;
 
 use std::net::SocketAddr;
 use std::path::Path;
@@ -25,21 +33,17 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use serde::Serialize;
-use zerocopy::little_endian::{F64, U16, U32, U64};
 
+pub use self::core::{DriverCore, DriverCounts, Reply};
 use crate::bridge::socket::{self, Received, UdpPort};
-use crate::bridge::udp_wire::{
-    self, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, RECV_BUF_LEN, SensorDatagram,
-};
-use crate::config::bridge::BridgeConfig;
-use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+use crate::bridge::udp_wire::{MalformedCounts, RECV_BUF_LEN};
+use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::io_nodes::{FakeDriverSettings, IoSettingsError};
 use crate::config::realtime::Mode;
+use crate::ipc::answer::{self, WaitPolicy};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
-use crate::model::p1::P1Rig;
 use crate::rt::{self, RtReport, Ticker};
-use crate::safety::CommandWatchdog;
 use crate::telemetry::records::Recorder;
-use crate::wire::{STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED, STATUS_SIMULATED};
 
 /// Why the fake driver stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -124,13 +128,12 @@ pub struct DriverSummary {
 /// a command datagram answered the sample) and `latched` (1 if the safe command applied).
 pub const DRIVER_COLS: [&str; 6] = ["seq", "t_s", "y_m", "u_applied_v", "fresh", "latched"];
 
-/// The fake driver, built (all allocation done) and ready to run.
+/// The fake driver, built (all allocation done) and ready to run: the shell around a
+/// [`DriverCore`].
 pub struct FakeDriver {
-    cfg: ClosedLoopConfig,
-    b: BridgeConfig,
-    mode: Mode,
+    s: FakeDriverSettings,
     samples: u64,
-    rig: P1Rig,
+    core: DriverCore,
     round_trip: LatencyHistogram,
     command_hop: LatencyHistogram,
     trace: Recorder<6>,
@@ -138,29 +141,35 @@ pub struct FakeDriver {
 }
 
 impl FakeDriver {
-    /// A driver for `samples` samples (k = 0 … samples − 1).
+    /// A driver for `samples` samples (k = 0 … samples − 1): [`FakeDriver::with_settings`] on
+    /// [`FakeDriverSettings::from_config`].
     pub fn new(cfg: &ClosedLoopConfig, mode: Mode, samples: u64) -> Result<Self, FakeDriverError> {
-        let PlantConfig::P1(p) = &cfg.plant else {
-            return Err(FakeDriverError::NotP1);
-        };
-        let b = cfg.bridge.clone().ok_or(FakeDriverError::NoBridgeSection)?;
-        Ok(Self {
-            rig: P1Rig::new(*p, cfg.run.sample_period_s, cfg.run.seed),
-            cfg: cfg.clone(),
-            b,
-            mode,
+        let s = FakeDriverSettings::from_config(cfg, mode).map_err(|e| match e {
+            IoSettingsError::NotP1 => FakeDriverError::NotP1,
+            IoSettingsError::NoBridgeSection | IoSettingsError::FaultNeedsClock(_) => {
+                FakeDriverError::NoBridgeSection
+            }
+        })?;
+        Ok(Self::with_settings(s, samples))
+    }
+
+    /// A driver for `samples` samples with these settings.
+    pub fn with_settings(s: FakeDriverSettings, samples: u64) -> Self {
+        Self {
+            core: DriverCore::new(&s, samples),
+            s,
             samples,
             round_trip: LatencyHistogram::new(),
             command_hop: LatencyHistogram::new(),
             trace: Recorder::new(DRIVER_COLS, samples.min(1_000_000) as usize),
             rt_report: None,
-        })
+        }
     }
 
     /// Pin and prioritise the calling thread as `[bridge.driver_rt]` says; returns the
     /// warnings.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, FakeDriverError> {
-        let report = rt::setup_current_thread(&self.mode.rt_config(&self.b.driver_rt))?;
+        let report = rt::setup_current_thread(&self.s.rt)?;
         let w = report.warnings();
         self.rt_report = Some(report);
         Ok(w)
@@ -173,23 +182,14 @@ impl FakeDriver {
         stop: &AtomicBool,
         ready: impl FnOnce(SocketAddr),
     ) -> Result<DriverSummary, FakeDriverError> {
-        let mut port = UdpPort::bind(self.b.driver, self.b.bind)?;
+        let mut port = UdpPort::bind(self.s.bind, self.s.bridge)?;
         ready(port.local_addr());
-        let lockstep = self.mode == Mode::Lockstep;
-        let ts = self.cfg.run.sample_period_s;
-        let period_ns = (ts * 1e9).round() as u64;
-        let timeout_s = self.cfg.realtime.lockstep_timeout_s;
+        let lockstep = self.s.mode == Mode::Lockstep;
+        let period_ns = (self.s.sample_period_s * 1e9).round() as u64;
+        let timeout_s = self.s.lockstep_timeout_s;
         let timeout_ns = (timeout_s * 1e9) as u64;
-        let mut ticker =
-            Ticker::aligned(period_ns, 0)?.with_overrun_policy(self.cfg.realtime.overrun);
-        let safe_u = self.b.driver_safe_command_v;
-        let mut watchdog = CommandWatchdog::new(self.b.driver_watchdog_periods);
-        let mut counts = MalformedCounts::default();
+        let mut ticker = Ticker::aligned(period_ns, 0)?.with_overrun_policy(self.s.overrun);
         let mut buf = [0u8; RECV_BUF_LEN];
-        let mut d = SensorDatagram::new();
-        d.axis_count = U16::new(1);
-        let mut u_v = 0.0;
-        let (mut sent, mut late, mut safe_n, mut held_n) = (0, 0, 0, 0);
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
                 break;
@@ -199,83 +199,38 @@ impl FakeDriver {
             } else {
                 ticker.wait().deadline_ns.max(rt::now_ns())
             };
-            let z = self.rig.measure();
-            let y_true = self.rig.state()[0];
-            d.seq = U64::new(k);
-            d.t_sample_ns = U64::new(t_sample);
-            d.axes[0].y_m = F64::new(z.y_m);
-            d.axes[0].p_l_pa = F64::new(z.p_l_pa);
-            d.axes[0].v_e_v = F64::new(z.v_e_v);
-            d.axes[0].status = U32::new(
-                STATUS_SIMULATED
-                    | if k + 1 == self.samples {
-                        STATUS_END_OF_RUN
-                    } else {
-                        0
-                    }
-                    | if watchdog.latched() {
-                        STATUS_SAFE_COMMAND_LATCHED
-                    } else {
-                        0
-                    },
-            );
+            self.core.sample(k, t_sample);
             let t_send = rt::now_ns();
-            d.t_send_ns = U64::new(t_send);
-            port.send(d.seal())?;
-            sent += 1;
+            port.send(self.core.seal(t_send))?;
             // Wait for the command datagram answering sample k.
             let give_up = if lockstep {
                 t_send + timeout_ns
             } else {
                 t_sample + period_ns * 9 / 10
             };
-            let mut answered = false;
-            loop {
-                let now = rt::now_ns();
-                if now >= give_up || stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                // In slices of at most 100 ms, so a stop request is seen.
-                let wait = Duration::from_nanos((give_up - now).min(100_000_000));
-                let len = match port.recv(&mut buf, wait)? {
-                    Received::Timeout => continue,
-                    Received::Datagram {
-                        from_peer: false, ..
-                    } => {
-                        counts.wrong_peer += 1;
-                        continue;
+            let (core, round_trip, command_hop) =
+                (&mut self.core, &mut self.round_trip, &mut self.command_hop);
+            answer::wait_for_answer(
+                WaitPolicy::BLOCK_100_MS,
+                give_up,
+                stop,
+                rt::now_ns,
+                |wait_ns| {
+                    let Received::Datagram { len, from_peer } =
+                        port.recv(&mut buf, Duration::from_nanos(wait_ns))?
+                    else {
+                        return Ok(None);
+                    };
+                    let reply = core.datagram(&buf[..len], from_peer, rt::now_ns());
+                    if let Some(r) = reply {
+                        round_trip.record(r.round_trip_ns);
+                        command_hop.record(r.command_hop_ns);
                     }
-                    Received::Datagram { len, .. } => len,
-                };
-                let t_rx = rt::now_ns();
-                let c = match udp_wire::decode_command(&buf[..len]) {
-                    Ok(c) => c,
-                    Err(m) => {
-                        counts.record(m);
-                        continue;
-                    }
-                };
-                // Only the answer to this sample counts; an answer to an earlier one came
-                // after its period (it is not matched by the bridge's own `seq`, so a
-                // restarted bridge, counting from 0 again, is answered at once).
-                if c.sample_seq.get() != k {
-                    counts.stale_seq += 1;
-                    continue;
-                }
-                self.round_trip.record(t_rx as i64 - t_send as i64);
-                self.command_hop
-                    .record(t_rx as i64 - c.t_command_ns.get() as i64);
-                let flags = c.flags.get();
-                safe_n += u64::from(flags & FLAG_SAFE_COMMAND != 0);
-                held_n += u64::from(flags & FLAG_HELD != 0);
-                let u = c.u_v[0].get();
-                if u.is_finite() {
-                    u_v = u;
-                    answered = true;
-                }
-                break;
-            }
-            if !answered {
+                    Ok::<_, FakeDriverError>(reply)
+                },
+                || {},
+            )?;
+            if !self.core.answered() {
                 if lockstep && !stop.load(Ordering::Relaxed) {
                     return Err(FakeDriverError::NoAnswer {
                         seq: k,
@@ -283,33 +238,24 @@ impl FakeDriver {
                         timeout_s,
                     });
                 }
-                late += 1;
+                self.core.missed();
             }
-            let latched = watchdog.period(answered || lockstep);
-            if latched {
-                u_v = safe_u;
-            }
-            self.trace.push([
-                k as f64,
-                k as f64 * ts,
-                y_true,
-                u_v,
-                f64::from(u8::from(answered)),
-                f64::from(u8::from(latched)),
-            ]);
-            self.rig.step(u_v);
+            let row = self.core.end_period();
+            self.trace.push(row);
         }
+        let c = self.core.counts();
+        let w = self.core.watchdog();
         Ok(DriverSummary {
-            mode: self.mode,
+            mode: self.s.mode,
             bind: port.local_addr(),
             bridge: port.peer(),
-            samples: sent,
-            late_commands: late,
-            bridge_safe_commands: safe_n,
-            bridge_held_commands: held_n,
-            watchdog_trips: watchdog.trips(),
-            latched_samples: watchdog.latched_periods(),
-            malformed: counts,
+            samples: c.sent,
+            late_commands: c.late,
+            bridge_safe_commands: c.bridge_safe,
+            bridge_held_commands: c.bridge_held,
+            watchdog_trips: w.trips(),
+            latched_samples: w.latched_periods(),
+            malformed: self.core.malformed(),
             round_trip: self.round_trip.percentiles(),
             command_hop: self.command_hop.percentiles(),
             rt: self

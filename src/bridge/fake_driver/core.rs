@@ -1,0 +1,214 @@
+//! The fake driver's core: the simulated P1 rig behind the driver end of the UDP protocol,
+//! with its own command watchdog. No socket, no clock: every instant is an argument.
+//!
+//! A period, in order: [`DriverCore::sample`] (fill the sensor datagram of sample k),
+//! [`DriverCore::seal`] (stamp its send instant; the bytes to send), then for each datagram
+//! received while waiting [`DriverCore::datagram`] (is it the command answering sample k?),
+//! [`DriverCore::missed`] if none came in time, and [`DriverCore::end_period`] (the watchdog,
+//! then the command zero-order-held). All run on the real-time path: no allocation, no system
+//! call.
+
+use zerocopy::little_endian::{F64, U16, U32, U64};
+
+use crate::bridge::udp_wire::{
+    self, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, SENSOR_LEN, SensorDatagram,
+};
+use crate::config::io_nodes::FakeDriverSettings;
+use crate::config::realtime::Mode;
+use crate::model::p1::P1Rig;
+use crate::safety::CommandWatchdog;
+use crate::wire::{STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED, STATUS_SIMULATED};
+
+/// The command datagram answering the current sample, as [`DriverCore::datagram`] saw it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reply {
+    /// Sensor datagram sent → this datagram received [ns].
+    pub round_trip_ns: i64,
+    /// Receipt − the bridge's `t_command_ns` [ns].
+    pub command_hop_ns: i64,
+    /// Its command was finite and is applied.
+    pub applied: bool,
+}
+
+/// The counters of a run so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DriverCounts {
+    /// Sensor datagrams sent.
+    pub sent: u64,
+    /// Samples whose command datagram did not arrive in time.
+    pub late: u64,
+    /// Answers flagged as the bridge's latched safe command.
+    pub bridge_safe: u64,
+    /// Answers flagged as held.
+    pub bridge_held: u64,
+}
+
+/// The fake driver without its socket.
+#[derive(Clone, Debug)]
+pub struct DriverCore {
+    lockstep: bool,
+    samples: u64,
+    ts: f64,
+    safe_u: f64,
+    rig: P1Rig,
+    watchdog: CommandWatchdog,
+    malformed: MalformedCounts,
+    d: SensorDatagram,
+    k: u64,
+    y_true: f64,
+    t_send_ns: u64,
+    u_v: f64,
+    answered: bool,
+    counts: DriverCounts,
+}
+
+impl DriverCore {
+    /// A core for `samples` samples. Not real-time (it builds the rig).
+    pub fn new(s: &FakeDriverSettings, samples: u64) -> Self {
+        let mut d = SensorDatagram::new();
+        d.axis_count = U16::new(1);
+        Self {
+            lockstep: s.mode == Mode::Lockstep,
+            samples,
+            ts: s.sample_period_s,
+            safe_u: s.safe_command_v,
+            rig: P1Rig::new(s.rig, s.sample_period_s, s.seed),
+            watchdog: CommandWatchdog::new(s.watchdog_periods),
+            malformed: MalformedCounts::default(),
+            d,
+            k: 0,
+            y_true: 0.0,
+            t_send_ns: 0,
+            u_v: 0.0,
+            answered: false,
+            counts: DriverCounts::default(),
+        }
+    }
+
+    /// Sample `k`, taken at `t_sample_ns`: measure the rig (the same draws, in the same order,
+    /// as the plant) and fill the sensor datagram (simulated, end of run on the last sample,
+    /// the watchdog's latch). Real-time path.
+    pub fn sample(&mut self, k: u64, t_sample_ns: u64) {
+        let z = self.rig.measure();
+        self.y_true = self.rig.state()[0];
+        self.k = k;
+        self.answered = false;
+        let d = &mut self.d;
+        d.seq = U64::new(k);
+        d.t_sample_ns = U64::new(t_sample_ns);
+        d.axes[0].y_m = F64::new(z.y_m);
+        d.axes[0].p_l_pa = F64::new(z.p_l_pa);
+        d.axes[0].v_e_v = F64::new(z.v_e_v);
+        d.axes[0].status = U32::new(
+            STATUS_SIMULATED
+                | if k + 1 == self.samples {
+                    STATUS_END_OF_RUN
+                } else {
+                    0
+                }
+                | if self.watchdog.latched() {
+                    STATUS_SAFE_COMMAND_LATCHED
+                } else {
+                    0
+                },
+        );
+    }
+
+    /// Stamp the sensor datagram with its send instant `t_send_ns` and seal it (CRC): the
+    /// bytes to send. Counts it as sent. Real-time path.
+    pub fn seal(&mut self, t_send_ns: u64) -> &[u8; SENSOR_LEN] {
+        self.t_send_ns = t_send_ns;
+        self.d.t_send_ns = U64::new(t_send_ns);
+        self.counts.sent += 1;
+        self.d.seal()
+    }
+
+    /// A datagram `bytes` received at `t_rx_ns`, `from_peer` if its source is the bridge.
+    /// `Some` when it is the command datagram answering the current sample (matched by its
+    /// `sample_seq`, not by the bridge's own `seq`, so a restarted bridge counting from 0
+    /// again is answered at once); a finite command is then applied. Refused and counted: a
+    /// wrong source, a malformed datagram, an answer to another sample (late, as
+    /// `stale_seq`). Real-time path.
+    pub fn datagram(&mut self, bytes: &[u8], from_peer: bool, t_rx_ns: u64) -> Option<Reply> {
+        if !from_peer {
+            self.malformed.wrong_peer += 1;
+            return None;
+        }
+        let c = match udp_wire::decode_command(bytes) {
+            Ok(c) => c,
+            Err(m) => {
+                self.malformed.record(m);
+                return None;
+            }
+        };
+        if c.sample_seq.get() != self.k {
+            self.malformed.stale_seq += 1;
+            return None;
+        }
+        let flags = c.flags.get();
+        self.counts.bridge_safe += u64::from(flags & FLAG_SAFE_COMMAND != 0);
+        self.counts.bridge_held += u64::from(flags & FLAG_HELD != 0);
+        let u = c.u_v[0].get();
+        if u.is_finite() {
+            self.u_v = u;
+            self.answered = true;
+        }
+        Some(Reply {
+            round_trip_ns: t_rx_ns as i64 - self.t_send_ns as i64,
+            command_hop_ns: t_rx_ns as i64 - c.t_command_ns.get() as i64,
+            applied: self.answered,
+        })
+    }
+
+    /// Whether a finite command answered the current sample.
+    pub fn answered(&self) -> bool {
+        self.answered
+    }
+
+    /// No usable answer came in time (timer and triggered modes; lockstep ends the run
+    /// instead): the previous command is held. Real-time path.
+    pub fn missed(&mut self) {
+        self.counts.late += 1;
+    }
+
+    /// End the period: the watchdog (no command datagram for `watchdog_periods` periods →
+    /// the safe command, latched; lockstep's periods count as answered), then step the rig.
+    /// Returns the `plant_trace.csv` row ([`super::DRIVER_COLS`]). Real-time path.
+    pub fn end_period(&mut self) -> [f64; 6] {
+        let latched = self.watchdog.period(self.answered || self.lockstep);
+        if latched {
+            self.u_v = self.safe_u;
+        }
+        let k = self.k;
+        let row = [
+            k as f64,
+            k as f64 * self.ts,
+            self.y_true,
+            self.u_v,
+            f64::from(u8::from(self.answered)),
+            f64::from(u8::from(latched)),
+        ];
+        self.rig.step(self.u_v);
+        row
+    }
+
+    /// The command applied (or to be applied) [V].
+    pub fn u_applied_v(&self) -> f64 {
+        self.u_v
+    }
+
+    /// The watchdog.
+    pub fn watchdog(&self) -> &CommandWatchdog {
+        &self.watchdog
+    }
+
+    /// Datagrams refused so far, per class.
+    pub fn malformed(&self) -> MalformedCounts {
+        self.malformed
+    }
+
+    /// The counters so far.
+    pub fn counts(&self) -> DriverCounts {
+        self.counts
+    }
+}
