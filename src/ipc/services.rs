@@ -1,13 +1,22 @@
-//! The iceoryx2 services between the controller, the plant or bridge, and recorders
-//! (DESIGN §3): node creation, one constructor per port, and thin send/receive/event helpers.
+//! The iceoryx2 services between the controller, the plant or bridge, and recorders:
+//! node creation, one constructor per port, and thin send/receive/event helpers.
 //!
-//! | service | payload / kind | QoS ([`LATEST_VALUE`], [`telemetry_qos`], [`EVENT`]) |
-//! |---|---|---|
-//! | `{prefix}/sensor` | [`SensorFrame`] | history 1, buffer 1, safe overflow, 1 publisher |
-//! | `{prefix}/command` | [`CommandFrame`] | history 1, buffer 1, safe overflow, 1 publisher |
-//! | `{prefix}/telemetry` | [`TelemetryFrame`] | history 0, buffer `telemetry_buffer`, safe overflow, 1 publisher |
-//! | `{prefix}/sensor_ready` | event | notified by the plant after each sensor frame |
-//! | `{prefix}/command_ready` | event | reserved: the controller does not notify it; the I/O side polls the command queue |
+//! | service | payload / kind | QoS ehactl creates it with | an existing service with other settings |
+//! |---|---|---|---|
+//! | `{prefix}/sensor` | [`SensorFrame`] | [`LATEST_VALUE`]: history 1, buffer 1, safe overflow, 1 publisher, 8 subscribers, 20 nodes | refused ([`QosMismatch`]) unless it offers at least these |
+//! | `{prefix}/command` | [`CommandFrame`] | [`LATEST_VALUE`], as the sensor service | refused unless it offers at least these |
+//! | `{prefix}/telemetry` | [`TelemetryFrame`] | [`telemetry_qos`]: history 0, buffer `telemetry_buffer` (256), safe overflow, 1 publisher, 8 subscribers, 20 nodes | the controller's publisher takes it as it is if safe overflow is on; a recorder's subscriber needs its buffer |
+//! | `{prefix}/status` | [`StatusFrame`] | [`STATUS`]: history 1, buffer 1, safe overflow, 1 publisher, 8 subscribers, 20 nodes | both sides take it as it is if safe overflow is on (without history a monitor waits for the next status frame) |
+//! | `{prefix}/control` | [`ControlFrame`] | [`CONTROL`]: history 0, buffer 4, safe overflow, 4 publishers, 2 subscribers, 20 nodes | both sides take it as it is if it has no history (the controller's queue is then the service's buffer, if smaller than 4) |
+//! | `{prefix}/sensor_ready` | event, notified by the plant or bridge after each sensor frame | [`EVENT`]: 2 notifiers, 8 listeners, 20 nodes | opened if it admits at least these (iceoryx2's defaults, 16 / 16 / 36, do) |
+//! | `{prefix}/command_ready` | event, reserved: the controller does not notify it; the I/O side polls the command queue | [`EVENT`] | as `sensor_ready` |
+//!
+//! A client that creates a service first with iceoryx2's default publish-subscribe settings
+//! (`config/iceoryx2.toml`: history 0, buffer 2, safe overflow, 2 publishers, 8 subscribers,
+//! 20 nodes) therefore does not stop the controller from starting when the service is
+//! `status`, `control` or `telemetry`: the controller uses the service as it is. On
+//! `sensor` and `command` it is refused with a message that names the service, its settings
+//! and ehactl's, since the loop needs the latest-value history there.
 //!
 //! Why `command_ready` stays silent: with the plant blocked on it instead of polling, the
 //! controller's compute time got worse, not better (timer demo, 60 s: p99 7.0 µs against
@@ -17,8 +26,9 @@
 //! Every constructor uses `open_or_create`, so either process may start first, and both sides
 //! request the same settings (the tables' constants); iceoryx2 rejects an open whose requested
 //! limits exceed the existing service's (`DoesNotSupportRequested…`) or whose safe-overflow
-//! setting differs (`IncompatibleOverflowBehavior`). One publisher per data service means a
-//! second controller (or plant) fails at port creation instead of fighting the first.
+//! setting differs (`IncompatibleOverflowBehavior`); the constructors then read the existing
+//! settings and decide as the table says. One publisher per data service means a second
+//! controller (or plant) fails at port creation instead of fighting the first.
 //!
 //! # Threads
 //!
@@ -433,6 +443,9 @@ pub enum PublisherOpenError {
         #[source]
         source: PublishSubscribeOpenOrCreateError,
     },
+    /// The service exists with settings this port cannot work with.
+    #[error(transparent)]
+    Qos(#[from] QosMismatch),
     /// The publisher port could not be created (e.g. the service already has its publisher).
     #[error("publisher on {service:?}: {source}")]
     Port {
@@ -459,6 +472,9 @@ pub enum SubscriberOpenError {
         #[source]
         source: PublishSubscribeOpenOrCreateError,
     },
+    /// The service exists with settings this port cannot work with.
+    #[error(transparent)]
+    Qos(#[from] QosMismatch),
     /// The subscriber port could not be created.
     #[error("subscriber on {service:?}: {source}")]
     Port {
@@ -522,6 +538,138 @@ pub enum ListenerOpenError {
     },
 }
 
+impl std::fmt::Display for PubSubQos {
+    /// The service settings (not the publisher's loans), as iceoryx2 names them.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "history_size {}, subscriber_max_buffer_size {}, safe overflow {}, max_publishers {}, max_subscribers {}, max_nodes {}",
+            self.history_size,
+            self.subscriber_buffer,
+            if self.safe_overflow { "on" } else { "off" },
+            self.max_publishers,
+            self.max_subscribers,
+            self.max_nodes
+        )
+    }
+}
+
+/// A service that exists with settings (created by another client, e.g. with iceoryx2's
+/// defaults) which the port cannot work with.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "service {service:?} exists with {existing}; ehactl cannot use it: {reason} (ehactl creates it with {wanted}; stop the client that created it, or create it with ehactl's settings)"
+)]
+pub struct QosMismatch {
+    /// The service name.
+    pub service: String,
+    /// What the existing service has.
+    pub existing: PubSubQos,
+    /// What ehactl requests when it creates the service.
+    pub wanted: PubSubQos,
+    /// What is wrong.
+    pub reason: &'static str,
+}
+
+/// Whether a port may use an existing service whose settings differ from the requested ones
+/// (`None`: it may not; the requested settings are required), and on what condition.
+type Tolerance = Option<fn(&PubSubQos) -> Result<(), &'static str>>;
+
+/// Status (both sides) and the telemetry publisher: any limits, but safe overflow on, so
+/// the controller's publisher never blocks on a slow reader.
+const NEEDS_SAFE_OVERFLOW: Tolerance = Some(|q| {
+    if q.safe_overflow {
+        Ok(())
+    } else {
+        Err("safe overflow is off, so the controller's publisher could block on a slow reader")
+    }
+});
+
+/// Control (both sides): any limits, but no history, so a request never reaches a controller
+/// started after it.
+const NEEDS_NO_HISTORY: Tolerance = Some(|q| {
+    if q.history_size == 0 {
+        Ok(())
+    } else {
+        Err("its history would hand an old request to a controller started later")
+    }
+});
+
+/// The open errors that mean "the service exists, with other settings".
+fn is_qos_mismatch(e: &PublishSubscribeOpenOrCreateError) -> bool {
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
+    matches!(
+        e,
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            E::DoesNotSupportRequestedMinBufferSize
+                | E::DoesNotSupportRequestedMinHistorySize
+                | E::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+                | E::DoesNotSupportRequestedAmountOfPublishers
+                | E::DoesNotSupportRequestedAmountOfSubscribers
+                | E::DoesNotSupportRequestedAmountOfNodes
+                | E::IncompatibleOverflowBehavior
+        )
+    )
+}
+
+/// Why [`open_pubsub_tolerant`] failed.
+enum OpenFailure {
+    Service(PublishSubscribeOpenOrCreateError),
+    Qos(QosMismatch),
+}
+
+/// [`open_pubsub`]; if the service exists with other settings and `tolerance` allows it, the
+/// existing service as it is. Returns the factory and the settings in force.
+fn open_pubsub_tolerant<S, T>(
+    node: &Node<S>,
+    name: &ServiceName,
+    service: &str,
+    qos: &PubSubQos,
+    tolerance: Tolerance,
+) -> Result<(PubSubFactory<S, T, ()>, PubSubQos), OpenFailure>
+where
+    S: Service,
+    T: Debug + ZeroCopySend + 'static,
+{
+    let first = match open_pubsub::<S, T>(node, name, qos) {
+        Ok(f) => return Ok((f, *qos)),
+        Err(e) if is_qos_mismatch(&e) => e,
+        Err(e) => return Err(OpenFailure::Service(e)),
+    };
+    // Open without requirements to read what the service has.
+    let factory = match node.service_builder(name).publish_subscribe::<T>().open() {
+        Ok(f) => f,
+        Err(_) => return Err(OpenFailure::Service(first)),
+    };
+    let sc = iceoryx2::prelude::PortFactory::static_config(&factory);
+    let existing = PubSubQos {
+        history_size: sc.history_size(),
+        subscriber_buffer: sc.subscriber_max_buffer_size(),
+        safe_overflow: sc.has_safe_overflow(),
+        max_publishers: sc.max_publishers(),
+        max_subscribers: sc.max_subscribers(),
+        max_nodes: sc.max_nodes(),
+        publisher_max_loans: qos.publisher_max_loans,
+    };
+    let refuse = |reason| {
+        OpenFailure::Qos(QosMismatch {
+            service: service.to_owned(),
+            existing,
+            wanted: *qos,
+            reason,
+        })
+    };
+    match tolerance {
+        None => Err(refuse(
+            "the sensor and command services carry the loop and need at least ehactl's settings, as does a telemetry subscriber's buffer",
+        )),
+        Some(accept) => {
+            accept(&existing).map_err(refuse)?;
+            Ok((factory, existing))
+        }
+    }
+}
+
 /// A service name that [`IpcConfig::validate`] has accepted.
 fn checked_name(
     cfg: &IpcConfig,
@@ -562,16 +710,20 @@ fn publisher<S, T>(
     cfg: &IpcConfig,
     endpoint: Endpoint,
     qos: &PubSubQos,
+    tolerance: Tolerance,
 ) -> Result<Publisher<S, T, ()>, PublisherOpenError>
 where
     S: Service,
     T: Debug + ZeroCopySend + 'static,
 {
     let (service, name) = checked_name(cfg, endpoint)?;
-    let factory =
-        open_pubsub::<S, T>(node, &name, qos).map_err(|source| PublisherOpenError::Service {
-            service: service.clone(),
-            source,
+    let (factory, _) = open_pubsub_tolerant::<S, T>(node, &name, &service, qos, tolerance)
+        .map_err(|f| match f {
+            OpenFailure::Service(source) => PublisherOpenError::Service {
+                service: service.clone(),
+                source,
+            },
+            OpenFailure::Qos(q) => PublisherOpenError::Qos(q),
         })?;
     factory
         .publisher_builder()
@@ -585,20 +737,24 @@ fn subscriber<S, T>(
     cfg: &IpcConfig,
     endpoint: Endpoint,
     qos: &PubSubQos,
+    tolerance: Tolerance,
 ) -> Result<Subscriber<S, T, ()>, SubscriberOpenError>
 where
     S: Service,
     T: Debug + ZeroCopySend + 'static,
 {
     let (service, name) = checked_name(cfg, endpoint)?;
-    let factory =
-        open_pubsub::<S, T>(node, &name, qos).map_err(|source| SubscriberOpenError::Service {
+    let (factory, in_force) = open_pubsub_tolerant::<S, T>(node, &name, &service, qos, tolerance)
+        .map_err(|f| match f {
+        OpenFailure::Service(source) => SubscriberOpenError::Service {
             service: service.clone(),
             source,
-        })?;
+        },
+        OpenFailure::Qos(q) => SubscriberOpenError::Qos(q),
+    })?;
     factory
         .subscriber_builder()
-        .buffer_size(qos.subscriber_buffer)
+        .buffer_size(qos.subscriber_buffer.min(in_force.subscriber_buffer))
         .create()
         .map_err(|source| SubscriberOpenError::Port { service, source })
 }
@@ -652,7 +808,7 @@ pub fn sensor_publisher<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Publisher<S, SensorFrame, ()>, PublisherOpenError> {
-    publisher(node, cfg, Endpoint::Sensor, &LATEST_VALUE)
+    publisher(node, cfg, Endpoint::Sensor, &LATEST_VALUE, None)
 }
 
 /// The sensor subscriber (controller side), [`LATEST_VALUE`] QoS.
@@ -660,7 +816,7 @@ pub fn sensor_subscriber<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Subscriber<S, SensorFrame, ()>, SubscriberOpenError> {
-    subscriber(node, cfg, Endpoint::Sensor, &LATEST_VALUE)
+    subscriber(node, cfg, Endpoint::Sensor, &LATEST_VALUE, None)
 }
 
 /// The command publisher (controller side), [`LATEST_VALUE`] QoS.
@@ -668,7 +824,7 @@ pub fn command_publisher<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Publisher<S, CommandFrame, ()>, PublisherOpenError> {
-    publisher(node, cfg, Endpoint::Command, &LATEST_VALUE)
+    publisher(node, cfg, Endpoint::Command, &LATEST_VALUE, None)
 }
 
 /// The command subscriber (plant/bridge side), [`LATEST_VALUE`] QoS.
@@ -676,7 +832,7 @@ pub fn command_subscriber<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Subscriber<S, CommandFrame, ()>, SubscriberOpenError> {
-    subscriber(node, cfg, Endpoint::Command, &LATEST_VALUE)
+    subscriber(node, cfg, Endpoint::Command, &LATEST_VALUE, None)
 }
 
 /// The telemetry publisher (controller side), [`telemetry_qos`]`(cfg.telemetry_buffer)`.
@@ -689,6 +845,7 @@ pub fn telemetry_publisher<S: Service>(
         cfg,
         Endpoint::Telemetry,
         &telemetry_qos(cfg.telemetry_buffer),
+        NEEDS_SAFE_OVERFLOW,
     )
 }
 
@@ -702,6 +859,7 @@ pub fn telemetry_subscriber<S: Service>(
         cfg,
         Endpoint::Telemetry,
         &telemetry_qos(cfg.telemetry_buffer),
+        None,
     )
 }
 
@@ -710,7 +868,7 @@ pub fn status_publisher<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Publisher<S, StatusFrame, ()>, PublisherOpenError> {
-    publisher(node, cfg, Endpoint::Status, &STATUS)
+    publisher(node, cfg, Endpoint::Status, &STATUS, NEEDS_SAFE_OVERFLOW)
 }
 
 /// A status subscriber (monitor side), [`STATUS`] QoS.
@@ -718,7 +876,7 @@ pub fn status_subscriber<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Subscriber<S, StatusFrame, ()>, SubscriberOpenError> {
-    subscriber(node, cfg, Endpoint::Status, &STATUS)
+    subscriber(node, cfg, Endpoint::Status, &STATUS, NEEDS_SAFE_OVERFLOW)
 }
 
 /// A control publisher (operator tool side), [`CONTROL`] QoS.
@@ -726,7 +884,7 @@ pub fn control_publisher<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Publisher<S, ControlFrame, ()>, PublisherOpenError> {
-    publisher(node, cfg, Endpoint::Control, &CONTROL)
+    publisher(node, cfg, Endpoint::Control, &CONTROL, NEEDS_NO_HISTORY)
 }
 
 /// The control subscriber (controller side), [`CONTROL`] QoS.
@@ -734,7 +892,7 @@ pub fn control_subscriber<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
 ) -> Result<Subscriber<S, ControlFrame, ()>, SubscriberOpenError> {
-    subscriber(node, cfg, Endpoint::Control, &CONTROL)
+    subscriber(node, cfg, Endpoint::Control, &CONTROL, NEEDS_NO_HISTORY)
 }
 
 /// The `sensor_ready` notifier (plant/bridge side: notify after each sensor frame).
@@ -1259,21 +1417,128 @@ mod tests {
             telemetry_buffer: 512,
             ..d.cfg.clone()
         };
-        assert!(matches!(
-            telemetry_subscriber(&controller, &greedy),
-            Err(SubscriberOpenError::Service {
-                source: PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-                    iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotSupportRequestedMinBufferSize
-                ),
-                ..
-            })
-        ));
+        // A recorder's buffer is its own request: refused, naming both settings.
+        match telemetry_subscriber(&controller, &greedy) {
+            Err(SubscriberOpenError::Qos(q)) => {
+                assert_eq!(
+                    (q.existing.subscriber_buffer, q.wanted.subscriber_buffer),
+                    (256, 512)
+                );
+                let msg = q.to_string();
+                assert!(
+                    msg.contains(&d.cfg.service_name(Endpoint::Telemetry)),
+                    "{msg}"
+                );
+                assert!(msg.contains("subscriber_max_buffer_size 256"), "{msg}");
+            }
+            other => panic!("{other:?}"),
+        }
         let modest = IpcConfig {
             telemetry_buffer: 16,
             ..d.cfg.clone()
         };
         let s = telemetry_subscriber(&controller, &modest).expect("a smaller buffer fits");
         assert_eq!(s.buffer_size(), 16);
+    }
+
+    /// A service created first by a client with iceoryx2's defaults (no QoS set).
+    fn default_service<T: Debug + ZeroCopySend + 'static>(
+        node: &Node<ipc::Service>,
+        d: &Domain,
+        e: Endpoint,
+    ) -> PubSubFactory<ipc::Service, T, ()> {
+        node.service_builder(&ServiceName::new(&d.cfg.service_name(e)).unwrap())
+            .publish_subscribe::<T>()
+            .open_or_create()
+            .unwrap()
+    }
+
+    #[test]
+    fn status_and_control_created_with_default_qos_are_used_as_they_are() {
+        use iceoryx2::prelude::PortFactory;
+        let d = Domain::new("default-qos");
+        let client = d.node("client");
+        let controller = d.node("controller");
+        let status = default_service::<StatusFrame>(&client, &d, Endpoint::Status);
+        let _control = default_service::<ControlFrame>(&client, &d, Endpoint::Control);
+        let defaults = Config::default().defaults.publish_subscribe;
+        assert_eq!(
+            status.static_config().history_size(),
+            defaults.publisher_history_size
+        );
+        assert!(defaults.publisher_history_size < STATUS.history_size);
+        assert!(defaults.subscriber_max_buffer_size < CONTROL.subscriber_buffer);
+        assert!(defaults.max_publishers < CONTROL.max_publishers);
+
+        let publisher = status_publisher(&controller, &d.cfg).expect("status as it is");
+        let requests = control_subscriber(&controller, &d.cfg).expect("control as it is");
+        assert_eq!(requests.buffer_size(), defaults.subscriber_max_buffer_size);
+        let monitor = status_subscriber(&client, &d.cfg).unwrap();
+        let operator = control_publisher(&client, &d.cfg).unwrap();
+        let mut st = StatusFrame::zeroed();
+        st.seq = 3;
+        send_copy(&publisher, &st).unwrap();
+        assert_eq!(receive_latest(&monitor).unwrap().map(|s| s.seq), Some(3));
+        let r = ControlFrame {
+            layout_version: LAYOUT_VERSION,
+            request: 2,
+            request_id: 9,
+            t_request_ns: 0,
+        };
+        send_copy(&operator, &r).unwrap();
+        assert_eq!(
+            receive_latest(&requests).unwrap().map(|r| r.request_id),
+            Some(9)
+        );
+    }
+
+    #[test]
+    fn an_existing_service_the_port_cannot_use_is_refused_naming_it_and_both_settings() {
+        let d = Domain::new("bad-qos");
+        let client = d.node("client");
+        let controller = d.node("controller");
+        // Control with history: an old request would reach a controller started later.
+        let _control = client
+            .service_builder(&ServiceName::new(&d.cfg.service_name(Endpoint::Control)).unwrap())
+            .publish_subscribe::<ControlFrame>()
+            .history_size(2)
+            .open_or_create()
+            .unwrap();
+        match control_subscriber(&controller, &d.cfg) {
+            Err(SubscriberOpenError::Qos(q)) => {
+                assert_eq!(q.existing.history_size, 2);
+                assert!(q.to_string().contains("old request"), "{q}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // Status without safe overflow: the controller's publisher could block.
+        let _status = client
+            .service_builder(&ServiceName::new(&d.cfg.service_name(Endpoint::Status)).unwrap())
+            .publish_subscribe::<StatusFrame>()
+            .enable_safe_overflow(false)
+            .open_or_create()
+            .unwrap();
+        match status_publisher(&controller, &d.cfg) {
+            Err(PublisherOpenError::Qos(q)) => assert!(!q.existing.safe_overflow),
+            other => panic!("{other:?}"),
+        }
+        // The loop's services need ehactl's settings.
+        let _command = default_service::<CommandFrame>(&client, &d, Endpoint::Command);
+        match command_publisher(&controller, &d.cfg) {
+            Err(PublisherOpenError::Qos(q)) => {
+                let msg = q.to_string();
+                assert!(
+                    msg.contains(&d.cfg.service_name(Endpoint::Command)),
+                    "{msg}"
+                );
+                assert!(msg.contains("exists with history_size 0"), "{msg}");
+                assert!(
+                    msg.contains("ehactl creates it with history_size 1"),
+                    "{msg}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
