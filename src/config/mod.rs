@@ -7,6 +7,7 @@
 
 pub mod bridge;
 pub mod closed_loop;
+pub mod controller;
 pub mod error;
 pub mod manipulator;
 pub mod observers;
