@@ -4,6 +4,7 @@
 
 use serde::Serialize;
 
+pub mod instruments;
 pub mod latency;
 
 /// Running root-mean-square of a signal; non-finite samples are counted apart, not summed.
