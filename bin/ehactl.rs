@@ -697,6 +697,11 @@ fn run_controller(a: &ProcessArgs) -> anyhow::Result<Result<(), BadConfig>> {
         summary.counters.lost_frames,
         summary.compute.p99_ns as f64 / 1e3
     );
+    if summary.exit_code() != 0 {
+        // Lockstep input timeout: outputs written, the run still failed.
+        eprintln!("controller: ended {:?}", summary.ended);
+        std::process::exit(i32::from(summary.exit_code()));
+    }
     Ok(Ok(()))
 }
 

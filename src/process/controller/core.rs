@@ -1,0 +1,686 @@
+//! The controller's core: validation, the state machine, the pipelines and the frames it
+//! answers with — no iceoryx2, no clock, no OS.
+//!
+//! The shell ([`super::Controller`]) waits, receives, hands every event to the core and sends
+//! what the core filled in. Time comes in as arguments (`t_taken_ns`, `t_command_ns`, …); the
+//! core never reads a clock, so a test drives it frame by frame (`tests/controller_core.rs`).
+//!
+//! Every method's doc says where it runs: **real-time path** methods allocate nothing and
+//! make no system call; the others run before or after the loop.
+//!
+//! # What the core publishes
+//!
+//! * For every frame taken, one answer ([`ControllerCore::on_frame`]): in `Running` the
+//!   pipelines' command, or for a refused frame the previous command held; in `Armed` and
+//!   `SafeHold` the safe command with the fault code.
+//! * For every state change that no answer carries (arming, a stale trip, an automatic or
+//!   operator re-arm, an operator stop, an overrun trip, the lockstep input timeout) one
+//!   announcement ([`ControllerCore::announce`]): the safe command, `sample_seq` =
+//!   [`NO_SAMPLE`]. The shell decides *when* it goes out (see the shell's docs).
+//! * At the end one `Stopped` frame ([`ControllerCore::finish`]).
+//!
+//! Command `seq` counts every command frame filled (+1 each, answers, announcements and
+//! `Stopped` alike); telemetry and status frames have their own `seq`, +1 per frame. Axis
+//! slots at and above `axis_count` are zero in every frame.
+
+use crate::config::controller::CoreSettings;
+use crate::control::reference::RefSample;
+use crate::metrics::instruments::LoopInstruments;
+use crate::metrics::latency::LoopCounters;
+use crate::model::eha::Measurement;
+use crate::pipeline::AxisPipeline;
+use crate::safety::state::SupervisorCounters;
+use crate::safety::{Action, RejectionCounts, Supervisor, Validator};
+use crate::telemetry::records::Recorder;
+use crate::wire::{
+    CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
+    LAYOUT_VERSION, MAX_AXES, NO_SAMPLE, STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusFrame,
+    TelemetryAxis, TelemetryFrame,
+};
+
+use super::CONTROLLER_COLS;
+
+/// Request ids remembered: a request whose `request_id` is among the last this many acted
+/// on is ignored.
+pub const REQUEST_IDS_REMEMBERED: usize = 8;
+
+/// Where the reference's clock starts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum RefOrigin {
+    /// The first start at sample 0: the reference at `seq·T_s`, as `sim closed-loop` runs it.
+    Absolute,
+    /// A (re-)arm at sample `seq0`: the reference from its own start, offset per axis to the
+    /// measured position and blended into the programme.
+    Rearmed {
+        seq0: u64,
+        offset_m: [f64; MAX_AXES],
+    },
+}
+
+/// What the cycle in progress did with its frame.
+#[derive(Clone, Copy, Debug, Default)]
+struct Cycle {
+    /// The plant flagged the frame as its last.
+    end_of_run: bool,
+    /// The pipelines ran (the command is theirs).
+    stepped: bool,
+    /// Axes in the command.
+    n: usize,
+    /// `seq` and `t_sample_ns` of the frame.
+    sample_seq: u64,
+    t_sample_ns: u64,
+    /// When the frame was taken [ns].
+    t_taken_ns: u64,
+}
+
+/// Operator requests seen on the control service.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RequestCounts {
+    /// Acted on (re-arm or stop; acting may change nothing, e.g. a re-arm outside SafeHold).
+    pub acted: u64,
+    /// Ignored: the `request_id` was among the last [`REQUEST_IDS_REMEMBERED`] acted on.
+    pub repeated: u64,
+    /// Dropped: another `layout_version`.
+    pub wrong_version: u64,
+    /// Ignored: an unknown `request` code (the id is remembered).
+    pub unknown: u64,
+}
+
+/// The controller's logic between one frame taken and one command sent.
+pub struct ControllerCore {
+    s: CoreSettings,
+    origin: RefOrigin,
+    pipes: [Option<AxisPipeline>; MAX_AXES],
+    u_applied: [f64; MAX_AXES],
+    validator: Validator,
+    supervisor: Supervisor,
+    /// This cycle's reference per axis, kept from the step until it goes into telemetry.
+    refs: [RefSample; MAX_AXES],
+    last_frame: Option<SensorFrame>,
+    cycles: u64,
+    stale_cycles: u64,
+    command_seq: u64,
+    telemetry_seq: u64,
+    status_seq: u64,
+    cycle: Cycle,
+    pending_announcement: bool,
+    request_ids: [Option<u64>; REQUEST_IDS_REMEMBERED],
+    request_next: usize,
+    requests: RequestCounts,
+    commands_out_of_limits: u64,
+    trace: Recorder<13>,
+    command: CommandFrame,
+    telemetry: TelemetryFrame,
+    status: StatusFrame,
+}
+
+/// The measurement of one axis of a sensor frame.
+#[inline]
+fn measurement(a: &SensorAxis) -> Measurement {
+    Measurement {
+        y_m: a.y_m,
+        p_l_pa: a.p_l_pa,
+        v_e_v: a.v_e_v,
+    }
+}
+
+impl ControllerCore {
+    /// A core in `Starting`; `trace_rows` sizes the trace buffer. Allocates (not real-time).
+    pub fn new(s: CoreSettings, trace_rows: usize) -> Self {
+        Self {
+            validator: Validator::new(s.safety),
+            supervisor: Supervisor::new(s.supervisor),
+            s,
+            origin: RefOrigin::Absolute,
+            pipes: [None; MAX_AXES],
+            u_applied: [0.0; MAX_AXES],
+            refs: [RefSample::default(); MAX_AXES],
+            last_frame: None,
+            cycles: 0,
+            stale_cycles: 0,
+            command_seq: 0,
+            telemetry_seq: 0,
+            status_seq: 0,
+            cycle: Cycle::default(),
+            pending_announcement: false,
+            request_ids: [None; REQUEST_IDS_REMEMBERED],
+            request_next: 0,
+            requests: RequestCounts::default(),
+            commands_out_of_limits: 0,
+            trace: Recorder::new(CONTROLLER_COLS, trace_rows),
+            command: CommandFrame::zeroed(),
+            telemetry: TelemetryFrame::zeroed(),
+            status: StatusFrame::zeroed(),
+        }
+    }
+
+    /// The state machine's state now. Real-time path.
+    pub fn state(&self) -> ControllerState {
+        self.supervisor.state()
+    }
+
+    /// The latched SafeHold reason, or the last one after a re-arm. Real-time path.
+    pub fn fault(&self) -> FaultCode {
+        self.supervisor.fault()
+    }
+
+    /// Loop cycles so far (frames taken plus stale cycles). Real-time path.
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
+    /// The services are open: `Starting → Armed`, to be announced. Real-time path.
+    pub fn connected(&mut self) {
+        let before = self.state();
+        self.supervisor.connected(self.cycles);
+        self.pending_announcement |= self.state() != before;
+    }
+
+    /// The reference of axis `axis` for sample `seq`.
+    #[inline]
+    fn reference_at(&self, seq: u64, axis: usize) -> RefSample {
+        let dt = self.s.sample_period_s;
+        match self.origin {
+            RefOrigin::Absolute => self.s.reference.at(seq as f64 * dt),
+            RefOrigin::Rearmed { seq0, offset_m } => {
+                let t = seq.saturating_sub(seq0) as f64 * dt;
+                self.s
+                    .reference
+                    .at(t)
+                    .with_fading_offset(offset_m[axis], t, self.s.rearm_blend_s)
+            }
+        }
+    }
+
+    /// (Re-)initialise every axis on frame `f` and start the reference: at `seq·T_s` for the
+    /// first start at sample 0 (so a lockstep run reproduces `sim closed-loop`), otherwise
+    /// from its own start at the measured position.
+    fn start(&mut self, f: &SensorFrame, first: bool) {
+        let n = f.axis_count as usize;
+        let mut offset_m = [0.0; MAX_AXES];
+        let r0 = self.s.reference.at(0.0).y_m;
+        for (i, a) in f.axes[..n].iter().enumerate() {
+            let z = measurement(a);
+            self.pipes[i] = Some(AxisPipeline::new(
+                self.s.observer,
+                self.s.smc,
+                self.s.mapping,
+                &z,
+            ));
+            offset_m[i] = a.y_m - r0;
+            if !first {
+                // What the I/O side applied while the loop was not Running.
+                self.u_applied[i] = self.s.smc.safe_command_v;
+            }
+        }
+        self.origin = if first && f.seq == 0 {
+            RefOrigin::Absolute
+        } else {
+            RefOrigin::Rearmed {
+                seq0: f.seq,
+                offset_m,
+            }
+        };
+    }
+
+    /// Step every axis on the valid frame `f`; returns the fault found, if any (the command
+    /// frame then still holds the pipelines' values, which the caller overwrites).
+    #[inline]
+    fn step_axes(&mut self, f: &SensorFrame) -> Option<FaultCode> {
+        let n = f.axis_count as usize;
+        for (a, limits) in f.axes[..n].iter().zip(&self.s.limits) {
+            if let Some(fault) = limits.check_measurement(&measurement(a)) {
+                return Some(fault);
+            }
+        }
+        for i in 0..n {
+            let z = measurement(&f.axes[i]);
+            let r = self.reference_at(f.seq, i);
+            let (observer, smc, mapping) = (self.s.observer, self.s.smc, self.s.mapping);
+            let pipe =
+                self.pipes[i].get_or_insert_with(|| AxisPipeline::new(observer, smc, mapping, &z));
+            let tel = pipe.step(&z, &r, self.u_applied[i]);
+            if tel.rejected.is_some() {
+                return Some(FaultCode::ObserverDiverged);
+            }
+            let c = tel.control;
+            if let Some(fault) = self.s.limits[i].check_command(c.u_v) {
+                return Some(fault);
+            }
+            self.u_applied[i] = c.u_v;
+            self.command.axes[i].u_v = c.u_v;
+            self.refs[i] = r;
+        }
+        None
+    }
+
+    /// After a re-arm (operator or automatic): a restarted plant counts from 0 again, so the
+    /// validator forgets the old sequence.
+    #[inline]
+    fn after_rearm(&mut self) {
+        if self.supervisor.take_rearmed() {
+            self.validator.reset_sequence();
+        }
+    }
+
+    /// The next command `seq` (+1 per command frame filled).
+    #[inline]
+    fn next_command_seq(&mut self) -> u64 {
+        let s = self.command_seq;
+        self.command_seq += 1;
+        s
+    }
+
+    /// The safe command on axes `..n`, zero above.
+    #[inline]
+    fn fill_safe(&mut self, n: usize) {
+        let safe = self.s.smc.safe_command_v;
+        for (i, a) in self.command.axes.iter_mut().enumerate() {
+            a.u_v = if i < n { safe } else { 0.0 };
+        }
+    }
+
+    /// One frame taken at `t_taken_ns`: validate it, let the state machine decide, step the
+    /// pipelines or hold, and fill the answer (every field but `t_command_ns`, which
+    /// [`ControllerCore::stamp_command`] sets). A refused frame never reaches the pipelines
+    /// or the command: in `Running` the previous command is held, outside it the safe
+    /// command goes out. Real-time path.
+    #[inline]
+    pub fn on_frame(&mut self, f: &SensorFrame, t_taken_ns: u64) -> &CommandFrame {
+        let cyc = self.cycles;
+        let valid = self.validator.check(f).is_ok();
+        let n = if valid {
+            f.axis_count as usize
+        } else {
+            (self.command.axis_count as usize).clamp(1, MAX_AXES)
+        };
+        let mut stepped = false;
+        if !valid {
+            self.supervisor
+                .on_rejected(f.seq, self.validator.tripped(), cyc);
+            self.after_rearm();
+            // Running: the previous command is held (already in `self.command`).
+        } else {
+            self.last_frame = Some(*f);
+            let run = match self.supervisor.on_valid_frame(f.seq, cyc) {
+                Action::Hold => false,
+                Action::Start { first } => {
+                    self.after_rearm();
+                    self.start(f, first);
+                    true
+                }
+                Action::Run => true,
+            };
+            if run {
+                match self.step_axes(f) {
+                    None => stepped = true,
+                    Some(fault) => self.supervisor.trip(fault, cyc),
+                }
+            }
+        }
+        let state = self.supervisor.state();
+        if state != ControllerState::Running {
+            self.fill_safe(n);
+            let safe = self.s.smc.safe_command_v;
+            for u in self.u_applied[..n].iter_mut() {
+                *u = safe;
+            }
+        }
+        for a in self.command.axes[n..].iter_mut() {
+            *a = CommandAxis::ZERO;
+        }
+        let seq = self.next_command_seq();
+        let cmd = &mut self.command;
+        cmd.layout_version = LAYOUT_VERSION;
+        cmd.axis_count = n as u32;
+        cmd.seq = seq;
+        cmd.sample_seq = f.seq;
+        cmd.t_sample_ns = f.t_sample_ns;
+        cmd.controller_state = state as u32;
+        cmd.fault_code = if state == ControllerState::Running {
+            0
+        } else {
+            self.supervisor.fault() as u32
+        };
+        let end_of_run = valid
+            && f.axes[..f.axis_count as usize]
+                .iter()
+                .any(|a| a.status & STATUS_END_OF_RUN != 0);
+        self.cycle = Cycle {
+            end_of_run,
+            stepped,
+            n,
+            sample_seq: f.seq,
+            t_sample_ns: f.t_sample_ns,
+            t_taken_ns,
+        };
+        &self.command
+    }
+
+    /// Set the command's `t_command_ns` (the instant taken once, just before the send; the
+    /// telemetry frame carries the same value) and return it. Real-time path.
+    #[inline]
+    pub fn stamp_command(&mut self, t_command_ns: u64) -> &CommandFrame {
+        self.command.t_command_ns = t_command_ns;
+        &self.command
+    }
+
+    /// The command frame as last filled. Real-time path.
+    pub fn command(&self) -> &CommandFrame {
+        &self.command
+    }
+
+    /// The plant flagged the last frame taken as its last. Real-time path.
+    pub fn end_of_run(&self) -> bool {
+        self.cycle.end_of_run
+    }
+
+    /// After the answer is out: count an out-of-limit command, record the trace row, and fill
+    /// the telemetry frame if the pipelines ran (`None` otherwise: nothing to publish).
+    /// `t_wake_ns` is the cycle's wake-up, `t_command_ns` the command's stamp. Real-time path.
+    #[inline]
+    pub fn fill_telemetry(&mut self, t_wake_ns: u64, t_command_ns: u64) -> Option<&TelemetryFrame> {
+        let c = self.cycle;
+        let n = c.n;
+        for (i, a) in self.command.axes[..n].iter().enumerate() {
+            if self.s.limits[i].check_command(a.u_v).is_some() {
+                self.commands_out_of_limits += 1;
+            }
+        }
+        if !c.stepped {
+            let nan = f64::NAN;
+            self.trace.push([
+                c.sample_seq as f64,
+                nan,
+                nan,
+                self.command.axes[0].u_v,
+                nan,
+                nan,
+                nan,
+                nan,
+                nan,
+                nan,
+                nan,
+                self.command.controller_state as f64,
+                self.supervisor.fault() as u32 as f64,
+            ]);
+            return None;
+        }
+        let tm = &mut self.telemetry;
+        tm.layout_version = LAYOUT_VERSION;
+        tm.axis_count = n as u32;
+        tm.seq = self.telemetry_seq;
+        tm.sample_seq = c.sample_seq;
+        tm.t_sample_ns = c.t_sample_ns;
+        tm.t_wake_ns = t_wake_ns;
+        tm.t_taken_ns = c.t_taken_ns;
+        tm.t_command_ns = t_command_ns;
+        self.telemetry_seq += 1;
+        for t in self.telemetry.axes[n..].iter_mut() {
+            *t = TelemetryAxis::ZERO;
+        }
+        for i in 0..n {
+            let Some(pipe) = self.pipes[i].as_ref() else {
+                continue;
+            };
+            let (r, tel) = (self.refs[i], pipe.telemetry());
+            let c = tel.control;
+            let o = &tel.observer;
+            let t = &mut self.telemetry.axes[i];
+            t.ref_y_m = r.y_m;
+            t.ref_y_dot_m_s = r.y_dot_m_s;
+            t.y_hat_m = o.x_hat[0];
+            t.y_dot_hat_m_s = o.x_hat[1];
+            t.p_l_hat_pa = o.x_hat[2];
+            t.v_e_hat_v = o.x_hat[3];
+            t.v_e_dot_hat_v_s = o.x_hat[4];
+            t.x3_hat_m_s2 = tel.x[2];
+            t.phi2_hat_m_s2 = o.phi_hat[1];
+            t.phi3_hat_pa_s = o.phi_hat[2];
+            t.phi5_hat_v_s2 = o.phi_hat[4];
+            [t.m_y, t.m_p_l, t.m_v_e] = o.gains;
+            t.s_m_s2 = c.s;
+            t.q_m_s3 = c.q;
+            t.phi_bl_m_s2 = c.phi;
+            t.d_hat_m_s3 = c.d_hat;
+            t.d_f_m_s3 = c.d_f;
+            t.bias_filtered_v = tel.spool_bias_filtered_v;
+            t.u_v = c.u_v;
+            if i == 0 {
+                self.trace.push([
+                    self.cycle.sample_seq as f64,
+                    r.y_m,
+                    tel.x[0],
+                    c.u_v,
+                    c.s,
+                    c.q,
+                    c.phi,
+                    c.d_hat,
+                    c.d_f,
+                    tel.x[2],
+                    tel.spool_bias_filtered_v,
+                    ControllerState::Running as u32 as f64,
+                    0.0,
+                ]);
+            }
+        }
+        Some(&self.telemetry)
+    }
+
+    /// A cycle without a new frame (timer and triggered modes). Returns whether the state
+    /// changed (SafeHold on staleness, an automatic re-arm): then an announcement is pending
+    /// ([`ControllerCore::announce`]). Real-time path.
+    #[inline]
+    pub fn on_stale_cycle(&mut self) -> bool {
+        self.stale_cycles += 1;
+        let before = self.state();
+        self.supervisor.on_stale_cycle(self.cycles);
+        self.after_rearm();
+        let changed = self.state() != before;
+        self.pending_announcement |= changed;
+        changed
+    }
+
+    /// Whether the cycle's command went out after the next period began (timer and triggered
+    /// modes; lockstep has no clock). A trip is announced later ([`ControllerCore::announce`]):
+    /// the answer just sent must reach the I/O side first. Real-time path.
+    #[inline]
+    pub fn on_overrun(&mut self, overran: bool) {
+        let before = self.state();
+        self.supervisor.on_overrun(overran, self.cycles);
+        self.pending_announcement |= self.state() != before;
+    }
+
+    /// Lockstep: no frame for `lockstep_timeout_s`. SafeHold(sensor_stale) from Armed or
+    /// Running (a SafeHold already latched keeps its reason); returns whether the state
+    /// changed (an announcement is then pending). Real-time path.
+    pub fn on_input_timeout(&mut self) -> bool {
+        let before = self.state();
+        self.supervisor.trip(FaultCode::SensorStale, self.cycles);
+        let changed = self.state() != before;
+        self.pending_announcement |= changed;
+        changed
+    }
+
+    /// An operator request from the control service. Dropped (and counted) if its
+    /// `layout_version` is another; ignored if its `request_id` is among the last
+    /// [`REQUEST_IDS_REMEMBERED`] acted on; otherwise acted on — re-arm leaves SafeHold
+    /// (nothing elsewhere), stop enters SafeHold(operator_stop) from Armed or Running. Returns
+    /// whether the state changed (an announcement is then pending). Real-time path.
+    pub fn on_request(&mut self, r: &ControlFrame) -> bool {
+        if r.layout_version != LAYOUT_VERSION {
+            self.requests.wrong_version += 1;
+            return false;
+        }
+        if self.request_ids.contains(&Some(r.request_id)) {
+            self.requests.repeated += 1;
+            return false;
+        }
+        self.request_ids[self.request_next] = Some(r.request_id);
+        self.request_next = (self.request_next + 1) % REQUEST_IDS_REMEMBERED;
+        let before = self.state();
+        let cyc = self.cycles;
+        match ControlRequest::from_u32(r.request) {
+            Some(ControlRequest::Rearm) => {
+                self.requests.acted += 1;
+                self.supervisor.request_rearm(cyc);
+            }
+            Some(ControlRequest::Stop) => {
+                self.requests.acted += 1;
+                self.supervisor.request_stop(cyc);
+            }
+            None => self.requests.unknown += 1,
+        }
+        self.after_rearm();
+        let changed = self.state() != before;
+        self.pending_announcement |= changed;
+        changed
+    }
+
+    /// Whether a state change waits to be announced. Real-time path.
+    pub fn announcement_pending(&self) -> bool {
+        self.pending_announcement
+    }
+
+    /// The announcement of the pending state change, stamped `t_command_ns`: the safe command
+    /// (outside Running) with the state and fault code, `sample_seq` = [`NO_SAMPLE`],
+    /// `t_sample_ns` = 0. `None` if nothing is pending. Real-time path.
+    #[inline]
+    pub fn announce(&mut self, t_command_ns: u64) -> Option<&CommandFrame> {
+        if !std::mem::take(&mut self.pending_announcement) {
+            return None;
+        }
+        let state = self.state();
+        let n = (self.command.axis_count as usize).clamp(1, MAX_AXES);
+        if state != ControllerState::Running {
+            self.fill_safe(n);
+        }
+        let seq = self.next_command_seq();
+        let cmd = &mut self.command;
+        cmd.layout_version = LAYOUT_VERSION;
+        cmd.axis_count = n as u32;
+        cmd.seq = seq;
+        cmd.controller_state = state as u32;
+        cmd.fault_code = self.supervisor.fault() as u32;
+        cmd.sample_seq = NO_SAMPLE;
+        cmd.t_sample_ns = 0;
+        cmd.t_command_ns = t_command_ns;
+        Some(&self.command)
+    }
+
+    /// The end of the run: `Stopped`, and the last command frame — the safe command, the
+    /// last SafeHold reason (0 if none), `sample_seq` = [`NO_SAMPLE`], stamped
+    /// `t_command_ns`. Supersedes a pending announcement. Real-time path.
+    pub fn finish(&mut self, t_command_ns: u64) -> &CommandFrame {
+        self.supervisor.stop(self.cycles);
+        self.pending_announcement = true;
+        self.announce(t_command_ns);
+        &self.command
+    }
+
+    /// The cycle is over: count it. Returns whether a status frame is due (a state change
+    /// since the last one, or every `status_every_cycles` cycles). Real-time path.
+    #[inline]
+    pub fn end_cycle(&mut self) -> bool {
+        self.cycles += 1;
+        self.supervisor.take_changed() || self.cycles.is_multiple_of(self.s.status_every_cycles)
+    }
+
+    /// True once after every state change (a status frame is due). Real-time path.
+    pub fn take_state_changed(&mut self) -> bool {
+        self.supervisor.take_changed()
+    }
+
+    /// Fill the status frame: the state, the core's counters and `inst`'s, stamped
+    /// `t_status_ns`; `seq` +1 per call. Real-time path.
+    pub fn fill_status(&mut self, inst: &LoopInstruments, t_status_ns: u64) -> &StatusFrame {
+        let counters = self.loop_counters(inst);
+        let sc = *self.supervisor.counters();
+        let s = &mut self.status;
+        s.layout_version = LAYOUT_VERSION;
+        s.state = self.supervisor.state() as u32;
+        s.fault_code = self.supervisor.fault() as u32;
+        s.axis_count = self.command.axis_count;
+        s.seq = self.status_seq;
+        s.t_status_ns = t_status_ns;
+        s.last_sample_seq = self.last_frame.map_or(0, |f| f.seq);
+        s.cycles = counters.cycles;
+        s.stale_cycles = counters.stale_cycles;
+        s.rejected_frames = counters.rejected_frames;
+        s.lost_frames = counters.lost_frames;
+        s.overruns = counters.overruns;
+        s.skipped_periods = counters.skipped_periods;
+        s.deadline_misses = counters.deadline_misses;
+        s.state_changes = sc.state_changes;
+        s.safe_holds = sc.safe_holds;
+        s.rearms = sc.rearms;
+        s.compute_last_ns = inst.compute_last_ns;
+        s.compute_max_ns = inst.compute_max_ns;
+        s.wake_late_max_ns = inst.wake_max_ns;
+        s.rejections = self.validator.counts().as_array();
+        self.status_seq += 1;
+        &self.status
+    }
+
+    /// The loop's counters: the core's (cycles, stale, refused, lost) and `inst`'s timing
+    /// counters. Real-time path.
+    pub fn loop_counters(&self, inst: &LoopInstruments) -> LoopCounters {
+        LoopCounters {
+            cycles: self.cycles,
+            overruns: inst.overruns,
+            skipped_periods: inst.skipped_periods,
+            deadline_misses: inst.deadline_misses,
+            stale_cycles: self.stale_cycles,
+            rejected_frames: self.validator.counts().total(),
+            lost_frames: self.validator.lost(),
+        }
+    }
+
+    /// Run axis 0's pipeline once on a copy of its state with the last frame and the next
+    /// reference, and throw the result away: the cycle that follows finds code and data in
+    /// cache. Changes no state. Real-time path.
+    pub fn prewarm(&self) {
+        if let (Some(pipe), Some(f)) = (self.pipes[0], self.last_frame) {
+            let mut copy = pipe;
+            let z = measurement(&f.axes[0]);
+            let r = self.reference_at(f.seq + 1, 0);
+            std::hint::black_box(copy.step(&z, &r, self.u_applied[0]).control.u_v);
+            std::hint::black_box((&self.command, &self.telemetry));
+        }
+    }
+
+    /// The state machine's counters (summary).
+    pub fn supervisor_counters(&self) -> &SupervisorCounters {
+        self.supervisor.counters()
+    }
+
+    /// The first state changes (summary).
+    pub fn transitions(&self) -> impl Iterator<Item = &crate::safety::state::Transition> {
+        self.supervisor.transitions()
+    }
+
+    /// Refused frames per class (summary).
+    pub fn rejections(&self) -> &RejectionCounts {
+        self.validator.counts()
+    }
+
+    /// Whether the input validation has tripped (that many refusals in a row).
+    pub fn input_tripped(&self) -> bool {
+        self.validator.tripped()
+    }
+
+    /// Commands filled that were not finite or outside the axis's `u_abs_max_v` (must be 0).
+    pub fn commands_out_of_limits(&self) -> u64 {
+        self.commands_out_of_limits
+    }
+
+    /// The operator requests seen.
+    pub fn requests(&self) -> &RequestCounts {
+        &self.requests
+    }
+
+    /// The trace rows (`CONTROLLER_COLS`, axis 0, one per answered frame).
+    pub fn trace(&self) -> &Recorder<13> {
+        &self.trace
+    }
+}
