@@ -1,4 +1,4 @@
-//! The wire types exchanged over iceoryx2 (DESIGN §3): one sensor frame per sample from the
+//! The wire types exchanged over iceoryx2: one sensor frame per sample from the
 //! plant or bridge, one command frame per cycle from the controller, one telemetry frame per
 //! cycle for recorders, the controller's status frames for monitors, and operator requests
 //! (control frames) to the controller.
@@ -6,9 +6,81 @@
 //! Every type is `#[repr(C)]`, made of fixed-width fields only, has **no implicit padding**
 //! (checked at compile time below and by the layout test), and carries an explicit iceoryx2
 //! type name. Every frame starts with `layout_version: u32` ([`LAYOUT_VERSION`]) and carries
-//! `seq` (+1 per frame, per publisher) and `CLOCK_MONOTONIC` timestamps in nanoseconds.
-//! Frames hold [`MAX_AXES`] axis slots; only the first `axis_count` are meaningful, the rest
-//! are zero.
+//! `seq` (+1 per frame, per publisher and frame type: every command frame the controller
+//! publishes, answers and announcements alike, takes the next command `seq`) and
+//! `CLOCK_MONOTONIC` timestamps in nanoseconds. Frames hold [`MAX_AXES`] axis slots; only the
+//! first `axis_count` are meaningful, the rest are zero (the controller zeroes them in every
+//! command and telemetry frame, whatever an earlier frame carried).
+//!
+//! # The conversation
+//!
+//! * **Sensor → controller.** The I/O side (plant, bridge, a client) publishes one
+//!   [`SensorFrame`] per sample, `seq` +1 per frame. The controller checks each frame it takes
+//!   (the checks below) and answers it.
+//! * **Controller → I/O side: answers.** Every sensor frame the controller *takes* gets exactly
+//!   one [`CommandFrame`] with `sample_seq` = that frame's `seq`. In `Running` it carries the
+//!   pipelines' command; for a refused frame in `Running`, the previous command again; in every
+//!   other state the safe command (`controller.safe_command_v`) with the state and fault code.
+//!   An I/O side waiting for its answer keys on `sample_seq`. (In timer and triggered modes the
+//!   controller takes only the newest frame of each period: a frame overwritten before it was
+//!   taken is never answered.)
+//! * **Announcements.** Every state change that no answer carries — arming at start-up, SafeHold
+//!   on stale input, an automatic or operator re-arm, an operator stop, an overrun trip, the
+//!   lockstep input timeout — is published as a command frame with `sample_seq` = [`NO_SAMPLE`],
+//!   `t_sample_ns` = 0, the safe command, and followed by a status frame, in every mode. An
+//!   I/O side waiting for an answer must skip frames with `sample_seq` = [`NO_SAMPLE`]. The
+//!   command service keeps one frame, so an announcement never goes out while an answer may be
+//!   unread: in timer and triggered modes it goes out at the next cycle boundary (or at once on
+//!   a stale cycle), in lockstep when the next sensor frame has arrived (before its answer) or
+//!   on the input timeout. A reader with a one-frame buffer may therefore see an
+//!   announcement's `seq` only as a gap.
+//! * **The last frame.** When the controller ends it publishes one more command frame, state
+//!   `Stopped`, `sample_seq` = [`NO_SAMPLE`], the safe command, its own `seq` (+1), and the
+//!   last SafeHold reason as `fault_code` (0 if there was none).
+//! * **Status.** A [`StatusFrame`] every `safety.status_every_cycles` cycles and on every
+//!   state change; while no sensor frames come it still goes out every status period (timer
+//!   and triggered: stale cycles are cycles; lockstep: every `status_every_cycles` sample
+//!   periods of the wall clock), so `ehactl status` answers against an idle controller.
+//!   `ehactl status` exits with status 1 when no status frame arrives within its timeout (3 s
+//!   by default) or on an iceoryx2 failure.
+//! * **Operator requests.** [`ControlFrame`]s, read at the cycle boundary (lockstep: at every
+//!   poll, also while idle); see the `ControlFrame` section.
+//!
+//! # What the controller accepts
+//!
+//! A sensor frame is refused (counted per class in [`StatusFrame::rejections`], and never
+//! reaching the command) when its `layout_version` or `axis_count` is wrong; an active axis
+//! holds a NaN or infinity, a value outside `safety.y_min_m..=y_max_m`, `|P_L|` >
+//! `safety.p_l_max_pa` or `|v_e|` > `safety.v_e_max_v`, or has [`STATUS_SENSOR_FAULT`] set;
+//! its `seq` equals the last accepted one (duplicate), is below it (out of order) or more than
+//! `safety.max_seq_jump` ahead (jump); its `t_sample_ns` is *earlier* than the last accepted
+//! frame's (an equal time stamp, as from a driver with a coarse clock, is accepted); or its
+//! values repeat bit for bit for `safety.frozen_after_frames` frames (frozen). After a re-arm
+//! the sequence checks start afresh (a restarted I/O side may count from 0 again).
+//!
+//! Trips into SafeHold (the fault codes, [`FaultCode`]): `safety.trip_after` refusals in a row
+//! (sensor invalid); `safety.stale_after_cycles` cycles without a new frame while Running
+//! (sensor stale; timer and triggered modes), or in lockstep `realtime.lockstep_timeout_s`
+//! without a frame (sensor stale; the controller then ends, see below); a measured position
+//! or `|P_L|` outside `safety.limits`; a command outside `±u_abs_max_v` or not finite; an
+//! observer refusing its sample; `safety.overrun_trip_after` overruns in a row; an operator
+//! stop. SafeHold is latched until `ehactl rearm` or `safety.auto_rearm_after_s` (never after
+//! an operator stop). Defaults and ranges: `docs/config.md` (`[safety]`, `[realtime]`);
+//! the fault behaviour end to end: `docs/reliability.md`.
+//!
+//! `lost_frames` ([`StatusFrame::lost_frames`]) counts sensor `seq` values never delivered to
+//! the controller: the gaps between delivered frames that were in order (accepted, or
+//! refused only for their values: non-finite, out of range, flagged, frozen). A frame
+//! overwritten in the one-frame sensor buffer before the controller took it is lost; a
+//! refused duplicate, out-of-order or jumping frame is not (it is a rejection instead).
+//!
+//! # How the controller ends
+//!
+//! On SIGINT/SIGTERM, on a sensor frame flagged [`STATUS_END_OF_RUN`] (after answering it),
+//! or — lockstep — after `realtime.lockstep_timeout_s` without a sensor frame, also before
+//! the first one: it then enters SafeHold(sensor_stale), announces it, publishes a status
+//! frame, the `Stopped` frame, writes its outputs (`controller_summary.json` with `ended` =
+//! `lockstep_timeout`) and exits with status 4. An iceoryx2 failure ends it with status 1.
 //!
 //! # Compatibility rules
 //!
@@ -66,18 +138,18 @@
 //! |---:|---|---|---|
 //! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
-//! | 8 | u64 | `seq` | +1 per frame |
+//! | 8 | u64 | `seq` | +1 per command frame published (answers, announcements, `Stopped`) |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers; `u64::MAX` ([`NO_SAMPLE`]) answers none |
-//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns] |
-//! | 32 | u64 | `t_command_ns` | instant the command was published, `CLOCK_MONOTONIC` [ns] |
+//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns]; 0 when `sample_seq` = [`NO_SAMPLE`] |
+//! | 32 | u64 | `t_command_ns` | instant taken just before the command was handed to iceoryx2, `CLOCK_MONOTONIC` [ns]; the telemetry frame of the cycle carries the same value |
 //! | 40 | u32 | `controller_state` | [`ControllerState`]: 0 Starting, 1 Armed, 2 Running, 3 SafeHold, 4 Stopped |
-//! | 44 | u32 | `fault_code` | 0 = none; otherwise the SafeHold reason code |
+//! | 44 | u32 | `fault_code` | [`FaultCode`]: 0 in `Running`; otherwise the latched SafeHold reason, or the last one (0 if none) |
 //! | 48 | `CommandAxis[4]` | `axes` | 4 × 8 bytes (axis `i` at `48 + 8·i`) |
 //!
 //! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v1`, size 168, align 8
 //!
 //! 21 × f64, in this order (offset = 8 × index). Gains `m_*` are in the units of reading A
-//! of the observer (`spec/math.md` Table 2): m/s³, Pa/s², V/s³.
+//! of the observer (`docs/maths.md`): m/s³, Pa/s², V/s³.
 //!
 //! | offset | field | unit / meaning |
 //! |---:|---|---|
@@ -109,18 +181,19 @@
 //! |---:|---|---|---|
 //! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
-//! | 8 | u64 | `seq` | +1 per frame; a reader detects lost frames by gaps |
+//! | 8 | u64 | `seq` | +1 per telemetry frame (its own count, not the command's); a reader detects lost frames by gaps |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame used |
 //! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns] |
 //! | 32 | u64 | `t_wake_ns` | controller wake-up instant [ns] |
 //! | 40 | u64 | `t_taken_ns` | instant the sensor frame was taken from the service [ns] |
-//! | 48 | u64 | `t_command_ns` | instant the command was published [ns] |
+//! | 48 | u64 | `t_command_ns` | the cycle's command frame's `t_command_ns` (the same instant) [ns] |
 //! | 56 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `56 + 168·i`) |
 //!
 //! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v1`, size 216, align 8
 //!
-//! The controller's state and counters, published every `safety.status_every_cycles` cycles
-//! and on every state change (latest value: a reader sees the newest).
+//! The controller's state and counters, published every `safety.status_every_cycles` cycles,
+//! on every state change, and while idle every status period (latest value: a reader sees
+//! the newest; a reader that connects late gets the last one with the next publication).
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
@@ -134,7 +207,7 @@
 //! | 40 | u64 | `cycles` | loop cycles so far |
 //! | 48 | u64 | `stale_cycles` | cycles without a new sensor frame |
 //! | 56 | u64 | `rejected_frames` | sensor frames refused (sum of `rejections`) |
-//! | 64 | u64 | `lost_frames` | sensor `seq` gaps |
+//! | 64 | u64 | `lost_frames` | sensor `seq` values never delivered (see "What the controller accepts") |
 //! | 72 | u64 | `overruns` | cycles that ended after the next period began |
 //! | 80 | u64 | `skipped_periods` | periods skipped by the overrun policy |
 //! | 88 | u64 | `deadline_misses` | commands later than the deadline budget |
@@ -149,13 +222,21 @@
 //! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v1`, size 24, align 8
 //!
 //! Operator requests to the controller (`ehactl rearm`, `ehactl stop`), read at the cycle
-//! boundary. A request is acted on once per `request_id`.
+//! boundary (in lockstep at every poll, idle or not). The controller's queue holds 4 frames
+//! (a fifth sent before it reads overwrites the oldest). It handles every queued frame in
+//! arrival order: a frame with another `layout_version` is dropped, and counted in the
+//! controller's summary (`request_counts.wrong_version`; the status frame has no field for
+//! it); a `request_id` among the last 8 ids acted on is ignored (`request_counts.repeated`),
+//! so a tool may resend one request until the status shows its effect; any other frame is
+//! acted on once — re-arm leaves SafeHold (and does nothing in another state), stop enters
+//! SafeHold(operator_stop) from Armed or Running. An unknown `request` code is ignored
+//! (its id is remembered). The state change is announced (see above).
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
 //! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
 //! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop (SafeHold, operator stop) |
-//! | 8 | u64 | `request_id` | chosen by the sender; repeats of one id are ignored |
+//! | 8 | u64 | `request_id` | chosen by the sender; an id among the last 8 acted on is ignored |
 //! | 16 | u64 | `t_request_ns` | send instant [ns] |
 //!
 //! ## Python mirror (sketch)
@@ -185,7 +266,7 @@ pub const MAX_AXES: usize = 4;
 pub const LAYOUT_VERSION: u32 = 1;
 
 /// [`CommandFrame::sample_seq`] of a command that answers no sample (the controller's
-/// announcement on arming and its last frame on stopping).
+/// announcements of state changes and its last frame, `Stopped`).
 pub const NO_SAMPLE: u64 = u64::MAX;
 
 /// [`SensorAxis::status`] bit: the I/O side applies its safe command (command timeout),
@@ -329,13 +410,14 @@ pub struct CommandFrame {
     pub layout_version: u32,
     /// Axes in use, `1..=MAX_AXES`.
     pub axis_count: u32,
-    /// +1 per frame.
+    /// +1 per command frame published (answers, announcements, `Stopped`).
     pub seq: u64,
-    /// `seq` of the sensor frame this command answers.
+    /// `seq` of the sensor frame this command answers, or [`NO_SAMPLE`].
     pub sample_seq: u64,
-    /// `t_sample_ns` of that sensor frame [ns].
+    /// `t_sample_ns` of that sensor frame (0 for [`NO_SAMPLE`]) [ns].
     pub t_sample_ns: u64,
-    /// Publish instant, `CLOCK_MONOTONIC` [ns].
+    /// Instant taken just before the send, `CLOCK_MONOTONIC` [ns]; the cycle's telemetry frame
+    /// carries the same value.
     pub t_command_ns: u64,
     /// [`ControllerState`] as `u32`.
     pub controller_state: u32,
@@ -460,7 +542,7 @@ pub struct TelemetryFrame {
     pub layout_version: u32,
     /// Axes in use, `1..=MAX_AXES`.
     pub axis_count: u32,
-    /// +1 per frame; readers detect lost frames by gaps.
+    /// +1 per telemetry frame; readers detect lost frames by gaps.
     pub seq: u64,
     /// `seq` of the sensor frame used.
     pub sample_seq: u64,
@@ -470,7 +552,7 @@ pub struct TelemetryFrame {
     pub t_wake_ns: u64,
     /// Instant the sensor frame was taken from the service [ns].
     pub t_taken_ns: u64,
-    /// Instant the command was published [ns].
+    /// The cycle's command frame's `t_command_ns` (the same instant) [ns].
     pub t_command_ns: u64,
     /// Axis slots; only the first `axis_count` are meaningful.
     pub axes: [TelemetryAxis; MAX_AXES],
@@ -674,7 +756,7 @@ pub struct ControlFrame {
     pub layout_version: u32,
     /// [`ControlRequest`] as `u32`.
     pub request: u32,
-    /// Chosen by the sender; repeats of one id are acted on once.
+    /// Chosen by the sender; an id among the last 8 the controller acted on is ignored.
     pub request_id: u64,
     /// Send instant, `CLOCK_MONOTONIC` [ns].
     pub t_request_ns: u64,
