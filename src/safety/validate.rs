@@ -2,7 +2,8 @@
 //!
 //! A frame is refused, and never reaches the command, when its layout is wrong, a value is
 //! NaN or infinite or outside the physical range, its `seq` repeats, goes back or jumps, or its
-//! timestamp goes back. Each class is counted on its own; `trip_after` refusals in a row mark
+//! timestamp goes back (strictly earlier than the last accepted frame's; an equal one, as from
+//! a driver with a coarse clock, is accepted). Each class is counted on its own; `trip_after` refusals in a row mark
 //! the input as failed ([`Validator::tripped`]), which the state machine turns into SafeHold.
 
 use serde::{Deserialize, Serialize};
@@ -138,7 +139,7 @@ pub enum Rejection {
     /// A `seq` more than `max_seq_jump` ahead.
     #[error("seq jumped")]
     Jump,
-    /// `t_sample_ns` below the last accepted frame's.
+    /// `t_sample_ns` strictly below the last accepted frame's (an equal one is accepted).
     #[error("timestamp went backwards")]
     TimeBackwards,
     /// The values of an axis have not changed for `frozen_after_frames` frames.
@@ -525,6 +526,16 @@ mod tests {
         for k in 0..1000 {
             assert_eq!(v.check(&frame(k, k)), Ok(()), "0 disables the check");
         }
+    }
+
+    #[test]
+    fn an_equal_timestamp_is_accepted_an_earlier_one_refused() {
+        let mut v = Validator::new(SafetyConfig::default());
+        assert_eq!(v.check(&frame(1, 1000)), Ok(()));
+        let mut f = frame(2, 1000);
+        f.axes[0].y_m = 0.02;
+        assert_eq!(v.check(&f), Ok(()), "same instant: a coarse clock");
+        assert_eq!(v.check(&frame(3, 999)), Err(Rejection::TimeBackwards));
     }
 
     #[test]
