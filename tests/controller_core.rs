@@ -1,0 +1,415 @@
+//! The controller's core driven frame by frame, with no iceoryx2 and no clock: the state
+//! machine, the answer to every frame, re-arming, operator requests, stale cycles and the
+//! frame-level contract (command `seq`, unused axis slots, one `t_command_ns`). The frames
+//! come from the simulated P1 rig closed through the core's own commands.
+
+mod common;
+
+use ehactl::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+use ehactl::config::controller::ControllerSettings;
+use ehactl::config::realtime::Mode;
+use ehactl::metrics::instruments::LoopInstruments;
+use ehactl::model::p1::P1Rig;
+use ehactl::process::controller::ControllerCore;
+use ehactl::wire::{
+    CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION,
+    NO_SAMPLE, SensorFrame, TelemetryAxis,
+};
+
+const T_S_NS: u64 = 1_000_000;
+
+/// A core and the rig it drives.
+struct Bench {
+    cfg: ClosedLoopConfig,
+    core: ControllerCore,
+    rig: P1Rig,
+    k: u64,
+    /// Every command frame the core filled, in order.
+    sent: Vec<CommandFrame>,
+}
+
+impl Bench {
+    fn new(edit: impl FnOnce(&mut ClosedLoopConfig)) -> Self {
+        let mut cfg = common::closed_loop("rig.toml");
+        edit(&mut cfg);
+        let s =
+            ControllerSettings::from_config(&cfg, &common::root().join("config"), Mode::Lockstep)
+                .unwrap();
+        let PlantConfig::P1(p) = &cfg.plant else {
+            panic!("rig.toml is the P1 rig")
+        };
+        let rig = P1Rig::new(*p, cfg.run.sample_period_s, cfg.run.seed);
+        let mut b = Self {
+            core: ControllerCore::new(s.core, 100_000),
+            cfg,
+            rig,
+            k: 0,
+            sent: Vec::new(),
+        };
+        b.core.connected();
+        b.announce();
+        b
+    }
+
+    fn safe_v(&self) -> f64 {
+        self.cfg.controller.safe_command_v
+    }
+
+    /// The rig's next sample as a one-axis frame (not yet applied).
+    fn frame(&mut self) -> SensorFrame {
+        let z = self.rig.measure();
+        let mut f = SensorFrame::zeroed();
+        f.axis_count = 1;
+        f.seq = self.k;
+        f.t_sample_ns = self.k * T_S_NS;
+        f.axes[0].y_m = z.y_m;
+        f.axes[0].p_l_pa = z.p_l_pa;
+        f.axes[0].v_e_v = z.v_e_v;
+        f
+    }
+
+    /// Answer `f`, apply the answer to the rig (the safe command outside Running) and return
+    /// it, as a plant would.
+    fn answer(&mut self, f: &SensorFrame) -> CommandFrame {
+        let t = f.t_sample_ns + 1000;
+        self.core.on_frame(f, t);
+        let c = *self.core.stamp_command(t + 1000);
+        let _ = self.core.fill_telemetry(t, t + 1000);
+        self.core.end_cycle();
+        self.sent.push(c);
+        let u = if c.controller_state == ControllerState::Running as u32 {
+            c.axes[0].u_v
+        } else {
+            self.safe_v()
+        };
+        self.rig.step(u);
+        self.k += 1;
+        c
+    }
+
+    /// `n` ordinary cycles; the last answer.
+    fn run(&mut self, n: u64) -> CommandFrame {
+        let mut last = None;
+        for _ in 0..n {
+            let f = self.frame();
+            last = Some(self.answer(&f));
+        }
+        last.unwrap()
+    }
+
+    fn announce(&mut self) -> Option<CommandFrame> {
+        let c = self.core.announce(self.k * T_S_NS).copied();
+        self.sent.extend(c);
+        c
+    }
+
+    fn request(&mut self, request: ControlRequest, id: u64) -> bool {
+        self.core.on_request(&ControlFrame {
+            layout_version: LAYOUT_VERSION,
+            request: request as u32,
+            request_id: id,
+            t_request_ns: 0,
+        })
+    }
+}
+
+fn state(c: &CommandFrame) -> ControllerState {
+    c.state().unwrap()
+}
+
+#[test]
+fn starting_armed_on_connect_running_on_the_first_valid_frame() {
+    let mut b = Bench::new(|_| {});
+    assert_eq!(b.sent.len(), 1, "arming is announced");
+    let a = b.sent[0];
+    assert_eq!(state(&a), ControllerState::Armed);
+    assert_eq!(a.sample_seq, NO_SAMPLE);
+    assert_eq!(a.axes[0].u_v, b.safe_v());
+    let c = b.run(1);
+    assert_eq!(state(&c), ControllerState::Running);
+    assert_eq!((c.sample_seq, c.fault_code), (0, 0));
+    let c = b.run(999);
+    assert_eq!(state(&c), ControllerState::Running);
+    assert_eq!(c.sample_seq, 999);
+    assert!(b.sent.iter().all(|c| c.axes[0].u_v.abs() <= 10.0));
+    assert!(b.announce().is_none(), "nothing to announce");
+}
+
+#[test]
+fn a_nan_burst_holds_the_previous_command_then_trips_sensor_invalid() {
+    let mut b = Bench::new(|_| {});
+    let good = b.run(500);
+    let trip_after = b.cfg.safety.trip_after as u64;
+    for i in 0..10 {
+        let mut f = b.frame();
+        f.axes[0].y_m = f64::NAN;
+        let c = b.answer(&f);
+        assert_eq!(c.sample_seq, f.seq, "every frame is answered");
+        if i + 1 < trip_after {
+            assert_eq!(state(&c), ControllerState::Running, "refusal {i}");
+            assert_eq!(c.axes[0].u_v, good.axes[0].u_v, "the previous command held");
+        } else {
+            assert_eq!(state(&c), ControllerState::SafeHold, "refusal {i}");
+            assert_eq!(c.fault_code, FaultCode::SensorInvalid as u32);
+            assert_eq!(
+                c.axes[0].u_v,
+                b.safe_v(),
+                "the safe command outside Running"
+            );
+        }
+    }
+    assert_eq!(b.core.rejections().non_finite, 10);
+    // Good frames again: SafeHold is latched (no automatic re-arm configured).
+    let c = b.run(50);
+    assert_eq!(state(&c), ControllerState::SafeHold);
+    assert_eq!(c.axes[0].u_v, b.safe_v());
+}
+
+#[test]
+fn a_refused_frame_outside_running_gets_the_safe_command() {
+    let mut b = Bench::new(|_| {});
+    let mut f = b.frame();
+    f.axes[0].p_l_pa = f64::INFINITY;
+    let c = b.answer(&f);
+    assert_eq!(state(&c), ControllerState::Armed);
+    assert_eq!(c.axes[0].u_v, b.safe_v());
+    assert_eq!(c.sample_seq, 0);
+    let c = b.run(1);
+    assert_eq!(
+        state(&c),
+        ControllerState::Running,
+        "the next valid frame starts"
+    );
+}
+
+#[test]
+fn stale_cycles_trip_sensor_stale_after_stale_after_cycles_and_are_announced() {
+    let mut b = Bench::new(|_| {});
+    b.run(100);
+    let n = b.cfg.safety.stale_after_cycles;
+    for i in 1..n {
+        assert!(!b.core.on_stale_cycle(), "stale cycle {i}");
+        b.core.end_cycle();
+        assert_eq!(b.core.state(), ControllerState::Running);
+    }
+    assert!(
+        b.core.on_stale_cycle(),
+        "the {n}th stale cycle changes the state"
+    );
+    assert_eq!(b.core.state(), ControllerState::SafeHold);
+    assert_eq!(b.core.fault(), FaultCode::SensorStale);
+    let a = b.announce().expect("announced");
+    assert_eq!(a.sample_seq, NO_SAMPLE);
+    assert_eq!(a.t_sample_ns, 0);
+    assert_eq!(state(&a), ControllerState::SafeHold);
+    assert_eq!(a.fault_code, FaultCode::SensorStale as u32);
+    assert_eq!(a.axes[0].u_v, b.safe_v());
+    let inst = LoopInstruments::new();
+    assert_eq!(b.core.loop_counters(&inst).stale_cycles, u64::from(n));
+}
+
+#[test]
+fn a_position_limit_trips_safe_hold() {
+    let mut b = Bench::new(|c| c.safety.limits[0].y_max_m = 0.001);
+    let mut f = b.frame();
+    f.axes[0].y_m = 0.002;
+    let c = b.answer(&f);
+    assert_eq!(state(&c), ControllerState::SafeHold);
+    assert_eq!(c.fault_code, FaultCode::PositionLimit as u32);
+    assert_eq!(c.axes[0].u_v, b.safe_v());
+}
+
+#[test]
+fn the_lockstep_input_timeout_enters_sensor_stale_even_before_the_first_frame() {
+    let mut b = Bench::new(|_| {});
+    assert!(b.core.on_input_timeout());
+    let a = b.announce().unwrap();
+    assert_eq!(state(&a), ControllerState::SafeHold);
+    assert_eq!(a.fault_code, FaultCode::SensorStale as u32);
+    let stop = *b.core.finish(0);
+    assert_eq!(state(&stop), ControllerState::Stopped);
+    assert_eq!(
+        stop.fault_code,
+        FaultCode::SensorStale as u32,
+        "the reason it stopped"
+    );
+}
+
+#[test]
+fn operator_stop_holds_and_rearm_restarts_from_the_measured_position() {
+    let mut b = Bench::new(|c| c.safety.auto_rearm_after_s = 0.05);
+    b.run(1000);
+    assert!(b.request(ControlRequest::Stop, 7));
+    let a = b.announce().expect("the stop is announced");
+    assert_eq!(state(&a), ControllerState::SafeHold);
+    assert_eq!(a.fault_code, FaultCode::OperatorStop as u32);
+    assert!(
+        !b.request(ControlRequest::Stop, 7),
+        "a repeated id is ignored"
+    );
+    // The rig drifts under the safe command; auto re-arm never undoes an operator stop.
+    let c = b.run(500);
+    assert_eq!(state(&c), ControllerState::SafeHold);
+    assert_eq!(c.axes[0].u_v, b.safe_v());
+    assert!(b.request(ControlRequest::Rearm, 8));
+    assert_eq!(b.core.state(), ControllerState::Armed);
+    let a = b.announce().expect("the re-arm is announced");
+    assert_eq!(state(&a), ControllerState::Armed);
+    // The first frame after the re-arm starts the loop at the measured position.
+    let f = b.frame();
+    let y0 = f.axes[0].y_m;
+    let k0 = f.seq;
+    b.core.on_frame(&f, 0);
+    let c = *b.core.stamp_command(0);
+    let t = *b.core.fill_telemetry(0, 0).expect("stepped");
+    b.core.end_cycle();
+    b.rig.step(c.axes[0].u_v);
+    b.k += 1;
+    assert_eq!(state(&c), ControllerState::Running);
+    assert!(
+        (t.axes[0].ref_y_m - y0).abs() < 1e-12,
+        "{} vs {y0}",
+        t.axes[0].ref_y_m
+    );
+    assert!(c.axes[0].u_v.abs() < 1.0, "no kick: u = {}", c.axes[0].u_v);
+    // Over `rearm_blend_s` the offset fades out: afterwards the reference is the programme's
+    // from its own start.
+    let blend = (b.cfg.safety.rearm_blend_s * 1000.0) as u64;
+    let reference = b
+        .cfg
+        .reference
+        .build(&common::root().join("config"))
+        .unwrap();
+    let mut max_u: f64 = 0.0;
+    for _ in 0..blend + 10 {
+        let f = b.frame();
+        b.core.on_frame(&f, 0);
+        let c = *b.core.stamp_command(0);
+        let t = *b.core.fill_telemetry(0, 0).unwrap();
+        b.core.end_cycle();
+        b.rig.step(c.axes[0].u_v);
+        b.k += 1;
+        max_u = max_u.max(c.axes[0].u_v.abs());
+        let since_s = (f.seq - k0) as f64 * b.cfg.run.sample_period_s;
+        if since_s >= b.cfg.safety.rearm_blend_s {
+            assert_eq!(t.axes[0].ref_y_m, reference.at(since_s).y_m, "blended in");
+        }
+    }
+    assert!(max_u <= 10.0);
+    let r = b.core.requests();
+    assert_eq!((r.acted, r.repeated), (2, 1));
+    assert_eq!(b.core.supervisor_counters().auto_rearms, 0);
+}
+
+#[test]
+fn requests_of_another_layout_version_are_dropped_and_counted_and_every_new_id_acts() {
+    let mut b = Bench::new(|_| {});
+    b.run(10);
+    let mut r = ControlFrame {
+        layout_version: LAYOUT_VERSION + 1,
+        request: ControlRequest::Stop as u32,
+        request_id: 1,
+        t_request_ns: 0,
+    };
+    assert!(!b.core.on_request(&r));
+    assert_eq!(b.core.state(), ControllerState::Running);
+    assert_eq!(b.core.requests().wrong_version, 1);
+    // Two requests queued in one cycle: both act, in order.
+    r.layout_version = LAYOUT_VERSION;
+    assert!(b.core.on_request(&r));
+    assert!(b.request(ControlRequest::Rearm, 2));
+    assert_eq!(b.core.state(), ControllerState::Armed);
+    // An id acted on a few requests ago is still remembered.
+    assert!(!b.request(ControlRequest::Stop, 1));
+    assert_eq!(b.core.requests().repeated, 1);
+}
+
+#[test]
+fn command_seq_is_plus_one_per_frame_including_announcements_and_stopped() {
+    let mut b = Bench::new(|_| {});
+    b.run(20);
+    b.request(ControlRequest::Stop, 1);
+    b.announce();
+    b.run(5);
+    b.request(ControlRequest::Rearm, 2);
+    b.announce();
+    b.run(5);
+    let stop = *b.core.finish(123);
+    b.sent.push(stop);
+    assert_eq!(state(&stop), ControllerState::Stopped);
+    assert_eq!(stop.sample_seq, NO_SAMPLE);
+    assert_eq!(stop.t_command_ns, 123);
+    let seqs: Vec<u64> = b.sent.iter().map(|c| c.seq).collect();
+    let want: Vec<u64> = (0..b.sent.len() as u64).collect();
+    assert_eq!(seqs, want);
+    assert_eq!(b.sent.len(), 1 + 20 + 1 + 5 + 1 + 5 + 1);
+}
+
+#[test]
+fn unused_axis_slots_are_zero_in_command_and_telemetry() {
+    let mut b = Bench::new(|_| {});
+    for _ in 0..20 {
+        let mut f = b.frame();
+        f.axis_count = 2;
+        f.axes[1] = f.axes[0];
+        f.axes[1].y_m += 1e-4;
+        let c = b.answer(&f);
+        assert_eq!(c.axis_count, 2);
+        assert_ne!(c.axes[1].u_v, 0.0);
+    }
+    let f = b.frame();
+    let t = f.t_sample_ns;
+    b.core.on_frame(&f, t);
+    let c = *b.core.stamp_command(t);
+    let tm = *b.core.fill_telemetry(t, t).unwrap();
+    assert_eq!(c.axis_count, 1);
+    assert!(c.axes[1..].iter().all(|a| a.u_v == 0.0), "{:?}", c.axes);
+    assert_eq!(tm.axis_count, 1);
+    assert!(tm.axes[1..].iter().all(|a| *a == TelemetryAxis::ZERO));
+    b.core.end_cycle();
+    // And in announcements.
+    b.request(ControlRequest::Stop, 1);
+    let a = b.announce().unwrap();
+    assert_eq!(a.axis_count, 1);
+    assert!(a.axes[1..].iter().all(|a| a.u_v == 0.0), "{:?}", a.axes);
+}
+
+#[test]
+fn an_equal_sample_time_is_accepted_an_earlier_one_refused() {
+    let mut b = Bench::new(|_| {});
+    b.run(10);
+    let mut f = b.frame();
+    f.t_sample_ns = (b.k - 1) * T_S_NS; // the previous frame's time: a coarse driver clock
+    let c = b.answer(&f);
+    assert_eq!(state(&c), ControllerState::Running);
+    assert_eq!(b.core.rejections().total(), 0);
+    let mut f = b.frame();
+    f.t_sample_ns = (b.k - 2) * T_S_NS - 1; // before the last accepted frame's
+    b.answer(&f);
+    assert_eq!(b.core.rejections().time_backwards, 1);
+}
+
+#[test]
+fn the_command_and_its_telemetry_carry_one_t_command_ns() {
+    let mut b = Bench::new(|_| {});
+    b.run(3);
+    let f = b.frame();
+    b.core.on_frame(&f, 10);
+    let c = *b.core.stamp_command(12_345);
+    let t = *b.core.fill_telemetry(9, 12_345).unwrap();
+    assert_eq!(c.t_command_ns, t.t_command_ns);
+    assert_eq!((t.t_wake_ns, t.t_taken_ns), (9, 10));
+    assert_eq!((t.sample_seq, c.sample_seq), (f.seq, f.seq));
+}
+
+#[test]
+fn status_frames_count_and_say_the_state() {
+    let mut b = Bench::new(|_| {});
+    b.run(100);
+    let inst = LoopInstruments::new();
+    let s0 = *b.core.fill_status(&inst, 5);
+    let s1 = *b.core.fill_status(&inst, 6);
+    assert_eq!(s1.seq, s0.seq + 1);
+    assert_eq!(s1.state, ControllerState::Running as u32);
+    assert_eq!((s1.cycles, s1.last_sample_seq), (100, 99));
+}
