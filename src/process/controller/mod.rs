@@ -51,7 +51,7 @@
 //! The control service (4-deep queue) is read at the cycle boundary — in lockstep at every
 //! poll, idle or not. Every queued request is handled, in arrival order: a frame of another
 //! `layout_version` is dropped and counted (`request_counts.wrong_version` in the summary); a
-//! `request_id` among the last [`core::REQUEST_IDS_REMEMBERED`] acted on is ignored (so a
+//! `request_id` among the last [`REQUEST_IDS_REMEMBERED`] acted on is ignored (so a
 //! tool may resend one request until it sees its effect); anything else is acted on once.
 //!
 //! # Status frames
@@ -71,7 +71,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::Serialize;
 
-pub use self::core::{ControllerCore, RequestCounts};
+pub use self::core::{ControllerCore, REQUEST_IDS_REMEMBERED, RequestCounts};
 use crate::config::closed_loop::ClosedLoopConfig;
 pub use crate::config::controller::{ControllerSettings, ControllerSettingsError, LoopTiming};
 use crate::config::realtime::Mode;
