@@ -6,7 +6,7 @@ use crate::config::{EXIT_BAD_CONFIG, LoadError};
 
 /// The exit statuses of `ehactl`, each with what it means (the `--help` text is made from
 /// this table).
-pub const EXIT_STATUSES: [(u8, &str); 5] = [
+pub const EXIT_STATUSES: [(u8, &str); 6] = [
     (
         exit::SUCCESS,
         "success (check-rt: fit for `rt.strict = true`)",
@@ -18,6 +18,11 @@ pub const EXIT_STATUSES: [(u8, &str); 5] = [
     (
         exit::UNFIT,
         "check-rt: a check is bad, a real-time setup step would fail",
+    ),
+    (
+        exit::INPUT_TIMEOUT,
+        "controller (lockstep): no sensor frame within realtime.lockstep_timeout_s; \
+         SafeHold(sensor_stale), outputs written",
     ),
     (exit::USAGE, "usage error: bad arguments (EX_USAGE)"),
     (
@@ -34,6 +39,8 @@ pub mod exit {
     pub const RUNTIME: u8 = 1;
     /// `check-rt`: unfit for strict real-time mode.
     pub const UNFIT: u8 = crate::rt::check::EXIT_UNFIT_FOR_STRICT;
+    /// The lockstep controller heard nothing for its timeout (outputs written).
+    pub const INPUT_TIMEOUT: u8 = crate::process::controller::EXIT_LOCKSTEP_TIMEOUT;
     /// Bad arguments (`EX_USAGE` of sysexits.h).
     pub const USAGE: u8 = 64;
     /// A bad configuration (`EX_CONFIG` of sysexits.h).
@@ -55,6 +62,10 @@ pub enum CliError {
         /// How many checks are bad.
         bad: usize,
     },
+    /// A run that ended on its input timeout after writing its outputs: exit
+    /// [`exit::INPUT_TIMEOUT`].
+    #[error("{0}")]
+    InputTimeout(String),
     /// A runtime failure, with what was being done: exit [`exit::RUNTIME`].
     #[error("{context}")]
     Context {
@@ -76,6 +87,7 @@ impl CliError {
             CliError::BadConfig(_) => exit::BAD_CONFIG,
             CliError::Usage(_) => exit::USAGE,
             CliError::Unfit { .. } => exit::UNFIT,
+            CliError::InputTimeout(_) => exit::INPUT_TIMEOUT,
             CliError::Context { .. } | CliError::Runtime(_) => exit::RUNTIME,
         }
     }
@@ -159,6 +171,6 @@ mod tests {
             "error: bad configuration\ncannot read x.toml: disk full"
         );
         let codes: Vec<u8> = EXIT_STATUSES.iter().map(|(c, _)| *c).collect();
-        assert_eq!(codes, [0, 1, 3, 64, 78]);
+        assert_eq!(codes, [0, 1, 3, 4, 64, 78]);
     }
 }

@@ -108,6 +108,13 @@ pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
         summary.counters.lost_frames,
         summary.compute.p99_ns as f64 / 1e3
     );
+    if summary.exit_code() != 0 {
+        return Err(CliError::InputTimeout(format!(
+            "controller: ended {:?} (outputs written to {})",
+            summary.ended,
+            a.out.display()
+        )));
+    }
     Ok(())
 }
 
