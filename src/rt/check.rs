@@ -15,14 +15,15 @@
 //! real-time threads that may run on the chosen CPU.
 //!
 //! The split: [`gather`] reads the machine into [`Facts`] (this module and `ipc` are the only
-//! ones that touch the OS), and [`judge`] turns facts into checks. Judging and parsing are
-//! pure functions, tested on sample text.
-
-#![allow(unsafe_code)]
+//! ones that touch the OS; its system calls are the safe wrappers of `rt`'s `sys`), and
+//! [`judge`] turns facts into checks. Judging and parsing are pure functions, tested on sample
+//! text.
 
 use serde::Serialize;
 
-use super::{RtConfig, RtConfigError, fmt_bytes, fmt_cpu_list, parse_cpu_list};
+use super::procfs::{fmt_bytes, fmt_cpu_list, parse_cpu_list, status_kib};
+use super::setup::{CAP_IPC_LOCK_BIT, set_fifo};
+use super::{DMA_LATENCY_PATH, DmaLatencyGuard, RtConfig, RtConfigError, sys};
 
 /// Exit status of `ehactl check-rt` when at least one check is [`Verdict::Bad`].
 /// (0: fit for strict mode, possibly with warnings; 1: the check itself failed; 2: usage.)
@@ -757,7 +758,7 @@ pub fn judge_mlock(
     cap_eff: Option<u64>,
     trial: &Result<String, String>,
 ) -> Check {
-    let cap = has_cap(cap_eff, super::CAP_IPC_LOCK_BIT);
+    let cap = has_cap(cap_eff, CAP_IPC_LOCK_BIT);
     let soft = memlock.map(|l| l.soft);
     let value = format!(
         "RLIMIT_MEMLOCK {}; CAP_IPC_LOCK {}; mlockall(MCL_CURRENT): {}",
@@ -834,7 +835,7 @@ pub fn judge_dma_latency(trial: &Result<String, String>) -> Check {
                 "{} is root-only by default: run the controller as root, or give its user write \
                  access with a udev rule; or set rt.hold_dma_latency = false and accept deep \
                  idle exits",
-                super::DMA_LATENCY_PATH
+                DMA_LATENCY_PATH
             ),
         ),
     }
@@ -1003,12 +1004,7 @@ fn read(path: &str) -> Option<String> {
 }
 
 fn rlimit(resource: libc::__rlimit_resource_t) -> Option<Limit> {
-    // SAFETY: `rlimit` is a plain C struct of integers, for which all-zero is valid.
-    let mut lim: libc::rlimit = unsafe { std::mem::zeroed() };
-    // SAFETY: `lim` is a live, writable `rlimit`; `resource` is one of libc's constants.
-    if unsafe { libc::getrlimit(resource, &mut lim) } != 0 {
-        return None;
-    }
+    let lim = sys::getrlimit(resource).ok()?;
     let v = |x: libc::rlim_t| (x != libc::RLIM_INFINITY).then_some(x);
     Some(Limit {
         soft: v(lim.rlim_cur),
@@ -1018,14 +1014,11 @@ fn rlimit(resource: libc::__rlimit_resource_t) -> Option<Limit> {
 
 /// `mlockall(MCL_CURRENT)`, then `munlockall()` at once: can this process lock its memory?
 fn try_mlock() -> Result<String, String> {
-    // SAFETY: mlockall only changes whether our pages may be swapped; no memory of ours is
-    // read or written. MCL_FUTURE is not asked for, so later allocations are unaffected.
-    if unsafe { libc::mlockall(libc::MCL_CURRENT) } != 0 {
-        return Err(std::io::Error::last_os_error().to_string());
-    }
-    let locked = super::status_kib("VmLck:");
-    // SAFETY: as above; undoes the lock just taken.
-    unsafe { libc::munlockall() };
+    // MCL_FUTURE is not asked for, so later allocations are unaffected.
+    sys::mlockall(libc::MCL_CURRENT).map_err(|e| e.to_string())?;
+    let locked = status_kib("VmLck:");
+    // Undoes the lock just taken.
+    sys::munlockall();
     Ok(match locked {
         Some(k) => format!("ok, {} locked and released", fmt_bytes(k * 1024)),
         None => "ok, released".to_owned(),
@@ -1036,22 +1029,22 @@ fn try_fifo(priority: u8) -> Result<String, String> {
     // A scratch thread: its policy ends with it.
     std::thread::Builder::new()
         .name("check-rt-fifo".to_owned())
-        .spawn(move || super::set_fifo(priority))
+        .spawn(move || set_fifo(priority))
         .map_err(|e| format!("cannot spawn a thread: {e}"))?
         .join()
         .unwrap_or_else(|_| Err("the scratch thread panicked".to_owned()))
 }
 
 fn try_dma_latency() -> Result<String, String> {
-    let guard = super::DmaLatencyGuard::request(0).map_err(|e| e.to_string())?;
+    let guard = DmaLatencyGuard::request(0).map_err(|e| e.to_string())?;
     let target = guard.system_target_us();
     drop(guard);
     Ok(match target {
         Some(t) => format!(
             "{} can be held at 0 µs (system target was {t} µs while held)",
-            super::DMA_LATENCY_PATH
+            DMA_LATENCY_PATH
         ),
-        None => format!("{} can be held at 0 µs", super::DMA_LATENCY_PATH),
+        None => format!("{} can be held at 0 µs", DMA_LATENCY_PATH),
     })
 }
 
@@ -1146,8 +1139,7 @@ pub fn gather(cpu: usize, priority: u8) -> Facts {
         rlimit_rtprio: rlimit(libc::RLIMIT_RTPRIO),
         rlimit_memlock: rlimit(libc::RLIMIT_MEMLOCK),
         cap_eff: parse_cap_eff(&status),
-        // SAFETY: geteuid takes no arguments and cannot fail.
-        euid: unsafe { libc::geteuid() },
+        euid: sys::geteuid(),
         fifo_trial,
         mlock_trial: try_mlock(),
         dma_trial: try_dma_latency(),
@@ -1446,12 +1438,7 @@ mod tests {
                 .starts_with("RLIMIT_MEMLOCK 8 MiB; CAP_IPC_LOCK no")
         );
         assert_eq!(
-            judge_mlock(
-                finite(8 << 20),
-                Some(1 << super::super::CAP_IPC_LOCK_BIT),
-                &ok_trial()
-            )
-            .verdict,
+            judge_mlock(finite(8 << 20), Some(1 << CAP_IPC_LOCK_BIT), &ok_trial()).verdict,
             Verdict::Ok,
             "CAP_IPC_LOCK lifts the limit"
         );
