@@ -17,13 +17,14 @@
 //! The split: [`gather`] reads the machine into [`Facts`] (this module and `ipc` are the only
 //! ones that touch the OS; its system calls are the safe wrappers of `rt`'s `sys`), and
 //! [`judge`] turns facts into checks. Judging and parsing are pure functions, tested on sample
-//! text. The files: `gathering`, `judging` (the `judge_*` functions), `parsing` (the kernel's
-//! text formats); this one holds the report types, the [`Facts`] and [`run`].
+//! text.
 
 use serde::Serialize;
 
 use super::{RtConfig, RtConfigError};
 
+// `gathering`: reading the machine and the trials; `judging`: the `judge_*` functions;
+// `parsing`: the kernel's text formats. This file: the report types, the `Facts` and `run`.
 mod gathering;
 mod judging;
 mod parsing;

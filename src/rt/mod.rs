@@ -20,11 +20,12 @@
 //! threads (`sched_rt_runtime_us`), and a `SCHED_FIFO` thread that keeps spinning is stopped
 //! for ~50 ms every second.
 //!
-//! The files: `setup` (the thread and process setup, its configuration and report), `clock`
-//! (the clock and the ticker), `procfs` (the `/proc` and `/sys` readers), `sys` (the system
-//! calls: every `unsafe` block of this module is there, each with a `// SAFETY:` note), and
-//! [`check`] (`ehactl check-rt`). Only this module and `ipc` touch the OS.
+//! Only this module and `ipc` touch the OS; every `unsafe` block of this module is in one
+//! file, each with a `// SAFETY:` note.
 
+// `setup`: the thread and process setup, its configuration and report; `clock`: the clock
+// and the ticker; `procfs`: the `/proc` and `/sys` readers; `sys`: the system calls (every
+// `unsafe` block of rt, each with its `// SAFETY:` note); `check`: `ehactl check-rt`.
 pub mod check;
 mod clock;
 mod procfs;
