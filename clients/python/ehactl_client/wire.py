@@ -1,4 +1,4 @@
-"""ctypes mirrors of ehactl's wire types (``src/ipc/wire.rs``).
+"""ctypes mirrors of ehactl's wire types (``src/wire.rs``).
 
 Every frame is a ``ctypes.Structure`` with the Rust type's fields in the same order, the
 same fixed-width types and the same iceoryx2 type name (``type_name()``, which the iceoryx2
@@ -155,7 +155,7 @@ TELEMETRY_AXIS_FIELDS = (
 class TelemetryAxis(ctypes.Structure):
     """One axis of a telemetry frame: estimates, gains, controller internals (168 bytes).
 
-    Units are in the field names; see the table in ``src/ipc/wire.rs``.
+    Units are in the field names; see the table in ``src/wire.rs``.
     """
 
     _fields_ = [(name, ctypes.c_double) for name in TELEMETRY_AXIS_FIELDS]
@@ -293,7 +293,7 @@ WIRE_TYPES = {
     )
 }
 
-#: Sizes pinned in ``src/ipc/wire.rs``; checked at import so a broken mirror never reaches
+#: Sizes pinned in ``src/wire.rs``; checked at import so a broken mirror never reaches
 #: shared memory (the layout test compares every offset against the Rust build as well).
 PINNED_SIZES = {
     "SensorAxis": 32,
