@@ -649,37 +649,39 @@ impl ControllerCore {
         }
     }
 
-    /// The state machine's counters (summary).
+    /// The state machine's counters (for the summary; allocation-free, usable anywhere).
     pub fn supervisor_counters(&self) -> &SupervisorCounters {
         self.supervisor.counters()
     }
 
-    /// The first state changes (summary).
+    /// The first state changes (for the summary; allocation-free, usable anywhere).
     pub fn transitions(&self) -> impl Iterator<Item = &crate::safety::state::Transition> {
         self.supervisor.transitions()
     }
 
-    /// Refused frames per class (summary).
+    /// Refused frames per class (for the summary; allocation-free, usable anywhere).
     pub fn rejections(&self) -> &RejectionCounts {
         self.validator.counts()
     }
 
-    /// Whether the input validation has tripped (that many refusals in a row).
+    /// Whether the input validation has tripped (that many refusals in a row). Real-time path.
     pub fn input_tripped(&self) -> bool {
         self.validator.tripped()
     }
 
     /// Commands filled that were not finite or outside the axis's `u_abs_max_v` (must be 0).
+    /// Real-time path.
     pub fn commands_out_of_limits(&self) -> u64 {
         self.commands_out_of_limits
     }
 
-    /// The operator requests seen.
+    /// The operator requests seen. Real-time path.
     pub fn requests(&self) -> &RequestCounts {
         &self.requests
     }
 
-    /// The trace rows (`CONTROLLER_COLS`, axis 0, one per answered frame).
+    /// The trace rows (`CONTROLLER_COLS`, axis 0, one per answered frame); for writing the
+    /// outputs after the loop.
     pub fn trace(&self) -> &Recorder<13> {
         &self.trace
     }

@@ -294,6 +294,7 @@ impl Controller {
     }
 
     /// Pin and prioritise the calling thread (`[realtime.controller]`); returns the warnings.
+    /// System calls; before the loop.
     pub fn setup_rt(&mut self) -> Result<Vec<String>, ControllerError> {
         let report = rt::setup_current_thread(&self.timing.mode.rt_config(&self.rt_cfg))?;
         let w = report.warnings();
@@ -301,12 +302,12 @@ impl Controller {
         Ok(w)
     }
 
-    /// The state machine's state now.
+    /// The state machine's state now (allocation-free).
     pub fn state(&self) -> ControllerState {
         self.core.state()
     }
 
-    /// The core (read-only).
+    /// The core (read-only; e.g. for its trace after the run).
     pub fn core(&self) -> &ControllerCore {
         &self.core
     }
@@ -579,7 +580,7 @@ impl Controller {
     }
 
     /// Publish the `Stopped` frame (the safe command, `sample_seq` = [`NO_SAMPLE`]) and a
-    /// last status frame on the way out.
+    /// last status frame on the way out (after the loop; two loans).
     pub fn finish(&mut self, ports: &Ports) {
         self.state_at_finish.get_or_insert(self.core.state());
         let frame = self.core.finish(rt::now_ns());
@@ -602,7 +603,7 @@ impl Controller {
         self.inst.loans += 1;
     }
 
-    /// The summary so far.
+    /// The summary so far (allocates; after the loop).
     pub fn summary(&self) -> ControllerSummary {
         let c = &self.core;
         let [wake, compute, step, busy, age]: [Percentiles; 5] = self.inst.percentiles();
@@ -639,7 +640,7 @@ impl Controller {
     }
 
     /// Write `controller_summary.json`, `controller_trace.csv`, the `.hgrm` files and the
-    /// cyclictest-style wake-up histogram into `dir`.
+    /// cyclictest-style wake-up histogram into `dir` (file I/O; after the loop).
     pub fn write_outputs(
         &self,
         summary: &ControllerSummary,
