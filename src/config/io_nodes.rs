@@ -35,7 +35,7 @@ pub struct PlantSettings {
     pub mode: Mode,
     /// The rig.
     pub rig: P1RigParams,
-    /// `run.sample_period_s` [s].
+    /// `run.sample_period_s` \[s\].
     pub sample_period_s: f64,
     /// `run.seed`: the rig's noise.
     pub seed: u64,
@@ -44,11 +44,11 @@ pub struct PlantSettings {
     /// `realtime.watchdog_periods`: periods without a fresh command before the safe command
     /// latches (timer and triggered modes).
     pub watchdog_periods: u32,
-    /// `realtime.plant_safe_command_v` [V].
+    /// `realtime.plant_safe_command_v` \[V\].
     pub safe_command_v: f64,
-    /// `controller.u_max_v`: a command outside ±this counts as bad [V].
+    /// `controller.u_max_v`: a command outside ±this counts as bad \[V\].
     pub u_max_v: f64,
-    /// `realtime.lockstep_timeout_s` [s].
+    /// `realtime.lockstep_timeout_s` \[s\].
     pub lockstep_timeout_s: f64,
     /// `realtime.overrun`: the plant's clock after an overrun.
     pub overrun: OverrunPolicy,
@@ -96,15 +96,15 @@ pub struct BridgeSettings {
     pub bind: SocketAddr,
     /// `bridge.driver`: the only accepted source, and where commands go.
     pub driver: SocketAddr,
-    /// `bridge.command_timeout_us` (timer, triggered) [µs].
+    /// `bridge.command_timeout_us` (timer, triggered) \[µs\].
     pub command_timeout_us: f64,
     /// `bridge.watchdog_periods`.
     pub watchdog_periods: u32,
-    /// `bridge.safe_command_v` [V].
+    /// `bridge.safe_command_v` \[V\].
     pub safe_command_v: f64,
-    /// `bridge.driver_timeout_ms`: silence counted as one loss of the driver [ms].
+    /// `bridge.driver_timeout_ms`: silence counted as one loss of the driver \[ms\].
     pub driver_timeout_ms: f64,
-    /// `realtime.lockstep_timeout_s` [s].
+    /// `realtime.lockstep_timeout_s` \[s\].
     pub lockstep_timeout_s: f64,
     /// The thread set-up in this mode (`[bridge.rt]`, SCHED_OTHER in lockstep).
     pub rt: RtConfig,
@@ -130,7 +130,7 @@ impl BridgeSettings {
         })
     }
 
-    /// How long to wait for the controller's command after a sensor datagram [ns]: the
+    /// How long to wait for the controller's command after a sensor datagram \[ns\]: the
     /// lockstep timeout, or `command_timeout_us`.
     pub fn command_wait_ns(&self) -> u64 {
         if self.mode == Mode::Lockstep {
@@ -140,7 +140,7 @@ impl BridgeSettings {
         }
     }
 
-    /// `driver_timeout_ms` [ns].
+    /// `driver_timeout_ms` \[ns\].
     pub fn driver_timeout_ns(&self) -> u64 {
         (self.driver_timeout_ms * 1e6) as u64
     }
@@ -153,7 +153,7 @@ pub struct FakeDriverSettings {
     pub mode: Mode,
     /// The rig.
     pub rig: P1RigParams,
-    /// `run.sample_period_s` [s].
+    /// `run.sample_period_s` \[s\].
     pub sample_period_s: f64,
     /// `run.seed`.
     pub seed: u64,
@@ -163,9 +163,9 @@ pub struct FakeDriverSettings {
     pub bridge: SocketAddr,
     /// `bridge.driver_watchdog_periods`.
     pub watchdog_periods: u32,
-    /// `bridge.driver_safe_command_v` [V].
+    /// `bridge.driver_safe_command_v` \[V\].
     pub safe_command_v: f64,
-    /// `realtime.lockstep_timeout_s` [s].
+    /// `realtime.lockstep_timeout_s` \[s\].
     pub lockstep_timeout_s: f64,
     /// `realtime.overrun`: its clock after an overrun.
     pub overrun: OverrunPolicy,

@@ -18,7 +18,7 @@ pub enum Pause {
     /// `sched_yield`: let others run (lockstep runs SCHED_OTHER, and its peer may share the
     /// CPU).
     Yield,
-    /// Sleep this long [ns] (under SCHED_FIFO a spinning thread is throttled by the kernel).
+    /// Sleep this long \[ns\] (under SCHED_FIFO a spinning thread is throttled by the kernel).
     SleepNs(u64),
 }
 
@@ -37,7 +37,7 @@ pub enum WaitPolicy {
     /// slices of at most `slice_ns` so a stop request is seen (`poll(ns)` must return within
     /// `ns`). For a socket with a receive timeout.
     Block {
-        /// The longest single blocking poll [ns].
+        /// The longest single blocking poll \[ns\].
         slice_ns: u64,
     },
 }

@@ -101,7 +101,7 @@ pub struct IpcConfig {
     /// iceoryx2 root path (`global.root-path`) for an isolated run; absolute. `None` keeps
     /// the value from `config/iceoryx2.toml` (iceoryx2's default is `/tmp/iceoryx2/`).
     pub root_path: Option<String>,
-    /// Subscriber buffer of the telemetry service [frames]; ≥ 1. Default 256 (0.256 s at 1 kHz).
+    /// Subscriber buffer of the telemetry service \[frames\]; ≥ 1. Default 256 (0.256 s at 1 kHz).
     pub telemetry_buffer: usize,
 }
 
@@ -445,7 +445,7 @@ pub enum PublisherOpenError {
     },
     /// The service exists with settings this port cannot work with.
     #[error(transparent)]
-    Qos(#[from] QosMismatch),
+    Qos(#[from] Box<QosMismatch>),
     /// The publisher port could not be created (e.g. the service already has its publisher).
     #[error("publisher on {service:?}: {source}")]
     Port {
@@ -474,7 +474,7 @@ pub enum SubscriberOpenError {
     },
     /// The service exists with settings this port cannot work with.
     #[error(transparent)]
-    Qos(#[from] QosMismatch),
+    Qos(#[from] Box<QosMismatch>),
     /// The subscriber port could not be created.
     #[error("subscriber on {service:?}: {source}")]
     Port {
@@ -615,7 +615,7 @@ fn is_qos_mismatch(e: &PublishSubscribeOpenOrCreateError) -> bool {
 /// Why [`open_pubsub_tolerant`] failed.
 enum OpenFailure {
     Service(PublishSubscribeOpenOrCreateError),
-    Qos(QosMismatch),
+    Qos(Box<QosMismatch>),
 }
 
 /// [`open_pubsub`]; if the service exists with other settings and `tolerance` allows it, the
@@ -652,12 +652,12 @@ where
         publisher_max_loans: qos.publisher_max_loans,
     };
     let refuse = |reason| {
-        OpenFailure::Qos(QosMismatch {
+        OpenFailure::Qos(Box::new(QosMismatch {
             service: service.to_owned(),
             existing,
             wanted: *qos,
             reason,
-        })
+        }))
     };
     match tolerance {
         None => Err(refuse(

@@ -22,9 +22,9 @@ use crate::wire::{STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED, STATUS_SIMULAT
 /// The command datagram answering the current sample, as [`DriverCore::datagram`] saw it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Reply {
-    /// Sensor datagram sent → this datagram received [ns].
+    /// Sensor datagram sent → this datagram received \[ns\].
     pub round_trip_ns: i64,
-    /// Receipt − the bridge's `t_command_ns` [ns].
+    /// Receipt − the bridge's `t_command_ns` \[ns\].
     pub command_hop_ns: i64,
     /// Its command was finite and is applied.
     pub applied: bool,
@@ -192,7 +192,7 @@ impl DriverCore {
         row
     }
 
-    /// The command applied (or to be applied) [V].
+    /// The command applied (or to be applied) \[V\].
     pub fn u_applied_v(&self) -> f64 {
         self.u_v
     }

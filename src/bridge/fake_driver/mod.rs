@@ -2,7 +2,7 @@
 //! rig, so the whole chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ driver
 //! runs on one machine (or across two network namespaces).
 //!
-//! It is the plant process with UDP in place of iceoryx2: the same [`P1Rig`], the same seed,
+//! It is the plant process with UDP in place of iceoryx2: the same [`P1Rig`](crate::model::p1::P1Rig), the same seed,
 //! the same order of draws and steps, so a lockstep run through the bridge gives the same
 //! trace as `ehactl demo --mode lockstep` and `ehactl sim closed-loop`. Each period: send the
 //! sensor datagram of sample k, wait for the command datagram answering it, apply it
@@ -115,9 +115,9 @@ pub struct DriverSummary {
     /// Datagrams dropped, per class (`stale_seq`: answers to another sample than the one
     /// waited for, i.e. late ones).
     pub malformed: MalformedCounts,
-    /// Round trip: sensor datagram sent → command datagram received [ns].
+    /// Round trip: sensor datagram sent → command datagram received \[ns\].
     pub round_trip: Percentiles,
-    /// The command hop: receipt here − the bridge's `t_command_ns` [ns] (the same clock only
+    /// The command hop: receipt here − the bridge's `t_command_ns` \[ns\] (the same clock only
     /// on one machine; network namespaces share it).
     pub command_hop: Percentiles,
     /// What the real-time setup achieved.

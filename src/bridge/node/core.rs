@@ -26,7 +26,7 @@ use crate::wire::{
 pub struct Forward<'a> {
     /// The sensor frame to publish (sample `frame.seq`).
     pub frame: &'a SensorFrame,
-    /// The sensor hop: receipt − the driver's `t_send_ns` [ns].
+    /// The sensor hop: receipt − the driver's `t_send_ns` \[ns\].
     pub sensor_hop_ns: i64,
 }
 

@@ -135,9 +135,9 @@ pub struct BridgeSummary {
     pub driver_sessions: u64,
     /// Why it ended.
     pub ended: EndReason,
-    /// Turnaround: sensor datagram received → command datagram sent [ns].
+    /// Turnaround: sensor datagram received → command datagram sent \[ns\].
     pub turnaround: Percentiles,
-    /// The sensor hop: receipt here − the driver's `t_send_ns` [ns]. Meaningful only when the
+    /// The sensor hop: receipt here − the driver's `t_send_ns` \[ns\]. Meaningful only when the
     /// driver reads the same `CLOCK_MONOTONIC` (same machine; network namespaces share it),
     /// as the fake driver does.
     pub sensor_hop: Percentiles,

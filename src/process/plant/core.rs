@@ -40,7 +40,7 @@ pub struct PlantCounts {
     pub late: u64,
     /// Samples answered by a controller that was not Running.
     pub not_running: u64,
-    /// Longest time from the last fresh command to the watchdog latching [ns].
+    /// Longest time from the last fresh command to the watchdog latching \[ns\].
     pub watchdog_worst_ns: u64,
     /// Commands applied that were not finite or outside ±`u_max_v`.
     pub bad: u64,
@@ -194,12 +194,12 @@ impl PlantCore {
         row
     }
 
-    /// The command applied in the last period (or to be applied) [V].
+    /// The command applied in the last period (or to be applied) \[V\].
     pub fn u_applied_v(&self) -> f64 {
         self.u_v
     }
 
-    /// The true position of the current sample [m].
+    /// The true position of the current sample \[m\].
     pub fn y_true_m(&self) -> f64 {
         self.y_true
     }

@@ -16,7 +16,7 @@
 //! the plant's own safe command at once; only a Running controller's finite command counts as
 //! fresh for the watchdog.
 //!
-//! Faults from `[[faults]]` / `--fault` ([`super::faults`]) are applied to the frames before
+//! Faults from `[[faults]]` / `--fault` ([`crate::faults`]) are applied to the frames before
 //! they are published (value, `seq` and time faults, dropped, delayed or stopped frames).
 //!
 //! The true position of every sample is recorded (`plant_trace.csv`) so the demo can build
@@ -113,13 +113,13 @@ pub struct PlantSummary {
     pub latched_samples: u64,
     /// Samples answered by a controller that was not Running (the safe command applied).
     pub not_running_answers: u64,
-    /// Longest time from the last fresh command to the watchdog latching [ns] (0: never).
+    /// Longest time from the last fresh command to the watchdog latching \[ns\] (0: never).
     pub watchdog_worst_ns: u64,
     /// Samples a fault changed or withheld.
     pub faults_injected: u64,
     /// Commands applied that were not finite or outside ±`controller.u_max_v` (must be 0).
     pub bad_commands: u64,
-    /// End-to-end latency, command receipt − sample publish [ns].
+    /// End-to-end latency, command receipt − sample publish \[ns\].
     pub end_to_end: Percentiles,
     /// What the real-time setup achieved.
     pub rt: Vec<String>,
