@@ -11,6 +11,7 @@
 //! Python) and use the same service prefix and root path ([`IpcConfig`]).
 
 pub mod answer;
+pub mod qos;
 pub mod services;
 pub mod wire;
 

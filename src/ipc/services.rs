@@ -81,10 +81,15 @@ use iceoryx2::service::Service;
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::service::service_name::ServiceNameError;
 use serde::{Deserialize, Serialize};
 
+pub use super::qos::{
+    CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, QosMismatch, STATUS, telemetry_qos,
+};
+use super::qos::{
+    NEEDS_NO_HISTORY, NEEDS_SAFE_OVERFLOW, OpenFailure, Tolerance, open_pubsub_tolerant,
+};
 use super::wire::{CommandFrame, ControlFrame, SensorFrame, StatusFrame, TelemetryFrame};
 
 /// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
@@ -238,85 +243,6 @@ fn root_path(p: &str) -> Result<Path, IpcConfigError> {
         })
     })
 }
-
-/// Quality of service of a publish-subscribe service, requested identically by both sides.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct PubSubQos {
-    /// Samples a late subscriber receives on connect (service `history_size`).
-    pub history_size: usize,
-    /// Samples each subscriber's queue holds (service `subscriber_max_buffer_size`).
-    pub subscriber_buffer: usize,
-    /// True: a full subscriber queue drops its oldest sample and `send` never blocks.
-    pub safe_overflow: bool,
-    /// Publishers the service admits.
-    pub max_publishers: usize,
-    /// Subscribers the service admits.
-    pub max_subscribers: usize,
-    /// Nodes that may open the service at once.
-    pub max_nodes: usize,
-    /// Samples a publisher may hold loaned at once (a publisher setting).
-    pub publisher_max_loans: usize,
-}
-
-/// Latest-value QoS of the sensor and command services: the reader sees only the newest
-/// frame; a late reader gets the last one.
-pub const LATEST_VALUE: PubSubQos = PubSubQos {
-    history_size: 1,
-    subscriber_buffer: 1,
-    safe_overflow: true,
-    max_publishers: 1,
-    max_subscribers: 8,
-    max_nodes: 20,
-    publisher_max_loans: 1,
-};
-
-/// QoS of the telemetry service: a deep queue per recorder, no history, oldest dropped when a
-/// recorder falls behind (it sees the gap in `seq`).
-pub const fn telemetry_qos(buffer: usize) -> PubSubQos {
-    PubSubQos {
-        history_size: 0,
-        subscriber_buffer: buffer,
-        safe_overflow: true,
-        max_publishers: 1,
-        max_subscribers: 8,
-        max_nodes: 20,
-        publisher_max_loans: 1,
-    }
-}
-
-/// QoS of the status service: latest value, like sensor and command, for up to 8 monitors.
-pub const STATUS: PubSubQos = LATEST_VALUE;
-
-/// QoS of the control service: several operator tools may publish (one at a time in
-/// practice); the controller's queue holds 4 requests, no history (a request is meant for the
-/// controller running now, not a later one).
-pub const CONTROL: PubSubQos = PubSubQos {
-    history_size: 0,
-    subscriber_buffer: 4,
-    safe_overflow: true,
-    max_publishers: 4,
-    max_subscribers: 2,
-    max_nodes: 20,
-    publisher_max_loans: 1,
-};
-
-/// Limits of the two event services, requested identically by both sides.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct EventQos {
-    /// Notifiers the service admits.
-    pub max_notifiers: usize,
-    /// Listeners the service admits.
-    pub max_listeners: usize,
-    /// Nodes that may open the service at once.
-    pub max_nodes: usize,
-}
-
-/// Limits of `sensor_ready` and `command_ready`.
-pub const EVENT: EventQos = EventQos {
-    max_notifiers: 2,
-    max_listeners: 8,
-    max_nodes: 20,
-};
 
 /// Why the iceoryx2 config could not be assembled.
 #[derive(Debug, thiserror::Error)]
@@ -538,138 +464,6 @@ pub enum ListenerOpenError {
     },
 }
 
-impl std::fmt::Display for PubSubQos {
-    /// The service settings (not the publisher's loans), as iceoryx2 names them.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "history_size {}, subscriber_max_buffer_size {}, safe overflow {}, max_publishers {}, max_subscribers {}, max_nodes {}",
-            self.history_size,
-            self.subscriber_buffer,
-            if self.safe_overflow { "on" } else { "off" },
-            self.max_publishers,
-            self.max_subscribers,
-            self.max_nodes
-        )
-    }
-}
-
-/// A service that exists with settings (created by another client, e.g. with iceoryx2's
-/// defaults) which the port cannot work with.
-#[derive(Debug, thiserror::Error)]
-#[error(
-    "service {service:?} exists with {existing}; ehactl cannot use it: {reason} (ehactl creates it with {wanted}; stop the client that created it, or create it with ehactl's settings)"
-)]
-pub struct QosMismatch {
-    /// The service name.
-    pub service: String,
-    /// What the existing service has.
-    pub existing: PubSubQos,
-    /// What ehactl requests when it creates the service.
-    pub wanted: PubSubQos,
-    /// What is wrong.
-    pub reason: &'static str,
-}
-
-/// Whether a port may use an existing service whose settings differ from the requested ones
-/// (`None`: it may not; the requested settings are required), and on what condition.
-type Tolerance = Option<fn(&PubSubQos) -> Result<(), &'static str>>;
-
-/// Status (both sides) and the telemetry publisher: any limits, but safe overflow on, so
-/// the controller's publisher never blocks on a slow reader.
-const NEEDS_SAFE_OVERFLOW: Tolerance = Some(|q| {
-    if q.safe_overflow {
-        Ok(())
-    } else {
-        Err("safe overflow is off, so the controller's publisher could block on a slow reader")
-    }
-});
-
-/// Control (both sides): any limits, but no history, so a request never reaches a controller
-/// started after it.
-const NEEDS_NO_HISTORY: Tolerance = Some(|q| {
-    if q.history_size == 0 {
-        Ok(())
-    } else {
-        Err("its history would hand an old request to a controller started later")
-    }
-});
-
-/// The open errors that mean "the service exists, with other settings".
-fn is_qos_mismatch(e: &PublishSubscribeOpenOrCreateError) -> bool {
-    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
-    matches!(
-        e,
-        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-            E::DoesNotSupportRequestedMinBufferSize
-                | E::DoesNotSupportRequestedMinHistorySize
-                | E::DoesNotSupportRequestedMinSubscriberBorrowedSamples
-                | E::DoesNotSupportRequestedAmountOfPublishers
-                | E::DoesNotSupportRequestedAmountOfSubscribers
-                | E::DoesNotSupportRequestedAmountOfNodes
-                | E::IncompatibleOverflowBehavior
-        )
-    )
-}
-
-/// Why [`open_pubsub_tolerant`] failed.
-enum OpenFailure {
-    Service(PublishSubscribeOpenOrCreateError),
-    Qos(Box<QosMismatch>),
-}
-
-/// [`open_pubsub`]; if the service exists with other settings and `tolerance` allows it, the
-/// existing service as it is. Returns the factory and the settings in force.
-fn open_pubsub_tolerant<S, T>(
-    node: &Node<S>,
-    name: &ServiceName,
-    service: &str,
-    qos: &PubSubQos,
-    tolerance: Tolerance,
-) -> Result<(PubSubFactory<S, T, ()>, PubSubQos), OpenFailure>
-where
-    S: Service,
-    T: Debug + ZeroCopySend + 'static,
-{
-    let first = match open_pubsub::<S, T>(node, name, qos) {
-        Ok(f) => return Ok((f, *qos)),
-        Err(e) if is_qos_mismatch(&e) => e,
-        Err(e) => return Err(OpenFailure::Service(e)),
-    };
-    // Open without requirements to read what the service has.
-    let factory = match node.service_builder(name).publish_subscribe::<T>().open() {
-        Ok(f) => f,
-        Err(_) => return Err(OpenFailure::Service(first)),
-    };
-    let sc = iceoryx2::prelude::PortFactory::static_config(&factory);
-    let existing = PubSubQos {
-        history_size: sc.history_size(),
-        subscriber_buffer: sc.subscriber_max_buffer_size(),
-        safe_overflow: sc.has_safe_overflow(),
-        max_publishers: sc.max_publishers(),
-        max_subscribers: sc.max_subscribers(),
-        max_nodes: sc.max_nodes(),
-        publisher_max_loans: qos.publisher_max_loans,
-    };
-    let refuse = |reason| {
-        OpenFailure::Qos(Box::new(QosMismatch {
-            service: service.to_owned(),
-            existing,
-            wanted: *qos,
-            reason,
-        }))
-    };
-    match tolerance {
-        None => Err(refuse(
-            "the sensor and command services carry the loop and need at least ehactl's settings, as does a telemetry subscriber's buffer",
-        )),
-        Some(accept) => {
-            accept(&existing).map_err(refuse)?;
-            Ok((factory, existing))
-        }
-    }
-}
-
 /// A service name that [`IpcConfig::validate`] has accepted.
 fn checked_name(
     cfg: &IpcConfig,
@@ -683,26 +477,6 @@ fn checked_name(
         reason: "reserved or invalid characters",
     })?;
     Ok((name, service))
-}
-
-fn open_pubsub<S, T>(
-    node: &Node<S>,
-    name: &ServiceName,
-    qos: &PubSubQos,
-) -> Result<PubSubFactory<S, T, ()>, PublishSubscribeOpenOrCreateError>
-where
-    S: Service,
-    T: Debug + ZeroCopySend + 'static,
-{
-    node.service_builder(name)
-        .publish_subscribe::<T>()
-        .history_size(qos.history_size)
-        .subscriber_max_buffer_size(qos.subscriber_buffer)
-        .enable_safe_overflow(qos.safe_overflow)
-        .max_publishers(qos.max_publishers)
-        .max_subscribers(qos.max_subscribers)
-        .max_nodes(qos.max_nodes)
-        .open_or_create()
 }
 
 fn publisher<S, T>(
@@ -1100,7 +874,9 @@ pub fn wait_events<S: Service>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ipc::qos::open_pubsub;
     use crate::wire::{LAYOUT_VERSION, MAX_AXES, SensorAxis, TelemetryAxis};
+    use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
     use std::sync::atomic::{AtomicUsize, Ordering};
 
     /// A unique service prefix and root path per test; removes the root directory when
