@@ -324,12 +324,7 @@ fn the_markdown_files_point_at_nothing_outside_the_repository() {
     );
 }
 
-// Ignored until the doc comments are swept: src/ipc/services.rs lines 53 and 888 cite
-// `tests/ipc_alloc.rs`, which does not exist (the one allocation per loaned sample is counted by
-// `tests/loop_alloc.rs`; no test counts the connection set-up allocations). Remove the
-// `#[ignore]` once they are fixed; `cargo test --test doc_paths -- --ignored` lists what is left.
 #[test]
-#[ignore = "two doc comments in src/ipc/services.rs name the absent tests/ipc_alloc.rs"]
 fn the_rust_doc_comments_name_only_existing_paths() {
     let missing = missing_in_rust_docs();
     let report: Vec<String> = missing.iter().map(ToString::to_string).collect();

@@ -7,7 +7,7 @@ use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::manipulator::ManipulatorConfig;
 use crate::config::observers::ObserverStudyConfig;
 use crate::config::{self, ConfigKind, LoadError};
-use crate::ipc::services::service_table;
+use crate::ipc::service_table::service_table;
 use crate::ipc::wire::layout_table;
 use crate::rt::RtConfig;
 

@@ -11,6 +11,8 @@
 //! Python) and use the same service prefix and root path ([`IpcConfig`]).
 
 pub mod answer;
+pub mod qos;
+pub mod service_table;
 pub mod services;
 pub mod wire;
 
