@@ -1,5 +1,5 @@
-//! Fault injection (issue 5 item 4): what the simulated plant does to its sensor frames, and
-//! what the controller does to its own cycles, to exercise every detector of DESIGN §4.
+//! Fault injection : what the simulated plant does to its sensor frames, and
+//! what the controller does to its own cycles, to exercise every detector of docs/design.md §4.
 //!
 //! When it runs: the plant asks [`SensorFaults::apply`] once per sample, after filling the
 //! frame and before publishing it; the controller asks [`OverrunFaults::extra_ns`] once per

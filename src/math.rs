@@ -1,10 +1,10 @@
 //! Small scalar helpers shared by the maths modules.
 //!
-//! Pure functions, no allocation. The notation follows `spec/math.md` §0:
+//! Pure functions, no allocation. The notation follows docs/maths.md §0:
 //! `⌊x⌉^p = |x|^p · sign(x)`, with `sign(0) = 0` (Rust's `f64::signum(0.0)` is `1.0`,
-//! which would make a sliding-mode observer chatter at rest, spec §1.9 pitfalls).
+//! which would make a sliding-mode observer chatter at rest, docs/maths.md §1.9 pitfalls).
 
-/// `sign(x)` with `sign(0) = 0` (spec §0, §1.9). NaN maps to 0 so a NaN never
+/// `sign(x)` with `sign(0) = 0` (docs/maths.md §0, §1.9). NaN maps to 0 so a NaN never
 /// becomes a full-amplitude switching term.
 #[inline]
 pub fn sign(x: f64) -> f64 {
@@ -17,7 +17,7 @@ pub fn sign(x: f64) -> f64 {
     }
 }
 
-/// The saturation `sat(x) = x` for `|x| ≤ 1`, `sign(x)` otherwise (spec §0).
+/// The saturation `sat(x) = x` for `|x| ≤ 1`, `sign(x)` otherwise (docs/maths.md §0).
 #[inline]
 pub fn sat(x: f64) -> f64 {
     x.clamp(-1.0, 1.0)
@@ -46,7 +46,7 @@ pub fn signed_pow_km1_over_k(x: f64, k: usize) -> f64 {
 }
 
 /// `√max(x, 0)`: the orifice law's square root, clamped so a pressure beyond supply
-/// gives zero flow instead of NaN (spec §1.9, §5).
+/// gives zero flow instead of NaN (docs/maths.md §1.9, §5).
 #[inline]
 pub fn sqrt_pos(x: f64) -> f64 {
     if x > 0.0 { x.sqrt() } else { 0.0 }

@@ -1,12 +1,12 @@
 //! The per-axis cycle: A+HSMO observer, then NDO-SMC controller, as one pure,
-//! allocation-free step `(sensor sample, reference) → command` (DESIGN §2; spec §4.1–4.2).
+//! allocation-free step `(sensor sample, reference) → command` (docs/design.md §2; docs/maths.md §4.1–4.2).
 //!
 //! The real-time loop, the offline simulation, the lockstep soak and log replay all call
 //! [`AxisPipeline::step`], so the same inputs give bit-identical commands everywhere.
 //!
-//! Per tick (spec §4.1):
+//! Per tick (docs/maths.md §4.1):
 //! 1. the observer takes the sample and the command applied during the last period;
-//! 2. its estimates map onto the third-order position model (spec §4.2):
+//! 2. its estimates map onto the third-order position model (docs/maths.md §4.2):
 //!    `x̂₃ = (A_p·P̂_L − b·ŷ̇)/m + LPF₁₀₀(φ̂₂)` (acceleration from the estimated pressure, with
 //!    the friction estimate low-passed), `v̂_e0ᶠ = LPF₀.₅(φ̂₅/ω_nv²)`,
 //!    `f̂ = −(b/m)·x̂₃ − ω̂_h²·x̂₂ + g_v(P̂_L)·v̂_e0ᶠ`, `g = k_e·g_v(P̂_L)`,
@@ -14,7 +14,7 @@
 //! 3. the controller computes `u`, saturated, and advances its NDO with it (anti-windup).
 //!
 //! The bias estimate is low-passed because `φ̂₅` contains `−ω²k_e·u_{k−1}`: fed back raw it
-//! closes an algebraic loop of gain ≈ 1.03 (spec §4.1 "critical pitfall").
+//! closes an algebraic loop of gain ≈ 1.03 (docs/maths.md §4.1 "critical pitfall").
 
 use serde::{Deserialize, Serialize};
 
@@ -23,7 +23,7 @@ use crate::control::{ControlInput, ControlOutput, NdoSmc, SmcParams};
 use crate::model::eha::{EhaParams, Measurement, ix};
 use crate::observer::{EhaObserver, HsmoEstimate, ObserverParams, Rejected};
 
-/// How the observer's estimates feed the controller (spec §4.1–4.2, §4.4).
+/// How the observer's estimates feed the controller (docs/maths.md §4.1–4.2, §4.4).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MappingParams {

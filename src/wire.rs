@@ -283,7 +283,7 @@ pub const STATUS_END_OF_RUN: u32 = 1 << 3;
 pub const STATUS_KNOWN_BITS: u32 =
     STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED | STATUS_SENSOR_FAULT | STATUS_END_OF_RUN;
 
-/// The controller's state as published in [`CommandFrame::controller_state`] (DESIGN §4).
+/// The controller's state as published in [`CommandFrame::controller_state`] (docs/design.md §4).
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ControllerState {
@@ -586,7 +586,7 @@ impl TelemetryFrame {
 }
 
 /// Why the controller is in (or last entered) SafeHold: [`CommandFrame::fault_code`] and
-/// [`StatusFrame::fault_code`] (DESIGN §4).
+/// [`StatusFrame::fault_code`] (docs/design.md §4).
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

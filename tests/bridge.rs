@@ -1,4 +1,4 @@
-//! The UDP bridge (issue 7 "Must show"): the chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄
+//! The UDP bridge : the chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄
 //! fake driver as real processes, malformed datagrams by class, the decoder under a million
 //! random and mutated datagrams, SIGKILL on either side of the UDP hop, and the chain across
 //! two network namespaces. No timing is asserted.

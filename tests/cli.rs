@@ -236,7 +236,7 @@ fn sim_closed_loop_writes_summary_trace_and_plot() {
     assert!(header.starts_with("t_s,composite_ref_y_m,composite_y_m"));
 }
 
-/// P2's printed ε₁ = 0.5 > ε₂ = 0.15 is refused (spec §2.9), naming the line and key.
+/// P2's printed ε₁ = 0.5 > ε₂ = 0.15 is refused (docs/maths.md §2.9), naming the line and key.
 #[test]
 fn p2s_printed_epsilon_order_is_refused() {
     let src = std::fs::read_to_string(common::root().join("config/p2-paper.toml")).unwrap();

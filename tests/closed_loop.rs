@@ -1,5 +1,5 @@
 //! The NDO-SMC closing the loop: on the P1 rig through the A+HSMO (`config/rig.toml`) and on
-//! P2's cylinder (`config/p2-paper.toml`) (issue 3, "Must show"; spec §4, P2 Table 2).
+//! P2's cylinder (`config/p2-paper.toml`) (docs/maths.md §4, P2 Table 2).
 
 mod common;
 
@@ -32,13 +32,13 @@ fn the_rig_tracks_the_default_reference_within_1_mm() {
     assert_eq!(t.invalid_samples, 0);
     let first = &s.variants.0[0].1;
     assert_eq!(first.observer_diverged_samples, 0);
-    // The filtered spool-bias estimate finds the 0.05 V bias (spec §4.4: 0.044).
+    // The filtered spool-bias estimate finds the 0.05 V bias (docs/maths.md §4.4: 0.044).
     assert!(
         (first.spool_bias_estimate_v - 0.05).abs() < 0.01,
         "bias {}",
         first.spool_bias_estimate_v
     );
-    // The composite law beats P2's paper mode on this plant (spec §4.3: 0.50 vs 0.91 mm).
+    // The composite law beats P2's paper mode on this plant (docs/maths.md §4.3: 0.50 vs 0.91 mm).
     let paper = study
         .variants
         .get("paper_mode")

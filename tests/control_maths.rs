@@ -1,5 +1,5 @@
-//! The NDO-SMC on known plants: properties that fail if the maths is wrong (issue 3,
-//! "Must show"; P2 eqs. 9–39, spec §2.5–2.9, §4.3).
+//! The NDO-SMC on known plants: properties that fail if the maths is wrong
+//! (P2 eqs. 9–39, docs/maths.md §2.5–2.9, §4.3).
 
 use ehactl::control::reference::RefSample;
 use ehactl::control::smc::{
@@ -42,7 +42,7 @@ impl Lcg {
 }
 
 /// `Q` always covers its bound: eq. (18) for the conventional gain, eq. (32) for the NDO
-/// gain of eq. (36), and the composite bound of spec §4.3.
+/// gain of eq. (36), and the composite bound of docs/maths.md §4.3.
 #[test]
 fn the_switching_gain_always_covers_its_bound() {
     let mut rng = Lcg(1);

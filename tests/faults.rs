@@ -1,4 +1,4 @@
-//! Faults (issue 5 "Must show"): one test per fault class of items 3–5, each run through the
+//! Faults : one test per fault class of items 3–5, each run through the
 //! real processes over real iceoryx2 (`ehactl demo`, or plant and controller started by hand),
 //! asserting the detection — which state, after how many cycles — and that no non-finite or
 //! out-of-limit command was ever published or applied. No wall-clock time is asserted: value

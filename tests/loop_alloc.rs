@@ -1,4 +1,4 @@
-//! The controller loop's own code allocates nothing (issue 4 "Must show"): a counting
+//! The controller loop's own code allocates nothing : a counting
 //! allocator on the loop's thread over 10,000 lockstep cycles against a real plant process.
 //! iceoryx2 0.10 allocates once per loaned sample (an `Rc` for the sample's shared state,
 //! notes/platform.md); those allocations are counted separately and must be exactly one per

@@ -1,7 +1,7 @@
 //! The per-cycle path never allocates and is pure: a counting global allocator over many
-//! pipeline steps, and bit-identical outputs for identical inputs (issue 3 "Must show";
-//! DESIGN §5 "the RT path never allocates"). Also P3's ANDO, Chen's NDO, BSMC, OBSMC and the
-//! arms, and the pipeline with the adaptive NDO (issue 6).
+//! pipeline steps, and bit-identical outputs for identical inputs
+//! (docs/design.md §5). Also P3's ANDO, Chen's NDO, BSMC, OBSMC and the
+//! arms, and the pipeline with the adaptive NDO .
 
 mod common;
 

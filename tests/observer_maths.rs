@@ -1,5 +1,5 @@
 //! The EHA observer on known plants: properties that fail if the maths is wrong
-//! (issue 2, "Must show"; P1 eqs. 7–15; spec §1.3, §1.9).
+//! (P1 eqs. 7–15; docs/maths.md §1.3, §1.9).
 
 mod common;
 

@@ -1,5 +1,5 @@
-//! P3's maths on known trajectories: properties that fail if the maths is wrong (issue 6,
-//! "Must show"; `seeds/002_…` eqs. 1–45, `spec/math.md` §3).
+//! P3's maths on known trajectories: properties that fail if the maths is wrong
+//! (P3 eqs. 1–45, docs/maths.md §3).
 
 use ehactl::control::obsmc::{JointReference, Obsmc, Switch};
 use ehactl::model::manipulator::{ArmPlant, Joint, JointMatrix, Manipulator, SingleLink, TwoLink};

@@ -1,4 +1,4 @@
-//! P3's studies on the presets (issue 6, "Must show"; `docs/reproduction-p3.md`): the payload
+//! P3's studies on the presets (`docs/reproduction-p3.md`): the payload
 //! estimate after abrupt changes, the guard on P3's own reference, BSMC against OBSMC, the
 //! frequency study, the ANDO as the EHA controller's NDO, and the presets' documentation.
 
@@ -53,7 +53,7 @@ fn the_default_two_link_payload_estimate_settles_within_5_percent_in_under_2_s()
     assert_eq!(again.trace, r.trace, "not deterministic");
 }
 
-/// P3's reference `sin 2t` on both joints: det Jᵀ changes sign 38 times in 30 s (spec §3.8.2).
+/// P3's reference `sin 2t` on both joints: det Jᵀ changes sign 38 times in 30 s (docs/maths.md §3.8.2).
 /// The guard keeps the gain finite, restarts it after each window, and the estimate recovers
 /// after each crossing; the plain freeze is worse.
 #[test]
@@ -104,7 +104,7 @@ fn on_the_single_link_obsmc_beats_bsmc_and_the_estimate_stays_within_p3s_bound()
     }
 }
 
-/// P3 Fig. 10 and spec §3.8.4: the estimation error grows with the disturbance frequency as
+/// P3 Fig. 10 and docs/maths.md §3.8.4: the estimation error grows with the disturbance frequency as
 /// `ω/√(ω² + L²)` predicts, for Chen's NDO and the ANDO alike — with `η = L` the two estimates
 /// agree to rounding once the gain has converged, so the ANDO has no advantage here.
 #[test]

@@ -1,4 +1,4 @@
-//! The real-time loop as two real processes over real iceoryx2 (issue 4 "Must show"): the
+//! The real-time loop as two real processes over real iceoryx2 : the
 //! lockstep determinism contract, and a timer-mode demo producing complete histograms. No
 //! timing is asserted.
 

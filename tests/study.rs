@@ -1,11 +1,11 @@
 //! The offline comparison on the presets: the paper's claims that reproduce, the tuned
-//! preset, and determinism (issue 2, "Must show"; spec §1.9).
+//! preset, and determinism (docs/maths.md §1.9).
 
 mod common;
 
 use ehactl::sim::observers::{StateRms, run};
 
-/// With P1's own gains (`p1-paper.toml`), the claims spec §1.9 found reproducible hold:
+/// With P1's own gains (`p1-paper.toml`), the claims docs/maths.md §1.9 found reproducible hold:
 /// A+HSMO's P_L error is below the manual HSMO's, and A+HSMO's gains grow more slowly over
 /// the last half than AHSMO's.
 #[test]

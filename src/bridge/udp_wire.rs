@@ -1,5 +1,5 @@
-//! The UDP datagrams between the bridge and a rig's driver (issue 7 item 1;
-//! `docs/wire-udp.md` is the third-party description of the same bytes).
+//! The UDP datagrams between the bridge and a rig's driver
+//! (`docs/wire-udp.md` is the third-party description of the same bytes).
 //!
 //! Two fixed-size datagrams, one each way per cycle, every multi-byte field little-endian
 //! whatever the host, no implicit padding, a CRC-32 (IEEE 802.3, the one of zlib and

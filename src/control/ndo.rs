@@ -1,24 +1,24 @@
-//! P2's nonlinear disturbance observer and its reference filter (`seeds/001_…` eqs. (20)–(29),
-//! rebuilt in `spec/math.md` §2.7; Chen et al. 2000 with `p(x) = L·x₃`).
+//! P2's nonlinear disturbance observer and its reference filter (P2 eqs. (20)–(29),
+//! rebuilt in docs/maths.md §2.7; Chen et al. 2000 with `p(x) = L·x₃`).
 //!
 //! For the third-order model `ẋ₃ = f̂(x) + ĝ(x)·u + D` (eq. 21):
 //!
 //! ```text
 //! (25)  ż = −L·z − L·(L·x₃ + f̂ + ĝ·u),      D̂ = z + L·x₃      ⇒  D̂ = L/(s+L) · D
 //! (26)  D_f = s/(τs+1)·x₃ − G_f(s)·(f̂ + ĝ·u),  G_f = 1/(τs+1)   ⇒  D_f = G_f · D
-//!       ẽ_D = D_f − D̂   (the measurable proxy of e_D = D − D̂, spec §2.7 [A])
+//!       ẽ_D = D_f − D̂   (the measurable proxy of e_D = D − D̂, docs/maths.md §2.7 [A])
 //! ```
 //!
-//! Both are stepped with explicit Euler at the sample period (spec §5: stable since
+//! Both are stepped with explicit Euler at the sample period (docs/maths.md §5: stable since
 //! `L·T_s ≪ 2` and `T_s/τ ≪ 1`), always with the command that was really applied, after
-//! saturation (anti-windup, spec §4.1 step 5). Pure: no I/O, no allocation.
+//! saturation (anti-windup, docs/maths.md §4.1 step 5). Pure: no I/O, no allocation.
 //!
 //! [`EhaNdo`] lets the controller run either this fixed-gain NDO or P3's adaptive-gain ANDO
-//! (`seeds/002_…` eqs. 8, 22; [`crate::observer::ando`]) in its scalar form for the same
+//! (P3 eqs. 8, 22; [`crate::observer::ando`]) in its scalar form for the same
 //! model: `M = 1`, `θ̇ ↔ x₃`, `f ↔ f̂ + ĝu`, `Jᵀ = 1` (D enters `ẋ₃` directly), so
 //! `l̇ = μ(η − l)` from `l(0) = L`, and (8) becomes
 //! `ż = −l·z − l·(l·x₃ + f̂ + ĝu) − l̇·x₃`, `D̂ = z + l·x₃`. Once `l = η` it *is* the NDO
-//! with `L = η` (spec §3.8.4).
+//! with `L = η` (docs/maths.md §3.8.4).
 
 use serde::{Deserialize, Serialize};
 

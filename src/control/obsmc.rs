@@ -1,12 +1,12 @@
-//! P3's sliding-mode controllers for manipulators (`seeds/002_…` eqs. (2)–(7), (33)–(37),
-//! rebuilt in `spec/math.md` §3.1, §3.5): the basic SMC (BSMC) and the observer-based SMC
+//! P3's sliding-mode controllers for manipulators (P3 eqs. (2)–(7), (33)–(37),
+//! rebuilt in docs/maths.md §3.1, §3.5): the basic SMC (BSMC) and the observer-based SMC
 //! (OBSMC), generic over the number of joints.
 //!
 //! ```text
 //! (2)  e = θ − θ_d,  s = ė + Λe,  θ̇_r = θ̇_d − Λe,  θ̈_r = θ̈_d − Λė
 //! (3)  Φ = M(θ)θ̈_r + C(θ,θ̇)θ̇_r + G(θ)
 //! (6)  BSMC:   τ = Φ − ρ₀·sw(s)
-//! (33) OBSMC:  τ = Φ − Jᵀ(Δ̂ + γ·sw(J s))        (spec §3.5: sgn(sᵀJᵀ)ᵀ = sgn(Js))
+//! (33) OBSMC:  τ = Φ − Jᵀ(Δ̂ + γ·sw(J s))        (docs/maths.md §3.5: sgn(sᵀJᵀ)ᵀ = sgn(Js))
 //! ```
 //!
 //! `sw` is `sign` (eqs. 6, 33 as written) or, as P3 uses in its experiments, the smooth

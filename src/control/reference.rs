@@ -1,8 +1,8 @@
 //! Position references `y_d(t)` with their first three derivatives, for the NDO-SMC position
-//! loop (`spec/math.md` §2.5, §4.1 step 1, §4.3–4.4).
+//! loop (docs/maths.md §2.5, §4.1 step 1, §4.3–4.4).
 //!
 //! The surface `S = ë + c₁ė + c₀e` needs `y_d`, `ẏ_d`, `ÿ_d`, and the term
-//! `w = −y_d''' + c₁ë + c₀ė` needs the jerk `y_d'''` as well (spec §2.5 eqs. 8–12, generalised
+//! `w = −y_d''' + c₁ë + c₀ė` needs the jerk `y_d'''` as well (docs/maths.md §2.5 eqs. 8–12, generalised
 //! in §4.3). A step in any of the four is a step in `S` or `w`, i.e. a kick in `u`, so spec
 //! §4.1 step 1 asks for references of class C³. Every kind below says how smooth it is.
 //!
@@ -20,7 +20,7 @@
 //! Profiles ([`Profile`]), with `s(0) = 0`, `s(1) = 1`:
 //! * `septic` (default): `s = 35τ⁴ − 84τ⁵ + 70τ⁶ − 20τ⁷`. `s′`, `s″`, `s‴` vanish at both ends, so
 //!   position, velocity, acceleration and jerk are continuous (C³); the snap steps.
-//! * `quintic`: `s = 10τ³ − 15τ⁴ + 6τ⁵` (the spec §4.4 example's profile). `s′`, `s″` vanish at
+//! * `quintic`: `s = 10τ³ − 15τ⁴ + 6τ⁵` (the docs/maths.md §4.4 example's profile). `s′`, `s″` vanish at
 //!   both ends but `s‴(0) = s‴(1) = 60`: the **jerk steps** by `60·(to − from)/T³` at the start
 //!   and at the end of the move (C² only), which is a step of the same size in `w`.
 //!
@@ -29,7 +29,7 @@
 //! `1, 0, 0, 0` at `start + F`; position..jerk are continuous at both (C³). Its derivatives are
 //! exact, by the product rule. The phase is 0 at `start`.
 //!
-//! # The spec §4.4 example
+//! # The docs/maths.md §4.4 example
 //!
 //! "quintic 0→50 mm in 1 s, hold, then ±20 mm at 0.5 Hz from t = 4 s", with the septic profile
 //! and a 1 s fade-in so that the reference is C³ throughout (the literal example has a jerk
@@ -115,7 +115,7 @@ pub use profile::Profile;
 
 use parts::Part;
 
-/// The reference and its first three time derivatives at one instant (spec §4.1 step 1).
+/// The reference and its first three time derivatives at one instant (docs/maths.md §4.1 step 1).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RefSample {
     /// Position `y_d` [m].
@@ -160,7 +160,7 @@ impl RefSample {
     /// This sample plus an offset that starts at `offset_m` at `t_s = 0` and fades to zero at
     /// `t_s = fade_s` along the septic blend, so the sum stays C³ (`1 − s(t/fade_s)` times the
     /// offset, with its three derivatives). The reference of a re-arm: it starts at the
-    /// measured position and joins the programme (DESIGN §4, "no jump"). `fade_s <= 0` keeps
+    /// measured position and joins the programme (docs/design.md §4, "no jump"). `fade_s <= 0` keeps
     /// the whole offset for good (the programme is shifted, as [`Reference::starting_at`]).
     #[inline]
     pub fn with_fading_offset(mut self, offset_m: f64, t_s: f64, fade_s: f64) -> Self {

@@ -1,18 +1,18 @@
 //! P2's sliding-mode position controller with switching-gain adaptation on the NDO and
-//! varying boundary layers (`seeds/001_…` eqs. (8)–(39), rebuilt in `spec/math.md` §2.5–2.9),
+//! varying boundary layers (P2 eqs. (8)–(39), rebuilt in docs/maths.md §2.5–2.9),
 //! with the spec's generalised surface and composite law for the P1 rig (§4.3).
 //!
 //! For `ẋ₃ = f̂ + g·u + D`, errors `e = x₁ − y_d`, `ė`, `ë`:
 //!
 //! ```text
-//! S = ë + c₁·ė + c₀·e                    P2 eq. (9): c₁ = 2λ, c₀ = λ²; spec §4.3: c₀ = ω̂_h², c₁ small
+//! S = ë + c₁·ė + c₀·e                    P2 eq. (9): c₁ = 2λ, c₀ = λ²; docs/maths.md §4.3: c₀ = ω̂_h², c₁ small
 //! w = −y_d''' + c₁·ë + c₀·ė              eq. (12)
 //! paper:     u = [−f̂ − w − Q·sat(S/φ) − K·S]/ĝ           eq. (13), (16)
-//! composite: u = [−f̂ − w − D̂ − Q·sat(S/φ) − K·S]/ĝ       spec §4.3
+//! composite: u = [−f̂ − w − D̂ − Q·sat(S/φ) − K·S]/ĝ       docs/maths.md §4.3
 //! Q: conventional β(D̄+η) + (β−1)|f̂+w|                    eq. (18)
 //!    NDO         β(|w|+|f̂|+η+|D̂|) − |w| − |f̂|            eq. (36)
 //!    NDO bound   β(|D̂|+η) + (β−1)|f̂+w|                   eq. (32)
-//!    composite   βη + (β−1)|f̂+w+D̂|                       spec §4.3
+//!    composite   βη + (β−1)|f̂+w+D̂|                       docs/maths.md §4.3
 //! ĝ = √(g_min·g_max), β = √(g_max/g_min)                  eqs. (7), (19)
 //! ```
 //!
@@ -92,7 +92,7 @@ pub enum BoundaryLayer {
         /// `φ` [m/s²].
         phi_m_s2: f64,
     },
-    /// Eq. (39) with `ε₁ < ε₂` (spec §2.9): `φ₁` while `|ẽ_D| ≤ ε₁`, `φ₃` while `|ẽ_D| ≥ ε₂`,
+    /// Eq. (39) with `ε₁ < ε₂` (docs/maths.md §2.9): `φ₁` while `|ẽ_D| ≤ ε₁`, `φ₃` while `|ẽ_D| ≥ ε₂`,
     /// `φ₂` between; a new band is taken only once it has held for `dwell_s`.
     Varying {
         /// `[φ₁, φ₂, φ₃]` [m/s²], increasing.
@@ -118,7 +118,7 @@ pub struct SmcParams {
     pub boundary_layer: BoundaryLayer,
     /// Proportional reaching gain `K` [1/s] (eq. 10).
     pub k_per_s: f64,
-    /// Reaching margin `η` [m/s³] (eq. 17); must dominate `sup|e_D|` (spec §2.8).
+    /// Reaching margin `η` [m/s³] (eq. 17); must dominate `sup|e_D|` (docs/maths.md §2.8).
     pub eta_m_s3: f64,
     /// Constant disturbance bound `D̄` of the conventional gain (eq. 18) [m/s³].
     #[serde(default)]
@@ -197,7 +197,7 @@ pub struct ControlOutput {
     pub valid: bool,
 }
 
-/// `Q` for the given law (eqs. 18, 36; spec §4.3).
+/// `Q` for the given law (eqs. 18, 36; docs/maths.md §4.3).
 #[inline]
 pub fn switching_gain(p: &SmcParams, f_hat: f64, w: f64, d_hat: f64) -> f64 {
     let b = p.beta();
@@ -213,7 +213,7 @@ pub fn switching_gain(p: &SmcParams, f_hat: f64, w: f64, d_hat: f64) -> f64 {
     }
 }
 
-/// The varying boundary layer's band selector with dwell (eq. 39, spec §2.9).
+/// The varying boundary layer's band selector with dwell (eq. 39, docs/maths.md §2.9).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BandSelector {
     band: usize,
@@ -271,7 +271,7 @@ impl BandSelector {
     }
 }
 
-/// The NDO-SMC of P2 (or the composite law of spec §4.3).
+/// The NDO-SMC of P2 (or the composite law of docs/maths.md §4.3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NdoSmc {
     p: SmcParams,
@@ -359,7 +359,7 @@ impl NdoSmc {
             Law::Paper => 0.0,
             Law::Composite => d_hat,
         };
-        // Eq. (13)/(16), or the composite law of spec §4.3.
+        // Eq. (13)/(16), or the composite law of docs/maths.md §4.3.
         let u_unsat = (-i.f_hat - w - feedforward - q * switch - p.k_per_s * s) / g_hat;
         let u = u_unsat.clamp(-p.u_max_v, p.u_max_v);
         // Anti-windup: the observers see the command that is really applied.

@@ -1,4 +1,4 @@
-//! Inter-process communication over iceoryx2 0.10 (DESIGN §3): the wire types of the sensor,
+//! Inter-process communication over iceoryx2 0.10 (docs/design.md §3): the wire types of the sensor,
 //! command and telemetry frames ([`wire`]) and the services that carry them ([`services`]);
 //! [`answer`] is the I/O side's wait for the answer to a frame (poll, spin, yield or sleep to
 //! a deadline), shared by the plant, the bridge and the fake driver.

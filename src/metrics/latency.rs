@@ -1,4 +1,4 @@
-//! Latency histograms and loop counters (DESIGN §6; issue 4).
+//! Latency histograms and loop counters (docs/design.md §6).
 //!
 //! Every figure is an HdrHistogram of nanoseconds created with fixed bounds (1 ns … 10 s, 3
 //! significant digits), so recording never allocates; a value above the bound is recorded at

@@ -1,4 +1,4 @@
-//! P1's nominal EHA model (`seeds/000_…` eqs. (1)–(5), `spec/math.md` §1.1–1.2).
+//! P1's nominal EHA model (P1 eqs. (1)–(5), docs/maths.md §1.1–1.2).
 //!
 //! State `x = [y, ẏ, P_L, v_e, v̇_e]` in m, m/s, Pa, V, V/s; input `u` in V; measured
 //! outputs `z = [y, P_L, v_e]`.
@@ -43,7 +43,7 @@ impl Measurement {
     }
 }
 
-/// P1 Table 1 (plus the viscous coefficient `b`, which P1 omits; spec §1.8 proposes
+/// P1 Table 1 (plus the viscous coefficient `b`, which P1 omits; docs/maths.md §1.8 proposes
 /// 3000 N·s/m). Used both as the simulated rig's physics and as the observer's nominal model.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -66,7 +66,7 @@ pub struct EhaParams {
     pub valve_zeta: f64,
     /// Supply pressure `P_s` [Pa]. Table 1: 1e7.
     pub supply_pressure_pa: f64,
-    /// Viscous coefficient `b` [N·s/m]. Not in P1; spec §1.8: 3000.
+    /// Viscous coefficient `b` [N·s/m]. Not in P1; docs/maths.md §1.8: 3000.
     pub viscous_n_s_per_m: f64,
 }
 
@@ -94,12 +94,12 @@ impl EhaParams {
         2.0 * self.bulk_modulus_pa / self.chamber_volume_m3
     }
 
-    /// Hydraulic stiffness `K_h = 2βA_p²/V_0` [N/m] (spec §1.2).
+    /// Hydraulic stiffness `K_h = 2βA_p²/V_0` [N/m] (docs/maths.md §1.2).
     pub fn hydraulic_stiffness_n_per_m(&self) -> f64 {
         self.hydraulic_capacitance_inv() * self.piston_area_m2 * self.piston_area_m2
     }
 
-    /// Hydraulic natural frequency `ω_h = √(2βA_p²/(mV_0))` [rad/s] (spec §1.2).
+    /// Hydraulic natural frequency `ω_h = √(2βA_p²/(mV_0))` [rad/s] (docs/maths.md §1.2).
     pub fn hydraulic_omega_rad_s(&self) -> f64 {
         (self.hydraulic_stiffness_n_per_m() / self.mass_kg).sqrt()
     }
@@ -138,7 +138,7 @@ impl EhaParams {
         d
     }
 
-    /// The paper's flow square root `√(P_s − |P_L|)`, clamped at zero (P1 eq. 1, spec §1.6.7).
+    /// The paper's flow square root `√(P_s − |P_L|)`, clamped at zero (P1 eq. 1, docs/maths.md §1.6.7).
     #[inline]
     pub fn paper_sqrt(&self, p_l_pa: f64) -> f64 {
         sqrt_pos(self.supply_pressure_pa - p_l_pa.abs())
@@ -154,7 +154,7 @@ mod tests {
         let p = EhaParams::default();
         assert!((p.hydraulic_stiffness_n_per_m() - 5.0e7).abs() < 1.0);
         assert!((p.hydraulic_omega_rad_s() - 337.1).abs() < 0.1);
-        // No-load velocity gain k_q k_e √P_s / A_p = 0.093 (m/s)/V (spec §1.2).
+        // No-load velocity gain k_q k_e √P_s / A_p = 0.093 (m/s)/V (docs/maths.md §1.2).
         let kv =
             p.kq_m3_per_s_v_sqrt_pa * p.ke_v_per_v * p.supply_pressure_pa.sqrt() / p.piston_area_m2;
         assert!((kv - 0.093).abs() < 5e-4);

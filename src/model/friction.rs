@@ -1,4 +1,4 @@
-//! Friction models for the piston (spec §1.8, §2.3, §5).
+//! Friction models for the piston (docs/maths.md §1.8, §2.3, §5).
 //!
 //! P1 leaves its friction `F_f(ẏ)` to its ref. [32], which was not found, so both options
 //! here are the spec's [A] proposals: a static Stribeck curve smoothed by `tanh`, and the
@@ -13,9 +13,9 @@ use serde::{Deserialize, Serialize};
 pub enum Friction {
     /// No friction beyond the viscous `b·ẏ`.
     None,
-    /// Static: `F_f = [F_c + (F_s − F_c)·exp(−(ẏ/v_s)²)]·tanh(ẏ/v_t)` (spec §1.8).
+    /// Static: `F_f = [F_c + (F_s − F_c)·exp(−(ẏ/v_s)²)]·tanh(ẏ/v_t)` (docs/maths.md §1.8).
     Stribeck(StribeckParams),
-    /// Dynamic: `ż = ẏ − σ₀|ẏ|z/g(ẏ)`, `F_f = σ₀z + σ₁ż` with the Stribeck `g` (spec §1.8, §2.3).
+    /// Dynamic: `ż = ẏ − σ₀|ẏ|z/g(ẏ)`, `F_f = σ₀z + σ₁ż` with the Stribeck `g` (docs/maths.md §1.8, §2.3).
     Lugre(LugreParams),
 }
 

@@ -1,4 +1,4 @@
-//! Fixed-step explicit integrators for the simulated plants (spec §5).
+//! Fixed-step explicit integrators for the simulated plants (docs/maths.md §5).
 
 use nalgebra::SVector;
 

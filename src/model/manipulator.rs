@@ -1,4 +1,4 @@
-//! P3's manipulators (`seeds/002_…`, rebuilt in `spec/math.md` §3.1, §3.6, §3.7): the rigid
+//! P3's manipulators (P3, rebuilt in docs/maths.md §3.1, §3.6, §3.7): the rigid
 //! arm of eq. (1),
 //!
 //! ```text
@@ -9,18 +9,18 @@
 //! arms:
 //!
 //! * [`TwoLink`]: the two-link arm of eqs. (38)–(42) with point masses at the link ends and
-//!   the mass-matrix correction of spec §3.6 (`2m₂r₁r₂cos θ₂`, not the OCR's `2m₁m₂cos θ₂`).
+//!   the mass-matrix correction of docs/maths.md §3.6 (`2m₂r₁r₂cos θ₂`, not the OCR's `2m₁m₂cos θ₂`).
 //!   Its payload `Δ = [Δm₁, Δm₂]` is a real mass increment of each link: the arm with
 //!   masses `m + Δm` obeys `Y_m(θ,θ̇,θ̈)Φ_m(m + Δm) = τ`, so in (1) `Jᵀ = −Y_mΦ_m`
-//!   (spec §3.6 "pick one convention": we keep (1) as written and flip P3's sign of Jᵀ, so the
+//!   (docs/maths.md §3.6 "pick one convention": we keep (1) as written and flip P3's sign of Jᵀ, so the
 //!   estimate is the mass increment itself, positive for a heavier arm).
 //! * [`SingleLink`]: the single-link arm of eq. (43), `Mθ̈ + mgL·cos θ = τ + Δ_m·gL·sin θ`,
-//!   `Jᵀ = gL·sin θ`, with spec §3.7's assumptions `M = (m_link/3 + m_load)L²` and
+//!   `Jᵀ = gL·sin θ`, with docs/maths.md §3.7's assumptions `M = (m_link/3 + m_load)L²` and
 //!   `m = m_link/2 + m_load`. The payload enters through `sin θ` where the link's own
-//!   gravity has `cos θ`: that mismatch is P3's (spec §3.7 flags it) and kept as written.
+//!   gravity has `cos θ`: that mismatch is P3's (docs/maths.md §3.7 flags it) and kept as written.
 //!
 //! [`ArmPlant`] integrates an arm carrying its true payload with fixed-step RK4 sub-steps
-//! under a zero-order-held torque (spec §5), with an optional additive acceleration
+//! under a zero-order-held torque (docs/maths.md §5), with an optional additive acceleration
 //! disturbance (the lumped `d` of eq. 44). Pure: no I/O, no clock, no allocation.
 
 use nalgebra::{SMatrix, SVector};
@@ -117,7 +117,7 @@ impl TwoLink {
     }
 
     /// The mass parameters `π = [(m₁+m₂)r₁², m₂r₂², m₂r₁r₂]` [kg·m²] that the dynamics are
-    /// linear in (spec §3.6): `Y_m·π = Mθ̈ + Cθ̇ + G`.
+    /// linear in (docs/maths.md §3.6): `Y_m·π = Mθ̈ + Cθ̇ + G`.
     pub fn mass_parameters(&self) -> SVector<f64, 3> {
         let (r1, r2) = (self.r1_m, self.r2_m);
         SVector::<f64, 3>::new(
@@ -127,7 +127,7 @@ impl TwoLink {
         )
     }
 
-    /// The regressor `Y_m(θ, θ̇, θ̈)` of eq. (41)–(42) as spec §3.6 corrects it [rad/s² and
+    /// The regressor `Y_m(θ, θ̇, θ̈)` of eq. (41)–(42) as docs/maths.md §3.6 corrects it [rad/s² and
     /// (g/r₁)·cos terms, 1/s²].
     pub fn regressor(
         &self,
@@ -157,7 +157,7 @@ impl TwoLink {
 }
 
 impl Manipulator<2> for TwoLink {
-    /// Eq. (38) with spec §3.6's correction.
+    /// Eq. (38) with docs/maths.md §3.6's correction.
     fn mass_matrix(&self, theta_rad: &Joint<2>) -> JointMatrix<2> {
         let [a1, a2, a3] = self.mass_parameters().into();
         let c2 = theta_rad[1].cos();
@@ -188,7 +188,7 @@ impl Manipulator<2> for TwoLink {
         Joint::<2>::new((self.m1_kg + self.m2_kg) * g * self.r1_m * c1 + g2, g2)
     }
 
-    /// `Jᵀ = −Y_m(θ,θ̇,θ̈)Φ_m` (eq. 41 with the sign of spec §3.6: `Δ` = mass increment).
+    /// `Jᵀ = −Y_m(θ,θ̇,θ̈)Φ_m` (eq. 41 with the sign of docs/maths.md §3.6: `Δ` = mass increment).
     fn payload_jt(
         &self,
         theta_rad: &Joint<2>,
@@ -213,11 +213,11 @@ impl Manipulator<2> for TwoLink {
     }
 }
 
-/// The single-link arm of P3 eq. (43) with spec §3.7's assumptions.
+/// The single-link arm of P3 eq. (43) with docs/maths.md §3.7's assumptions.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SingleLink {
-    /// Arm length `L` [m]. P3: 18.6 cm (19.8 cm in eq. 44's text; spec §3.7).
+    /// Arm length `L` [m]. P3: 18.6 cm (19.8 cm in eq. 44's text; docs/maths.md §3.7).
     pub length_m: f64,
     /// Link mass [kg]. P3: 0.225.
     pub link_mass_kg: f64,
@@ -239,12 +239,12 @@ impl Default for SingleLink {
 }
 
 impl SingleLink {
-    /// `M = (m_link/3 + m_load)L²` [kg·m²] (spec §3.7 [A]: a uniform rod plus an end mass).
+    /// `M = (m_link/3 + m_load)L²` [kg·m²] (docs/maths.md §3.7 [A]: a uniform rod plus an end mass).
     pub fn inertia_kg_m2(&self) -> f64 {
         (self.link_mass_kg / 3.0 + self.load_mass_kg) * self.length_m * self.length_m
     }
 
-    /// `m = m_link/2 + m_load` [kg], the mass of `mgL·cos θ` (spec §3.7 [A]).
+    /// `m = m_link/2 + m_load` [kg], the mass of `mgL·cos θ` (docs/maths.md §3.7 [A]).
     pub fn gravity_mass_kg(&self) -> f64 {
         self.link_mass_kg / 2.0 + self.load_mass_kg
     }
@@ -268,7 +268,7 @@ impl Manipulator<1> for SingleLink {
         Joint::<1>::new(self.gravity_mass_kg() * self.g_m_s2 * self.length_m * theta_rad[0].cos())
     }
 
-    /// `Jᵀ = gL·sin θ` (eq. 43 as written; spec §3.7 flags the sin/cos mismatch).
+    /// `Jᵀ = gL·sin θ` (eq. 43 as written; docs/maths.md §3.7 flags the sin/cos mismatch).
     fn payload_jt(&self, theta_rad: &Joint<1>, _: &Joint<1>, _: &Joint<1>) -> JointMatrix<1> {
         JointMatrix::<1>::new(self.g_m_s2 * self.length_m * theta_rad[0].sin())
     }

@@ -1,12 +1,12 @@
-//! The simulated P1 rig: P1's fifth-order EHA (`seeds/000_…` eqs. (1)–(6), Table 1) with
-//! everything the paper leaves to the rig made explicit and configurable (spec §1.8, §1.9):
+//! The simulated P1 rig: P1's fifth-order EHA (P1 eqs. (1)–(6), Table 1) with
+//! everything the paper leaves to the rig made explicit and configurable (docs/maths.md §1.8, §1.9):
 //! viscous `b`, Stribeck or LuGre friction, a valve dead zone in `Ψ`, a spool bias `v_e0`,
 //! the paper's or the physical flow law, optional leakage, the visco-elastic load of the
 //! isolator under test, stroke limits and seeded Gaussian sensor noise.
 //!
 //! Integration: fixed-step RK4 with sub-steps (default 0.1 ms) under a zero-order-held input
-//! (spec §5). The LuGre bristle state rides inside RK4 while `h·σ₀|ẏ|/g(ẏ) < 2.5` and takes
-//! the exact exponential update otherwise (spec §5).
+//! (docs/maths.md §5). The LuGre bristle state rides inside RK4 while `h·σ₀|ẏ|/g(ẏ) < 2.5` and takes
+//! the exact exponential update otherwise (docs/maths.md §5).
 //!
 //! Pure: no I/O, no clock, no allocation.
 
@@ -29,11 +29,11 @@ const Z: usize = 5;
 pub enum FlowLaw {
     /// P1 eq. (1): `√(P_s − |P_L|)` for both flow directions.
     Paper,
-    /// The orifice law of a critically lapped valve: `√(P_s − sign(v)·P_L)` (spec §1.6.7).
+    /// The orifice law of a critically lapped valve: `√(P_s − sign(v)·P_L)` (docs/maths.md §1.6.7).
     Physical,
 }
 
-/// The visco-elastic load of the isolator under test: `F_ext = k·y + c·ẏ` (spec §1.8).
+/// The visco-elastic load of the isolator under test: `F_ext = k·y + c·ẏ` (docs/maths.md §1.8).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IsolatorLoad {
@@ -43,7 +43,7 @@ pub struct IsolatorLoad {
     pub damping_n_s_per_m: f64,
 }
 
-/// Standard deviation of the Gaussian noise on each measured channel (spec §1.8).
+/// Standard deviation of the Gaussian noise on each measured channel (docs/maths.md §1.8).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorNoise {
@@ -87,13 +87,13 @@ pub struct InitialState {
 pub struct P1RigParams {
     /// The actuator's physics (P1 Table 1 and `b`).
     pub actuator: EhaParams,
-    /// Friction law (spec §1.8). Default LuGre.
+    /// Friction law (docs/maths.md §1.8). Default LuGre.
     pub friction: Friction,
     /// Half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)` [V]. Spec §1.8: 0.2.
     pub dead_zone_v: f64,
     /// Spool-signal bias `v_e0` [V] (P1 eq. 1). Spec §1.8: 0.05.
     pub spool_bias_v: f64,
-    /// Flow law of the simulated valve. Default `physical` (spec §1.9).
+    /// Flow law of the simulated valve. Default `physical` (docs/maths.md §1.9).
     pub flow_law: FlowLaw,
     /// Internal leakage coefficient `C_L` in `−(2β/V_0)·C_L·P_L` [m³/(s·Pa)]. Spec §1.8: 1e-10; 0 is P1 exact.
     pub leakage_m3_per_s_pa: f64,
@@ -130,7 +130,7 @@ impl Default for P1RigParams {
     }
 }
 
-/// The valve dead zone `dz(v)` of spec §1.8: `v ∓ v_dz` outside `±v_dz`, 0 inside.
+/// The valve dead zone `dz(v)` of docs/maths.md §1.8: `v ∓ v_dz` outside `±v_dz`, 0 inside.
 #[inline]
 pub fn dead_zone(v: f64, half_width: f64) -> f64 {
     if v > half_width {
@@ -142,7 +142,7 @@ pub fn dead_zone(v: f64, half_width: f64) -> f64 {
     }
 }
 
-/// How the bristle state is advanced over one sub-step (spec §5).
+/// How the bristle state is advanced over one sub-step (docs/maths.md §5).
 #[derive(Clone, Copy)]
 enum Bristle {
     /// `z` is an RK4 state.

@@ -1,16 +1,16 @@
 //! The simulated P2 plant: a single-rod, double-acting electro-hydraulic cylinder driven by
-//! a critically lapped servo valve (`seeds/001_…` §4 and Table 1; equations rebuilt in
-//! `spec/math.md` §2.1–2.3, all [R] because P2's equations were lost in extraction).
+//! a critically lapped servo valve (P2 §4 and Table 1; equations rebuilt in
+//! docs/maths.md §2.1–2.3, all [R] because P2's equations were lost in extraction).
 //!
-//! * Force balance and chamber continuity, P2 eqs. (1)–(2) / spec §2.2:
+//! * Force balance and chamber continuity, P2 eqs. (1)–(2) / docs/maths.md §2.2:
 //!   `m v̇ = A₁p₁ − A₂p₂ − F_f − F_d`,
 //!   `ṗ₁ = β/V₁·(Q₁ − A₁v − C_tl(p₁−p₂))`, `ṗ₂ = β/V₂·(A₂v − Q₂ + C_tl(p₁−p₂))`,
 //!   `V₁ = V_i1 + A₁x_p`, `V₂ = V_i2 − A₂x_p` (x_p = 0 is mid-stroke).
 //! * Static valve `x_v = k_a·u` and the orifice law `Q_i = C_d w_i x_v √(2Δp_i/ρ)` with
 //!   `(Δp₁, Δp₂) = (p_s − p₁, p₂ − p_t)` for `x_v ≥ 0` and `(p₁ − p_t, p_s − p₂)` for
-//!   `x_v < 0` (spec §2.2 with a tank pressure `p_t`, default 0). Negative drops are clamped
+//!   `x_v < 0` (docs/maths.md §2.2 with a tank pressure `p_t`, default 0). Negative drops are clamped
 //!   to zero flow by [`sqrt_pos`] (no back-flow through a metering edge).
-//! * LuGre friction plus viscous, spec §2.3: `ż = v − σ₀|v|z/g(v)`,
+//! * LuGre friction plus viscous, docs/maths.md §2.3: `ż = v − σ₀|v|z/g(v)`,
 //!   `F_f = σ₀z + σ₁ż + k_v v`.
 //! * The load spring `F_d = k_df·x_p` ("proportionally changed to the piston position", P2 §4).
 //! * End stops at `±stroke/2` that absorb the outward velocity (as in `model::p1`) and then
@@ -18,7 +18,7 @@
 //!   it outward; the chamber pressures keep evolving meanwhile.
 //!
 //! Integration: fixed-step RK4 sub-steps (default 0.1 ms) under a zero-order-held input
-//! (spec §5). The bristle state rides inside RK4 while `h·σ₀|v|/g(v) < 2.5` and takes the
+//! (docs/maths.md §5). The bristle state rides inside RK4 while `h·σ₀|v|/g(v) < 2.5` and takes the
 //! exact exponential update otherwise. After every sub-step the chamber pressures are
 //! clamped to `[0, PRESSURE_CEILING_FACTOR·p_s]`: 0 Pa absolute is the cavitation floor
 //! (RK4 can step a draining chamber slightly below zero, because `√p` has an unbounded
@@ -26,7 +26,7 @@
 //!
 //! For the controller this module also gives the third-order model of P2 eq. (1) / spec
 //! §2.2, §2.4 — [`P2Cylinder::model_f_g`] — and the true lumped disturbance
-//! `D = ȧ_p − f − g·u` that P2's NDO (spec §2.7) should estimate —
+//! `D = ȧ_p − f − g·u` that P2's NDO (docs/maths.md §2.7) should estimate —
 //! [`P2Cylinder::lumped_disturbance`].
 //!
 //! Pure: no I/O, no clock, no allocation.
@@ -79,7 +79,7 @@ pub struct P2InitialState {
     pub p2_pa: Option<f64>,
 }
 
-/// Everything the simulated P2 cylinder needs. Default = P2 Table 1 (spec §2.1) plus the
+/// Everything the simulated P2 cylinder needs. Default = P2 Table 1 (docs/maths.md §2.1) plus the
 /// [A] choices documented per field.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -111,11 +111,11 @@ pub struct P2CylinderParams {
     pub area_gradient1_m: f64,
     /// Area gradient of the metering edge of chamber 2, `w₂` [m]. Table 1: 0.02.
     pub area_gradient2_m: f64,
-    /// Spool-position gain `k_a` in `x_v = k_a·u` [m/V] (static valve, spec §2.2). Table 1: 2.54e-4.
+    /// Spool-position gain `k_a` in `x_v = k_a·u` [m/V] (static valve, docs/maths.md §2.2). Table 1: 2.54e-4.
     pub spool_gain_m_per_v: f64,
     /// Viscous friction `k_v` [N·s/m], separate from the LuGre part. Table 1: 110.
     pub viscous_n_s_per_m: f64,
-    /// LuGre friction (spec §2.3). Table 1: `F_s` 420 N, `F_c` 310 N, `σ₀` 1.4e6 N/m,
+    /// LuGre friction (docs/maths.md §2.3). Table 1: `F_s` 420 N, `F_c` 310 N, `σ₀` 1.4e6 N/m,
     /// `σ₁` 490 N·s/m, `v_s` 0.02 m/s. `σ₀ = σ₁ = 0` removes it (keep `F_c > 0`).
     pub friction: LugreParams,
     /// Load spring `k_df` in `F_d = k_df·x_p` [N/m]. Table 1: 33 300.
@@ -162,7 +162,7 @@ impl Default for P2CylinderParams {
 }
 
 impl P2CylinderParams {
-    /// Chamber volumes `(V₁, V₂) = (V_i1 + A₁x_p, V_i2 − A₂x_p)` [m³] (spec §2.2).
+    /// Chamber volumes `(V₁, V₂) = (V_i1 + A₁x_p, V_i2 − A₂x_p)` [m³] (docs/maths.md §2.2).
     #[inline]
     pub fn chamber_volumes_m3(&self, x_p_m: f64) -> (f64, f64) {
         (
@@ -172,7 +172,7 @@ impl P2CylinderParams {
     }
 
     /// Hydraulic natural frequency `ω_h = √((β_e/m)(A₁²/V₁ + A₂²/V₂))` [rad/s] at `x_p`
-    /// (spec §2.2: ≈ 829 rad/s at mid-stroke).
+    /// (docs/maths.md §2.2: ≈ 829 rad/s at mid-stroke).
     pub fn hydraulic_omega_rad_s(&self, x_p_m: f64) -> f64 {
         (self.hydraulic_stiffness_n_per_m(x_p_m) / self.mass_kg).sqrt()
     }
@@ -261,7 +261,7 @@ pub struct P2State {
     pub p2_pa: f64,
 }
 
-/// How the bristle state is advanced over one sub-step (spec §5), as in `model::p1`.
+/// How the bristle state is advanced over one sub-step (docs/maths.md §5), as in `model::p1`.
 #[derive(Clone, Copy)]
 enum Bristle {
     /// `z` is an RK4 state.
@@ -334,7 +334,7 @@ impl P2Cylinder {
         &self.x
     }
 
-    /// The physical state, with `a_p` from the force balance (spec §2.2).
+    /// The physical state, with `a_p` from the force balance (docs/maths.md §2.2).
     pub fn state(&self) -> P2State {
         P2State {
             x_p_m: self.x[ix::X_P],
@@ -400,7 +400,7 @@ impl P2Cylinder {
         self.x = x;
     }
 
-    /// `(√(2Δp₁/ρ), √(2Δp₂/ρ))` [m/s] for the spool direction `sign(u)` (spec §2.2; `u ≥ 0`
+    /// `(√(2Δp₁/ρ), √(2Δp₂/ρ))` [m/s] for the spool direction `sign(u)` (docs/maths.md §2.2; `u ≥ 0`
     /// and NaN take the `x_v ≥ 0` branch), negative drops clamped to 0.
     #[inline]
     fn metering_roots(&self, p1: f64, p2: f64, u_sign: f64) -> (f64, f64) {
@@ -415,7 +415,7 @@ impl P2Cylinder {
         (s * sqrt_pos(dp1), s * sqrt_pos(dp2))
     }
 
-    /// Valve flows `(Q₁, Q₂)` [m³/s]: `Q₁` into chamber 1, `Q₂` out of chamber 2 (spec §2.2).
+    /// Valve flows `(Q₁, Q₂)` [m³/s]: `Q₁` into chamber 1, `Q₂` out of chamber 2 (docs/maths.md §2.2).
     #[inline]
     fn flows_m3_s(&self, p1: f64, p2: f64, u_v: f64) -> (f64, f64) {
         let (r1, r2) = self.metering_roots(p1, p2, u_v);
@@ -438,7 +438,7 @@ impl P2Cylinder {
         (f_lugre + self.p.viscous_n_s_per_m * v, z_dot)
     }
 
-    /// The true right-hand side, P2 eqs. (1)–(2) / spec §2.2–2.3.
+    /// The true right-hand side, P2 eqs. (1)–(2) / docs/maths.md §2.2–2.3.
     #[inline]
     fn rhs(&self, tau: f64, x: &P2Vector, u_v: f64, bristle: Bristle) -> P2Vector {
         let p = &self.p;
@@ -531,7 +531,7 @@ impl P2Cylinder {
             * self.k.inv_mass
     }
 
-    /// The nominal third-order model of P2 eq. (1) / spec §2.2 at the current state,
+    /// The nominal third-order model of P2 eq. (1) / docs/maths.md §2.2 at the current state,
     /// `ȧ_p = f(x) + g(x)·u + D`:
     ///
     /// * `f = −(β_e/m)(A₁²/V₁ + A₂²/V₂)·v_p = −ω_h²·v_p` [m/s³];
@@ -551,22 +551,22 @@ impl P2Cylinder {
     }
 
     /// The true lumped disturbance `D = ȧ_p − f − g·u` [m/s³] under input `u_v` (spec
-    /// §2.2 `d`, §2.4 eq. (5)): what P2's NDO (spec §2.7) should estimate. It is
+    /// §2.2 `d`, §2.4 eq. (5)): what P2's NDO (docs/maths.md §2.7) should estimate. It is
     /// `−(Ḟ_f + k_df v)/m − β C_tl(p₁−p₂)(A₁/V₁ + A₂/V₂)/m` on a free piston and
     /// `−f − g·u` while pinned against an end stop. It is relative to the *true* `g`; an NDO
-    /// built on the controller's `ĝ` (spec §2.4 eq. (7), §2.7 eq. (21)) estimates
+    /// built on the controller's `ĝ` (docs/maths.md §2.4 eq. (7), §2.7 eq. (21)) estimates
     /// `D + (g − ĝ)·u` instead.
     pub fn lumped_disturbance(&self, u_v: f64) -> f64 {
         let (f, g) = self.model_f_g(u_v);
         self.jerk_m_s3(u_v) - f - g * u_v
     }
 
-    /// Hydraulic natural frequency `ω_h` [rad/s] at the current position (spec §2.2).
+    /// Hydraulic natural frequency `ω_h` [rad/s] at the current position (docs/maths.md §2.2).
     pub fn hydraulic_omega_rad_s(&self) -> f64 {
         self.p.hydraulic_omega_rad_s(self.x[ix::X_P])
     }
 
-    /// Friction force `F_f = σ₀z + σ₁ż + k_v v` [N] at the current instant (spec §2.3; it
+    /// Friction force `F_f = σ₀z + σ₁ż + k_v v` [N] at the current instant (docs/maths.md §2.3; it
     /// includes the viscous `k_v v`).
     pub fn friction_force_n(&self) -> f64 {
         self.friction(0.0, &self.x, Bristle::InRk4).0

@@ -1,21 +1,21 @@
 //! P3's adaptive-gain nonlinear disturbance observer (ANDO) and, for comparison, Chen's NDO
-//! (`seeds/002_…` eqs. (8), (22), (45), rebuilt in `spec/math.md` §3.2, §3.4, §3.7, §3.8).
+//! (P3 eqs. (8), (22), (45), rebuilt in docs/maths.md §3.2, §3.4, §3.7, §3.8).
 //!
 //! For `M(θ)θ̈ + C(θ,θ̇)θ̇ + G(θ) = τ + JᵀΔ` (eq. 1) with `f = τ − Cθ̇ − G`:
 //!
 //! ```text
 //! (8)   ż = −l·Jᵀ·z − l·(Jᵀ·l·M·θ̇ + f) − (p·M + l·Ṁ)·θ̇,     Δ̂ = z + l·M·θ̇
-//!       ⇒ dΔ̂/dt = l·Jᵀ·(Δ − Δ̂)                                 (spec §3.2, derivation check)
+//!       ⇒ dΔ̂/dt = l·Jᵀ·(Δ − Δ̂)                                 (docs/maths.md §3.2, derivation check)
 //! (22)  l̇ = p,   p = [μ(ηI − l·Jᵀ) − l·J̇ᵀ]·(Jᵀ)⁻¹
 //!       ⇔ d(l·Jᵀ)/dt = −μ(l·Jᵀ − ηI)  ⇒  ‖l·Jᵀ − ηI‖_F = e^{−μt}‖l(0)Jᵀ(0) − ηI‖_F   (eq. 30)
 //! (45)  ż = −L·z − L·(L·θ̇ + M⁻¹f),   d̂ = z + L·θ̇   (Chen's NDO for θ̈ = M⁻¹f + d)
 //! ```
 //!
 //! Both are stepped with explicit Euler at the sample period. `J̇ᵀ` is given by the caller or,
-//! as spec §3.8.1 proposes for simulation, taken as the backward difference of the `Jᵀ` of
+//! as docs/maths.md §3.8.1 proposes for simulation, taken as the backward difference of the `Jᵀ` of
 //! consecutive steps.
 //!
-//! **Singular `Jᵀ`** (spec §3.8.2–3): `(Jᵀ)⁻¹` in (22) blows up where `det Jᵀ = 0` (the
+//! **Singular `Jᵀ`** (docs/maths.md §3.8.2–3): `(Jᵀ)⁻¹` in (22) blows up where `det Jᵀ = 0` (the
 //! payload is then unobservable). The guard replaces it by the damped inverse
 //! `J(JᵀJ + ρ²I)⁻¹` and freezes `l` (`p = 0`) while `|det Jᵀ| < ε`. Where `Jᵀ` changes sign
 //! through the singularity (the single link at θ = 0), a frozen `l` leaves the window with
@@ -32,11 +32,11 @@ use serde::{Deserialize, Serialize};
 type Vector<const N: usize> = SVector<f64, N>;
 type Matrix<const N: usize> = SMatrix<f64, N, N>;
 
-/// The guard of the adaptive gain where `Jᵀ` is singular (spec §3.8.2).
+/// The guard of the adaptive gain where `Jᵀ` is singular (docs/maths.md §3.8.2).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SingularGuard {
-    /// `ρ` of the damped inverse `J(JᵀJ + ρ²I)⁻¹`, in the unit of `Jᵀ`'s entries (spec §3.8.2:
+    /// `ρ` of the damped inverse `J(JᵀJ + ρ²I)⁻¹`, in the unit of `Jᵀ`'s entries (docs/maths.md §3.8.2:
     /// 0.05; default 0.01). 0 = the plain inverse. Outside the frozen window it biases (22)
     /// by the factor `JᵀJ/(JᵀJ + ρ²)`, so keep `ρ` well below the smallest regular `|Jᵀ|`.
     pub damping: f64,
@@ -102,7 +102,7 @@ pub struct AndoStep<const N: usize> {
     pub reseeded: bool,
 }
 
-/// `A⁺ = Aᵀ(AAᵀ + ρ²I)⁻¹` (spec §3.8.2: `J(JᵀJ + ρ²I)⁻¹` for `A = Jᵀ`); the plain inverse
+/// `A⁺ = Aᵀ(AAᵀ + ρ²I)⁻¹` (docs/maths.md §3.8.2: `J(JᵀJ + ρ²I)⁻¹` for `A = Jᵀ`); the plain inverse
 /// for `ρ = 0`. `None` when the regularised matrix is singular.
 #[inline]
 pub fn damped_inverse<const N: usize>(a: &Matrix<N>, rho: f64) -> Option<Matrix<N>> {
@@ -149,7 +149,7 @@ pub fn determinant<const N: usize>(a: &Matrix<N>) -> f64 {
     det
 }
 
-/// P3's ANDO, eqs. (8) and (22), with the guard of spec §3.8.2.
+/// P3's ANDO, eqs. (8) and (22), with the guard of docs/maths.md §3.8.2.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ando<const N: usize> {
     params: AndoParams,

@@ -1,8 +1,8 @@
-//! P1's high-order sliding-mode observer for the EHA (`seeds/000_…` eqs. (7)–(15),
-//! `spec/math.md` §1.3–1.9): three Levant channels on the measured outputs
+//! P1's high-order sliding-mode observer for the EHA (P1 eqs. (7)–(15),
+//! docs/maths.md §1.3–1.9): three Levant channels on the measured outputs
 //! `z = [y, P_L, v_e]` of relative degrees 2, 1, 2, each with its own gain law.
 //!
-//! Two readings (spec §1.3, §1.9):
+//! Two readings (docs/maths.md §1.3, §1.9):
 //! * [`Form::Differentiator`] (reading A, recommended): pure differentiators on the outputs,
 //!   then the algebraic reconstruction of eq. (13), `φ̂ = σ − f(x̂) − g·u`.
 //! * [`Form::Model`] (reading B): the nominal model's known part of `z_i^{(r_i)}` injected
@@ -11,7 +11,7 @@
 //!   [`Stepping::GaussSeidel`] (y and v_e channels first, then P_L with the new ŷ̇, v̂_e).
 //!
 //! `u` in every formula is the command **applied** during the previous period, after
-//! saturation (spec §1.3, §4.1). Pure: no I/O, no allocation.
+//! saturation (docs/maths.md §1.3, §4.1). Pure: no I/O, no allocation.
 
 use serde::{Deserialize, Serialize};
 
@@ -19,7 +19,7 @@ use super::gain::{AdaptiveGain, GainSchedule};
 use super::levant::{Discretisation, Levant};
 use crate::model::eha::{EhaParams, Measurement, State5, ix};
 
-/// Which reading of P1's observer (spec §1.3, §1.9).
+/// Which reading of P1's observer (docs/maths.md §1.3, §1.9).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Form {
@@ -29,11 +29,11 @@ pub enum Form {
     Model,
 }
 
-/// How reading B orders the channel updates within one sample (spec §1.9).
+/// How reading B orders the channel updates within one sample (docs/maths.md §1.9).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Stepping {
-    /// All channels from the previous estimates (diverges for reading B, spec §1.9).
+    /// All channels from the previous estimates (diverges for reading B, docs/maths.md §1.9).
     Euler,
     /// y and v_e first, then P_L using their new estimates.
     GaussSeidel,
@@ -101,7 +101,7 @@ pub enum Rejected {
     NonFiniteInput,
 }
 
-/// What the observer exports after each sample (spec §1.7).
+/// What the observer exports after each sample (docs/maths.md §1.7).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HsmoEstimate {
     /// `x̂ = [ŷ, ŷ̇, P̂_L, v̂_e, v̂̇_e]`.
@@ -138,7 +138,7 @@ pub struct EhaObserver {
 }
 
 impl EhaObserver {
-    /// An observer initialised on the measurement `z0` (spec §1.3 [A]).
+    /// An observer initialised on the measurement `z0` (docs/maths.md §1.3 [A]).
     pub fn new(p: ObserverParams, z0: &Measurement) -> Self {
         let mut o = Self {
             p,
@@ -257,7 +257,7 @@ impl EhaObserver {
     }
 
     /// Advance the channels and gains over one period with the sample `z` taken at the start
-    /// of it and the input `u_v` applied during it (P1 eqs. 11, 14–15; spec §1.3, §1.9).
+    /// of it and the input `u_v` applied during it (P1 eqs. 11, 14–15; docs/maths.md §1.3, §1.9).
     fn advance(&mut self, z: &Measurement, u_v: f64) {
         let dt = self.p.sample_period_s;
         let [my, mp, mv] = self.m.map(|g| g.m);
@@ -269,7 +269,7 @@ impl EhaObserver {
             ],
             Form::Model => {
                 let n = &self.p.nominal;
-                // Known parts of z_i^(r_i) (spec §1.3 reading B): F1 = Φ2, F3 = Φ5 + ω²k_e u.
+                // Known parts of z_i^(r_i) (docs/maths.md §1.3 reading B): F1 = Φ2, F3 = Φ5 + ω²k_e u.
                 let known = n.nominal_rhs(&self.x_hat(), u_v);
                 let ey = self.y.step(z.y_m, my, dt, known[ix::Y_DOT]);
                 let ev = self.ve.step(z.v_e_v, mv, dt, known[ix::V_E_DOT]);

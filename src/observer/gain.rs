@@ -1,12 +1,12 @@
-//! The HSMO gain laws (P1 §3, eqs. 14–15; spec §1.4, §1.7).
+//! The HSMO gain laws (P1 §3, eqs. 14–15; docs/maths.md §1.4, §1.7).
 //!
 //! * `Fixed`: the manually tuned HSMO, `Ṁ = 0`.
 //! * `ConstantRate` (AHSMO, P1 eq. 14): `Ṁ = k` while `|e_0| > δ`, else 0.
 //! * `ErrorProportional` (A+HSMO, P1 eq. 15): `Ṁ = k_a·|e_0|` while `|e_0| > δ`, else 0.
 //!
-//! Discrete form (spec §1.4): `M_{k+1} = min(M_k + T_s·Ṁ, M_max)`. Gains only grow; the cap
+//! Discrete form (docs/maths.md §1.4): `M_{k+1} = min(M_k + T_s·Ṁ, M_max)`. Gains only grow; the cap
 //! `M_max` is the spec's [A] addition (without it A+HSMO's positive feedback reached 1e224
-//! and then NaN, spec §1.9). Rates are always per second here; the config layer converts a
+//! and then NaN, docs/maths.md §1.9). Rates are always per second here; the config layer converts a
 //! per-sample rate by dividing by `T_s`.
 
 use serde::Serialize;
@@ -96,7 +96,7 @@ impl AdaptiveGain {
         self.m = self.schedule.m0;
     }
 
-    /// `M ← min(M + dt·Ṁ(e_0), M_max)` (spec §1.4 discrete form). A non-finite `e_0` leaves `M`.
+    /// `M ← min(M + dt·Ṁ(e_0), M_max)` (docs/maths.md §1.4 discrete form). A non-finite `e_0` leaves `M`.
     #[inline]
     pub fn update(&mut self, e0: f64, dt: f64) {
         let m = self.m + dt * self.schedule.rate(e0);

@@ -1,5 +1,5 @@
 //! Levant's recursive differentiator of order `r` (P1 eq. 11, Levant 2003), explicit Euler
-//! (spec §1.3 "discrete form").
+//! (docs/maths.md §1.3 "discrete form").
 //!
 //! `N = r + 1` integrator states `σ_0 … σ_r`, with `σ_j ≈ z^{(j)}`:
 //!
@@ -9,9 +9,9 @@
 //! v_r = −ν_r · M · sign(e_r),     σ_j ← σ_j + T_s · v_j
 //! ```
 //!
-//! A model term can be injected into the second-highest integrator (spec §1.3 reading B).
+//! A model term can be injected into the second-highest integrator (docs/maths.md §1.3 reading B).
 //!
-//! Two discretisations ([`Discretisation`]): P1's explicit Euler as written (spec §1.3), and
+//! Two discretisations ([`Discretisation`]): P1's explicit Euler as written (docs/maths.md §1.3), and
 //! Livne & Levant (2014)'s, which adds the Taylor terms `Σ_{l≥2} T_s^l/l!·σ_{j+l}` to each
 //! update. Euler leaves an O(T_s) lead in the derivatives (σ_1 settles near `ż + T_s/2·z̈`,
 //! tested below); the Taylor terms restore the homogeneous accuracy `O(M·T_s^{r+1−j})`.
@@ -30,10 +30,10 @@ use crate::math::{root, sign, signed_pow_km1_over_k};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Discretisation {
-    /// `σ_j ← σ_j + T_s·v_j` (P1, spec §1.3 discrete form).
+    /// `σ_j ← σ_j + T_s·v_j` (P1, docs/maths.md §1.3 discrete form).
     #[default]
     Euler,
-    /// `σ_j ← σ_j + T_s·v_j + Σ_{l=2}^{r−j} T_s^l/l!·σ_{j+l}` (Livne & Levant 2014; spec §5).
+    /// `σ_j ← σ_j + T_s·v_j + Σ_{l=2}^{r−j} T_s^l/l!·σ_{j+l}` (Livne & Levant 2014; docs/maths.md §5).
     Taylor,
 }
 
@@ -83,7 +83,7 @@ impl<const N: usize> Levant<N> {
         &self.nu
     }
 
-    /// Initialise on a measurement: `σ_0 = z`, every higher state 0 (spec §1.3 [A]).
+    /// Initialise on a measurement: `σ_0 = z`, every higher state 0 (docs/maths.md §1.3 [A]).
     pub fn reset(&mut self, z: f64) {
         self.sigma = SVector::zeros();
         self.sigma[0] = z;

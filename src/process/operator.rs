@@ -1,5 +1,5 @@
 //! `ehactl rearm`, `ehactl stop`, `ehactl status`: the operator's side of the control and
-//! status services (DESIGN §3 "status / parameters", §4 re-arm; issue 5 item 1).
+//! status services (docs/design.md §3 "status / parameters", §4 re-arm).
 //!
 //! When it runs: on the operator's command, beside a running controller, never on the RT path.
 //! A request is a [`ControlFrame`] with a fresh `request_id`, sent every 20 ms until the

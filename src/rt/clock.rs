@@ -44,7 +44,7 @@ fn sleep_until(deadline_ns: u64) {
 #[serde(rename_all = "snake_case")]
 pub enum OverrunPolicy {
     /// Re-anchor to the next deadline at or after now on the same phase grid and count the
-    /// periods skipped; never returns a burst of immediate ticks. The default (DESIGN.md §2).
+    /// periods skipped; never returns a burst of immediate ticks. The default (docs/design.md §2).
     #[default]
     SkipToNext,
     /// Return once for every missed deadline, immediately, until caught up. Not recommended

@@ -1,4 +1,4 @@
-//! Real-time plumbing of the controller's cycle thread (`DESIGN.md` §2, §6): CPU pinning,
+//! Real-time plumbing of the controller's cycle thread (docs/design.md §2, §6): CPU pinning,
 //! `SCHED_FIFO`, locked and prefaulted memory, the PM-QoS request `cyclictest` also makes,
 //! and the absolute-deadline clock of the 1 kHz loop.
 //!

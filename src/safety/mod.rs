@@ -1,4 +1,4 @@
-//! Safety (DESIGN §4, issue 5): input validation of every sensor frame ([`validate`]), the
+//! Safety (docs/design.md §4): input validation of every sensor frame ([`validate`]), the
 //! controller's state machine ([`state`]) and the I/O side's command watchdog ([`watchdog`]).
 //!
 //! When it runs: in the controller's loop on every cycle (validation before a frame can reach

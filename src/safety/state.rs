@@ -1,4 +1,4 @@
-//! The controller's state machine (DESIGN §4; issue 5 item 1).
+//! The controller's state machine (docs/design.md §4).
 //!
 //! `Starting → Armed → Running → SafeHold(reason, latched) → Armed → …`
 //!
@@ -310,7 +310,7 @@ impl Supervisor {
 }
 
 impl AxisLimits {
-    /// The fault a measurement of this axis trips, if any (DESIGN §4 "limit exceeded").
+    /// The fault a measurement of this axis trips, if any (docs/design.md §4 "limit exceeded").
     pub fn check_measurement(&self, z: &Measurement) -> Option<FaultCode> {
         if !(self.y_min_m..=self.y_max_m).contains(&z.y_m) {
             Some(FaultCode::PositionLimit)

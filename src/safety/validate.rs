@@ -1,4 +1,4 @@
-//! Validation of every sensor frame (DESIGN §4; issue 5 item 3).
+//! Validation of every sensor frame (docs/design.md §4).
 //!
 //! A frame is refused, and never reaches the command, when its layout is wrong, a value is
 //! NaN or infinite or outside the physical range, its `seq` repeats, goes back or jumps, or its

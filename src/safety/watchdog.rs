@@ -1,4 +1,4 @@
-//! The I/O side's command watchdog (DESIGN §4; issue 5 item 2).
+//! The I/O side's command watchdog (docs/design.md §4).
 //!
 //! When it runs: once per period in whatever owns the hardware end of the loop (the simulated
 //! plant, the UDP bridge), after that period's wait for the command. No fresh command — a new

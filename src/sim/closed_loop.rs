@@ -1,7 +1,7 @@
 //! `ehactl sim closed-loop`: the controller closing the loop on a simulated plant, offline
-//! and deterministic (issue 3; spec §4).
+//! and deterministic (docs/maths.md §4).
 //!
-//! * P1 rig: sample → A+HSMO → mapping (spec §4.1–4.2) → NDO-SMC → command, through
+//! * P1 rig: sample → A+HSMO → mapping (docs/maths.md §4.1–4.2) → NDO-SMC → command, through
 //!   [`AxisPipeline::step`], the function the real-time loop calls.
 //! * P2 cylinder: the controller sees the true state `[x_p, v_p, a_p]` and P2's model `f(x)`,
 //!   `g(x)` (as P2 assumes measured states).

@@ -1,6 +1,6 @@
 //! `ehactl sim manipulator`: P3's arms under BSMC or OBSMC with the ANDO estimating their
-//! payload, offline and deterministic (issue 6; `seeds/002_…` §§ "Simulation example",
-//! "Experimental comparisons", spec §3.6–3.8).
+//! payload, offline and deterministic (P3 §§ "Simulation example",
+//! "Experimental comparisons", docs/maths.md §3.6–3.8).
 //!
 //! Per sample `k` of a case:
 //! 1. the plant gives `θ_k`, `θ̇_k` and the acceleration at the end of the last hold, `θ̈_k⁻`;
@@ -136,7 +136,7 @@ pub struct FrequencyCase {
     pub ando_max_error_rad_s2: f64,
     /// `A·ω/√(ω² + L²)`, the steady amplitude of `L/(s+L)`'s error [rad/s²].
     pub ndo_theory_rad_s2: f64,
-    /// `A·ω/√(ω² + η²)`, the same for the converged ANDO (spec §3.8.4) [rad/s²].
+    /// `A·ω/√(ω² + η²)`, the same for the converged ANDO (docs/maths.md §3.8.4) [rad/s²].
     pub ando_theory_rad_s2: f64,
     /// Largest `|d̂_NDO − Δ̂_ANDO|` in the steady window [rad/s²].
     pub max_ndo_ando_difference_rad_s2: f64,

@@ -1,5 +1,5 @@
 //! `ehactl sim observers`: one simulated P1 rig trajectory, the HSMO, AHSMO and A+HSMO on
-//! the same samples and the same noise (issue 2, P1 §4, spec §1.9).
+//! the same samples and the same noise (P1 §4, docs/maths.md §1.9).
 //!
 //! The excitation's drift loop reads the *measured* position, never an observer, so the
 //! trajectory is the same for all three observers and for both readings.
@@ -31,7 +31,7 @@ pub struct StateRms {
     pub v_e_dot_v_s: f64,
 }
 
-/// RMS of `σ_0 − z`, the output-tracking error P1's Tables 4–5 most likely report (spec §1.2).
+/// RMS of `σ_0 − z`, the output-tracking error P1's Tables 4–5 most likely report (docs/maths.md §1.2).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct OutputRms {
     /// [m]

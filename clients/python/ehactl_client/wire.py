@@ -38,7 +38,7 @@ STATUS_KNOWN_BITS = (
 
 
 class ControllerState(enum.IntEnum):
-    """``CommandFrame.controller_state`` (DESIGN §4)."""
+    """``CommandFrame.controller_state`` (docs/design.md §4)."""
 
     STARTING = 0
     ARMED = 1

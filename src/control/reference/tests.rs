@@ -35,7 +35,7 @@ fn sine(offset: f64, amp: f64, f: f64, start: f64, fade: f64) -> ReferenceConfig
     }
 }
 
-/// The spec §4.4 example, made C³: septic 0→50 mm in 1 s, hold, ±20 mm at 0.5 Hz from 4 s
+/// The docs/maths.md §4.4 example, made C³: septic 0→50 mm in 1 s, hold, ±20 mm at 0.5 Hz from 4 s
 /// with a 1 s fade-in.
 fn rig_default() -> ReferenceConfig {
     ReferenceConfig::Sum {
