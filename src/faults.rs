@@ -23,7 +23,7 @@ pub enum FaultKind {
     Nan,
     /// The axis's load pressure is +∞.
     Inf,
-    /// The axis's position jumps by `magnitude` [m] (default 1 m: outside the range).
+    /// The axis's position jumps by `magnitude` \[m\] (default 1 m: outside the range).
     Spike,
     /// The axis's values stay those of the fault's first sample (`seq` still advances).
     Freeze,
@@ -93,7 +93,7 @@ impl FaultKind {
 pub struct FaultSpec {
     /// What it does.
     pub kind: FaultKind,
-    /// When it starts, in sample time [s].
+    /// When it starts, in sample time \[s\].
     pub at_s: f64,
     /// How many samples (or cycles) it lasts. Default 1; ignored by `stop`.
     #[serde(default = "one")]
@@ -252,7 +252,7 @@ pub struct SensorFaults {
 }
 
 impl SensorFaults {
-    /// The sensor-side faults of `specs` at sample period `ts` [s] (overruns are ignored here).
+    /// The sensor-side faults of `specs` at sample period `ts` \[s\] (overruns are ignored here).
     pub fn new(specs: &[FaultSpec], ts: f64) -> Self {
         Self {
             windows: windows(specs, ts, false).0,
@@ -329,14 +329,14 @@ pub struct OverrunFaults {
 }
 
 impl OverrunFaults {
-    /// The `overrun` faults of `specs` at sample period `ts` [s].
+    /// The `overrun` faults of `specs` at sample period `ts` \[s\].
     pub fn new(specs: &[FaultSpec], ts: f64) -> Self {
         Self {
             windows: windows(specs, ts, true).0,
         }
     }
 
-    /// Extra compute time [ns] to add to the cycle answering sample `seq`.
+    /// Extra compute time \[ns\] to add to the cycle answering sample `seq`.
     pub fn extra_ns(&self, seq: u64) -> u64 {
         self.windows
             .iter()

@@ -54,7 +54,7 @@ pub struct AxisTelemetry {
     pub x: [f64; 3],
     /// `LPF(φ̂₂)` [m/s²].
     pub friction_lpf_m_s2: f64,
-    /// `v̂_e0ᶠ` [V].
+    /// `v̂_e0ᶠ` \[V\].
     pub spool_bias_filtered_v: f64,
     /// `f̂` [m/s³].
     pub f_hat: f64,

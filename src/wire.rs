@@ -104,9 +104,9 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | f64 | `y_m` | piston position [m] |
-//! | 8 | f64 | `p_l_pa` | load pressure `P_L` [Pa] |
-//! | 16 | f64 | `v_e_v` | spool signal `v_e` [V] |
+//! | 0 | f64 | `y_m` | piston position \[m\] |
+//! | 8 | f64 | `p_l_pa` | load pressure `P_L` \[Pa\] |
+//! | 16 | f64 | `v_e_v` | spool signal `v_e` \[V\] |
 //! | 24 | u32 | `status` | bit set, `STATUS_*` constants |
 //! | 28 | u32 | `_reserved` | zero |
 //!
@@ -123,14 +123,14 @@
 //! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per frame |
-//! | 16 | u64 | `t_sample_ns` | sample instant, `CLOCK_MONOTONIC` [ns] |
+//! | 16 | u64 | `t_sample_ns` | sample instant, `CLOCK_MONOTONIC` \[ns\] |
 //! | 24 | `SensorAxis[4]` | `axes` | 4 × 32 bytes (axis `i` at `24 + 32·i`) |
 //!
 //! ## `CommandAxis` — type name `ehactl.CommandAxis.v1`, size 8, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | f64 | `u_v` | valve command [V], saturated |
+//! | 0 | f64 | `u_v` | valve command \[V\], saturated |
 //!
 //! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v1`, size 80, align 8
 //!
@@ -140,8 +140,8 @@
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per command frame published (answers, announcements, `Stopped`) |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers; `u64::MAX` ([`NO_SAMPLE`]) answers none |
-//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns]; 0 when `sample_seq` = [`NO_SAMPLE`] |
-//! | 32 | u64 | `t_command_ns` | instant taken just before the command was handed to iceoryx2, `CLOCK_MONOTONIC` [ns]; the telemetry frame of the cycle carries the same value |
+//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` \[ns\]; 0 when `sample_seq` = [`NO_SAMPLE`] |
+//! | 32 | u64 | `t_command_ns` | instant taken just before the command was handed to iceoryx2, `CLOCK_MONOTONIC` \[ns\]; the telemetry frame of the cycle carries the same value |
 //! | 40 | u32 | `controller_state` | [`ControllerState`]: 0 Starting, 1 Armed, 2 Running, 3 SafeHold, 4 Stopped |
 //! | 44 | u32 | `fault_code` | [`FaultCode`]: 0 in `Running`; otherwise the latched SafeHold reason, or the last one (0 if none) |
 //! | 48 | `CommandAxis[4]` | `axes` | 4 × 8 bytes (axis `i` at `48 + 8·i`) |
@@ -153,12 +153,12 @@
 //!
 //! | offset | field | unit / meaning |
 //! |---:|---|---|
-//! | 0 | `ref_y_m` | reference position [m] |
+//! | 0 | `ref_y_m` | reference position \[m\] |
 //! | 8 | `ref_y_dot_m_s` | reference velocity [m/s] |
-//! | 16 | `y_hat_m` | estimated position [m] |
+//! | 16 | `y_hat_m` | estimated position \[m\] |
 //! | 24 | `y_dot_hat_m_s` | estimated velocity [m/s] |
-//! | 32 | `p_l_hat_pa` | estimated load pressure [Pa] |
-//! | 40 | `v_e_hat_v` | estimated spool signal [V] |
+//! | 32 | `p_l_hat_pa` | estimated load pressure \[Pa\] |
+//! | 40 | `v_e_hat_v` | estimated spool signal \[V\] |
 //! | 48 | `v_e_dot_hat_v_s` | estimated spool-signal rate [V/s] |
 //! | 56 | `x3_hat_m_s2` | acceleration fed to the controller, `x̂₃` [m/s²] |
 //! | 64 | `phi2_hat_m_s2` | disturbance estimate `φ̂₂` [m/s²] |
@@ -172,8 +172,8 @@
 //! | 128 | `phi_bl_m_s2` | boundary layer `φ` [m/s²] (0 = sign) |
 //! | 136 | `d_hat_m_s3` | NDO disturbance estimate `D̂` [m/s³] |
 //! | 144 | `d_f_m_s3` | reference disturbance `D_f` [m/s³] |
-//! | 152 | `bias_filtered_v` | low-passed spool-bias estimate `v̂_e0ᶠ` [V] |
-//! | 160 | `u_v` | command sent [V] |
+//! | 152 | `bias_filtered_v` | low-passed spool-bias estimate `v̂_e0ᶠ` \[V\] |
+//! | 160 | `u_v` | command sent \[V\] |
 //!
 //! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v1`, size 728, align 8
 //!
@@ -183,10 +183,10 @@
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per telemetry frame (its own count, not the command's); a reader detects lost frames by gaps |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame used |
-//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` [ns] |
-//! | 32 | u64 | `t_wake_ns` | controller wake-up instant [ns] |
-//! | 40 | u64 | `t_taken_ns` | instant the sensor frame was taken from the service [ns] |
-//! | 48 | u64 | `t_command_ns` | the cycle's command frame's `t_command_ns` (the same instant) [ns] |
+//! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` \[ns\] |
+//! | 32 | u64 | `t_wake_ns` | controller wake-up instant \[ns\] |
+//! | 40 | u64 | `t_taken_ns` | instant the sensor frame was taken from the service \[ns\] |
+//! | 48 | u64 | `t_command_ns` | the cycle's command frame's `t_command_ns` (the same instant) \[ns\] |
 //! | 56 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `56 + 168·i`) |
 //!
 //! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v1`, size 216, align 8
@@ -202,7 +202,7 @@
 //! | 8 | u32 | `fault_code` | [`FaultCode`] of the latched SafeHold (or of the last one, once re-armed), 0 = none |
 //! | 12 | u32 | `axis_count` | axes of the last accepted frame |
 //! | 16 | u64 | `seq` | +1 per status frame |
-//! | 24 | u64 | `t_status_ns` | publish instant [ns] |
+//! | 24 | u64 | `t_status_ns` | publish instant \[ns\] |
 //! | 32 | u64 | `last_sample_seq` | `seq` of the last accepted sensor frame |
 //! | 40 | u64 | `cycles` | loop cycles so far |
 //! | 48 | u64 | `stale_cycles` | cycles without a new sensor frame |
@@ -214,10 +214,10 @@
 //! | 96 | u64 | `state_changes` | state transitions |
 //! | 104 | u64 | `safe_holds` | entries into SafeHold |
 //! | 112 | u64 | `rearms` | re-arms (operator or automatic) |
-//! | 120 | u64 | `compute_last_ns` | compute time of the last cycle [ns] |
-//! | 128 | u64 | `compute_max_ns` | largest compute time [ns] |
-//! | 136 | u64 | `wake_late_max_ns` | largest wake-up lateness (timer mode) [ns] |
-//! | 144 | u64[9] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen, flagged by the driver |
+//! | 120 | u64 | `compute_last_ns` | compute time of the last cycle \[ns\] |
+//! | 128 | u64 | `compute_max_ns` | largest compute time \[ns\] |
+//! | 136 | u64 | `wake_late_max_ns` | largest wake-up lateness (timer mode) \[ns\] |
+//! | 144 | u64\[9\] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen, flagged by the driver |
 //!
 //! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v1`, size 24, align 8
 //!
@@ -237,7 +237,7 @@
 //! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
 //! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop (SafeHold, operator stop) |
 //! | 8 | u64 | `request_id` | chosen by the sender; an id among the last 8 acted on is ignored |
-//! | 16 | u64 | `t_request_ns` | send instant [ns] |
+//! | 16 | u64 | `t_request_ns` | send instant \[ns\] |
 //!
 //! ## Python mirror (sketch)
 //!
@@ -322,11 +322,11 @@ impl ControllerState {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorAxis {
-    /// Piston position [m].
+    /// Piston position \[m\].
     pub y_m: f64,
-    /// Load pressure `P_L` [Pa].
+    /// Load pressure `P_L` \[Pa\].
     pub p_l_pa: f64,
-    /// Spool signal `v_e` [V].
+    /// Spool signal `v_e` \[V\].
     pub v_e_v: f64,
     /// `STATUS_*` bits.
     pub status: u32,
@@ -360,7 +360,7 @@ pub struct SensorFrame {
     pub axis_count: u32,
     /// +1 per frame.
     pub seq: u64,
-    /// Sample instant, `CLOCK_MONOTONIC` [ns].
+    /// Sample instant, `CLOCK_MONOTONIC` \[ns\].
     pub t_sample_ns: u64,
     /// Axis slots; only the first `axis_count` are meaningful.
     pub axes: [SensorAxis; MAX_AXES],
@@ -393,7 +393,7 @@ impl SensorFrame {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandAxis {
-    /// Valve command [V], saturated.
+    /// Valve command \[V\], saturated.
     pub u_v: f64,
 }
 
@@ -414,9 +414,9 @@ pub struct CommandFrame {
     pub seq: u64,
     /// `seq` of the sensor frame this command answers, or [`NO_SAMPLE`].
     pub sample_seq: u64,
-    /// `t_sample_ns` of that sensor frame (0 for [`NO_SAMPLE`]) [ns].
+    /// `t_sample_ns` of that sensor frame (0 for [`NO_SAMPLE`]) \[ns\].
     pub t_sample_ns: u64,
-    /// Instant taken just before the send, `CLOCK_MONOTONIC` [ns]; the cycle's telemetry frame
+    /// Instant taken just before the send, `CLOCK_MONOTONIC` \[ns\]; the cycle's telemetry frame
     /// carries the same value.
     pub t_command_ns: u64,
     /// [`ControllerState`] as `u32`.
@@ -463,17 +463,17 @@ impl CommandFrame {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TelemetryAxis {
-    /// Reference position [m].
+    /// Reference position \[m\].
     pub ref_y_m: f64,
     /// Reference velocity [m/s].
     pub ref_y_dot_m_s: f64,
-    /// Estimated position `ŷ` [m].
+    /// Estimated position `ŷ` \[m\].
     pub y_hat_m: f64,
     /// Estimated velocity `ŷ̇` [m/s].
     pub y_dot_hat_m_s: f64,
-    /// Estimated load pressure `P̂_L` [Pa].
+    /// Estimated load pressure `P̂_L` \[Pa\].
     pub p_l_hat_pa: f64,
-    /// Estimated spool signal `v̂_e` [V].
+    /// Estimated spool signal `v̂_e` \[V\].
     pub v_e_hat_v: f64,
     /// Estimated spool-signal rate `v̂̇_e` [V/s].
     pub v_e_dot_hat_v_s: f64,
@@ -501,9 +501,9 @@ pub struct TelemetryAxis {
     pub d_hat_m_s3: f64,
     /// Reference disturbance `D_f` [m/s³].
     pub d_f_m_s3: f64,
-    /// Low-passed spool-bias estimate `v̂_e0ᶠ` [V].
+    /// Low-passed spool-bias estimate `v̂_e0ᶠ` \[V\].
     pub bias_filtered_v: f64,
-    /// Command sent [V].
+    /// Command sent \[V\].
     pub u_v: f64,
 }
 
@@ -546,13 +546,13 @@ pub struct TelemetryFrame {
     pub seq: u64,
     /// `seq` of the sensor frame used.
     pub sample_seq: u64,
-    /// `t_sample_ns` of that sensor frame [ns].
+    /// `t_sample_ns` of that sensor frame \[ns\].
     pub t_sample_ns: u64,
-    /// Controller wake-up instant, `CLOCK_MONOTONIC` [ns].
+    /// Controller wake-up instant, `CLOCK_MONOTONIC` \[ns\].
     pub t_wake_ns: u64,
-    /// Instant the sensor frame was taken from the service [ns].
+    /// Instant the sensor frame was taken from the service \[ns\].
     pub t_taken_ns: u64,
-    /// The cycle's command frame's `t_command_ns` (the same instant) [ns].
+    /// The cycle's command frame's `t_command_ns` (the same instant) \[ns\].
     pub t_command_ns: u64,
     /// Axis slots; only the first `axis_count` are meaningful.
     pub axes: [TelemetryAxis; MAX_AXES],
@@ -664,7 +664,7 @@ pub struct StatusFrame {
     pub axis_count: u32,
     /// +1 per status frame.
     pub seq: u64,
-    /// Publish instant, `CLOCK_MONOTONIC` [ns].
+    /// Publish instant, `CLOCK_MONOTONIC` \[ns\].
     pub t_status_ns: u64,
     /// `seq` of the last accepted sensor frame.
     pub last_sample_seq: u64,
@@ -688,11 +688,11 @@ pub struct StatusFrame {
     pub safe_holds: u64,
     /// Re-arms.
     pub rearms: u64,
-    /// Compute time of the last cycle [ns].
+    /// Compute time of the last cycle \[ns\].
     pub compute_last_ns: u64,
-    /// Largest compute time [ns].
+    /// Largest compute time \[ns\].
     pub compute_max_ns: u64,
-    /// Largest wake-up lateness [ns].
+    /// Largest wake-up lateness \[ns\].
     pub wake_late_max_ns: u64,
     /// Refusals per class (see the byte table).
     pub rejections: [u64; 9],
@@ -758,7 +758,7 @@ pub struct ControlFrame {
     pub request: u32,
     /// Chosen by the sender; an id among the last 8 the controller acted on is ignored.
     pub request_id: u64,
-    /// Send instant, `CLOCK_MONOTONIC` [ns].
+    /// Send instant, `CLOCK_MONOTONIC` \[ns\].
     pub t_request_ns: u64,
 }
 

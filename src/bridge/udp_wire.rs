@@ -101,11 +101,11 @@ pub const fn crc32(bytes: &[u8]) -> u32 {
     Clone, Copy, Debug, PartialEq, FromBytes, IntoBytes, KnownLayout, Immutable, Unaligned,
 )]
 pub struct SensorAxisLe {
-    /// Piston position [m].
+    /// Piston position \[m\].
     pub y_m: F64,
-    /// Load pressure `P_L` [Pa].
+    /// Load pressure `P_L` \[Pa\].
     pub p_l_pa: F64,
-    /// Spool signal `v_e` [V].
+    /// Spool signal `v_e` \[V\].
     pub v_e_v: F64,
     /// `STATUS_*` bits of `crate::wire` (the same bits as the iceoryx2 frame).
     pub status: U32,
@@ -127,9 +127,9 @@ pub struct SensorDatagram {
     pub axis_count: U16,
     /// +1 per sample; the bridge forwards only increasing values.
     pub seq: U64,
-    /// Sample instant on the driver's clock [ns].
+    /// Sample instant on the driver's clock \[ns\].
     pub t_sample_ns: U64,
-    /// Instant the datagram was sent, driver's clock [ns].
+    /// Instant the datagram was sent, driver's clock \[ns\].
     pub t_send_ns: U64,
     /// Axis slots; unused ones are zero.
     pub axes: [SensorAxisLe; MAX_AXES],
@@ -153,9 +153,9 @@ pub struct CommandDatagram {
     pub seq: U64,
     /// `seq` of the sensor datagram this answers.
     pub sample_seq: U64,
-    /// That sensor datagram's `t_sample_ns`, echoed (driver's clock) [ns].
+    /// That sensor datagram's `t_sample_ns`, echoed (driver's clock) \[ns\].
     pub t_sample_ns: U64,
-    /// Instant the datagram was sent, bridge's clock [ns].
+    /// Instant the datagram was sent, bridge's clock \[ns\].
     pub t_command_ns: U64,
     /// The controller's state ([`crate::wire::ControllerState`] as u32).
     pub controller_state: U32,
@@ -165,7 +165,7 @@ pub struct CommandDatagram {
     pub flags: U32,
     /// Zero.
     pub reserved: U32,
-    /// Valve command per axis [V]; unused slots zero.
+    /// Valve command per axis \[V\]; unused slots zero.
     pub u_v: [F64; MAX_AXES],
     /// CRC-32 of bytes `0..88`.
     pub crc: U32,

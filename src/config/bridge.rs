@@ -22,21 +22,21 @@ pub struct BridgeConfig {
     pub driver: SocketAddr,
     /// Timer and triggered modes: how long after a sensor datagram arrived the bridge waits for
     /// the controller's command before it answers the driver with the held (or safe) command
-    /// [µs]. Default 800. Lockstep waits `realtime.lockstep_timeout_s` instead.
+    /// \[µs\]. Default 800. Lockstep waits `realtime.lockstep_timeout_s` instead.
     pub command_timeout_us: f64,
     /// The bridge's command watchdog: samples in a row without a fresh command from a Running
     /// controller before the safe command goes to the driver, latched and flagged (timer and
     /// triggered modes). Default 3.
     pub watchdog_periods: u32,
-    /// The bridge's safe command [V]. Default 0.
+    /// The bridge's safe command \[V\]. Default 0.
     pub safe_command_v: f64,
-    /// No sensor datagram for this long counts as one loss of the driver in the summary [ms].
+    /// No sensor datagram for this long counts as one loss of the driver in the summary \[ms\].
     /// Default 100.
     pub driver_timeout_ms: f64,
     /// The fake driver's own command watchdog: periods in a row without a command datagram
     /// before it applies its safe command, latched (timer and triggered modes). Default 3.
     pub driver_watchdog_periods: u32,
-    /// The fake driver's safe command [V]. Default 0.
+    /// The fake driver's safe command \[V\]. Default 0.
     pub driver_safe_command_v: f64,
     /// The bridge's thread (default CPU 0, SCHED_FIFO 70, as the plant's; SCHED_OTHER in
     /// lockstep).

@@ -35,11 +35,11 @@ pub enum PlantConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ClosedLoopRun {
-    /// Simulated time [s]. Default 12.
+    /// Simulated time \[s\]. Default 12.
     pub duration_s: f64,
-    /// Control period [s]. Default 1e-3.
+    /// Control period \[s\]. Default 1e-3.
     pub sample_period_s: f64,
-    /// The "after transient" tracking figures start here [s]. Default 5.
+    /// The "after transient" tracking figures start here \[s\]. Default 5.
     pub transient_s: f64,
     /// Seed of the sensor noise. Default 1.
     pub seed: u64,

@@ -38,7 +38,7 @@ pub enum ControllerSettingsError {
 /// validation and the state machine's thresholds. No clock, no OS.
 #[derive(Clone, Debug)]
 pub struct CoreSettings {
-    /// Sample period `T_s` [s]; the reference is evaluated at `seq·T_s`.
+    /// Sample period `T_s` \[s\]; the reference is evaluated at `seq·T_s`.
     pub sample_period_s: f64,
     /// The observer of every axis.
     pub observer: ObserverParams,
@@ -48,7 +48,7 @@ pub struct CoreSettings {
     pub mapping: MappingParams,
     /// The reference programme.
     pub reference: Reference,
-    /// After a re-arm, the offset to the measured position fades out over this long [s].
+    /// After a re-arm, the offset to the measured position fades out over this long \[s\].
     pub rearm_blend_s: f64,
     /// The input validation (`[safety]`).
     pub safety: SafetyConfig,
@@ -56,7 +56,7 @@ pub struct CoreSettings {
     pub supervisor: SupervisorConfig,
     /// Per-axis limits on the measurement and the command.
     pub limits: [AxisLimits; MAX_AXES],
-    /// A status frame every this many cycles (≥ 1) [cycles].
+    /// A status frame every this many cycles (≥ 1) \[cycles\].
     pub status_every_cycles: u64,
 }
 
@@ -65,22 +65,22 @@ pub struct CoreSettings {
 pub struct LoopTiming {
     /// Who keeps time.
     pub mode: Mode,
-    /// Sample period [ns].
+    /// Sample period \[ns\].
     pub period_ns: u64,
-    /// Timer mode: wake this long after each sample instant [ns].
+    /// Timer mode: wake this long after each sample instant \[ns\].
     pub phase_ns: u64,
-    /// Timer mode: the pre-warm lead before each deadline (0 = none) [ns].
+    /// Timer mode: the pre-warm lead before each deadline (0 = none) \[ns\].
     pub prewarm_ns: u64,
-    /// A command later than sample time + this is a deadline miss [ns].
+    /// A command later than sample time + this is a deadline miss \[ns\].
     pub budget_ns: u64,
     /// What the clock does after an overrun.
     pub overrun: OverrunPolicy,
-    /// Lockstep: no sensor frame for this long ends the run in SafeHold [ns].
+    /// Lockstep: no sensor frame for this long ends the run in SafeHold \[ns\].
     pub lockstep_timeout_ns: u64,
 }
 
 impl LoopTiming {
-    /// The status period of an idle loop: `status_every_cycles` periods [ns].
+    /// The status period of an idle loop: `status_every_cycles` periods \[ns\].
     pub fn status_period_ns(&self, status_every_cycles: u64) -> u64 {
         self.period_ns.saturating_mul(status_every_cycles.max(1))
     }

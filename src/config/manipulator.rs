@@ -44,13 +44,13 @@ impl ArmConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmRun {
-    /// Simulated time [s]. Default 30 (P3: T = 30 s).
+    /// Simulated time \[s\]. Default 30 (P3: T = 30 s).
     pub duration_s: f64,
-    /// Control and observer period [s]. Default 1e-3.
+    /// Control and observer period \[s\]. Default 1e-3.
     pub sample_period_s: f64,
-    /// RK4 sub-step of the plant [s]; divides the sample period. Default 1e-4.
+    /// RK4 sub-step of the plant \[s\]; divides the sample period. Default 1e-4.
     pub substep_s: f64,
-    /// Tracking figures after the transient start here [s]. Default 2.
+    /// Tracking figures after the transient start here \[s\]. Default 2.
     pub transient_s: f64,
     /// Write every n-th sample to `trace.csv`. Default 10.
     pub trace_every: u32,
@@ -72,9 +72,9 @@ impl Default for ArmRun {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PayloadStep {
-    /// When the payload takes this value [s].
+    /// When the payload takes this value \[s\].
     pub start_s: f64,
-    /// The payload per joint [kg]: `[Δm₁, Δm₂]` (two-link) or `[Δ_m]` (single link).
+    /// The payload per joint \[kg\]: `[Δm₁, Δm₂]` (two-link) or `[Δ_m]` (single link).
     pub delta_kg: Vec<f64>,
 }
 
@@ -83,11 +83,11 @@ pub struct PayloadStep {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SineReference {
-    /// Amplitude per joint [rad].
+    /// Amplitude per joint \[rad\].
     pub amplitude_rad: Vec<f64>,
     /// Angular frequency per joint [rad/s].
     pub omega_rad_s: Vec<f64>,
-    /// Offset per joint [rad]. Default 0.
+    /// Offset per joint \[rad\]. Default 0.
     #[serde(default)]
     pub offset_rad: Vec<f64>,
 }
@@ -106,7 +106,7 @@ impl SineReference {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmInitial {
-    /// `θ(0) − θ_d(0)` per joint [rad]. Default 0.
+    /// `θ(0) − θ_d(0)` per joint \[rad\]. Default 0.
     pub error_rad: Vec<f64>,
     /// `θ̇(0) − θ̇_d(0)` per joint [rad/s]. Default 0.
     pub error_rate_rad_s: Vec<f64>,
@@ -128,9 +128,9 @@ pub enum SwitchKind {
 pub struct ArmControllerConfig {
     /// `bsmc` (eq. 6) or `obsmc` (eq. 33).
     pub law: ArmLaw,
-    /// `Λ` per joint [1/s] (eq. 2). Spec §3.6 [A]: 10.
+    /// `Λ` per joint [1/s] (eq. 2). Spec §3.6 \[A\]: 10.
     pub lambda_per_s: Vec<f64>,
-    /// OBSMC switching gain `γ` [kg] (P3: 0.35).
+    /// OBSMC switching gain `γ` \[kg\] (P3: 0.35).
     pub gamma_kg: f64,
     /// BSMC switching gain `ρ₀` [N·m] (P3: 8).
     pub rho0_nm: f64,
@@ -171,11 +171,11 @@ pub struct FrequencyStudy {
     pub omegas_rad_s: Vec<f64>,
     /// `A` [rad/s²]. P3: 1.
     pub amplitude_rad_s2: f64,
-    /// Chen's NDO gain `L` [1/s]. Spec §3.7 [A]: η.
+    /// Chen's NDO gain `L` [1/s]. Spec §3.7 \[A\]: η.
     pub ndo_gain_per_s: f64,
-    /// Simulated time per frequency [s].
+    /// Simulated time per frequency \[s\].
     pub duration_s: f64,
-    /// The steady-state figures start here [s].
+    /// The steady-state figures start here \[s\].
     pub steady_from_s: f64,
 }
 

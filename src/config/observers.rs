@@ -38,11 +38,11 @@ pub struct ObserverStudyConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// Simulated time [s]. Default 20.
+    /// Simulated time \[s\]. Default 20.
     pub duration_s: f64,
-    /// Sample (control) period `T_s` [s]. Default 1e-3.
+    /// Sample (control) period `T_s` \[s\]. Default 1e-3.
     pub sample_period_s: f64,
-    /// Samples before this time are left out of the "after transient" RMS [s]. Default 2.
+    /// Samples before this time are left out of the "after transient" RMS \[s\]. Default 2.
     pub transient_s: f64,
     /// Seed of the sensor noise. Default 1.
     pub seed: u64,
@@ -66,11 +66,11 @@ impl Default for RunConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sine {
-    /// Amplitude [V].
+    /// Amplitude \[V\].
     pub amplitude_v: f64,
-    /// Frequency [Hz].
+    /// Frequency \[Hz\].
     pub frequency_hz: f64,
-    /// Phase [rad]. Default 0.
+    /// Phase \[rad\]. Default 0.
     #[serde(default)]
     pub phase_rad: f64,
 }
@@ -80,15 +80,15 @@ pub struct Sine {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InputConfig {
-    /// Constant part [V]. Default 0.
+    /// Constant part \[V\]. Default 0.
     pub offset_v: f64,
     /// The sines. Default: 2 V at 0.5 Hz and 0.5 V at 1.7 Hz (spec §1.8).
     pub sines: Vec<Sine>,
     /// Gain of the drift loop on the measured position `k_p` [V/m]. Default 5.
     pub drift_gain_v_per_m: f64,
-    /// Position the drift loop holds [m]. Default 0.
+    /// Position the drift loop holds \[m\]. Default 0.
     pub drift_target_m: f64,
-    /// Command limit [V]. Default 10.
+    /// Command limit \[V\]. Default 10.
     pub u_max_v: f64,
 }
 
@@ -131,11 +131,11 @@ impl InputConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InitialError {
-    /// [m]. Default 0.
+    /// \[m\]. Default 0.
     pub y_m: f64,
-    /// [Pa]. Default 0.
+    /// \[Pa\]. Default 0.
     pub p_l_pa: f64,
-    /// [V]. Default 0.
+    /// \[V\]. Default 0.
     pub v_e_v: f64,
 }
 
@@ -155,11 +155,11 @@ pub struct ObserverCommon {
     pub nu_p_l: [f64; 2],
     /// `ν` of the v_e channel. P1 eq. (12): [3, 1.5, 1.1].
     pub nu_v_e: [f64; 3],
-    /// `|σ_0 − y|` beyond which the observer counts as diverged [m]. Default 0.05.
+    /// `|σ_0 − y|` beyond which the observer counts as diverged \[m\]. Default 0.05.
     pub divergence_y_m: f64,
-    /// `|σ_0 − P_L|` beyond which the observer counts as diverged [Pa]. Default 5e6.
+    /// `|σ_0 − P_L|` beyond which the observer counts as diverged \[Pa\]. Default 5e6.
     pub divergence_p_l_pa: f64,
-    /// `|σ_0 − v_e|` beyond which the observer counts as diverged [V]. Default 10.
+    /// `|σ_0 − v_e|` beyond which the observer counts as diverged \[V\]. Default 10.
     pub divergence_v_e_v: f64,
     /// The nominal model (P1 Table 1).
     pub model: EhaParams,
@@ -368,11 +368,11 @@ impl Variants {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConvergenceTolerance {
-    /// [m]. Default 3e-4 (P1's δ₁).
+    /// \[m\]. Default 3e-4 (P1's δ₁).
     pub y_m: f64,
-    /// [Pa]. Default 4e4.
+    /// \[Pa\]. Default 4e4.
     pub p_l_pa: f64,
-    /// [V]. Default 0.1.
+    /// \[V\]. Default 0.1.
     pub v_e_v: f64,
 }
 
@@ -390,7 +390,7 @@ impl Default for ConvergenceTolerance {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScoringConfig {
-    /// A channel has converged at the first time its error stays within tolerance this long [s].
+    /// A channel has converged at the first time its error stays within tolerance this long \[s\].
     /// Default 0.2.
     pub convergence_hold_s: f64,
     /// The tolerances.

@@ -24,25 +24,25 @@ pub enum Mode {
 pub struct RealtimeConfig {
     /// `timer` (default), `triggered` or `lockstep`.
     pub mode: Mode,
-    /// Timer mode: the controller wakes this long after each sample instant [µs]. Default 200
+    /// Timer mode: the controller wakes this long after each sample instant \[µs\]. Default 200
     /// (the plant's own wake-up is tens of µs late at p99 on this VM, hundreds at p99.9).
     pub phase_us: f64,
     /// Timer mode: wake this long before each deadline to run the pipeline once on a copy of
     /// its state (discarded), loan the command's sample and refresh the publishers, so code
     /// and data are in cache when the real cycle starts; what is left of the lead is spun to
     /// the deadline (bounded by the lead: one sleep per period, as cyclictest). 0 disables it
-    /// (and the spin) [µs]. Default 50.
+    /// (and the spin) \[µs\]. Default 50.
     pub prewarm_us: f64,
-    /// A command later than sample time + this budget is a deadline miss [µs]. Default 500.
+    /// A command later than sample time + this budget is a deadline miss \[µs\]. Default 500.
     pub deadline_budget_us: f64,
     /// What the controller's clock does after an overrun. Default `skip_to_next`.
     pub overrun: OverrunPolicy,
     /// The plant's command watchdog: periods without a fresh command before the safe command
     /// is latched (timer and triggered modes). Default 3.
     pub watchdog_periods: u32,
-    /// The plant's safe command [V]. Default 0.
+    /// The plant's safe command \[V\]. Default 0.
     pub plant_safe_command_v: f64,
-    /// Lockstep: how long either side waits for the other before giving up [s]. Default 10.
+    /// Lockstep: how long either side waits for the other before giving up \[s\]. Default 10.
     pub lockstep_timeout_s: f64,
     /// The controller's real-time thread (default CPU 1, SCHED_FIFO 80, memory locked).
     pub controller: RtConfig,

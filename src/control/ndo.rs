@@ -191,7 +191,7 @@ impl Ndo {
 /// `D_f = G_f·D` from the acceleration and the model.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferenceFilter {
-    /// Time constant `τ` [s].
+    /// Time constant `τ` \[s\].
     pub tau_s: f64,
     x3_lp: f64,
     model_lp: f64,

@@ -58,7 +58,7 @@ pub enum ArmLaw {
 /// The reference and its first two derivatives, per joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointReference<const N: usize> {
-    /// `θ_d` [rad].
+    /// `θ_d` \[rad\].
     pub theta_rad: Vector<N>,
     /// `θ̇_d` [rad/s].
     pub theta_dot_rad_s: Vector<N>,
@@ -69,7 +69,7 @@ pub struct JointReference<const N: usize> {
 /// The errors, sliding variable and reference velocity of eq. (2).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sliding<const N: usize> {
-    /// `e = θ − θ_d` [rad].
+    /// `e = θ − θ_d` \[rad\].
     pub e_rad: Vector<N>,
     /// `ė` [rad/s].
     pub e_dot_rad_s: Vector<N>,

@@ -118,7 +118,7 @@ use parts::Part;
 /// The reference and its first three time derivatives at one instant (docs/maths.md §4.1 step 1).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RefSample {
-    /// Position `y_d` [m].
+    /// Position `y_d` \[m\].
     pub y_m: f64,
     /// Velocity `ẏ_d` [m/s].
     pub y_dot_m_s: f64,
@@ -211,7 +211,7 @@ impl Reference {
         }
     }
 
-    /// The reference and its first three derivatives at time `t_s` [s]. No allocation, no I/O.
+    /// The reference and its first three derivatives at time `t_s` \[s\]. No allocation, no I/O.
     ///
     /// A non-finite `t_s` (NaN, ±∞) gives [`RefSample::NAN`]; the controller must detect it
     /// ([`RefSample::is_finite`]) and not act on it.
@@ -231,7 +231,7 @@ impl Reference {
         r
     }
 
-    /// The same reference shifted by the constant `offset_m` [m] (all of it, targets included;
+    /// The same reference shifted by the constant `offset_m` \[m\] (all of it, targets included;
     /// derivatives unchanged).
     pub fn with_offset(mut self, offset_m: f64) -> Self {
         self.offset_m += offset_m;
@@ -247,7 +247,7 @@ impl Reference {
         self.with_offset(offset)
     }
 
-    /// When the last motion ends [s]: the latest end of a move (for `segments`, of its last
+    /// When the last motion ends \[s\]: the latest end of a move (for `segments`, of its last
     /// hold) or last table row, and at least 0. `None` if the reference contains an oscillating
     /// sine, which never ends. A constant gives `Some(0.0)`.
     pub fn duration_hint_s(&self) -> Option<f64> {

@@ -99,7 +99,7 @@ pub enum BoundaryLayer {
         phi_m_s2: [f64; 3],
         /// `[ε₁, ε₂]` [m/s³], increasing.
         eps_m_s3: [f64; 2],
-        /// Dwell before a band change takes effect [s]. Spec §2.9: 10–50 ms.
+        /// Dwell before a band change takes effect \[s\]. Spec §2.9: 10–50 ms.
         dwell_s: f64,
     },
 }
@@ -132,11 +132,11 @@ pub struct SmcParams {
     /// The NDO's gain law, `[controller.ndo]`: P2's fixed `L` (default) or P3's adaptive law.
     #[serde(default)]
     pub ndo: NdoGain,
-    /// Time constant `τ` of `G_f` (eq. 26) [s]; `τ < 1/L`.
+    /// Time constant `τ` of `G_f` (eq. 26) \[s\]; `τ < 1/L`.
     pub filter_tau_s: f64,
-    /// Command limit [V].
+    /// Command limit \[V\].
     pub u_max_v: f64,
-    /// The command when an input is not finite [V].
+    /// The command when an input is not finite \[V\].
     #[serde(default)]
     pub safe_command_v: f64,
 }
@@ -156,7 +156,7 @@ impl SmcParams {
 /// What the controller needs at one sample.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ControlInput {
-    /// `[x₁, x₂, x₃]`: position [m], velocity [m/s], acceleration [m/s²].
+    /// `[x₁, x₂, x₃]`: position \[m\], velocity [m/s], acceleration [m/s²].
     pub x: [f64; 3],
     /// The known dynamics `f̂(x)` [m/s³].
     pub f_hat: f64,
@@ -169,9 +169,9 @@ pub struct ControlInput {
 /// Every intermediate of one controller step (telemetry).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ControlOutput {
-    /// The command sent [V] (saturated).
+    /// The command sent \[V\] (saturated).
     pub u_v: f64,
-    /// The command before saturation [V].
+    /// The command before saturation \[V\].
     pub u_unsat_v: f64,
     /// `[e, ė, ë]`.
     pub e: [f64; 3],

@@ -40,9 +40,9 @@ zero_copy_send!(
 pub struct FieldLayout {
     /// The field's name.
     pub name: &'static str,
-    /// Offset from the start of the type [bytes] (`core::mem::offset_of!`).
+    /// Offset from the start of the type \[bytes\] (`core::mem::offset_of!`).
     pub offset: usize,
-    /// Size [bytes].
+    /// Size \[bytes\].
     pub size: usize,
     /// `f64`, `u32`, `u64`, or `<Type>[<n>]` for an array of another wire type.
     pub kind: String,
@@ -67,9 +67,9 @@ pub struct TypeLayout {
     pub name: &'static str,
     /// The iceoryx2 type name, as iceoryx2 itself records it for a service.
     pub type_name: String,
-    /// `size_of` [bytes].
+    /// `size_of` \[bytes\].
     pub size: usize,
-    /// `align_of` [bytes].
+    /// `align_of` \[bytes\].
     pub align: usize,
     /// Every field, in declaration order.
     pub fields: Vec<FieldLayout>,

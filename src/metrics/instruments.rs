@@ -10,22 +10,22 @@ use super::latency::{LatencyHistogram, Percentiles};
 /// Histograms, maxima and counters of one controller run.
 #[derive(Clone, Debug)]
 pub struct LoopInstruments {
-    /// Wake-up lateness [ns]: timer mode, actual wake − the instant slept to; triggered mode,
+    /// Wake-up lateness \[ns\]: timer mode, actual wake − the instant slept to; triggered mode,
     /// wake − sample time.
     pub wake: LatencyHistogram,
-    /// Compute time: frame taken → command sent [ns].
+    /// Compute time: frame taken → command sent \[ns\].
     pub compute: LatencyHistogram,
-    /// Frame taken → validation and pipelines done (before the send) [ns].
+    /// Frame taken → validation and pipelines done (before the send) \[ns\].
     pub pipeline_step: LatencyHistogram,
-    /// Frame taken → command and telemetry sent and the next command's sample loaned [ns].
+    /// Frame taken → command and telemetry sent and the next command's sample loaned \[ns\].
     pub cycle_busy: LatencyHistogram,
-    /// Command sent − sample timestamp [ns].
+    /// Command sent − sample timestamp \[ns\].
     pub sample_age: LatencyHistogram,
-    /// Largest wake-up lateness, negative values as 0 [ns].
+    /// Largest wake-up lateness, negative values as 0 \[ns\].
     pub wake_max_ns: u64,
-    /// Largest compute time [ns].
+    /// Largest compute time \[ns\].
     pub compute_max_ns: u64,
-    /// The last cycle's compute time [ns].
+    /// The last cycle's compute time \[ns\].
     pub compute_last_ns: u64,
     /// Cycles whose command went out after the next period began (timer mode).
     pub overruns: u64,
@@ -74,7 +74,7 @@ impl LoopInstruments {
         }
     }
 
-    /// A wake-up `lateness_ns` late (negative: early) [ns]. Real-time path.
+    /// A wake-up `lateness_ns` late (negative: early) \[ns\]. Real-time path.
     #[inline]
     pub fn record_wake(&mut self, lateness_ns: i64) {
         self.wake.record(lateness_ns);
@@ -83,7 +83,7 @@ impl LoopInstruments {
 
     /// The timings of a cycle that answered a frame: taken at `t_taken_ns`, pipelines done at
     /// `t_stepped_ns`, command sent at `t_sent_ns`, work done at `t_done_ns`, of a sample
-    /// stamped `t_sample_ns` [ns]. Real-time path.
+    /// stamped `t_sample_ns` \[ns\]. Real-time path.
     #[inline]
     pub fn record_cycle(
         &mut self,

@@ -11,7 +11,7 @@ use std::io::{self, Write};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-/// The largest value a histogram holds [ns] (10 s).
+/// The largest value a histogram holds \[ns\] (10 s).
 pub const MAX_NS: u64 = 10_000_000_000;
 
 /// One latency figure.
@@ -27,21 +27,21 @@ pub struct LatencyHistogram {
 pub struct Percentiles {
     /// Samples recorded.
     pub count: u64,
-    /// Smallest [ns].
+    /// Smallest \[ns\].
     pub min_ns: u64,
-    /// Mean [ns].
+    /// Mean \[ns\].
     pub mean_ns: f64,
-    /// Median [ns].
+    /// Median \[ns\].
     pub p50_ns: u64,
-    /// 90th percentile [ns].
+    /// 90th percentile \[ns\].
     pub p90_ns: u64,
-    /// 99th percentile [ns].
+    /// 99th percentile \[ns\].
     pub p99_ns: u64,
-    /// 99.9th percentile [ns].
+    /// 99.9th percentile \[ns\].
     pub p999_ns: u64,
-    /// 99.99th percentile [ns].
+    /// 99.99th percentile \[ns\].
     pub p9999_ns: u64,
-    /// Largest [ns].
+    /// Largest \[ns\].
     pub max_ns: u64,
     /// Values above the 10 s bound (recorded at the bound).
     pub overflows: u64,
@@ -65,7 +65,7 @@ impl LatencyHistogram {
         }
     }
 
-    /// Record a value [ns]; never allocates. Negative values count as 0, values above the
+    /// Record a value \[ns\]; never allocates. Negative values count as 0, values above the
     /// bound as the bound.
     #[inline]
     pub fn record(&mut self, ns: i64) {
@@ -81,7 +81,7 @@ impl LatencyHistogram {
         self.h.saturating_record(v);
     }
 
-    /// Record `count` samples of one value [ns] (e.g. a histogram bucket read from a file).
+    /// Record `count` samples of one value \[ns\] (e.g. a histogram bucket read from a file).
     pub fn record_n(&mut self, ns: u64, count: u64) {
         if count > 0 {
             self.h.saturating_record_n(ns.min(MAX_NS), count);

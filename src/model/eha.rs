@@ -13,13 +13,13 @@ pub type State5 = SVector<f64, 5>;
 
 /// Index of each state in [`State5`].
 pub mod ix {
-    /// Piston position `y` [m].
+    /// Piston position `y` \[m\].
     pub const Y: usize = 0;
     /// Piston velocity `ẏ` [m/s].
     pub const Y_DOT: usize = 1;
-    /// Load pressure `P_L` [Pa].
+    /// Load pressure `P_L` \[Pa\].
     pub const P_L: usize = 2;
-    /// Spool signal `v_e` [V].
+    /// Spool signal `v_e` \[V\].
     pub const V_E: usize = 3;
     /// Spool signal rate `v̇_e` [V/s].
     pub const V_E_DOT: usize = 4;
@@ -28,11 +28,11 @@ pub mod ix {
 /// One sample of the measured outputs `z = h(x) = [y, P_L, v_e]` (P1 eq. 5).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Measurement {
-    /// Piston position [m].
+    /// Piston position \[m\].
     pub y_m: f64,
-    /// Load pressure [Pa].
+    /// Load pressure \[Pa\].
     pub p_l_pa: f64,
-    /// Spool position signal [V].
+    /// Spool position signal \[V\].
     pub v_e_v: f64,
 }
 
@@ -48,13 +48,13 @@ impl Measurement {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EhaParams {
-    /// Moving mass `m` (piston and table) [kg]. Table 1: 440.
+    /// Moving mass `m` (piston and table) \[kg\]. Table 1: 440.
     pub mass_kg: f64,
-    /// Piston area `A_p`, each side [m²]. Table 1: 0.01.
+    /// Piston area `A_p`, each side \[m²\]. Table 1: 0.01.
     pub piston_area_m2: f64,
-    /// Chamber volume `V_0` with the piston centred [m³]. Table 1: 0.004.
+    /// Chamber volume `V_0` with the piston centred \[m³\]. Table 1: 0.004.
     pub chamber_volume_m3: f64,
-    /// Effective bulk modulus `β` [Pa]. Table 1: 1e9.
+    /// Effective bulk modulus `β` \[Pa\]. Table 1: 1e9.
     pub bulk_modulus_pa: f64,
     /// Nominal valve flow gain `k_q` [m³/(s·V·√Pa)]. Table 1: 6e-7.
     pub kq_m3_per_s_v_sqrt_pa: f64,
@@ -64,7 +64,7 @@ pub struct EhaParams {
     pub valve_omega_rad_s: f64,
     /// Valve damping ratio `ε_v` [-]. Table 1: 0.92.
     pub valve_zeta: f64,
-    /// Supply pressure `P_s` [Pa]. Table 1: 1e7.
+    /// Supply pressure `P_s` \[Pa\]. Table 1: 1e7.
     pub supply_pressure_pa: f64,
     /// Viscous coefficient `b` [N·s/m]. Not in P1; docs/maths.md §1.8: 3000.
     pub viscous_n_s_per_m: f64,

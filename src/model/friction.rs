@@ -1,7 +1,7 @@
 //! Friction models for the piston (docs/maths.md §1.8, §2.3, §5).
 //!
-//! P1 leaves its friction `F_f(ẏ)` to its ref. [32], which was not found, so both options
-//! here are the spec's [A] proposals: a static Stribeck curve smoothed by `tanh`, and the
+//! P1 leaves its friction `F_f(ẏ)` to its ref. \[32\], which was not found, so both options
+//! here are the spec's \[A\] proposals: a static Stribeck curve smoothed by `tanh`, and the
 //! LuGre bristle model of Canudas-de-Wit et al. (1995). The viscous part `b·ẏ` is *not*
 //! included here: it belongs to the nominal model ([`crate::model::EhaParams`]).
 
@@ -29,9 +29,9 @@ impl Default for Friction {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StribeckParams {
-    /// Coulomb level `F_c` [N]. Spec §1.8: 400.
+    /// Coulomb level `F_c` \[N\]. Spec §1.8: 400.
     pub coulomb_n: f64,
-    /// Breakaway (static) level `F_s ≥ F_c` [N]. Spec §1.8: 600.
+    /// Breakaway (static) level `F_s ≥ F_c` \[N\]. Spec §1.8: 600.
     pub static_n: f64,
     /// Stribeck velocity `v_s` [m/s]. Spec §1.8: 0.01.
     pub stribeck_velocity_m_s: f64,
@@ -51,7 +51,7 @@ impl Default for StribeckParams {
 }
 
 impl StribeckParams {
-    /// The friction force [N] at velocity `v` [m/s].
+    /// The friction force \[N\] at velocity `v` [m/s].
     #[inline]
     pub fn force_n(&self, v_m_s: f64) -> f64 {
         stribeck_level(
@@ -67,9 +67,9 @@ impl StribeckParams {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LugreParams {
-    /// Coulomb level `F_c` [N]. Spec §1.8: 400.
+    /// Coulomb level `F_c` \[N\]. Spec §1.8: 400.
     pub coulomb_n: f64,
-    /// Breakaway level `F_s ≥ F_c` [N]. Spec §1.8: 600.
+    /// Breakaway level `F_s ≥ F_c` \[N\]. Spec §1.8: 600.
     pub static_n: f64,
     /// Stribeck velocity `v_s` [m/s]. Spec §1.8: 0.01.
     pub stribeck_velocity_m_s: f64,
@@ -92,7 +92,7 @@ impl Default for LugreParams {
 }
 
 impl LugreParams {
-    /// The Stribeck curve `g(v) = F_c + (F_s − F_c)·exp(−(v/v_s)²)` [N].
+    /// The Stribeck curve `g(v) = F_c + (F_s − F_c)·exp(−(v/v_s)²)` \[N\].
     #[inline]
     pub fn g_n(&self, v_m_s: f64) -> f64 {
         stribeck_level(
@@ -109,7 +109,7 @@ impl LugreParams {
         self.sigma0_n_per_m * v_m_s.abs() / self.g_n(v_m_s)
     }
 
-    /// The bristle rate `ż` [m/s] and the friction force `F_f = σ₀z + σ₁ż` [N].
+    /// The bristle rate `ż` [m/s] and the friction force `F_f = σ₀z + σ₁ż` \[N\].
     #[inline]
     pub fn rate_and_force(&self, v_m_s: f64, z_m: f64) -> (f64, f64) {
         let z_dot = v_m_s - self.relaxation_rate_per_s(v_m_s) * z_m;
@@ -119,7 +119,7 @@ impl LugreParams {
         )
     }
 
-    /// The steady-state deflection `z_ss = sign(v)·g(v)/σ₀` [m] at constant velocity.
+    /// The steady-state deflection `z_ss = sign(v)·g(v)/σ₀` \[m\] at constant velocity.
     #[inline]
     pub fn steady_deflection_m(&self, v_m_s: f64) -> f64 {
         crate::math::sign(v_m_s) * self.g_n(v_m_s) / self.sigma0_n_per_m

@@ -82,13 +82,13 @@ pub trait Manipulator<const N: usize> {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TwoLink {
-    /// Length of link 1, `r₁` [m]. P3: 0.4.
+    /// Length of link 1, `r₁` \[m\]. P3: 0.4.
     pub r1_m: f64,
-    /// Length of link 2, `r₂` [m]. P3: 0.3.
+    /// Length of link 2, `r₂` \[m\]. P3: 0.3.
     pub r2_m: f64,
-    /// Nominal mass at the end of link 1, `m₁` [kg]. P3: 2.2.
+    /// Nominal mass at the end of link 1, `m₁` \[kg\]. P3: 2.2.
     pub m1_kg: f64,
-    /// Nominal mass at the end of link 2, `m₂` [kg]. P3: 1.6.
+    /// Nominal mass at the end of link 2, `m₂` \[kg\]. P3: 1.6.
     pub m2_kg: f64,
     /// Gravitational acceleration `g` [m/s²]. P3: 9.81.
     pub g_m_s2: f64,
@@ -149,7 +149,7 @@ impl TwoLink {
         SMatrix::<f64, 2, 3>::new(y11, y12, y13, 0.0, y12, y23)
     }
 
-    /// `Φ_m` of eq. (41): `π(m + Δm) − π(m) = Φ_m·Δm` [m²].
+    /// `Φ_m` of eq. (41): `π(m + Δm) − π(m) = Φ_m·Δm` \[m²\].
     pub fn phi_m(&self) -> SMatrix<f64, 3, 2> {
         let (r1, r2) = (self.r1_m, self.r2_m);
         SMatrix::<f64, 3, 2>::new(r1 * r1, r1 * r1, 0.0, r2 * r2, 0.0, r1 * r2)
@@ -217,11 +217,11 @@ impl Manipulator<2> for TwoLink {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SingleLink {
-    /// Arm length `L` [m]. P3: 18.6 cm (19.8 cm in eq. 44's text; docs/maths.md §3.7).
+    /// Arm length `L` \[m\]. P3: 18.6 cm (19.8 cm in eq. 44's text; docs/maths.md §3.7).
     pub length_m: f64,
-    /// Link mass [kg]. P3: 0.225.
+    /// Link mass \[kg\]. P3: 0.225.
     pub link_mass_kg: f64,
-    /// Load mass at the end [kg]. P3: 0.298.
+    /// Load mass at the end \[kg\]. P3: 0.298.
     pub load_mass_kg: f64,
     /// Gravitational acceleration `g` [m/s²]. P3: 9.8.
     pub g_m_s2: f64,
@@ -239,12 +239,12 @@ impl Default for SingleLink {
 }
 
 impl SingleLink {
-    /// `M = (m_link/3 + m_load)L²` [kg·m²] (docs/maths.md §3.7 [A]: a uniform rod plus an end mass).
+    /// `M = (m_link/3 + m_load)L²` [kg·m²] (docs/maths.md §3.7 \[A\]: a uniform rod plus an end mass).
     pub fn inertia_kg_m2(&self) -> f64 {
         (self.link_mass_kg / 3.0 + self.load_mass_kg) * self.length_m * self.length_m
     }
 
-    /// `m = m_link/2 + m_load` [kg], the mass of `mgL·cos θ` (docs/maths.md §3.7 [A]).
+    /// `m = m_link/2 + m_load` \[kg\], the mass of `mgL·cos θ` (docs/maths.md §3.7 \[A\]).
     pub fn gravity_mass_kg(&self) -> f64 {
         self.link_mass_kg / 2.0 + self.load_mass_kg
     }
@@ -330,7 +330,7 @@ impl<const N: usize, A: Manipulator<N> + Copy> ArmPlant<N, A> {
         &self.arm
     }
 
-    /// Joint angles `θ` [rad].
+    /// Joint angles `θ` \[rad\].
     pub fn theta_rad(&self) -> &Joint<N> {
         &self.theta
     }
@@ -346,7 +346,7 @@ impl<const N: usize, A: Manipulator<N> + Copy> ArmPlant<N, A> {
         &self.theta_ddot
     }
 
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub fn time_s(&self) -> f64 {
         self.samples as f64 * self.sample_period_s
     }

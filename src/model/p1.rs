@@ -19,7 +19,7 @@ use super::integrate::rk4_step;
 use super::noise::GaussianNoise;
 use crate::math::{sign, sqrt_pos};
 
-/// Plant state: P1's five states plus the LuGre bristle deflection `z` [m].
+/// Plant state: P1's five states plus the LuGre bristle deflection `z` \[m\].
 pub type RigState = SVector<f64, 6>;
 const Z: usize = 5;
 
@@ -47,11 +47,11 @@ pub struct IsolatorLoad {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorNoise {
-    /// Position noise, 1σ [m]. Default 1e-6.
+    /// Position noise, 1σ \[m\]. Default 1e-6.
     pub y_m: f64,
-    /// Load-pressure noise, 1σ [Pa]. Default 2e3.
+    /// Load-pressure noise, 1σ \[Pa\]. Default 2e3.
     pub p_l_pa: f64,
-    /// Spool-signal noise, 1σ [V]. Default 0.02.
+    /// Spool-signal noise, 1σ \[V\]. Default 0.02.
     pub v_e_v: f64,
 }
 
@@ -69,13 +69,13 @@ impl Default for SensorNoise {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InitialState {
-    /// Position [m].
+    /// Position \[m\].
     pub y_m: f64,
     /// Velocity [m/s].
     pub y_dot_m_s: f64,
-    /// Load pressure [Pa].
+    /// Load pressure \[Pa\].
     pub p_l_pa: f64,
-    /// Spool signal [V].
+    /// Spool signal \[V\].
     pub v_e_v: f64,
     /// Spool-signal rate [V/s].
     pub v_e_dot_v_s: f64,
@@ -89,9 +89,9 @@ pub struct P1RigParams {
     pub actuator: EhaParams,
     /// Friction law (docs/maths.md §1.8). Default LuGre.
     pub friction: Friction,
-    /// Half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)` [V]. Spec §1.8: 0.2.
+    /// Half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)` \[V\]. Spec §1.8: 0.2.
     pub dead_zone_v: f64,
-    /// Spool-signal bias `v_e0` [V] (P1 eq. 1). Spec §1.8: 0.05.
+    /// Spool-signal bias `v_e0` \[V\] (P1 eq. 1). Spec §1.8: 0.05.
     pub spool_bias_v: f64,
     /// Flow law of the simulated valve. Default `physical` (docs/maths.md §1.9).
     pub flow_law: FlowLaw,
@@ -99,11 +99,11 @@ pub struct P1RigParams {
     pub leakage_m3_per_s_pa: f64,
     /// The isolator under test.
     pub load: IsolatorLoad,
-    /// Lower end of the stroke [m]: the piston stops there.
+    /// Lower end of the stroke \[m\]: the piston stops there.
     pub stroke_min_m: f64,
-    /// Upper end of the stroke [m].
+    /// Upper end of the stroke \[m\].
     pub stroke_max_m: f64,
-    /// RK4 sub-step [s]; must divide the sample period. Spec §5: 1e-4.
+    /// RK4 sub-step \[s\]; must divide the sample period. Spec §5: 1e-4.
     pub substep_s: f64,
     /// Sensor noise.
     pub noise: SensorNoise,
@@ -332,12 +332,12 @@ impl P1Rig {
         self.state_derivative(0.0) - self.p.actuator.nominal_rhs(&self.state(), 0.0)
     }
 
-    /// Friction force `F_f` [N] at the current instant (0 without friction).
+    /// Friction force `F_f` \[N\] at the current instant (0 without friction).
     pub fn friction_force_n(&self) -> f64 {
         self.friction(0.0, &self.x, Bristle::InRk4).0
     }
 
-    /// The isolator's force `F_ext` [N] at the current instant.
+    /// The isolator's force `F_ext` \[N\] at the current instant.
     pub fn load_force_n(&self) -> f64 {
         self.p.load.stiffness_n_per_m * self.x[ix::Y]
             + self.p.load.damping_n_s_per_m * self.x[ix::Y_DOT]

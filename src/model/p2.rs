@@ -1,6 +1,6 @@
 //! The simulated P2 plant: a single-rod, double-acting electro-hydraulic cylinder driven by
 //! a critically lapped servo valve (P2 §4 and Table 1; equations rebuilt in
-//! docs/maths.md §2.1–2.3, all [R] because P2's equations were lost in extraction).
+//! docs/maths.md §2.1–2.3, all \[R\] because P2's equations were lost in extraction).
 //!
 //! * Force balance and chamber continuity, P2 eqs. (1)–(2) / docs/maths.md §2.2:
 //!   `m v̇ = A₁p₁ − A₂p₂ − F_f − F_d`,
@@ -43,20 +43,20 @@ pub type P2Vector = SVector<f64, 5>;
 
 /// Index of each state in [`P2Vector`].
 pub mod ix {
-    /// Piston position `x_p` from mid-stroke [m], positive = extending (chamber 1 grows).
+    /// Piston position `x_p` from mid-stroke \[m\], positive = extending (chamber 1 grows).
     pub const X_P: usize = 0;
     /// Piston velocity `v_p` [m/s].
     pub const V_P: usize = 1;
-    /// Cap-side (chamber 1, area `A₁`) pressure `p₁` [Pa].
+    /// Cap-side (chamber 1, area `A₁`) pressure `p₁` \[Pa\].
     pub const P1: usize = 2;
-    /// Rod-side (chamber 2, area `A₂`) pressure `p₂` [Pa].
+    /// Rod-side (chamber 2, area `A₂`) pressure `p₂` \[Pa\].
     pub const P2: usize = 3;
-    /// LuGre bristle deflection `z` [m].
+    /// LuGre bristle deflection `z` \[m\].
     pub const Z: usize = 4;
 }
 
 /// Chamber pressures are clamped to `[0, PRESSURE_CEILING_FACTOR·p_s]` after each sub-step
-/// (a relief valve at 1.5 `p_s`; [A]).
+/// (a relief valve at 1.5 `p_s`; \[A\]).
 pub const PRESSURE_CEILING_FACTOR: f64 = 1.5;
 
 /// The cylinder's state at t = 0.
@@ -67,49 +67,49 @@ pub const PRESSURE_CEILING_FACTOR: f64 = 1.5;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct P2InitialState {
-    /// Position from mid-stroke [m]. P2 §4: the piston starts in the middle, 0.
+    /// Position from mid-stroke \[m\]. P2 §4: the piston starts in the middle, 0.
     pub x_p_m: f64,
     /// Velocity [m/s]. Default 0. The bristle starts at its steady deflection for it.
     pub v_p_m_s: f64,
-    /// Chamber-1 pressure [Pa]; `None` = balanced (default).
+    /// Chamber-1 pressure \[Pa\]; `None` = balanced (default).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub p1_pa: Option<f64>,
-    /// Chamber-2 pressure [Pa]; `None` = balanced (default).
+    /// Chamber-2 pressure \[Pa\]; `None` = balanced (default).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub p2_pa: Option<f64>,
 }
 
 /// Everything the simulated P2 cylinder needs. Default = P2 Table 1 (docs/maths.md §2.1) plus the
-/// [A] choices documented per field.
+/// \[A\] choices documented per field.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct P2CylinderParams {
-    /// Supply pressure `p_s` [Pa]. Table 1: 7.5e6.
+    /// Supply pressure `p_s` \[Pa\]. Table 1: 7.5e6.
     pub supply_pressure_pa: f64,
-    /// Tank pressure `p_t` [Pa]. Spec §2.2: 0.
+    /// Tank pressure `p_t` \[Pa\]. Spec §2.2: 0.
     pub tank_pressure_pa: f64,
-    /// Chamber-1 volume `V_i1` at mid-stroke (`x_p = 0`) [m³]. Table 1: 0.602e-3.
+    /// Chamber-1 volume `V_i1` at mid-stroke (`x_p = 0`) \[m³\]. Table 1: 0.602e-3.
     pub volume1_m3: f64,
-    /// Chamber-2 volume `V_i2` at mid-stroke [m³]. Table 1: 0.496e-3.
+    /// Chamber-2 volume `V_i2` at mid-stroke \[m³\]. Table 1: 0.496e-3.
     pub volume2_m3: f64,
-    /// Cap-side piston area `A₁` [m²]. Table 1: 2.29e-3.
+    /// Cap-side piston area `A₁` \[m²\]. Table 1: 2.29e-3.
     pub area1_m2: f64,
-    /// Rod-side annulus area `A₂` [m²]. Table 1: 1.58e-3.
+    /// Rod-side annulus area `A₂` \[m²\]. Table 1: 1.58e-3.
     pub area2_m2: f64,
-    /// Total stroke `x_L` [m]; the piston is stopped at `±x_L/2`. Table 1: 0.3.
+    /// Total stroke `x_L` \[m\]; the piston is stopped at `±x_L/2`. Table 1: 0.3.
     /// Both volumes must stay positive there (`V_i1 > A₁x_L/2`, `V_i2 > A₂x_L/2`).
     pub stroke_m: f64,
-    /// Moving mass `m` (piston and load) [kg]. Table 1: 20.
+    /// Moving mass `m` (piston and load) \[kg\]. Table 1: 20.
     pub mass_kg: f64,
-    /// Effective bulk modulus `β_e` [Pa]. Table 1: 1e9.
+    /// Effective bulk modulus `β_e` \[Pa\]. Table 1: 1e9.
     pub bulk_modulus_pa: f64,
     /// Oil density `ρ` [kg/m³] (Table 1 says kg/m²). Table 1: 850.
     pub density_kg_m3: f64,
     /// Discharge coefficient `C_d` [-]. Table 1: 0.6.
     pub discharge_coefficient: f64,
-    /// Area gradient of the metering edge of chamber 1, `w₁` [m] (Table 1 says m²). Table 1: 0.02.
+    /// Area gradient of the metering edge of chamber 1, `w₁` \[m\] (Table 1 says m²). Table 1: 0.02.
     pub area_gradient1_m: f64,
-    /// Area gradient of the metering edge of chamber 2, `w₂` [m]. Table 1: 0.02.
+    /// Area gradient of the metering edge of chamber 2, `w₂` \[m\]. Table 1: 0.02.
     pub area_gradient2_m: f64,
     /// Spool-position gain `k_a` in `x_v = k_a·u` [m/V] (static valve, docs/maths.md §2.2). Table 1: 2.54e-4.
     pub spool_gain_m_per_v: f64,
@@ -122,7 +122,7 @@ pub struct P2CylinderParams {
     pub load_stiffness_n_per_m: f64,
     /// Internal (cross-piston) leakage `C_tl` [m³/(s·Pa)]. Not in P2; default 0.
     pub leakage_m3_per_s_pa: f64,
-    /// RK4 sub-step [s]; should divide the sample period. Spec §5: 1e-4.
+    /// RK4 sub-step \[s\]; should divide the sample period. Spec §5: 1e-4.
     pub substep_s: f64,
     /// Initial state. Default: at rest at mid-stroke, pressures balanced.
     pub initial: P2InitialState,
@@ -162,7 +162,7 @@ impl Default for P2CylinderParams {
 }
 
 impl P2CylinderParams {
-    /// Chamber volumes `(V₁, V₂) = (V_i1 + A₁x_p, V_i2 − A₂x_p)` [m³] (docs/maths.md §2.2).
+    /// Chamber volumes `(V₁, V₂) = (V_i1 + A₁x_p, V_i2 − A₂x_p)` \[m³\] (docs/maths.md §2.2).
     #[inline]
     pub fn chamber_volumes_m3(&self, x_p_m: f64) -> (f64, f64) {
         (
@@ -185,20 +185,20 @@ impl P2CylinderParams {
             * (self.area1_m2 * self.area1_m2 / v1 + self.area2_m2 * self.area2_m2 / v2)
     }
 
-    /// The end stops `(−x_L/2, +x_L/2)` [m].
+    /// The end stops `(−x_L/2, +x_L/2)` \[m\].
     #[inline]
     pub fn stroke_limits_m(&self) -> (f64, f64) {
         (-0.5 * self.stroke_m, 0.5 * self.stroke_m)
     }
 
-    /// The chamber pressures `(p₁, p₂)` [Pa] that hold the net hydraulic force
+    /// The chamber pressures `(p₁, p₂)` \[Pa\] that hold the net hydraulic force
     /// `A₁p₁ − A₂p₂ = force_n` with equal pressure drops over both metering edges,
     /// `p_s − p₁ = p₂ − p_t` (equivalently `p₁ + p₂ = p_s + p_t`):
     ///
     /// `p₁ = (force_n + A₂(p_s + p_t))/(A₁ + A₂)`, `p₂ = p_s + p_t − p₁`,
     /// each clamped to `[0, p_s + p_t]`.
     ///
-    /// Why this pair [A]: a critically lapped valve at `x_v = 0` passes no flow at any
+    /// Why this pair \[A\]: a critically lapped valve at `x_v = 0` passes no flow at any
     /// pressures, so a piston at rest is in equilibrium on the whole line
     /// `A₁p₁ − A₂p₂ = F`; one more condition is needed. "Equal metering drops" is the
     /// single-rod generalisation of the double-rod null `p₁ = p₂ = p_s/2` (same mean
@@ -248,16 +248,16 @@ impl P2CylinderParams {
 /// The physical state the simulation reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct P2State {
-    /// Piston position from mid-stroke [m].
+    /// Piston position from mid-stroke \[m\].
     pub x_p_m: f64,
     /// Piston velocity [m/s].
     pub v_p_m_s: f64,
     /// Piston acceleration [m/s²] from the force balance at the current state (0 while the
     /// piston is pressed against an end stop).
     pub a_p_m_s2: f64,
-    /// Chamber-1 pressure [Pa].
+    /// Chamber-1 pressure \[Pa\].
     pub p1_pa: f64,
-    /// Chamber-2 pressure [Pa].
+    /// Chamber-2 pressure \[Pa\].
     pub p2_pa: f64,
 }
 
@@ -566,13 +566,13 @@ impl P2Cylinder {
         self.p.hydraulic_omega_rad_s(self.x[ix::X_P])
     }
 
-    /// Friction force `F_f = σ₀z + σ₁ż + k_v v` [N] at the current instant (docs/maths.md §2.3; it
+    /// Friction force `F_f = σ₀z + σ₁ż + k_v v` \[N\] at the current instant (docs/maths.md §2.3; it
     /// includes the viscous `k_v v`).
     pub fn friction_force_n(&self) -> f64 {
         self.friction(0.0, &self.x, Bristle::InRk4).0
     }
 
-    /// The load force `F_d = k_df·x_p` [N] at the current instant.
+    /// The load force `F_d = k_df·x_p` \[N\] at the current instant.
     pub fn load_force_n(&self) -> f64 {
         self.p.load_stiffness_n_per_m * self.x[ix::X_P]
     }

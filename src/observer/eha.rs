@@ -84,7 +84,7 @@ pub struct ObserverParams {
     pub nu_v_e: [f64; 3],
     /// Gain law of each channel, in [`Channel::ALL`] order.
     pub gains: [GainSchedule; 3],
-    /// Sample period `T_s` [s].
+    /// Sample period `T_s` \[s\].
     pub sample_period_s: f64,
     /// `|σ_0 − z|` beyond which a channel counts as diverged, per channel [m, Pa, V].
     pub divergence_limit: [f64; 3],
@@ -110,11 +110,11 @@ pub struct HsmoEstimate {
     pub x_dot_hat: State5,
     /// `φ̂` (eq. 13), rows 1 and 4 zero.
     pub phi_hat: State5,
-    /// `F̂_f + F̂_ext = −m·φ̂₂` [N] ("estimated friction", P1 Figs. 4c/8c).
+    /// `F̂_f + F̂_ext = −m·φ̂₂` \[N\] ("estimated friction", P1 Figs. 4c/8c).
     pub friction_force_n: f64,
     /// `φ̂₃` [Pa/s] ("effect of the dead zone", P1 Figs. 5b/9b).
     pub dead_zone_effect_pa_per_s: f64,
-    /// `v̂_e0 = φ̂₅/ω_nv²` [V] ("input bias", P1 Figs. 6c/10c), unfiltered.
+    /// `v̂_e0 = φ̂₅/ω_nv²` \[V\] ("input bias", P1 Figs. 6c/10c), unfiltered.
     pub spool_bias_v: f64,
     /// The gains `M` after this sample, in [`Channel::ALL`] order.
     pub gains: [f64; 3],
@@ -138,7 +138,7 @@ pub struct EhaObserver {
 }
 
 impl EhaObserver {
-    /// An observer initialised on the measurement `z0` (docs/maths.md §1.3 [A]).
+    /// An observer initialised on the measurement `z0` (docs/maths.md §1.3 \[A\]).
     pub fn new(p: ObserverParams, z0: &Measurement) -> Self {
         let mut o = Self {
             p,

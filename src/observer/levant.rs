@@ -83,7 +83,7 @@ impl<const N: usize> Levant<N> {
         &self.nu
     }
 
-    /// Initialise on a measurement: `σ_0 = z`, every higher state 0 (docs/maths.md §1.3 [A]).
+    /// Initialise on a measurement: `σ_0 = z`, every higher state 0 (docs/maths.md §1.3 \[A\]).
     pub fn reset(&mut self, z: f64) {
         self.sigma = SVector::zeros();
         self.sigma[0] = z;

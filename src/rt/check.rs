@@ -259,7 +259,7 @@ pub struct Facts {
     pub thread_siblings: Option<String>,
     /// `RLIMIT_RTPRIO`.
     pub rlimit_rtprio: Option<Limit>,
-    /// `RLIMIT_MEMLOCK` [bytes].
+    /// `RLIMIT_MEMLOCK` \[bytes\].
     pub rlimit_memlock: Option<Limit>,
     /// `CapEff` of `/proc/self/status`.
     pub cap_eff: Option<u64>,

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::sys;
 
-/// `CLOCK_MONOTONIC` now [ns]: the time base of every deadline and frame timestamp.
+/// `CLOCK_MONOTONIC` now \[ns\]: the time base of every deadline and frame timestamp.
 pub fn now_ns() -> u64 {
     sys::monotonic_now_ns()
 }
@@ -95,7 +95,7 @@ pub struct Tick {
     pub deadline_ns: u64,
     /// When the thread was running again [ns, `CLOCK_MONOTONIC`].
     pub woke_ns: u64,
-    /// `woke_ns − deadline_ns` [ns]: the wake-up latency `cyclictest` measures.
+    /// `woke_ns − deadline_ns` \[ns\]: the wake-up latency `cyclictest` measures.
     pub lateness_ns: i64,
     /// Deadlines skipped just before this one (by [`OverrunPolicy::SkipToNext`]).
     pub skipped: u64,
@@ -106,7 +106,7 @@ impl Tick {
     /// than slept (a second sleep would add a second wake-up's lateness). Bounded by the lead:
     /// it returns at once when the deadline has passed, and never spins longer than the
     /// lead even if the clock misbehaves, so a `SCHED_FIFO` thread is never throttled by it.
-    /// Returns when the cycle starts [ns].
+    /// Returns when the cycle starts \[ns\].
     pub fn finish_lead(&self, lead_ns: u64) -> u64 {
         let limit = self.woke_ns.saturating_add(lead_ns);
         loop {
@@ -128,15 +128,15 @@ pub enum TickerError {
     /// The phase must be an offset within one period.
     #[error("ticker phase {phase_ns} ns must be below the period {period_ns} ns")]
     PhaseNotBelowPeriod {
-        /// The phase given [ns].
+        /// The phase given \[ns\].
         phase_ns: u64,
-        /// The period given [ns].
+        /// The period given \[ns\].
         period_ns: u64,
     },
     /// `start_ns + phase_ns` does not fit in a u64.
     #[error("ticker start {start_ns} ns + phase does not fit in 64 bits")]
     StartOverflow {
-        /// The start given [ns].
+        /// The start given \[ns\].
         start_ns: u64,
     },
 }
@@ -198,7 +198,7 @@ impl Ticker {
         self
     }
 
-    /// The period [ns].
+    /// The period \[ns\].
     pub fn period_ns(&self) -> u64 {
         self.period_ns
     }

@@ -6,7 +6,7 @@
 // Readers
 // ------------------------------------------------------------------------------------------
 
-/// Resident memory of process `pid` [bytes] (`VmRSS` of `/proc/{pid}/status`), or `None`
+/// Resident memory of process `pid` \[bytes\] (`VmRSS` of `/proc/{pid}/status`), or `None`
 /// when it is gone or the file cannot be read.
 pub fn rss_bytes(pid: u32) -> Option<u64> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;

@@ -64,11 +64,11 @@ pub struct RtConfig {
     pub fifo_priority: Option<u8>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` (process-wide). Default `true`.
     pub lock_memory: bool,
-    /// Stack touched below the caller's frame, so later calls do not fault [bytes].
+    /// Stack touched below the caller's frame, so later calls do not fault \[bytes\].
     /// Default 256 KiB.
     pub prefault_stack_bytes: usize,
     /// Heap allocated, touched and freed (kept by malloc) so later allocations do not fault
-    /// [bytes]. Default 8 MiB.
+    /// \[bytes\]. Default 8 MiB.
     pub prefault_heap_bytes: usize,
     /// Hold `/dev/cpu_dma_latency` at 0 µs while the report lives, as `cyclictest` does.
     /// Default `true`.
@@ -704,7 +704,7 @@ pub enum DmaLatencyError {
     /// The request was not accepted.
     #[error("cannot write {value_us} to {DMA_LATENCY_PATH}: {source}")]
     Write {
-        /// The requested maximum latency [µs].
+        /// The requested maximum latency \[µs\].
         value_us: i32,
         /// The underlying I/O error.
         source: std::io::Error,
@@ -734,12 +734,12 @@ impl DmaLatencyGuard {
         })
     }
 
-    /// The value this guard requested [µs].
+    /// The value this guard requested \[µs\].
     pub fn requested_us(&self) -> i32 {
         self.requested_us
     }
 
-    /// The system-wide target now in force (the minimum over all requests) [µs], if the
+    /// The system-wide target now in force (the minimum over all requests) \[µs\], if the
     /// device can be read back.
     pub fn system_target_us(&self) -> Option<i32> {
         let mut b = [0u8; 4];

@@ -14,15 +14,15 @@ use crate::wire::{LAYOUT_VERSION, MAX_AXES, STATUS_SENSOR_FAULT, SensorFrame};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetyConfig {
-    /// Lowest plausible position [m]. Default −0.25 (the P1 rig's stroke is ±0.2 m).
+    /// Lowest plausible position \[m\]. Default −0.25 (the P1 rig's stroke is ±0.2 m).
     pub y_min_m: f64,
-    /// Highest plausible position [m]. Default 0.25.
+    /// Highest plausible position \[m\]. Default 0.25.
     pub y_max_m: f64,
-    /// Largest plausible |P_L| [Pa]. Default 1.2e7 (supply 1e7 Pa plus margin).
+    /// Largest plausible |P_L| \[Pa\]. Default 1.2e7 (supply 1e7 Pa plus margin).
     pub p_l_max_pa: f64,
-    /// Largest plausible |v_e| [V]. Default 12.
+    /// Largest plausible |v_e| \[V\]. Default 12.
     pub v_e_max_v: f64,
-    /// A `seq` more than this ahead of the last accepted one is a jump [frames]. Default 100.
+    /// A `seq` more than this ahead of the last accepted one is a jump \[frames\]. Default 100.
     pub max_seq_jump: u64,
     /// Refusals in a row that mark the input as failed (SafeHold, sensor invalid). Default 5.
     pub trip_after: u32,
@@ -35,11 +35,11 @@ pub struct SafetyConfig {
     pub stale_after_cycles: u32,
     /// Overruns in a row that trip SafeHold (overruns). Default 10.
     pub overrun_trip_after: u32,
-    /// Leave SafeHold by itself after this long [s], once fresh valid samples arrive again;
+    /// Leave SafeHold by itself after this long \[s\], once fresh valid samples arrive again;
     /// 0 = only an explicit `ehactl rearm`. Never after an operator stop. Default 0.
     pub auto_rearm_after_s: f64,
     /// After a (re-)arm mid-run the reference starts at the measured position and blends into
-    /// the programme over this long [s] (C³ septic blend). Default 1.
+    /// the programme over this long \[s\] (C³ septic blend). Default 1.
     pub rearm_blend_s: f64,
     /// Publish a status frame every this many cycles (and on every state change). Default 100.
     pub status_every_cycles: u32,
@@ -53,13 +53,13 @@ pub struct SafetyConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AxisLimits {
-    /// Lowest allowed measured position [m]. Default −0.19 (P1 rig stroke −0.2 m).
+    /// Lowest allowed measured position \[m\]. Default −0.19 (P1 rig stroke −0.2 m).
     pub y_min_m: f64,
-    /// Highest allowed measured position [m]. Default 0.19.
+    /// Highest allowed measured position \[m\]. Default 0.19.
     pub y_max_m: f64,
-    /// Largest allowed measured |P_L| [Pa]. Default 9.5e6 (95 % of the supply pressure).
+    /// Largest allowed measured |P_L| \[Pa\]. Default 9.5e6 (95 % of the supply pressure).
     pub p_l_abs_max_pa: f64,
-    /// Largest allowed |u| of a computed command [V] (a non-finite one always trips).
+    /// Largest allowed |u| of a computed command \[V\] (a non-finite one always trips).
     /// Default 10 (the valve's input range).
     pub u_abs_max_v: f64,
 }

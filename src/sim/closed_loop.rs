@@ -24,13 +24,13 @@ use crate::telemetry::plot::{Panel, Series, plot_panels};
 /// Tracking figures of one variant.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Tracking {
-    /// RMS of `y − y_d` after the transient [m].
+    /// RMS of `y − y_d` after the transient \[m\].
     pub rms_error_m: f64,
-    /// Largest `|y − y_d|` after the transient [m].
+    /// Largest `|y − y_d|` after the transient \[m\].
     pub peak_error_m: f64,
-    /// RMS of `y − y_d` over the whole run [m].
+    /// RMS of `y − y_d` over the whole run \[m\].
     pub rms_error_from_start_m: f64,
-    /// Largest `|u|` over the whole run [V].
+    /// Largest `|u|` over the whole run \[V\].
     pub peak_abs_u_v: f64,
     /// Chattering: total variation of `u` per second, `Σ|u_k − u_{k−1}|/T` [V/s].
     pub chattering_v_per_s: f64,
@@ -45,9 +45,9 @@ pub struct Tracking {
 pub struct VariantSummary {
     /// Tracking.
     pub tracking: Tracking,
-    /// P2 eq. (40): `Σ (y_d − y)²` over all samples, positions in mm [mm²].
+    /// P2 eq. (40): `Σ (y_d − y)²` over all samples, positions in mm \[mm²\].
     pub sste: f64,
-    /// P2 eq. (41): `Σ u²` over all samples [V²].
+    /// P2 eq. (41): `Σ u²` over all samples \[V²\].
     pub ssci: f64,
     /// Mean switching gain `Q` [m/s³].
     pub mean_q_m_s3: f64,
@@ -55,7 +55,7 @@ pub struct VariantSummary {
     pub mean_phi_m_s2: f64,
     /// RMS of `D̂` [m/s³].
     pub rms_d_hat_m_s3: f64,
-    /// Mean filtered spool-bias estimate over the last half [V] (P1 rig; NaN otherwise).
+    /// Mean filtered spool-bias estimate over the last half \[V\] (P1 rig; NaN otherwise).
     pub spool_bias_estimate_v: f64,
     /// Samples the observer flagged diverged (P1 rig).
     pub observer_diverged_samples: u64,
@@ -70,7 +70,7 @@ pub struct VariantSummary {
 pub struct ClosedLoopSummary {
     /// `p1` or `p2`.
     pub plant: &'static str,
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub duration_s: f64,
     /// Samples per variant.
     pub samples: u64,

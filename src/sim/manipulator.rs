@@ -40,38 +40,38 @@ pub use output::{plot, write_outputs};
 /// The settling of one joint's estimate after one change of the true payload.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Settling {
-    /// When the payload changed [s] (0 = the start).
+    /// When the payload changed \[s\] (0 = the start).
     pub start_s: f64,
     /// The joint (0-based).
     pub joint: usize,
-    /// The true payload before [kg] (0 at the start).
+    /// The true payload before \[kg\] (0 at the start).
     pub from_kg: f64,
-    /// The true payload after [kg].
+    /// The true payload after \[kg\].
     pub to_kg: f64,
-    /// From the change until the estimate stays within the band until the next change [s];
+    /// From the change until the estimate stays within the band until the next change \[s\];
     /// `null` if it never does.
     pub settle_time_s: Option<f64>,
-    /// The estimation error at the end of the segment [kg].
+    /// The estimation error at the end of the segment \[kg\].
     pub final_error_kg: f64,
 }
 
 /// How well the payload was estimated.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Estimation {
-    /// RMS of `Δ̂ − Δ` per joint over the run [kg].
+    /// RMS of `Δ̂ − Δ` per joint over the run \[kg\].
     pub rms_error_kg: Vec<f64>,
-    /// RMS of `Δ̂ − Δ` per joint after the transient [kg].
+    /// RMS of `Δ̂ − Δ` per joint after the transient \[kg\].
     pub rms_error_after_transient_kg: Vec<f64>,
-    /// Largest `|Δ̂ − Δ|` over the joints after the transient [kg] (P3: "ultimately bounded
+    /// Largest `|Δ̂ − Δ|` over the joints after the transient \[kg\] (P3: "ultimately bounded
     /// by 0.003").
     pub max_abs_error_after_transient_kg: f64,
-    /// `Δ̂ − Δ` per joint at the end [kg].
+    /// `Δ̂ − Δ` per joint at the end \[kg\].
     pub final_error_kg: Vec<f64>,
-    /// Largest `|Δ̂ − Δ|` over the joints over the last 10 % of each payload segment [kg].
+    /// Largest `|Δ̂ − Δ|` over the joints over the last 10 % of each payload segment \[kg\].
     pub max_segment_end_error_kg: f64,
     /// Every joint's settling after every change (band `scoring.settle_band`).
     pub settling: Vec<Settling>,
-    /// The longest settle time after a change at t > 0 [s] (`null` if one never settles).
+    /// The longest settle time after a change at t > 0 \[s\] (`null` if one never settles).
     pub max_settle_time_after_change_s: Option<f64>,
 }
 
@@ -111,9 +111,9 @@ pub struct CaseSummary {
     pub torque_increment_rms_nm: f64,
     /// Largest `|τ_i|` [N·m].
     pub peak_abs_tau_nm: f64,
-    /// RMS tracking error per joint after the transient [rad].
+    /// RMS tracking error per joint after the transient \[rad\].
     pub rms_error_after_transient_rad: Vec<f64>,
-    /// Largest `|e_i|` after the transient [rad].
+    /// Largest `|e_i|` after the transient \[rad\].
     pub peak_error_after_transient_rad: f64,
     /// Largest `‖switch argument‖_∞` (`s` for BSMC, `Js` for OBSMC) after the transient.
     pub max_switch_arg_after_transient: f64,
@@ -153,7 +153,7 @@ pub struct FrequencySummary {
     pub mu_per_s: f64,
     /// The amplitude `A` [rad/s²].
     pub amplitude_rad_s2: f64,
-    /// The steady window starts here [s].
+    /// The steady window starts here \[s\].
     pub steady_from_s: f64,
     /// Per frequency.
     pub cases: Vec<FrequencyCase>,
@@ -166,7 +166,7 @@ pub struct ManipulatorSummary {
     pub plant: &'static str,
     /// The number of joints.
     pub joints: usize,
-    /// Simulated time per case [s].
+    /// Simulated time per case \[s\].
     pub duration_s: f64,
     /// Samples per case.
     pub samples: u64,

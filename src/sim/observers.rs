@@ -19,13 +19,13 @@ use crate::telemetry::plot::{Panel, PlotError, Series, plot_panels};
 /// RMS of each state's estimation error.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct StateRms {
-    /// [m]
+    /// \[m\]
     pub y_m: f64,
     /// [m/s]
     pub y_dot_m_s: f64,
-    /// [Pa]
+    /// \[Pa\]
     pub p_l_pa: f64,
-    /// [V]
+    /// \[V\]
     pub v_e_v: f64,
     /// [V/s]
     pub v_e_dot_v_s: f64,
@@ -34,11 +34,11 @@ pub struct StateRms {
 /// RMS of `σ_0 − z`, the output-tracking error P1's Tables 4–5 most likely report (docs/maths.md §1.2).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct OutputRms {
-    /// [m]
+    /// \[m\]
     pub y_m: f64,
-    /// [Pa]
+    /// \[Pa\]
     pub p_l_pa: f64,
-    /// [V]
+    /// \[V\]
     pub v_e_v: f64,
 }
 
@@ -56,13 +56,13 @@ pub struct Gains {
 /// Time for each channel's estimate to enter and hold its tolerance around the true state.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ConvergenceTimes {
-    /// [s], `null` if never.
+    /// \[s\], `null` if never.
     pub y_m: Option<f64>,
-    /// [s]
+    /// \[s\]
     pub p_l_pa: Option<f64>,
-    /// [s]
+    /// \[s\]
     pub v_e_v: Option<f64>,
-    /// The slowest of the three [s].
+    /// The slowest of the three \[s\].
     pub all: Option<f64>,
 }
 
@@ -75,9 +75,9 @@ pub struct DisturbanceErrors {
     pub phi3_pa_s: f64,
     /// RMS of `φ̂₅ − φ₅` [V/s²].
     pub phi5_v_s2: f64,
-    /// RMS of `F̂ − (F_f + F_ext)` [N].
+    /// RMS of `F̂ − (F_f + F_ext)` \[N\].
     pub friction_force_n: f64,
-    /// Mean of the raw `v̂_e0` over the last half [V].
+    /// Mean of the raw `v̂_e0` over the last half \[V\].
     pub spool_bias_mean_v: f64,
     /// `(mean v̂_e0 − v_e0)/v_e0` over the last half (NaN when the true bias is 0).
     pub spool_bias_rel_error: f64,
@@ -120,13 +120,13 @@ pub struct ObserverScores {
 pub struct StudySummary {
     /// The reading the observers ran in.
     pub form: crate::observer::Form,
-    /// Simulated time [s].
+    /// Simulated time \[s\].
     pub duration_s: f64,
     /// Samples simulated.
     pub samples: u64,
     /// Noise seed.
     pub seed: u64,
-    /// The true spool bias [V].
+    /// The true spool bias \[V\].
     pub true_spool_bias_v: f64,
     /// Scores.
     pub observers: ObserverScores,

@@ -13,11 +13,11 @@ use super::{Profile, Reference};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Segment {
-    /// Where the move ends [m].
+    /// Where the move ends \[m\].
     pub to_m: f64,
-    /// How long the move takes [s] (> 0).
+    /// How long the move takes \[s\] (> 0).
     pub duration_s: f64,
-    /// How long to stand still at `to_m` before the next move starts [s] (≥ 0). Default 0.
+    /// How long to stand still at `to_m` before the next move starts \[s\] (≥ 0). Default 0.
     #[serde(default)]
     pub hold_s: f64,
     /// The move's shape. Default `septic`.
@@ -34,18 +34,18 @@ pub struct Segment {
 pub enum ReferenceConfig {
     /// A constant position.
     Hold {
-        /// The position [m].
+        /// The position \[m\].
         y_m: f64,
     },
     /// One move from `from_m` (for `t ≤ start_s`) to `to_m` (for `t ≥ start_s + duration_s`).
     PointToPoint {
-        /// Position before the move [m].
+        /// Position before the move \[m\].
         from_m: f64,
-        /// Position after the move [m].
+        /// Position after the move \[m\].
         to_m: f64,
-        /// When the move starts [s].
+        /// When the move starts \[s\].
         start_s: f64,
-        /// How long it takes [s] (> 0).
+        /// How long it takes \[s\] (> 0).
         duration_s: f64,
         /// The shape. Default `septic` (C³); `quintic` is C² (jerk steps at both ends).
         #[serde(default)]
@@ -54,15 +54,15 @@ pub enum ReferenceConfig {
     /// `offset + A·b(t)·sin(2πf(t − start))` from `start_s` on, `offset` before; `b` is the
     /// septic fade-in blend over `fade_in_s` (1 when `fade_in_s = 0`).
     Sine {
-        /// Centre position [m].
+        /// Centre position \[m\].
         offset_m: f64,
-        /// Amplitude `A` [m] (the sign flips the phase).
+        /// Amplitude `A` \[m\] (the sign flips the phase).
         amplitude_m: f64,
-        /// Frequency `f` [Hz] (≥ 0).
+        /// Frequency `f` \[Hz\] (≥ 0).
         frequency_hz: f64,
-        /// When the oscillation starts (phase 0) [s].
+        /// When the oscillation starts (phase 0) \[s\].
         start_s: f64,
-        /// Length of the C³ amplitude fade-in [s] (≥ 0). Default 0: no fade, so the velocity
+        /// Length of the C³ amplitude fade-in \[s\] (≥ 0). Default 0: no fade, so the velocity
         /// steps by `2πfA` at `start_s`.
         #[serde(default)]
         fade_in_s: f64,
@@ -70,9 +70,9 @@ pub enum ReferenceConfig {
     /// A programme of moves: from `start_m`, each segment moves to its `to_m` and then holds
     /// for its `hold_s`; the next segment starts when the hold ends.
     Segments {
-        /// Position before the first move [m].
+        /// Position before the first move \[m\].
         start_m: f64,
-        /// When the first move starts [s]. Default 0.
+        /// When the first move starts \[s\]. Default 0.
         #[serde(default)]
         start_s: f64,
         /// The moves, in order (may be empty: a constant `start_m`).
@@ -141,9 +141,9 @@ pub enum ReferenceError {
         path: PathBuf,
         /// The 1-based line number of the offending row.
         line: usize,
-        /// Its time [s].
+        /// Its time \[s\].
         t_s: f64,
-        /// The previous row's time [s].
+        /// The previous row's time \[s\].
         previous_s: f64,
     },
     /// The file has too few data rows.

@@ -147,16 +147,16 @@ pub struct ControllerSummary {
     /// The first state changes, with the cycle and sample they happened at.
     pub transitions: Vec<Transition>,
     /// Wake-up lateness: actual wake − the instant slept to, deadline − `prewarm_us` (timer),
-    /// or wake − sample time (triggered) [ns].
+    /// or wake − sample time (triggered) \[ns\].
     pub wake_lateness: Percentiles,
-    /// Compute time: frame taken → command sent [ns].
+    /// Compute time: frame taken → command sent \[ns\].
     pub compute: Percentiles,
-    /// The part of it spent validating and stepping the pipelines (before the send) [ns].
+    /// The part of it spent validating and stepping the pipelines (before the send) \[ns\].
     pub pipeline_step: Percentiles,
     /// The whole cycle's work: frame taken → command sent, telemetry published and the next
-    /// command's sample loaned [ns].
+    /// command's sample loaned \[ns\].
     pub cycle_busy: Percentiles,
-    /// Sample age: command sent − sample timestamp [ns].
+    /// Sample age: command sent − sample timestamp \[ns\].
     pub sample_age: Percentiles,
     /// Refused frames per class (`counters.rejected_frames` is their total).
     pub rejections: RejectionCounts,
