@@ -1,5 +1,5 @@
 //! `[bridge]`: the UDP bridge to a rig's driver and the fake driver that plays that driver
-//! (issue 7; `config/bridge.toml`, `docs/wire-udp.md`).
+//! (`config/bridge.toml`, `docs/wire-udp.md`).
 //!
 //! Optional in a closed-loop config: `ehactl bridge` and `ehactl fake-driver` refuse a file
 //! without it; every other command ignores it.
@@ -9,7 +9,9 @@ use std::net::SocketAddr;
 use serde::{Deserialize, Serialize};
 
 use super::Scoped;
-use crate::rt::{RtConfig, RtConfigError};
+use super::params::{Dflt::*, Param, Range::*, Section, check_section, p, to_value};
+use super::realtime::{MAX_WATCHDOG_PERIODS, validate_rt};
+use crate::rt::RtConfig;
 
 /// `[bridge]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -70,10 +72,98 @@ impl Default for BridgeConfig {
     }
 }
 
+/// Largest `driver_timeout_ms` [ms]: a minute.
+pub const MAX_DRIVER_TIMEOUT_MS: f64 = 60_000.0;
+
+/// `[bridge]`'s keys (`rt` and `driver_rt` take [`super::realtime::RT_PARAMS`]).
+pub const PARAMS: &[Param] = &[
+    p(
+        "bind",
+        "",
+        Val("\"127.0.0.1:47100\""),
+        Any,
+        "`IP:port`, port ≠ 0",
+        false,
+        "the bridge's UDP socket, where sensor datagrams arrive (the fake driver sends there)",
+    ),
+    p(
+        "driver",
+        "",
+        Val("\"127.0.0.1:47101\""),
+        Any,
+        "`IP:port`, port ≠ 0, ≠ `bind`, same family",
+        false,
+        "the driver's socket: the only source the bridge accepts, where its commands go (the fake driver binds it)",
+    ),
+    p(
+        "command_timeout_us",
+        "µs",
+        Val("800.0"),
+        Positive,
+        "< the sample period",
+        false,
+        "timer/triggered: how long after a sensor datagram the bridge waits for the controller's command before answering with the held (or safe) command; lockstep waits `realtime.lockstep_timeout_s`",
+    ),
+    p(
+        "watchdog_periods",
+        "periods",
+        Val("3"),
+        Ints(1, MAX_WATCHDOG_PERIODS),
+        "",
+        false,
+        "the bridge's command watchdog: samples in a row without a fresh command from a Running controller before the safe command goes to the driver, latched and flagged (timer/triggered)",
+    ),
+    p(
+        "safe_command_v",
+        "V",
+        Val("0.0"),
+        Finite,
+        "within ±controller.u_max_v",
+        false,
+        "the bridge's safe command",
+    ),
+    p(
+        "driver_timeout_ms",
+        "ms",
+        Val("100.0"),
+        PositiveAtMost(MAX_DRIVER_TIMEOUT_MS),
+        "",
+        false,
+        "a silence of the driver this long counts as one loss (`driver_losses`)",
+    ),
+    p(
+        "driver_watchdog_periods",
+        "periods",
+        Val("3"),
+        Ints(1, MAX_WATCHDOG_PERIODS),
+        "",
+        false,
+        "the fake driver's own watchdog: periods without a command datagram before its safe command, latched (timer/triggered)",
+    ),
+    p(
+        "driver_safe_command_v",
+        "V",
+        Val("0.0"),
+        Finite,
+        "within ±controller.u_max_v",
+        false,
+        "the fake driver's safe command",
+    ),
+];
+
+/// The sections of this module.
+pub const SECTIONS: &[Section] = &[Section {
+    id: "bridge",
+    paths: &["bridge"],
+    params: PARAMS,
+    default: || to_value(&BridgeConfig::default()),
+}];
+
 impl BridgeConfig {
     /// Record every violated rule in `v` (keys relative to `[bridge]`), given the
     /// controller's command limit and the sample period.
     pub fn validate(&self, u_max_v: f64, sample_period_s: f64, v: &mut Scoped<'_>) {
+        check_section(v, PARAMS, self);
         for (key, a) in [("bind", self.bind), ("driver", self.driver)] {
             v.check(
                 key,
@@ -95,45 +185,29 @@ impl BridgeConfig {
             ),
         );
         let period_us = sample_period_s * 1e6;
-        v.check(
-            "command_timeout_us",
-            self.command_timeout_us > 0.0 && self.command_timeout_us < period_us,
-            format!(
-                "must be in (0, the sample period {period_us} µs) (got {})",
-                self.command_timeout_us
-            ),
-        );
-        v.check(
-            "watchdog_periods",
-            self.watchdog_periods >= 1,
-            "must be >= 1",
-        );
-        v.check(
-            "driver_watchdog_periods",
-            self.driver_watchdog_periods >= 1,
-            "must be >= 1",
-        );
+        if self.command_timeout_us.is_finite() && self.command_timeout_us > 0.0 {
+            v.check(
+                "command_timeout_us",
+                self.command_timeout_us < period_us,
+                format!(
+                    "must be < the sample period {period_us} µs (got {})",
+                    self.command_timeout_us
+                ),
+            );
+        }
         for (key, x) in [
             ("safe_command_v", self.safe_command_v),
             ("driver_safe_command_v", self.driver_safe_command_v),
         ] {
-            v.check(
-                key,
-                x.is_finite() && x.abs() <= u_max_v,
-                format!("must lie within ±controller.u_max_v = {u_max_v} (got {x})"),
-            );
-        }
-        v.positive("driver_timeout_ms", self.driver_timeout_ms);
-        for (key, c) in [("rt", &self.rt), ("driver_rt", &self.driver_rt)] {
-            match c.validate() {
-                Ok(()) => {}
-                Err(e @ RtConfigError::FifoPriority(_)) => {
-                    v.check(&format!("{key}.fifo_priority"), false, e.to_string())
-                }
-                Err(e @ RtConfigError::Cpu(_)) => {
-                    v.check(&format!("{key}.cpu"), false, e.to_string())
-                }
+            if x.is_finite() {
+                v.check(
+                    key,
+                    x.abs() <= u_max_v,
+                    format!("must lie within ±controller.u_max_v = {u_max_v} (got {x})"),
+                );
             }
         }
+        validate_rt(&self.rt, &mut v.scope("rt"));
+        validate_rt(&self.driver_rt, &mut v.scope("driver_rt"));
     }
 }

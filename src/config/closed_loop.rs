@@ -1,14 +1,17 @@
-//! The configuration of the closed-loop simulation, `ehactl sim closed-loop` (issue 3;
-//! `config/rig.toml`, `config/p2-paper.toml`).
+//! The configuration of the closed-loop simulation, `ehactl sim closed-loop`, and of the
+//! real-time processes (`config/rig.toml`, `config/p2-paper.toml`).
 //!
 //! One plant, one controller with its variants (each may change the switching gain, the
 //! boundary layer, the law and the reference), and for the P1 rig the A+HSMO in the loop.
 
 use std::collections::BTreeMap;
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use super::observers::{GainConfig, ObserverCommon};
+use super::params::{Dflt::*, NO_MAX, Param, Range::*, Section, check_section, p, to_value};
+use super::runtime::{validate_faults, validate_ipc, validate_safety};
 use super::{Scoped, Validate, validate_rig};
 use crate::config::realtime::RealtimeConfig;
 use crate::control::ndo::NdoGain;
@@ -140,6 +143,435 @@ pub struct ClosedLoopConfig {
     pub bridge: Option<super::bridge::BridgeConfig>,
 }
 
+/// `[run]`'s keys (closed loop).
+pub const RUN_PARAMS: &[Param] = &[
+    p(
+        "duration_s",
+        "s",
+        Val("12.0"),
+        Positive,
+        "",
+        false,
+        "simulated time (the real-time processes: run length)",
+    ),
+    p(
+        "sample_period_s",
+        "s",
+        Val("0.001"),
+        Positive,
+        "",
+        false,
+        "control period `T_s`",
+    ),
+    p(
+        "transient_s",
+        "s",
+        Val("5.0"),
+        NonNegative,
+        "< duration_s",
+        false,
+        "the \"after transient\" tracking figures start here",
+    ),
+    p(
+        "seed",
+        "",
+        Val("1"),
+        Any,
+        "u64",
+        false,
+        "seed of the sensor noise",
+    ),
+    p(
+        "trace_every",
+        "samples",
+        Val("1"),
+        Ints(1, NO_MAX),
+        "",
+        false,
+        "write every n-th sample to `trace.csv`",
+    ),
+];
+
+/// `[mapping]`'s keys.
+pub const MAPPING_PARAMS: &[Param] = &[
+    p(
+        "friction_lpf_rad_s",
+        "rad/s",
+        Val("100.0"),
+        Positive,
+        "",
+        false,
+        "corner of the low-pass on `φ̂₂` in `x̂₃` (spec §4.4)",
+    ),
+    p(
+        "bias_lpf_rad_s",
+        "rad/s",
+        Val("0.5"),
+        Positive,
+        "",
+        false,
+        "corner of the low-pass on the spool-bias estimate (spec §4.1: ≤ 0.5–5)",
+    ),
+    p(
+        "bias_compensation",
+        "",
+        Val("true"),
+        Any,
+        "",
+        false,
+        "compensate the filtered bias in `f̂`",
+    ),
+];
+
+/// `[controller]`'s keys (the NDO-SMC, P2 eqs. 9–39).
+pub const CONTROLLER_PARAMS: &[Param] = &[
+    p(
+        "law",
+        "",
+        Req,
+        Any,
+        "`paper`, `composite`",
+        false,
+        "P2's eq. (13) (`D̂` only in `Q`), or `D̂` also fed forward (spec §4.3)",
+    ),
+    p(
+        "switching_gain",
+        "",
+        Req,
+        Any,
+        "`conventional`, `ndo`, `ndo_bound`, `composite`",
+        false,
+        "eq. (18); eq. (36); eq. (32); spec §4.3",
+    ),
+    p(
+        "k_per_s",
+        "1/s",
+        Req,
+        NonNegative,
+        "",
+        true,
+        "proportional reaching gain `K`",
+    ),
+    p(
+        "eta_m_s3",
+        "m/s³",
+        Req,
+        Positive,
+        "",
+        true,
+        "reaching margin `η`; must dominate `sup|e_D|`",
+    ),
+    p(
+        "d_bar_m_s3",
+        "m/s³",
+        Val("0.0"),
+        NonNegative,
+        "",
+        true,
+        "the conventional gain's bound `D̄`",
+    ),
+    p(
+        "g_min_factor",
+        "",
+        Req,
+        Positive,
+        "≤ g_max_factor",
+        false,
+        "`g ∈ [g_min, g_max]·g(x)`; `ĝ = √(g_min g_max)`, `β = √(g_max/g_min)`",
+    ),
+    p(
+        "g_max_factor",
+        "",
+        Req,
+        Positive,
+        "≥ g_min_factor",
+        false,
+        "upper factor of the control gain",
+    ),
+    p(
+        "ndo_gain_per_s",
+        "1/s",
+        Req,
+        Positive,
+        "",
+        true,
+        "NDO gain `L`; with `ndo.gain = \"adaptive\"` its start `l(0)`",
+    ),
+    p(
+        "filter_tau_s",
+        "s",
+        Req,
+        Positive,
+        "< 1/L (1/max(L, η) adaptive)",
+        false,
+        "`G_f` time constant `τ`",
+    ),
+    p("u_max_v", "V", Req, Positive, "", false, "command limit"),
+    p(
+        "safe_command_v",
+        "V",
+        Val("0.0"),
+        Finite,
+        "within ±u_max_v",
+        false,
+        "the command sent when an input is not finite",
+    ),
+];
+
+/// `[controller.ndo]`'s keys.
+pub const NDO_PARAMS: &[Param] = &[
+    p(
+        "gain",
+        "",
+        Val("\"fixed\""),
+        Any,
+        "`fixed`, `adaptive`",
+        false,
+        "P2's constant `L = ndo_gain_per_s` (eq. 25), or P3's adaptive law (eq. 22) in its scalar form: `l(0) = ndo_gain_per_s`, `l̇ = μ(η − l)`",
+    ),
+    p(
+        "eta_per_s",
+        "1/s",
+        Opt("— (adaptive only)"),
+        Positive,
+        "`filter_tau_s` < 1/max(L, η)",
+        true,
+        "`η`, the gain `l` converges to",
+    ),
+    p(
+        "mu_per_s",
+        "1/s",
+        Opt("— (adaptive only)"),
+        Positive,
+        "",
+        true,
+        "`μ`, the rate of that convergence (P3 eq. 30)",
+    ),
+];
+
+/// `[controller.surface]`'s keys.
+pub const SURFACE_PARAMS: &[Param] = &[
+    p(
+        "kind",
+        "",
+        Req,
+        Any,
+        "`paper`, `general`",
+        false,
+        "`S = (d/dt+λ)²e`, or `S = ë + c₁ė + c₀e`",
+    ),
+    p(
+        "lambda_per_s",
+        "1/s",
+        Opt("— (paper)"),
+        Positive,
+        "",
+        false,
+        "`λ` of the paper surface",
+    ),
+    p(
+        "c0_per_s2",
+        "1/s²",
+        Opt("— (general)"),
+        Positive,
+        "",
+        false,
+        "`c₀` of the general surface",
+    ),
+    p(
+        "c1_per_s",
+        "1/s",
+        Opt("— (general)"),
+        NonNegative,
+        "",
+        false,
+        "`c₁` of the general surface",
+    ),
+];
+
+/// `[controller.boundary_layer]`'s keys.
+pub const BOUNDARY_LAYER_PARAMS: &[Param] = &[
+    p(
+        "kind",
+        "",
+        Req,
+        Any,
+        "`none`, `fixed`, `varying`",
+        false,
+        "`sign(S)`; `sat(S/φ)` with a constant `φ`; eq. (39)'s three bands",
+    ),
+    p(
+        "phi_m_s2",
+        "m/s²",
+        Opt("— (fixed: one, varying: [φ₁, φ₂, φ₃])"),
+        Positive,
+        "varying: increasing",
+        true,
+        "the boundary layer `φ`",
+    ),
+    p(
+        "eps_m_s3",
+        "m/s³",
+        Opt("— (varying)"),
+        NonNegative,
+        "[ε₁, ε₂] increasing (P2's printed 0.5 > 0.15 is refused, spec §2.9)",
+        true,
+        "the thresholds on `|ẽ_D|` between the bands",
+    ),
+    p(
+        "dwell_s",
+        "s",
+        Opt("— (varying)"),
+        NonNegative,
+        "",
+        true,
+        "the time a new band must hold before it is taken",
+    ),
+];
+
+/// `[[variants]]`' keys.
+pub const VARIANT_PARAMS: &[Param] = &[
+    p(
+        "name",
+        "",
+        Req,
+        Any,
+        "unique",
+        false,
+        "the variant's key in `summary.json`",
+    ),
+    p(
+        "switching_gain",
+        "",
+        Opt("`controller.switching_gain`"),
+        Any,
+        "",
+        false,
+        "override",
+    ),
+    p(
+        "boundary_layer",
+        "",
+        Opt("`controller.boundary_layer`"),
+        Any,
+        "a table as `[controller.boundary_layer]`",
+        false,
+        "override",
+    ),
+    p(
+        "law",
+        "",
+        Opt("`controller.law`"),
+        Any,
+        "",
+        false,
+        "override",
+    ),
+    p(
+        "surface",
+        "",
+        Opt("`controller.surface`"),
+        Any,
+        "a table as `[controller.surface]`",
+        false,
+        "override",
+    ),
+    p(
+        "reference",
+        "",
+        Opt("`[reference]`"),
+        Any,
+        "a name in `[references]`",
+        false,
+        "the variant's reference",
+    ),
+];
+
+/// The controller of the sections' default instances (`config/rig.toml`'s).
+fn sample_controller() -> SmcParams {
+    SmcParams {
+        surface: Surface::General {
+            c0_per_s2: 1.136e5,
+            c1_per_s: 0.0,
+        },
+        law: Law::Composite,
+        switching_gain: SwitchingGain::Composite,
+        boundary_layer: BoundaryLayer::Varying {
+            phi_m_s2: [0.5, 1.0, 2.0],
+            eps_m_s3: [0.15, 0.5],
+            dwell_s: 0.02,
+        },
+        k_per_s: 10.0,
+        eta_m_s3: 300.0,
+        d_bar_m_s3: 0.0,
+        g_min_factor: 0.75,
+        g_max_factor: 1.25,
+        ndo_gain_per_s: 20.0,
+        ndo: NdoGain::Adaptive {
+            eta_per_s: 20.0,
+            mu_per_s: 1.0,
+        },
+        filter_tau_s: 0.02,
+        u_max_v: 10.0,
+        safe_command_v: 0.0,
+    }
+}
+
+/// The sections of this module.
+pub const SECTIONS: &[Section] = &[
+    Section {
+        id: "closed_loop.run",
+        paths: &["run"],
+        params: RUN_PARAMS,
+        default: || to_value(&ClosedLoopRun::default()),
+    },
+    Section {
+        id: "mapping",
+        paths: &["mapping"],
+        params: MAPPING_PARAMS,
+        default: || to_value(&MappingParams::default()),
+    },
+    Section {
+        id: "controller",
+        paths: &["controller"],
+        params: CONTROLLER_PARAMS,
+        default: || to_value(&sample_controller()),
+    },
+    Section {
+        id: "controller.ndo",
+        paths: &["controller.ndo"],
+        params: NDO_PARAMS,
+        default: || to_value(&NdoGain::default()),
+    },
+    Section {
+        id: "controller.surface",
+        paths: &["controller.surface", "variants.surface"],
+        params: SURFACE_PARAMS,
+        default: || to_value(&sample_controller().surface),
+    },
+    Section {
+        id: "controller.boundary_layer",
+        paths: &["controller.boundary_layer", "variants.boundary_layer"],
+        params: BOUNDARY_LAYER_PARAMS,
+        default: || to_value(&sample_controller().boundary_layer),
+    },
+    Section {
+        id: "variants",
+        paths: &["variants"],
+        params: VARIANT_PARAMS,
+        default: || {
+            to_value(&VariantConfig {
+                name: "default".into(),
+                switching_gain: None,
+                boundary_layer: None,
+                law: None,
+                surface: None,
+                reference: None,
+            })
+        },
+    },
+];
+
 impl ClosedLoopConfig {
     /// The variants to run (at least one).
     pub fn variants(&self) -> Vec<VariantConfig> {
@@ -196,72 +628,65 @@ impl ClosedLoopConfig {
 
 impl Validate for SmcParams {
     fn validate(&self, v: &mut Scoped<'_>) {
-        match self.surface {
-            Surface::Paper { lambda_per_s } => v.positive("surface.lambda_per_s", lambda_per_s),
-            Surface::General {
-                c0_per_s2,
-                c1_per_s,
-            } => {
-                v.positive("surface.c0_per_s2", c0_per_s2);
-                v.non_negative("surface.c1_per_s", c1_per_s);
-            }
-        }
+        check_section(v, CONTROLLER_PARAMS, self);
+        validate_surface(&self.surface, &mut v.scope("surface"));
         validate_boundary_layer(&self.boundary_layer, &mut v.scope("boundary_layer"));
-        v.non_negative("k_per_s", self.k_per_s);
-        v.positive("eta_m_s3", self.eta_m_s3);
-        v.non_negative("d_bar_m_s3", self.d_bar_m_s3);
-        v.positive("g_min_factor", self.g_min_factor);
-        v.check(
-            "g_max_factor",
-            self.g_max_factor.is_finite() && self.g_max_factor >= self.g_min_factor,
-            format!(
-                "must be >= g_min_factor = {} (got {})",
-                self.g_min_factor, self.g_max_factor
-            ),
-        );
-        v.positive("ndo_gain_per_s", self.ndo_gain_per_s);
-        if let NdoGain::Adaptive {
-            eta_per_s,
-            mu_per_s,
-        } = self.ndo
+        if self.g_min_factor.is_finite() && self.g_min_factor > 0.0 && self.g_max_factor.is_finite()
         {
-            v.positive("ndo.eta_per_s", eta_per_s);
-            v.positive("ndo.mu_per_s", mu_per_s);
+            v.check(
+                "g_max_factor",
+                self.g_max_factor >= self.g_min_factor,
+                format!(
+                    "must be >= g_min_factor = {} (got {})",
+                    self.g_min_factor, self.g_max_factor
+                ),
+            );
         }
-        v.positive("filter_tau_s", self.filter_tau_s);
-        v.positive("u_max_v", self.u_max_v);
+        check_section(&mut v.scope("ndo"), NDO_PARAMS, &self.ndo);
+        if self.safe_command_v.is_finite() {
+            v.check(
+                "safe_command_v",
+                self.safe_command_v.abs() <= self.u_max_v,
+                format!(
+                    "must lie within ±u_max_v = {} (got {})",
+                    self.u_max_v, self.safe_command_v
+                ),
+            );
+        }
+    }
+}
+
+fn validate_surface(s: &Surface, v: &mut Scoped<'_>) {
+    check_section(v, SURFACE_PARAMS, s);
+}
+
+fn validate_boundary_layer(b: &BoundaryLayer, v: &mut Scoped<'_>) {
+    check_section(v, BOUNDARY_LAYER_PARAMS, b);
+    if let BoundaryLayer::Varying {
+        phi_m_s2, eps_m_s3, ..
+    } = *b
+    {
         v.check(
-            "safe_command_v",
-            self.safe_command_v.abs() <= self.u_max_v,
-            format!(
-                "must lie within ±u_max_v = {} (got {})",
-                self.u_max_v, self.safe_command_v
-            ),
+            "phi_m_s2",
+            phi_m_s2[0] > 0.0 && phi_m_s2[0] < phi_m_s2[1] && phi_m_s2[1] < phi_m_s2[2],
+            format!("must satisfy 0 < φ₁ < φ₂ < φ₃ (got {phi_m_s2:?})"),
+        );
+        v.check(
+            "eps_m_s3",
+            eps_m_s3[0] >= 0.0 && eps_m_s3[0] < eps_m_s3[1],
+            format!("must satisfy 0 <= ε₁ < ε₂ (got {eps_m_s3:?}; P2's 0.5 > 0.15 is the typo spec §2.9 swaps)"),
         );
     }
 }
 
-fn validate_boundary_layer(b: &BoundaryLayer, v: &mut Scoped<'_>) {
-    match *b {
-        BoundaryLayer::None => {}
-        BoundaryLayer::Fixed { phi_m_s2 } => v.positive("phi_m_s2", phi_m_s2),
-        BoundaryLayer::Varying {
-            phi_m_s2,
-            eps_m_s3,
-            dwell_s,
-        } => {
-            v.check(
-                "phi_m_s2",
-                phi_m_s2[0] > 0.0 && phi_m_s2[0] < phi_m_s2[1] && phi_m_s2[1] < phi_m_s2[2],
-                format!("must satisfy 0 < φ₁ < φ₂ < φ₃ (got {phi_m_s2:?})"),
-            );
-            v.check(
-                "eps_m_s3",
-                eps_m_s3[0] >= 0.0 && eps_m_s3[0] < eps_m_s3[1],
-                format!("must satisfy 0 <= ε₁ < ε₂ (got {eps_m_s3:?}; P2's 0.5 > 0.15 is the typo spec §2.9 swaps)"),
-            );
-            v.non_negative("dwell_s", dwell_s);
-        }
+/// `transient_s` lies in `[0, duration_s)` (a rule of every `[run]`).
+pub(super) fn check_transient(duration_s: f64, transient_s: f64, v: &mut Scoped<'_>) {
+    if transient_s.is_finite() && transient_s >= 0.0 && duration_s.is_finite() {
+        v.check(
+            "transient_s",
+            transient_s < duration_s,
+            format!("must be < duration_s = {duration_s} (got {transient_s})"),
+        );
     }
 }
 
@@ -270,17 +695,8 @@ impl Validate for ClosedLoopConfig {
         let r = &self.run;
         {
             let mut v = v.scope("run");
-            v.positive("duration_s", r.duration_s);
-            v.positive("sample_period_s", r.sample_period_s);
-            v.check(
-                "transient_s",
-                r.transient_s >= 0.0 && r.transient_s < r.duration_s,
-                format!(
-                    "must be in [0, duration_s = {}) (got {})",
-                    r.duration_s, r.transient_s
-                ),
-            );
-            v.check("trace_every", r.trace_every >= 1, "must be >= 1");
+            check_section(&mut v, RUN_PARAMS, r);
+            check_transient(r.duration_s, r.transient_s, &mut v);
         }
         match &self.plant {
             PlantConfig::P1(p) => {
@@ -295,17 +711,12 @@ impl Validate for ClosedLoopConfig {
         }
         if let Some(o) = &self.observer {
             let mut v = v.scope("observer");
-            o.common.model.validate(&mut v.scope("common.model"));
+            o.common.validate(&mut v.scope("common"));
             o.y.validate(&mut v.scope("y"));
             o.p_l.validate(&mut v.scope("p_l"));
             o.v_e.validate(&mut v.scope("v_e"));
         }
-        {
-            let m = &self.mapping;
-            let mut v = v.scope("mapping");
-            v.positive("friction_lpf_rad_s", m.friction_lpf_rad_s);
-            v.positive("bias_lpf_rad_s", m.bias_lpf_rad_s);
-        }
+        check_section(&mut v.scope("mapping"), MAPPING_PARAMS, &self.mapping);
         self.controller.validate(&mut v.scope("controller"));
         let l_max = self
             .controller
@@ -325,87 +736,18 @@ impl Validate for ClosedLoopConfig {
                 ),
             },
         );
-        if matches!(self.plant, PlantConfig::P1(_)) {
-            let rc = &self.realtime;
-            let mut v = v.scope("realtime");
-            let period_us = r.sample_period_s * 1e6;
-            let mut within_period = |key: &str, x: f64| {
-                v.check(
-                    key,
-                    (0.0..period_us).contains(&x),
-                    format!("must be in [0, the sample period {period_us} µs) (got {x})"),
-                )
-            };
-            within_period("phase_us", rc.phase_us);
-            within_period("prewarm_us", rc.prewarm_us);
-            v.positive("deadline_budget_us", rc.deadline_budget_us);
-            v.positive("lockstep_timeout_s", rc.lockstep_timeout_s);
-            v.check("watchdog_periods", rc.watchdog_periods >= 1, "must be >= 1");
-            v.check(
-                "plant_safe_command_v",
-                rc.plant_safe_command_v.is_finite()
-                    && rc.plant_safe_command_v.abs() <= self.controller.u_max_v,
-                format!(
-                    "must lie within ±controller.u_max_v (got {})",
-                    rc.plant_safe_command_v
-                ),
-            );
-            for (key, c) in [("controller", &rc.controller), ("plant", &rc.plant)] {
-                if let Err(e) = c.validate() {
-                    v.check(&format!("{key}.fifo_priority"), false, e.to_string());
-                }
-            }
+        super::reference::validate_reference(&self.reference, &mut v.scope("reference"));
+        for (name, rc) in &self.references {
+            let mut v = v.scope("references");
+            super::reference::validate_reference(rc, &mut v.scope(name));
         }
-        {
-            let sc = &self.safety;
-            let mut v = v.scope("safety");
-            v.check(
-                "y_max_m",
-                sc.y_min_m.is_finite() && sc.y_max_m.is_finite() && sc.y_max_m > sc.y_min_m,
-                format!("must be > y_min_m = {} (got {})", sc.y_min_m, sc.y_max_m),
-            );
-            v.positive("p_l_max_pa", sc.p_l_max_pa);
-            v.positive("v_e_max_v", sc.v_e_max_v);
-            v.check("max_seq_jump", sc.max_seq_jump >= 1, "must be >= 1");
-            v.check("trip_after", sc.trip_after >= 1, "must be >= 1");
-            v.check(
-                "stale_after_cycles",
-                sc.stale_after_cycles >= 1,
-                "must be >= 1",
-            );
-            v.check(
-                "overrun_trip_after",
-                sc.overrun_trip_after >= 1,
-                "must be >= 1",
-            );
-            v.check(
-                "status_every_cycles",
-                sc.status_every_cycles >= 1,
-                "must be >= 1",
-            );
-            v.non_negative("auto_rearm_after_s", sc.auto_rearm_after_s);
-            v.non_negative("rearm_blend_s", sc.rearm_blend_s);
-            // Axes beyond the file's last table repeat it: check each distinct entry once.
-            for (i, l) in sc.limits.iter().enumerate() {
-                if i > 0 && sc.limits[i - 1] == *l {
-                    continue;
-                }
-                let mut v = v.scope(&format!("limits[{i}]"));
-                v.check(
-                    "y_max_m",
-                    l.y_min_m.is_finite() && l.y_max_m.is_finite() && l.y_max_m > l.y_min_m,
-                    format!("must be > y_min_m = {} (got {})", l.y_min_m, l.y_max_m),
-                );
-                v.positive("p_l_abs_max_pa", l.p_l_abs_max_pa);
-                v.positive("u_abs_max_v", l.u_abs_max_v);
-            }
-        }
-        for (i, f) in self.faults.iter().enumerate() {
-            let mut v = v.scope(&format!("faults[{i}]"));
-            for (key, msg) in f.problems() {
-                v.check(key, false, msg);
-            }
-        }
+        self.realtime.validate(
+            matches!(self.plant, PlantConfig::P1(_)).then_some(r.sample_period_s),
+            self.controller.u_max_v,
+            &mut v.scope("realtime"),
+        );
+        validate_safety(&self.safety, &mut v.scope("safety"));
+        validate_faults(&self.faults, self.realtime.mode, v);
         if let Some(b) = &self.bridge {
             b.validate(
                 self.controller.u_max_v,
@@ -413,14 +755,7 @@ impl Validate for ClosedLoopConfig {
                 &mut v.scope("bridge"),
             );
         }
-        v.check(
-            "ipc.prefix",
-            !self.ipc.prefix.is_empty() && !self.ipc.prefix.contains(char::is_whitespace),
-            format!(
-                "must be a non-empty name without spaces (got `{}`)",
-                self.ipc.prefix
-            ),
-        );
+        validate_ipc(&self.ipc, &mut v.scope("ipc"));
         let mut names = std::collections::BTreeSet::new();
         for (i, var) in self.variants.iter().enumerate() {
             let mut v = v.scope(&format!("variants[{i}]"));
@@ -432,6 +767,9 @@ impl Validate for ClosedLoopConfig {
             if let Some(b) = &var.boundary_layer {
                 validate_boundary_layer(b, &mut v.scope("boundary_layer"));
             }
+            if let Some(s) = &var.surface {
+                validate_surface(s, &mut v.scope("surface"));
+            }
             if let Some(n) = &var.reference {
                 v.check(
                     "reference",
@@ -439,6 +777,18 @@ impl Validate for ClosedLoopConfig {
                     format!("no reference `{n}` in [references]"),
                 );
             }
+        }
+    }
+
+    fn validate_files(&self, base_dir: &Path, v: &mut Scoped<'_>) {
+        super::reference::validate_reference_files(
+            &self.reference,
+            base_dir,
+            &mut v.scope("reference"),
+        );
+        for (name, rc) in &self.references {
+            let mut v = v.scope("references");
+            super::reference::validate_reference_files(rc, base_dir, &mut v.scope(name));
         }
     }
 }

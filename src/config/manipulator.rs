@@ -1,4 +1,4 @@
-//! The configuration of `ehactl sim manipulator` (issue 6; `config/p3-two-link.toml`,
+//! The configuration of `ehactl sim manipulator` (`config/p3-two-link.toml`,
 //! `config/p3-single-link.toml`): P3's arms, their payloads, the ANDO and the controllers,
 //! and the cases to run on them.
 //!
@@ -7,6 +7,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::closed_loop::check_transient;
+use super::models::check_substep;
+use super::params::{Dflt::*, NO_MAX, Param, Range::*, Section, check_section, p, to_value};
 use super::{Scoped, Validate};
 use crate::control::obsmc::ArmLaw;
 use crate::model::manipulator::{SingleLink, TwoLink};
@@ -262,33 +265,590 @@ impl ManipulatorConfig {
     }
 }
 
-/// `xs` has one finite entry per joint.
-fn per_joint(v: &mut Scoped<'_>, key: &str, xs: &[f64], n: usize, positive: bool) {
+/// `[run]`'s keys (manipulator).
+pub const RUN_PARAMS: &[Param] = &[
+    p(
+        "duration_s",
+        "s",
+        Val("30.0"),
+        Positive,
+        "",
+        false,
+        "simulated time per case (P3: T = 30 s)",
+    ),
+    p(
+        "sample_period_s",
+        "s",
+        Val("0.001"),
+        Positive,
+        "",
+        false,
+        "control and observer period",
+    ),
+    p(
+        "substep_s",
+        "s",
+        Val("1e-4"),
+        Positive,
+        "divides `sample_period_s`",
+        false,
+        "RK4 sub-step of the arm",
+    ),
+    p(
+        "transient_s",
+        "s",
+        Val("2.0"),
+        NonNegative,
+        "< duration_s",
+        false,
+        "the \"after transient\" figures start here",
+    ),
+    p(
+        "trace_every",
+        "samples",
+        Val("10"),
+        Ints(1, NO_MAX),
+        "",
+        false,
+        "write every n-th sample to `trace.csv` and `frequency.csv`",
+    ),
+];
+
+/// `kind = "two_link"`: P3 eqs. (38)–(42), point masses at the link ends.
+pub const TWO_LINK_PARAMS: &[Param] = &[
+    p(
+        "kind",
+        "",
+        Req,
+        Any,
+        "`two_link`",
+        false,
+        "the two-link arm; the payload `[Δm₁, Δm₂]` is added to the masses",
+    ),
+    p(
+        "r1_m",
+        "m",
+        Val("0.4"),
+        Positive,
+        "",
+        false,
+        "length of link 1",
+    ),
+    p(
+        "r2_m",
+        "m",
+        Val("0.3"),
+        Positive,
+        "",
+        false,
+        "length of link 2",
+    ),
+    p(
+        "m1_kg",
+        "kg",
+        Val("2.2"),
+        Positive,
+        "",
+        false,
+        "nominal end mass 1",
+    ),
+    p(
+        "m2_kg",
+        "kg",
+        Val("1.6"),
+        Positive,
+        "",
+        false,
+        "nominal end mass 2",
+    ),
+    p(
+        "g_m_s2",
+        "m/s²",
+        Val("9.81"),
+        NonNegative,
+        "",
+        false,
+        "gravity",
+    ),
+];
+
+/// `kind = "single_link"`: P3 eq. (43).
+pub const SINGLE_LINK_PARAMS: &[Param] = &[
+    p(
+        "kind",
+        "",
+        Req,
+        Any,
+        "`single_link`",
+        false,
+        "`Mθ̈ + mgL cos θ = τ + Δ_m gL sin θ`, `M = (m_link/3 + m_load)L²`, `m = m_link/2 + m_load`",
+    ),
+    p(
+        "length_m",
+        "m",
+        Val("0.186"),
+        Positive,
+        "",
+        false,
+        "arm length `L`",
+    ),
+    p(
+        "link_mass_kg",
+        "kg",
+        Val("0.225"),
+        NonNegative,
+        "",
+        false,
+        "link mass",
+    ),
+    p(
+        "load_mass_kg",
+        "kg",
+        Val("0.298"),
+        NonNegative,
+        "link + load > 0",
+        false,
+        "load mass at the end",
+    ),
+    p(
+        "g_m_s2",
+        "m/s²",
+        Val("9.8"),
+        NonNegative,
+        "",
+        false,
+        "gravity",
+    ),
+];
+
+/// `[[payload]]`' keys.
+pub const PAYLOAD_PARAMS: &[Param] = &[
+    p(
+        "start_s",
+        "s",
+        Req,
+        NonNegative,
+        "increasing",
+        false,
+        "from then on the payload is this",
+    ),
+    p(
+        "delta_kg",
+        "kg",
+        Req,
+        Finite,
+        "per joint; two-link `m + Δm` > 0",
+        false,
+        "the payload per joint",
+    ),
+];
+
+/// `[reference]`'s keys (manipulator; also `reference` of a case).
+pub const REFERENCE_PARAMS: &[Param] = &[
+    p(
+        "amplitude_rad",
+        "rad",
+        Req,
+        Finite,
+        "per joint",
+        true,
+        "amplitude",
+    ),
+    p(
+        "omega_rad_s",
+        "rad/s",
+        Req,
+        Finite,
+        "per joint",
+        true,
+        "angular frequency",
+    ),
+    p(
+        "offset_rad",
+        "rad",
+        Opt("zeros"),
+        Finite,
+        "per joint",
+        true,
+        "offset",
+    ),
+];
+
+/// `[initial]`'s keys.
+pub const INITIAL_PARAMS: &[Param] = &[
+    p(
+        "error_rad",
+        "rad",
+        Opt("zeros"),
+        Finite,
+        "per joint",
+        false,
+        "`θ(0) − θ_d(0)`",
+    ),
+    p(
+        "error_rate_rad_s",
+        "rad/s",
+        Opt("zeros"),
+        Finite,
+        "per joint",
+        false,
+        "`θ̇(0) − θ̇_d(0)`",
+    ),
+];
+
+/// `[observer]`'s keys: the ANDO (P3 eqs. 8, 22).
+pub const OBSERVER_PARAMS: &[Param] = &[
+    p(
+        "eta_per_s",
+        "1/s",
+        Req,
+        Positive,
+        "η·T_s < 1",
+        true,
+        "`η`: `l·Jᵀ → ηI` (P3: 10 two-link, 6 single)",
+    ),
+    p(
+        "mu_per_s",
+        "1/s",
+        Req,
+        Positive,
+        "μ·T_s < 1",
+        true,
+        "`μ`: `‖lJᵀ − ηI‖` decays as `e^{−μt}` (P3: 5, 2)",
+    ),
+];
+
+/// `[observer.guard]`'s keys: where `Jᵀ` is singular (spec §3.8.2).
+pub const GUARD_PARAMS: &[Param] = &[
+    p(
+        "damping",
+        "",
+        Val("0.01"),
+        NonNegative,
+        "",
+        false,
+        "`ρ` of the damped inverse `J(JᵀJ + ρ²I)⁻¹` in (22), in `Jᵀ`'s unit; 0 = plain inverse",
+    ),
+    p(
+        "det_min",
+        "",
+        Val("0.1"),
+        NonNegative,
+        "",
+        true,
+        "the gain is frozen while `|det Jᵀ|` is below this (unit of `det Jᵀ`); 0 = never",
+    ),
+    p(
+        "reseed_on_exit",
+        "",
+        Val("true"),
+        Any,
+        "",
+        false,
+        "on leaving the frozen window restart `l = η(Jᵀ)⁻¹`, `Δ̂` kept continuous",
+    ),
+];
+
+/// `[controller]`'s keys: BSMC (P3 eq. 6) and OBSMC (eq. 33).
+pub const CONTROLLER_PARAMS: &[Param] = &[
+    p(
+        "law",
+        "",
+        Req,
+        Any,
+        "`bsmc`, `obsmc`",
+        false,
+        "`τ = Φ − ρ₀ sw(s)` or `τ = Φ − Jᵀ(Δ̂ + γ sw(Js))`",
+    ),
+    p(
+        "lambda_per_s",
+        "1/s",
+        Req,
+        Positive,
+        "per joint",
+        true,
+        "`Λ` of `s = ė + Λe`",
+    ),
+    p(
+        "gamma_kg",
+        "kg",
+        Req,
+        NonNegative,
+        "",
+        true,
+        "OBSMC switching gain `γ` (P3: 0.35)",
+    ),
+    p(
+        "rho0_nm",
+        "N·m",
+        Req,
+        NonNegative,
+        "",
+        true,
+        "BSMC switching gain `ρ₀` (P3: 8)",
+    ),
+    p(
+        "switching",
+        "",
+        Req,
+        Any,
+        "`sign`, `smooth`",
+        false,
+        "`sw = sign`, or `x/(|x| + ε)` as P3's experiments",
+    ),
+    p(
+        "epsilon_s_rad_s",
+        "rad/s",
+        Req,
+        Positive,
+        "",
+        true,
+        "BSMC's `ε`, on `s`",
+    ),
+    p(
+        "epsilon_js_nm_rad_per_kg_s",
+        "N·m·rad/(kg·s)",
+        Req,
+        Positive,
+        "",
+        true,
+        "OBSMC's `ε`, on `Js`",
+    ),
+];
+
+/// `[[cases]]`' keys.
+pub const CASE_PARAMS: &[Param] = &[
+    p(
+        "name",
+        "",
+        Req,
+        Any,
+        "unique; letters, digits, `_`, `-`",
+        false,
+        "the key in `summary.json` and the prefix of the trace columns",
+    ),
+    p(
+        "law",
+        "",
+        Opt("`controller.law`"),
+        Any,
+        "",
+        false,
+        "override",
+    ),
+    p(
+        "reference",
+        "",
+        Opt("`[reference]`"),
+        Any,
+        "a table as `[reference]`",
+        false,
+        "override",
+    ),
+    p(
+        "guard",
+        "",
+        Opt("`[observer.guard]`"),
+        Any,
+        "a table as `[observer.guard]`",
+        false,
+        "override",
+    ),
+];
+
+/// `[frequency]`'s keys: P3 Fig. 10 (optional).
+pub const FREQUENCY_PARAMS: &[Param] = &[
+    p(
+        "omegas_rad_s",
+        "rad/s",
+        Val("[0.2, 0.6, 1.0, 2.0]"),
+        Positive,
+        "at least one",
+        false,
+        "disturbance frequencies",
+    ),
+    p(
+        "amplitude_rad_s2",
+        "rad/s²",
+        Val("1.0"),
+        Positive,
+        "",
+        false,
+        "`A`",
+    ),
+    p(
+        "ndo_gain_per_s",
+        "1/s",
+        Val("6.0"),
+        Positive,
+        "L·T_s < 1",
+        false,
+        "Chen's NDO gain `L` (spec §3.7: η)",
+    ),
+    p(
+        "duration_s",
+        "s",
+        Val("60.0"),
+        Positive,
+        "",
+        false,
+        "simulated time per frequency",
+    ),
+    p(
+        "steady_from_s",
+        "s",
+        Val("20.0"),
+        NonNegative,
+        "< duration_s",
+        false,
+        "the steady-state maxima start here",
+    ),
+];
+
+/// `[scoring]`'s keys (manipulator).
+pub const SCORING_PARAMS: &[Param] = &[p(
+    "settle_band",
+    "",
+    Val("0.05"),
+    Positive,
+    "< 1",
+    false,
+    "an estimate has settled once it stays within this fraction of the true payload until the next change",
+)];
+
+/// A case of the sections' default instances.
+fn sample_case() -> ArmCase {
+    ArmCase {
+        name: "default".into(),
+        law: None,
+        reference: None,
+        guard: None,
+    }
+}
+
+/// The sections of this module.
+pub const SECTIONS: &[Section] = &[
+    Section {
+        id: "manipulator.run",
+        paths: &["run"],
+        params: RUN_PARAMS,
+        default: || to_value(&ArmRun::default()),
+    },
+    Section {
+        id: "plant.two_link",
+        paths: &["plant"],
+        params: TWO_LINK_PARAMS,
+        default: || to_value(&ArmConfig::TwoLink(TwoLink::default())),
+    },
+    Section {
+        id: "plant.single_link",
+        paths: &["plant"],
+        params: SINGLE_LINK_PARAMS,
+        default: || to_value(&ArmConfig::SingleLink(SingleLink::default())),
+    },
+    Section {
+        id: "payload",
+        paths: &["payload"],
+        params: PAYLOAD_PARAMS,
+        default: || {
+            to_value(&PayloadStep {
+                start_s: 0.0,
+                delta_kg: vec![0.0],
+            })
+        },
+    },
+    Section {
+        id: "manipulator.reference",
+        paths: &["reference", "cases.reference"],
+        params: REFERENCE_PARAMS,
+        default: || {
+            to_value(&SineReference {
+                amplitude_rad: vec![1.0],
+                omega_rad_s: vec![1.0],
+                offset_rad: vec![0.0],
+            })
+        },
+    },
+    Section {
+        id: "manipulator.initial",
+        paths: &["initial"],
+        params: INITIAL_PARAMS,
+        default: || to_value(&ArmInitial::default()),
+    },
+    Section {
+        id: "manipulator.observer",
+        paths: &["observer"],
+        params: OBSERVER_PARAMS,
+        default: || {
+            to_value(&AndoParams {
+                eta_per_s: 10.0,
+                mu_per_s: 5.0,
+                guard: SingularGuard::default(),
+            })
+        },
+    },
+    Section {
+        id: "observer.guard",
+        paths: &["observer.guard", "cases.guard"],
+        params: GUARD_PARAMS,
+        default: || to_value(&SingularGuard::default()),
+    },
+    Section {
+        id: "manipulator.controller",
+        paths: &["controller"],
+        params: CONTROLLER_PARAMS,
+        default: || {
+            to_value(&ArmControllerConfig {
+                law: ArmLaw::Obsmc,
+                lambda_per_s: vec![10.0],
+                gamma_kg: 0.35,
+                rho0_nm: 8.0,
+                switching: SwitchKind::Smooth,
+                epsilon_s_rad_s: 0.01,
+                epsilon_js_nm_rad_per_kg_s: 0.01,
+            })
+        },
+    },
+    Section {
+        id: "cases",
+        paths: &["cases"],
+        params: CASE_PARAMS,
+        default: || to_value(&sample_case()),
+    },
+    Section {
+        id: "frequency",
+        paths: &["frequency"],
+        params: FREQUENCY_PARAMS,
+        default: || to_value(&FrequencyStudy::default()),
+    },
+    Section {
+        id: "manipulator.scoring",
+        paths: &["scoring"],
+        params: SCORING_PARAMS,
+        default: || to_value(&ArmScoring::default()),
+    },
+];
+
+/// `xs` has one entry per joint (its values' range is declared).
+fn per_joint(v: &mut Scoped<'_>, key: &str, xs: &[f64], n: usize) {
     v.check(
         key,
         xs.len() == n,
         format!("needs one value per joint ({n}), got {}", xs.len()),
     );
-    for (i, &x) in xs.iter().enumerate() {
-        if positive {
-            v.positive(&format!("{key}[{i}]"), x);
-        } else {
-            v.finite(&format!("{key}[{i}]"), x);
-        }
-    }
 }
 
 fn validate_reference(r: &SineReference, n: usize, v: &mut Scoped<'_>) {
-    per_joint(v, "amplitude_rad", &r.amplitude_rad, n, false);
-    per_joint(v, "omega_rad_s", &r.omega_rad_s, n, false);
+    check_section(v, REFERENCE_PARAMS, r);
+    per_joint(v, "amplitude_rad", &r.amplitude_rad, n);
+    per_joint(v, "omega_rad_s", &r.omega_rad_s, n);
     if !r.offset_rad.is_empty() {
-        per_joint(v, "offset_rad", &r.offset_rad, n, false);
+        per_joint(v, "offset_rad", &r.offset_rad, n);
     }
 }
 
 fn validate_guard(g: &SingularGuard, v: &mut Scoped<'_>) {
-    v.non_negative("damping", g.damping);
-    v.non_negative("det_min", g.det_min);
+    check_section(v, GUARD_PARAMS, g);
 }
 
 impl Validate for ManipulatorConfig {
@@ -297,66 +857,40 @@ impl Validate for ManipulatorConfig {
         let r = &self.run;
         {
             let mut v = v.scope("run");
-            v.positive("duration_s", r.duration_s);
-            v.positive("sample_period_s", r.sample_period_s);
-            v.positive("substep_s", r.substep_s);
-            if r.substep_s > 0.0 && r.sample_period_s > 0.0 {
-                let k = r.sample_period_s / r.substep_s;
-                v.check(
-                    "substep_s",
-                    k.round() >= 1.0 && (k - k.round()).abs() <= 1e-9 * k,
-                    format!(
-                        "must divide the sample period {} s into whole sub-steps (got {} s)",
-                        r.sample_period_s, r.substep_s
-                    ),
-                );
-            }
-            v.check(
-                "transient_s",
-                r.transient_s >= 0.0 && r.transient_s < r.duration_s,
-                format!(
-                    "must be in [0, duration_s = {}) (got {})",
-                    r.duration_s, r.transient_s
-                ),
-            );
-            v.check("trace_every", r.trace_every >= 1, "must be >= 1");
+            check_section(&mut v, RUN_PARAMS, r);
+            check_substep(r.substep_s, r.sample_period_s, &mut v);
+            check_transient(r.duration_s, r.transient_s, &mut v);
         }
-        {
-            let mut v = v.scope("plant");
-            match &self.plant {
-                ArmConfig::TwoLink(a) => {
-                    v.positive("r1_m", a.r1_m);
-                    v.positive("r2_m", a.r2_m);
-                    v.positive("m1_kg", a.m1_kg);
-                    v.positive("m2_kg", a.m2_kg);
-                    v.non_negative("g_m_s2", a.g_m_s2);
-                }
-                ArmConfig::SingleLink(a) => {
-                    v.positive("length_m", a.length_m);
-                    v.non_negative("link_mass_kg", a.link_mass_kg);
-                    v.non_negative("load_mass_kg", a.load_mass_kg);
-                    v.check(
-                        "load_mass_kg",
-                        a.link_mass_kg + a.load_mass_kg > 0.0,
-                        "the arm needs some mass (link_mass_kg + load_mass_kg > 0)",
-                    );
-                    v.non_negative("g_m_s2", a.g_m_s2);
-                }
+        match &self.plant {
+            ArmConfig::TwoLink(_) => {
+                check_section(&mut v.scope("plant"), TWO_LINK_PARAMS, &self.plant)
+            }
+            ArmConfig::SingleLink(a) => {
+                let mut v = v.scope("plant");
+                check_section(&mut v, SINGLE_LINK_PARAMS, &self.plant);
+                v.check(
+                    "load_mass_kg",
+                    a.link_mass_kg + a.load_mass_kg > 0.0,
+                    "the arm needs some mass (link_mass_kg + load_mass_kg > 0)",
+                );
             }
         }
         let mut last = f64::NEG_INFINITY;
         for (i, p) in self.payload.iter().enumerate() {
             let mut v = v.scope(&format!("payload[{i}]"));
-            v.check(
-                "start_s",
-                p.start_s.is_finite() && p.start_s >= 0.0 && p.start_s > last,
-                format!(
-                    "must be >= 0 and after the previous step's start (got {})",
-                    p.start_s
-                ),
-            );
+            check_section(&mut v, PAYLOAD_PARAMS, p);
+            if p.start_s.is_finite() && p.start_s >= 0.0 {
+                v.check(
+                    "start_s",
+                    p.start_s > last,
+                    format!(
+                        "must be after the previous step's start {last} (got {})",
+                        p.start_s
+                    ),
+                );
+            }
             last = p.start_s;
-            per_joint(&mut v, "delta_kg", &p.delta_kg, n, false);
+            per_joint(&mut v, "delta_kg", &p.delta_kg, n);
             // The two-link arm's true masses m + Δm must stay positive.
             if let ArmConfig::TwoLink(a) = &self.plant
                 && p.delta_kg.len() == 2
@@ -372,18 +906,18 @@ impl Validate for ManipulatorConfig {
         {
             let mut v = v.scope("initial");
             let i = &self.initial;
+            check_section(&mut v, INITIAL_PARAMS, i);
             if !i.error_rad.is_empty() {
-                per_joint(&mut v, "error_rad", &i.error_rad, n, false);
+                per_joint(&mut v, "error_rad", &i.error_rad, n);
             }
             if !i.error_rate_rad_s.is_empty() {
-                per_joint(&mut v, "error_rate_rad_s", &i.error_rate_rad_s, n, false);
+                per_joint(&mut v, "error_rate_rad_s", &i.error_rate_rad_s, n);
             }
         }
         {
             let o = &self.observer;
             let mut v = v.scope("observer");
-            v.positive("eta_per_s", o.eta_per_s);
-            v.positive("mu_per_s", o.mu_per_s);
+            check_section(&mut v, OBSERVER_PARAMS, o);
             let ts = r.sample_period_s;
             v.check(
                 "eta_per_s",
@@ -406,11 +940,8 @@ impl Validate for ManipulatorConfig {
         {
             let c = &self.controller;
             let mut v = v.scope("controller");
-            per_joint(&mut v, "lambda_per_s", &c.lambda_per_s, n, true);
-            v.non_negative("gamma_kg", c.gamma_kg);
-            v.non_negative("rho0_nm", c.rho0_nm);
-            v.positive("epsilon_s_rad_s", c.epsilon_s_rad_s);
-            v.positive("epsilon_js_nm_rad_per_kg_s", c.epsilon_js_nm_rad_per_kg_s);
+            check_section(&mut v, CONTROLLER_PARAMS, c);
+            per_joint(&mut v, "lambda_per_s", &c.lambda_per_s, n);
         }
         let mut names = std::collections::BTreeSet::new();
         for (i, c) in self.cases.iter().enumerate() {
@@ -440,38 +971,36 @@ impl Validate for ManipulatorConfig {
         }
         if let Some(f) = &self.frequency {
             let mut v = v.scope("frequency");
+            check_section(&mut v, FREQUENCY_PARAMS, f);
             v.check(
                 "omegas_rad_s",
                 !f.omegas_rad_s.is_empty(),
                 "needs at least one frequency",
             );
-            for (i, &w) in f.omegas_rad_s.iter().enumerate() {
-                v.positive(&format!("omegas_rad_s[{i}]"), w);
-            }
-            v.positive("amplitude_rad_s2", f.amplitude_rad_s2);
-            v.positive("ndo_gain_per_s", f.ndo_gain_per_s);
             v.check(
                 "ndo_gain_per_s",
                 f.ndo_gain_per_s * r.sample_period_s < 1.0,
                 "L·T_s must be < 1 for the explicit Euler step",
             );
-            v.positive("duration_s", f.duration_s);
-            v.check(
-                "steady_from_s",
-                f.steady_from_s >= 0.0 && f.steady_from_s < f.duration_s,
-                format!(
-                    "must be in [0, duration_s = {}) (got {})",
-                    f.duration_s, f.steady_from_s
-                ),
-            );
+            if f.steady_from_s.is_finite() && f.steady_from_s >= 0.0 {
+                v.check(
+                    "steady_from_s",
+                    f.steady_from_s < f.duration_s,
+                    format!(
+                        "must be < duration_s = {} (got {})",
+                        f.duration_s, f.steady_from_s
+                    ),
+                );
+            }
         }
         {
             let s = &self.scoring;
             let mut v = v.scope("scoring");
+            check_section(&mut v, SCORING_PARAMS, s);
             v.check(
                 "settle_band",
-                s.settle_band > 0.0 && s.settle_band < 1.0,
-                format!("must be in (0, 1) (got {})", s.settle_band),
+                s.settle_band < 1.0,
+                format!("must be < 1 (got {})", s.settle_band),
             );
         }
     }

@@ -1,25 +1,35 @@
 //! Configuration: TOML presets with `deny_unknown_fields`, validated together, every error
 //! naming the file, line and key ([`error`]).
 //!
-//! Each parameter is declared once, in its struct: the field name carries the unit, the doc
-//! comment the meaning and source, `Default` the default, and the struct's `validate` the
-//! valid range. `docs/config.md` tabulates them.
+//! Each parameter is declared once, in its section's `PARAMS` table ([`params`]): key (unit in
+//! the name), unit, default, range, whether it may change while running, and one line of
+//! description. The range checks of every section come from those tables; the rules between
+//! keys are code beside them, in the same style ([`Scoped`]). `docs/config.md`'s tables are
+//! generated from the declarations and a test keeps them, `Default` and the structs' keys in
+//! step with them.
+//!
+//! Every command that reads a config goes through [`load`] (or [`check_file`], which also
+//! tells the kind of file), so `ehactl check-config` refuses exactly what the commands refuse.
 
 pub mod bridge;
 pub mod closed_loop;
 pub mod error;
 pub mod manipulator;
+pub mod models;
 pub mod observers;
+pub mod params;
 pub mod realtime;
+pub mod reference;
+pub mod runtime;
 
 pub use error::{ConfigError, ConfigErrors, LoadError, Scoped, Validator};
+pub use models::{validate_p2, validate_rig};
 
 use std::path::Path;
 
-use crate::model::eha::EhaParams;
-use crate::model::friction::Friction;
-use crate::model::p1::P1RigParams;
-use crate::model::p2::P2CylinderParams;
+use closed_loop::ClosedLoopConfig;
+use manipulator::ManipulatorConfig;
+use observers::ObserverStudyConfig;
 
 /// The exit code of a process refused for a bad configuration (`EX_CONFIG` of sysexits.h).
 pub const EXIT_BAD_CONFIG: i32 = 78;
@@ -28,6 +38,10 @@ pub const EXIT_BAD_CONFIG: i32 = 78;
 pub trait Validate {
     /// Record every violated rule in `v`, with keys relative to this struct.
     fn validate(&self, v: &mut Scoped<'_>);
+
+    /// Record every rule that needs the files the config names (read relative to `base_dir`,
+    /// the config file's folder), e.g. a reference table. Only [`load`] runs it.
+    fn validate_files(&self, _base_dir: &Path, _v: &mut Scoped<'_>) {}
 }
 
 /// Parse and validate a config of type `T` from its source text.
@@ -51,154 +65,65 @@ where
         path: path.to_path_buf(),
         source,
     })?;
-    let cfg = from_str(path, &src).map_err(LoadError::Invalid)?;
+    let cfg: T = from_str(path, &src).map_err(LoadError::Invalid)?;
+    let mut v = Validator::new();
+    let base = path.parent().unwrap_or(Path::new(""));
+    cfg.validate_files(base, &mut v.scope(""));
+    v.finish(path, &src).map_err(LoadError::Invalid)?;
     Ok((cfg, src))
 }
 
-impl Validate for EhaParams {
-    fn validate(&self, v: &mut Scoped<'_>) {
-        v.positive("mass_kg", self.mass_kg);
-        v.positive("piston_area_m2", self.piston_area_m2);
-        v.positive("chamber_volume_m3", self.chamber_volume_m3);
-        v.positive("bulk_modulus_pa", self.bulk_modulus_pa);
-        v.positive("kq_m3_per_s_v_sqrt_pa", self.kq_m3_per_s_v_sqrt_pa);
-        v.positive("ke_v_per_v", self.ke_v_per_v);
-        v.positive("valve_omega_rad_s", self.valve_omega_rad_s);
-        v.positive("valve_zeta", self.valve_zeta);
-        v.positive("supply_pressure_pa", self.supply_pressure_pa);
-        v.non_negative("viscous_n_s_per_m", self.viscous_n_s_per_m);
-    }
+/// A config file of any kind, loaded and validated by [`load`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum Kind {
+    /// `ehactl sim observers` (`config/p1-*.toml`).
+    ObserverStudy(Box<ObserverStudyConfig>),
+    /// `ehactl sim closed-loop` and the real-time processes (`config/rig.toml`, …).
+    ClosedLoop(Box<ClosedLoopConfig>),
+    /// `ehactl sim manipulator` (`config/p3-*.toml`).
+    Manipulator(Box<ManipulatorConfig>),
 }
 
-impl Validate for Friction {
-    fn validate(&self, v: &mut Scoped<'_>) {
-        let levels = |v: &mut Scoped<'_>, fc: f64, fs: f64, vs: f64| {
-            v.positive("coulomb_n", fc);
-            v.positive("stribeck_velocity_m_s", vs);
-            v.check(
-                "static_n",
-                fs.is_finite() && fs >= fc,
-                format!("must be >= coulomb_n = {fc} (got {fs})"),
-            );
-        };
+impl Kind {
+    /// The effective config (defaults filled in) as TOML.
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
         match self {
-            Friction::None => {}
-            Friction::Stribeck(s) => {
-                levels(v, s.coulomb_n, s.static_n, s.stribeck_velocity_m_s);
-                v.positive("tanh_velocity_m_s", s.tanh_velocity_m_s);
-            }
-            Friction::Lugre(l) => {
-                levels(v, l.coulomb_n, l.static_n, l.stribeck_velocity_m_s);
-                v.positive("sigma0_n_per_m", l.sigma0_n_per_m);
-                v.non_negative("sigma1_n_s_per_m", l.sigma1_n_s_per_m);
-            }
+            Kind::ObserverStudy(c) => toml::to_string_pretty(c),
+            Kind::ClosedLoop(c) => toml::to_string_pretty(c),
+            Kind::Manipulator(c) => toml::to_string_pretty(c),
         }
     }
 }
 
-/// Checks of the rig that depend on the sample period the rig is stepped with.
-pub fn validate_rig(p: &P1RigParams, sample_period_s: f64, v: &mut Scoped<'_>) {
-    p.actuator.validate(&mut v.scope("actuator"));
-    p.friction.validate(&mut v.scope("friction"));
-    v.non_negative("dead_zone_v", p.dead_zone_v);
-    v.finite("spool_bias_v", p.spool_bias_v);
-    v.non_negative("leakage_m3_per_s_pa", p.leakage_m3_per_s_pa);
-    v.non_negative("load.stiffness_n_per_m", p.load.stiffness_n_per_m);
-    v.non_negative("load.damping_n_s_per_m", p.load.damping_n_s_per_m);
-    v.finite("stroke_min_m", p.stroke_min_m);
-    v.check(
-        "stroke_max_m",
-        p.stroke_max_m.is_finite() && p.stroke_max_m > p.stroke_min_m,
-        format!(
-            "must be > stroke_min_m = {} (got {})",
-            p.stroke_min_m, p.stroke_max_m
-        ),
-    );
-    v.check(
-        "initial.y_m",
-        p.initial.y_m >= p.stroke_min_m && p.initial.y_m <= p.stroke_max_m,
-        format!(
-            "must lie within the stroke [{}, {}] (got {})",
-            p.stroke_min_m, p.stroke_max_m, p.initial.y_m
-        ),
-    );
-    v.non_negative("noise.y_m", p.noise.y_m);
-    v.non_negative("noise.p_l_pa", p.noise.p_l_pa);
-    v.non_negative("noise.v_e_v", p.noise.v_e_v);
-    check_substep(p.substep_s, sample_period_s, v);
+/// The kind of a config's source, told by its sections: a manipulator's `kind = "two_link"` /
+/// `"single_link"`, a closed loop's `[controller]`, otherwise an observer study.
+pub fn kind_of(src: &str) -> &'static str {
+    let manipulator = src.lines().any(|l| {
+        let l = l.split('#').next().unwrap_or("").replace(' ', "");
+        l == "kind=\"two_link\"" || l == "kind=\"single_link\""
+    });
+    if manipulator {
+        "manipulator"
+    } else if src
+        .lines()
+        .any(|l| l.trim_start().starts_with("[controller"))
+    {
+        "closed_loop"
+    } else {
+        "observer_study"
+    }
 }
 
-/// Checks of P2's cylinder (spec §2.1) stepped at `sample_period_s`.
-pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_>) {
-    v.positive("supply_pressure_pa", p.supply_pressure_pa);
-    v.check(
-        "tank_pressure_pa",
-        p.tank_pressure_pa >= 0.0 && p.tank_pressure_pa < p.supply_pressure_pa,
-        format!(
-            "must be in [0, supply_pressure_pa) (got {})",
-            p.tank_pressure_pa
-        ),
-    );
-    for (k, x) in [
-        ("volume1_m3", p.volume1_m3),
-        ("volume2_m3", p.volume2_m3),
-        ("area1_m2", p.area1_m2),
-        ("area2_m2", p.area2_m2),
-        ("stroke_m", p.stroke_m),
-        ("mass_kg", p.mass_kg),
-        ("bulk_modulus_pa", p.bulk_modulus_pa),
-        ("density_kg_m3", p.density_kg_m3),
-        ("discharge_coefficient", p.discharge_coefficient),
-        ("area_gradient1_m", p.area_gradient1_m),
-        ("area_gradient2_m", p.area_gradient2_m),
-        ("spool_gain_m_per_v", p.spool_gain_m_per_v),
-    ] {
-        v.positive(k, x);
-    }
-    v.non_negative("viscous_n_s_per_m", p.viscous_n_s_per_m);
-    v.non_negative("load_stiffness_n_per_m", p.load_stiffness_n_per_m);
-    v.non_negative("leakage_m3_per_s_pa", p.leakage_m3_per_s_pa);
-    Friction::Lugre(p.friction).validate(&mut v.scope("friction"));
-    let half = 0.5 * p.stroke_m;
-    v.check(
-        "volume1_m3",
-        p.volume1_m3 > p.area1_m2 * half,
-        format!(
-            "must exceed area1_m2·stroke_m/2 = {} so chamber 1 never empties",
-            p.area1_m2 * half
-        ),
-    );
-    v.check(
-        "volume2_m3",
-        p.volume2_m3 > p.area2_m2 * half,
-        format!(
-            "must exceed area2_m2·stroke_m/2 = {} so chamber 2 never empties",
-            p.area2_m2 * half
-        ),
-    );
-    v.check(
-        "initial.x_p_m",
-        p.initial.x_p_m.abs() <= half,
-        format!(
-            "must lie within ±stroke_m/2 = {half} (got {})",
-            p.initial.x_p_m
-        ),
-    );
-    check_substep(p.substep_s, sample_period_s, v);
-}
-
-/// `substep_s` is positive and divides the sample period into whole RK4 sub-steps.
-fn check_substep(substep_s: f64, sample_period_s: f64, v: &mut Scoped<'_>) {
-    v.positive("substep_s", substep_s);
-    if substep_s > 0.0 && sample_period_s > 0.0 {
-        let n = sample_period_s / substep_s;
-        v.check(
-            "substep_s",
-            n.round() >= 1.0 && (n - n.round()).abs() <= 1e-9 * n,
-            format!(
-                "must divide the sample period {sample_period_s} s into whole sub-steps \
-                 (got {substep_s} s, {n} sub-steps)"
-            ),
-        );
-    }
+/// `ehactl check-config`: reads `path`, tells its kind ([`kind_of`]) and validates it exactly
+/// as the commands that run it do ([`load`]).
+pub fn check_file(path: &Path) -> Result<Kind, LoadError> {
+    let src = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(match kind_of(&src) {
+        "manipulator" => Kind::Manipulator(Box::new(load(path)?.0)),
+        "closed_loop" => Kind::ClosedLoop(Box::new(load(path)?.0)),
+        _ => Kind::ObserverStudy(Box::new(load(path)?.0)),
+    })
 }

@@ -1,11 +1,13 @@
 //! The configuration of the offline observer comparison, `ehactl sim observers`
-//! (issue 2; `config/p1-paper.toml`, `config/p1-tuned.toml`).
+//! (`config/p1-paper.toml`, `config/p1-tuned.toml`).
 //!
 //! One simulated P1 rig, one excitation, three observers (`hsmo`, `ahsmo`, `aplus`) that
 //! share the reading, the `ν` coefficients and the nominal model and differ in their gain laws.
 
 use serde::{Deserialize, Serialize};
 
+use super::closed_loop::check_transient;
+use super::params::{Dflt::*, NO_MAX, Param, Range::*, Section, check_section, p, to_value};
 use super::{Scoped, Validate, validate_rig};
 use crate::model::eha::EhaParams;
 use crate::model::p1::P1RigParams;
@@ -277,12 +279,13 @@ impl GainConfig {
 
 impl Validate for GainConfig {
     fn validate(&self, v: &mut Scoped<'_>) {
-        v.positive("m0", self.m0);
-        v.non_negative("delta", self.delta);
-        if let Some(m_max) = self.m_max {
+        check_section(v, GAIN_PARAMS, self);
+        if let Some(m_max) = self.m_max
+            && m_max.is_finite()
+        {
             v.check(
                 "m_max",
-                m_max.is_finite() && m_max >= self.m0,
+                m_max >= self.m0,
                 format!("must be >= m0 = {} (got {m_max})", self.m0),
             );
         }
@@ -302,7 +305,9 @@ impl Validate for GainConfig {
         ];
         let mut given = 0;
         for (key, value, law) in rates {
-            let Some(x) = value else { continue };
+            if value.is_none() {
+                continue;
+            }
             if law != self.law {
                 v.check(
                     key,
@@ -312,7 +317,6 @@ impl Validate for GainConfig {
                 continue;
             }
             given += 1;
-            v.non_negative(key, x);
         }
         let wanted = match self.law {
             LawName::Fixed => None,
@@ -421,57 +425,438 @@ impl ObserverStudyConfig {
     }
 }
 
+/// `[run]`'s keys (observer study).
+pub const RUN_PARAMS: &[Param] = &[
+    p(
+        "duration_s",
+        "s",
+        Val("20.0"),
+        Positive,
+        "",
+        false,
+        "simulated time",
+    ),
+    p(
+        "sample_period_s",
+        "s",
+        Val("0.001"),
+        Positive,
+        "",
+        false,
+        "sample (control) period `T_s`",
+    ),
+    p(
+        "transient_s",
+        "s",
+        Val("2.0"),
+        NonNegative,
+        "< duration_s",
+        false,
+        "samples before this are left out of the \"after transient\" RMS",
+    ),
+    p(
+        "seed",
+        "",
+        Val("1"),
+        Any,
+        "u64",
+        false,
+        "seed of the sensor noise; the same seed gives a bit-identical trace",
+    ),
+    p(
+        "trace_every",
+        "samples",
+        Val("1"),
+        Ints(1, NO_MAX),
+        "",
+        false,
+        "write every n-th sample to `trace.csv`",
+    ),
+];
+
+/// `[input]`'s keys.
+pub const INPUT_PARAMS: &[Param] = &[
+    p(
+        "offset_v",
+        "V",
+        Val("0.0"),
+        Finite,
+        "",
+        false,
+        "constant part",
+    ),
+    p(
+        "sines",
+        "",
+        Opt("2 V @ 0.5 Hz, 0.5 V @ 1.7 Hz"),
+        Any,
+        "tables as below",
+        false,
+        "`[[input.sines]]`",
+    ),
+    p(
+        "drift_gain_v_per_m",
+        "V/m",
+        Val("5.0"),
+        NonNegative,
+        "",
+        false,
+        "drift-loop gain `k_p` on the measured position",
+    ),
+    p(
+        "drift_target_m",
+        "m",
+        Val("0.0"),
+        Finite,
+        "",
+        false,
+        "position the drift loop holds",
+    ),
+    p(
+        "u_max_v",
+        "V",
+        Val("10.0"),
+        Positive,
+        "",
+        false,
+        "command limit",
+    ),
+];
+
+/// `[[input.sines]]`' keys.
+pub const SINE_PARAMS: &[Param] = &[
+    p("amplitude_v", "V", Req, Finite, "", false, "amplitude"),
+    p(
+        "frequency_hz",
+        "Hz",
+        Req,
+        NonNegative,
+        "",
+        false,
+        "frequency",
+    ),
+    p("phase_rad", "rad", Val("0.0"), Finite, "", false, "phase"),
+];
+
+/// `[observer]`'s keys (observer study; `[observer.common]` in the closed loop).
+pub const COMMON_PARAMS: &[Param] = &[
+    p(
+        "form",
+        "",
+        Val("\"differentiator\""),
+        Any,
+        "`differentiator`, `model`",
+        false,
+        "reading A (differentiators + eq. 13) or B (model injected), spec §1.3, §1.9",
+    ),
+    p(
+        "stepping",
+        "",
+        Val("\"gauss_seidel\""),
+        Any,
+        "`gauss_seidel`, `euler`",
+        false,
+        "channel update order of reading B (spec §1.9)",
+    ),
+    p(
+        "discretisation",
+        "",
+        Val("\"euler\""),
+        Any,
+        "`euler`, `taylor`",
+        false,
+        "P1's explicit Euler, or Livne–Levant (2014) Taylor terms",
+    ),
+    p(
+        "nu_y",
+        "",
+        Val("[3.0, 1.5, 1.1]"),
+        Positive,
+        "3 values",
+        false,
+        "`ν` of the y channel (P1 eq. 12)",
+    ),
+    p(
+        "nu_p_l",
+        "",
+        Val("[1.5, 1.1]"),
+        Positive,
+        "2 values",
+        false,
+        "`ν` of the P_L channel",
+    ),
+    p(
+        "nu_v_e",
+        "",
+        Val("[3.0, 1.5, 1.1]"),
+        Positive,
+        "3 values",
+        false,
+        "`ν` of the v_e channel",
+    ),
+    p(
+        "divergence_y_m",
+        "m",
+        Val("0.05"),
+        Positive,
+        "",
+        true,
+        "`|σ₀ − y|` beyond which the observer counts as diverged",
+    ),
+    p(
+        "divergence_p_l_pa",
+        "Pa",
+        Val("5e6"),
+        Positive,
+        "",
+        true,
+        "the same for P_L",
+    ),
+    p(
+        "divergence_v_e_v",
+        "V",
+        Val("10.0"),
+        Positive,
+        "",
+        true,
+        "the same for v_e",
+    ),
+];
+
+/// `[observer.initial_error]`: `σ₀ = z₀ + error` at t = 0.
+pub const INITIAL_ERROR_PARAMS: &[Param] = &[
+    p(
+        "y_m",
+        "m",
+        Val("0.0"),
+        Finite,
+        "",
+        false,
+        "position channel",
+    ),
+    p(
+        "p_l_pa",
+        "Pa",
+        Val("0.0"),
+        Finite,
+        "",
+        false,
+        "load-pressure channel",
+    ),
+    p(
+        "v_e_v",
+        "V",
+        Val("0.0"),
+        Finite,
+        "",
+        false,
+        "spool-signal channel",
+    ),
+];
+
+/// One channel's gain law (`[variants.<name>.<channel>]`, `[observer.<channel>]`). `M` is in
+/// the channel's unit (y m/s³, P_L Pa/s², v_e V/s³), `δ` in its measurement unit (m, Pa, V).
+pub const GAIN_PARAMS: &[Param] = &[
+    p(
+        "law",
+        "",
+        Req,
+        Any,
+        "`fixed`, `constant_rate`, `error_proportional`",
+        false,
+        "HSMO; AHSMO (P1 eq. 14); A+HSMO (P1 eq. 15)",
+    ),
+    p("m0", "M", Req, Positive, "", false, "`M(0)`"),
+    p(
+        "m_max",
+        "M",
+        Opt("m0 (fixed), 1e3·m0"),
+        Finite,
+        "≥ m0",
+        true,
+        "upper bound on `M` (spec §1.4 [A])",
+    ),
+    p(
+        "delta",
+        "z",
+        Val("0.0"),
+        NonNegative,
+        "",
+        true,
+        "threshold `δ` on `|e₀|` (P1 Table 3)",
+    ),
+    p(
+        "rate_per_s",
+        "M/s",
+        Opt("— (constant_rate: this or the next)"),
+        NonNegative,
+        "",
+        true,
+        "AHSMO rate `k`, `M += T_s·k` per sample",
+    ),
+    p(
+        "rate_per_sample",
+        "M/sample",
+        Opt("—"),
+        NonNegative,
+        "",
+        true,
+        "AHSMO rate `k`, `M += k` per sample",
+    ),
+    p(
+        "k_a_per_s",
+        "M/(z·s)",
+        Opt("— (error_proportional: this or the next)"),
+        NonNegative,
+        "",
+        true,
+        "A+HSMO coefficient `k_a`",
+    ),
+    p(
+        "k_a_per_sample",
+        "M/(z·sample)",
+        Opt("—"),
+        NonNegative,
+        "",
+        true,
+        "A+HSMO coefficient `k_a` per sample",
+    ),
+];
+
+/// `[scoring]`'s keys (observer study).
+pub const SCORING_PARAMS: &[Param] = &[p(
+    "convergence_hold_s",
+    "s",
+    Val("0.2"),
+    Positive,
+    "",
+    false,
+    "a channel has converged at the first time its error stays within tolerance this long",
+)];
+
+/// `[scoring.convergence_tolerance]`'s keys.
+pub const TOLERANCE_PARAMS: &[Param] = &[
+    p(
+        "y_m",
+        "m",
+        Val("3e-4"),
+        Positive,
+        "",
+        false,
+        "position (P1's δ₁)",
+    ),
+    p(
+        "p_l_pa",
+        "Pa",
+        Val("4e4"),
+        Positive,
+        "",
+        false,
+        "load pressure",
+    ),
+    p(
+        "v_e_v",
+        "V",
+        Val("0.1"),
+        Positive,
+        "",
+        false,
+        "spool signal",
+    ),
+];
+
+/// The sections of this module.
+pub const SECTIONS: &[Section] = &[
+    Section {
+        id: "observers.run",
+        paths: &["run"],
+        params: RUN_PARAMS,
+        default: || to_value(&RunConfig::default()),
+    },
+    Section {
+        id: "input",
+        paths: &["input"],
+        params: INPUT_PARAMS,
+        default: || to_value(&InputConfig::default()),
+    },
+    Section {
+        id: "input.sines",
+        paths: &["input.sines"],
+        params: SINE_PARAMS,
+        default: || to_value(&InputConfig::default().sines[0]),
+    },
+    Section {
+        id: "observer",
+        paths: &["observer", "observer.common"],
+        params: COMMON_PARAMS,
+        default: || to_value(&ObserverCommon::default()),
+    },
+    Section {
+        id: "observer.initial_error",
+        paths: &["observer.initial_error", "observer.common.initial_error"],
+        params: INITIAL_ERROR_PARAMS,
+        default: || to_value(&InitialError::default()),
+    },
+    Section {
+        id: "gain",
+        paths: &["variants.*.*", "observer.y", "observer.p_l", "observer.v_e"],
+        params: GAIN_PARAMS,
+        default: || {
+            to_value(&GainConfig {
+                law: LawName::Fixed,
+                m0: 1.0,
+                m_max: None,
+                delta: 0.0,
+                rate_per_s: None,
+                rate_per_sample: None,
+                k_a_per_s: None,
+                k_a_per_sample: None,
+            })
+        },
+    },
+    Section {
+        id: "observers.scoring",
+        paths: &["scoring"],
+        params: SCORING_PARAMS,
+        default: || to_value(&ScoringConfig::default()),
+    },
+    Section {
+        id: "scoring.convergence_tolerance",
+        paths: &["scoring.convergence_tolerance"],
+        params: TOLERANCE_PARAMS,
+        default: || to_value(&ConvergenceTolerance::default()),
+    },
+];
+
+impl Validate for ObserverCommon {
+    fn validate(&self, v: &mut Scoped<'_>) {
+        check_section(v, COMMON_PARAMS, self);
+        self.model.validate(&mut v.scope("model"));
+        check_section(
+            &mut v.scope("initial_error"),
+            INITIAL_ERROR_PARAMS,
+            &self.initial_error,
+        );
+    }
+}
+
 impl Validate for ObserverStudyConfig {
     fn validate(&self, v: &mut Scoped<'_>) {
         let r = &self.run;
         {
             let mut v = v.scope("run");
-            v.positive("duration_s", r.duration_s);
-            v.positive("sample_period_s", r.sample_period_s);
-            v.check(
-                "transient_s",
-                r.transient_s >= 0.0 && r.transient_s < r.duration_s,
-                format!(
-                    "must be in [0, duration_s = {}) (got {})",
-                    r.duration_s, r.transient_s
-                ),
-            );
-            v.check("trace_every", r.trace_every >= 1, "must be >= 1");
+            check_section(&mut v, RUN_PARAMS, r);
+            check_transient(r.duration_s, r.transient_s, &mut v);
         }
         {
             let mut v = v.scope("input");
-            v.finite("offset_v", self.input.offset_v);
-            v.non_negative("drift_gain_v_per_m", self.input.drift_gain_v_per_m);
-            v.finite("drift_target_m", self.input.drift_target_m);
-            v.positive("u_max_v", self.input.u_max_v);
+            check_section(&mut v, INPUT_PARAMS, &self.input);
             for (i, s) in self.input.sines.iter().enumerate() {
-                let mut v = v.scope(&format!("sines[{i}]"));
-                v.finite("amplitude_v", s.amplitude_v);
-                v.non_negative("frequency_hz", s.frequency_hz);
-                v.finite("phase_rad", s.phase_rad);
+                check_section(&mut v.scope(&format!("sines[{i}]")), SINE_PARAMS, s);
             }
         }
         validate_rig(&self.plant, r.sample_period_s, &mut v.scope("plant"));
-        {
-            let c = &self.observer;
-            let mut v = v.scope("observer");
-            for (key, nu) in [
-                ("nu_y", &c.nu_y[..]),
-                ("nu_p_l", &c.nu_p_l[..]),
-                ("nu_v_e", &c.nu_v_e[..]),
-            ] {
-                for (i, x) in nu.iter().enumerate() {
-                    v.positive(&format!("{key}[{i}]"), *x);
-                }
-            }
-            v.positive("divergence_y_m", c.divergence_y_m);
-            v.positive("divergence_p_l_pa", c.divergence_p_l_pa);
-            v.positive("divergence_v_e_v", c.divergence_v_e_v);
-            c.model.validate(&mut v.scope("model"));
-            v.finite("initial_error.y_m", c.initial_error.y_m);
-            v.finite("initial_error.p_l_pa", c.initial_error.p_l_pa);
-            v.finite("initial_error.v_e_v", c.initial_error.v_e_v);
-        }
+        self.observer.validate(&mut v.scope("observer"));
         for (name, variant) in self.variants.iter() {
             let mut v = v.scope("variants");
             let mut v = v.scope(name);
@@ -482,13 +867,12 @@ impl Validate for ObserverStudyConfig {
         {
             let s = &self.scoring;
             let mut v = v.scope("scoring");
-            v.positive("convergence_hold_s", s.convergence_hold_s);
-            v.positive("convergence_tolerance.y_m", s.convergence_tolerance.y_m);
-            v.positive(
-                "convergence_tolerance.p_l_pa",
-                s.convergence_tolerance.p_l_pa,
+            check_section(&mut v, SCORING_PARAMS, s);
+            check_section(
+                &mut v.scope("convergence_tolerance"),
+                TOLERANCE_PARAMS,
+                &s.convergence_tolerance,
             );
-            v.positive("convergence_tolerance.v_e_v", s.convergence_tolerance.v_e_v);
         }
     }
 }

@@ -2,7 +2,224 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::Scoped;
+use super::params::{Dflt::*, Param, Range::*, Section, check_section, p, to_value};
 use crate::rt::{OverrunPolicy, RtConfig};
+
+/// Largest lockstep timeout [s]: an hour.
+pub const MAX_LOCKSTEP_TIMEOUT_S: f64 = 3600.0;
+/// Largest deadline budget [µs]: a second.
+pub const MAX_DEADLINE_BUDGET_US: f64 = 1e6;
+/// Largest stack a thread prefaults [bytes]: half the main thread's usual 8 MiB.
+pub const MAX_PREFAULT_STACK_BYTES: u64 = 4 << 20;
+/// Largest heap a thread prefaults [bytes]: 1 GiB.
+pub const MAX_PREFAULT_HEAP_BYTES: u64 = 1 << 30;
+/// Largest CPU number a thread may be pinned to (what a `cpu_set_t` can name; whether the CPU
+/// exists is known only at start).
+pub const MAX_CPU: u64 = 1023;
+/// Largest watchdog [periods].
+pub const MAX_WATCHDOG_PERIODS: u64 = 1_000_000;
+
+/// `[realtime]`'s keys (its tables `controller` and `plant` are [`RT_PARAMS`]).
+pub const PARAMS: &[Param] = &[
+    p(
+        "mode",
+        "",
+        Val("\"timer\""),
+        Any,
+        "`timer`, `triggered`, `lockstep`",
+        false,
+        "who keeps time: the controller's own clock, the sensor frame's event, or the plant stepping sample by sample",
+    ),
+    p(
+        "phase_us",
+        "µs",
+        Val("200.0"),
+        NonNegative,
+        "< the sample period",
+        false,
+        "timer mode: the controller wakes this long after each sample instant",
+    ),
+    p(
+        "prewarm_us",
+        "µs",
+        Val("50.0"),
+        NonNegative,
+        "< the sample period",
+        false,
+        "timer mode: wake this long before each deadline to run the pipeline once on a throw-away copy and spin the rest of the lead to the deadline; 0 disables both",
+    ),
+    p(
+        "deadline_budget_us",
+        "µs",
+        Val("500.0"),
+        PositiveAtMost(MAX_DEADLINE_BUDGET_US),
+        "",
+        false,
+        "a command later than sample time + budget counts as a deadline miss",
+    ),
+    p(
+        "overrun",
+        "",
+        Val("\"skip_to_next\""),
+        Any,
+        "`skip_to_next`, `catch_up`",
+        false,
+        "after an overrun: re-anchor to the next period and count the skipped ones, or return at once for each missed deadline (not recommended)",
+    ),
+    p(
+        "watchdog_periods",
+        "periods",
+        Val("3"),
+        Ints(1, MAX_WATCHDOG_PERIODS),
+        "",
+        false,
+        "the plant's command watchdog: periods without a fresh command from a Running controller before the safe command is latched (timer/triggered)",
+    ),
+    p(
+        "plant_safe_command_v",
+        "V",
+        Val("0.0"),
+        Finite,
+        "within ±controller.u_max_v",
+        false,
+        "the plant's safe command",
+    ),
+    p(
+        "lockstep_timeout_s",
+        "s",
+        Val("10.0"),
+        PositiveAtMost(MAX_LOCKSTEP_TIMEOUT_S),
+        "",
+        false,
+        "lockstep: how long either side waits for the other",
+    ),
+];
+
+/// The keys of a thread's set-up (`[realtime.controller]`, `[realtime.plant]`, `[bridge.rt]`,
+/// `[bridge.driver_rt]`); the defaults are [`RtConfig::default`]'s (the controller's).
+pub const RT_PARAMS: &[Param] = &[
+    p(
+        "cpu",
+        "",
+        Val("1"),
+        Ints(0, MAX_CPU),
+        "or `\"none\"`; a CPU of the machine at start",
+        false,
+        "pin the thread (core_affinity)",
+    ),
+    p(
+        "fifo_priority",
+        "",
+        Val("80"),
+        Ints(1, 99),
+        "or `\"none\"`",
+        false,
+        "SCHED_FIFO priority, read back after setting",
+    ),
+    p(
+        "lock_memory",
+        "",
+        Val("true"),
+        Any,
+        "",
+        false,
+        "`mlockall(MCL_CURRENT | MCL_FUTURE)` after checking RLIMIT_MEMLOCK",
+    ),
+    p(
+        "prefault_stack_bytes",
+        "bytes",
+        Val("262144"),
+        Ints(0, MAX_PREFAULT_STACK_BYTES),
+        "",
+        false,
+        "stack touched before the loop",
+    ),
+    p(
+        "prefault_heap_bytes",
+        "bytes",
+        Val("8388608"),
+        Ints(0, MAX_PREFAULT_HEAP_BYTES),
+        "",
+        false,
+        "heap touched and kept before the loop",
+    ),
+    p(
+        "hold_dma_latency",
+        "",
+        Val("true"),
+        Any,
+        "",
+        false,
+        "hold `/dev/cpu_dma_latency` at 0 while running, as cyclictest does",
+    ),
+    p(
+        "strict",
+        "",
+        Val("false"),
+        Any,
+        "",
+        false,
+        "refuse to start when any set-up step fails (otherwise one warning per failure)",
+    ),
+];
+
+/// The sections of this module.
+pub const SECTIONS: &[Section] = &[
+    Section {
+        id: "realtime",
+        paths: &["realtime"],
+        params: PARAMS,
+        default: || to_value(&RealtimeConfig::default()),
+    },
+    Section {
+        id: "rt",
+        paths: &[
+            "realtime.controller",
+            "realtime.plant",
+            "bridge.rt",
+            "bridge.driver_rt",
+        ],
+        params: RT_PARAMS,
+        default: || to_value(&RtConfig::default()),
+    },
+];
+
+/// The declared ranges of a thread's set-up (keys relative to its table).
+pub fn validate_rt(c: &RtConfig, v: &mut Scoped<'_>) {
+    check_section(v, RT_PARAMS, c);
+}
+
+impl RealtimeConfig {
+    /// Record every violated rule in `v` (keys relative to `[realtime]`), given the
+    /// controller's command limit and the sample period the processes run at (`None` for a
+    /// plant the real-time processes do not run, whose period the timing keys need not fit).
+    pub fn validate(&self, sample_period_s: Option<f64>, u_max_v: f64, v: &mut Scoped<'_>) {
+        check_section(v, PARAMS, self);
+        let period_us = sample_period_s.map_or(f64::INFINITY, |t| t * 1e6);
+        for (key, x) in [("phase_us", self.phase_us), ("prewarm_us", self.prewarm_us)] {
+            if x.is_finite() && x >= 0.0 {
+                v.check(
+                    key,
+                    x < period_us,
+                    format!("must be < the sample period {period_us} µs (got {x})"),
+                );
+            }
+        }
+        if self.plant_safe_command_v.is_finite() {
+            v.check(
+                "plant_safe_command_v",
+                self.plant_safe_command_v.abs() <= u_max_v,
+                format!(
+                    "must lie within ±controller.u_max_v = {u_max_v} (got {})",
+                    self.plant_safe_command_v
+                ),
+            );
+        }
+        validate_rt(&self.controller, &mut v.scope("controller"));
+        validate_rt(&self.plant, &mut v.scope("plant"));
+    }
+}
 
 /// Who keeps time (DESIGN §2).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

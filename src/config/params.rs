@@ -1,0 +1,386 @@
+//! The parameter declarations: one [`Param`] per key, one [`Section`] per TOML table.
+//!
+//! Each config section declares its keys once, in a `const PARAMS: &[Param]` beside its struct
+//! (or, for a struct of a lower module, in the config module that reads it): the key (with its
+//! unit in the name), the unit, the default as TOML text, the valid range, whether it may
+//! change while running (`live`) and a one-line description. From the declarations come:
+//!
+//! - the range checks, by [`check`] over the section serialized to a [`toml::Value`] (one
+//!   message style for every section; cross-field rules stay code, in the same [`Scoped`]);
+//! - the tables of `docs/config.md`, by [`render_docs`] (`tests/config_doc.rs` regenerates
+//!   them and fails when the page is out of date);
+//! - the test that the declared defaults are `Default`'s and that the declared keys are the
+//!   struct's ([`sections`] lists every section with its default instance).
+
+use serde::Serialize;
+
+use super::Scoped;
+
+/// The default of a key.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Dflt {
+    /// Required: no default.
+    Req,
+    /// Absent by default (an `Option` left `None`); the text says what absence means.
+    Opt(&'static str),
+    /// The default, as a TOML value (`200.0`, `"timer"`, `[3.0, 1.5]`).
+    Val(&'static str),
+}
+
+/// The valid values of a numeric key (checked by [`check`]); non-numeric keys are [`Range::Any`]
+/// and their rule is in [`Param::rule`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Range {
+    /// No numeric check here (a string, bool or enum, or a rule checked by code).
+    Any,
+    /// Finite.
+    Finite,
+    /// Finite and > 0.
+    Positive,
+    /// Finite and ≥ 0.
+    NonNegative,
+    /// Finite, in `[lo, hi]`.
+    Within(f64, f64),
+    /// Finite, in `(0, hi]`.
+    PositiveAtMost(f64),
+    /// An integer in `lo..=hi`.
+    Ints(u64, u64),
+}
+
+/// One key of a config section.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Param {
+    /// The TOML key, its unit in the name.
+    pub key: &'static str,
+    /// The unit, e.g. `µs`, `V`, `m/s³`; empty for a count or a choice.
+    pub unit: &'static str,
+    /// The default.
+    pub default: Dflt,
+    /// The numeric range, checked generically.
+    pub range: Range,
+    /// Further rules (cross-field, choices, formats), checked by code; shown after the range.
+    pub rule: &'static str,
+    /// May change while running.
+    pub live: bool,
+    /// One line.
+    pub doc: &'static str,
+}
+
+/// A [`Param`] (short, so the tables stay one row per key).
+pub const fn p(
+    key: &'static str,
+    unit: &'static str,
+    default: Dflt,
+    range: Range,
+    rule: &'static str,
+    live: bool,
+    doc: &'static str,
+) -> Param {
+    Param {
+        key,
+        unit,
+        default,
+        range,
+        rule,
+        live,
+        doc,
+    }
+}
+
+/// `u64::MAX` as an open upper bound of [`Range::Ints`].
+pub const NO_MAX: u64 = u64::MAX;
+
+/// One TOML table of a config file and its keys.
+#[derive(Clone, Copy, Debug)]
+pub struct Section {
+    /// Its name in `docs/config.md` (`<!-- params: id -->`).
+    pub id: &'static str,
+    /// The dotted paths where the table appears (`*` is any one key; arrays of tables by their
+    /// name).
+    pub paths: &'static [&'static str],
+    /// Its keys.
+    pub params: &'static [Param],
+    /// Its default instance (for a section without `Default`, a minimal valid one), serialized.
+    pub default: fn() -> toml::Value,
+}
+
+/// `x` serialized (every config section serializes; a failure is a bug of the section).
+pub fn to_value<T: Serialize>(x: &T) -> toml::Value {
+    toml::Value::try_from(x).unwrap_or_else(|e| panic!("a config section serializes: {e}"))
+}
+
+/// Applies the declared ranges of `params` to the section `value` (the section serialized),
+/// recording failures in `v` under each key (`key[i]` for an array element). Keys absent from
+/// `value` (an `Option` left `None`) and non-numeric values (`"none"`) are skipped.
+pub fn check(v: &mut Scoped<'_>, params: &[Param], value: &toml::Value) {
+    let Some(t) = value.as_table() else { return };
+    for p in params {
+        let Some(x) = t.get(p.key) else { continue };
+        match x {
+            toml::Value::Array(a) => {
+                for (i, e) in a.iter().enumerate() {
+                    check_one(v, &format!("{}[{i}]", p.key), p.range, e);
+                }
+            }
+            e => check_one(v, p.key, p.range, e),
+        }
+    }
+}
+
+/// [`check`] of a serializable section.
+pub fn check_section<T: Serialize>(v: &mut Scoped<'_>, params: &[Param], section: &T) {
+    match toml::Value::try_from(section) {
+        Ok(value) => check(v, params, &value),
+        Err(e) => v.check("", false, format!("cannot be checked: {e}")),
+    }
+}
+
+fn check_one(v: &mut Scoped<'_>, key: &str, range: Range, x: &toml::Value) {
+    let f = match x {
+        toml::Value::Float(f) => *f,
+        toml::Value::Integer(i) => *i as f64,
+        _ => return,
+    };
+    match range {
+        Range::Any => {}
+        Range::Finite => v.finite(key, f),
+        Range::Positive => v.positive(key, f),
+        Range::NonNegative => v.non_negative(key, f),
+        Range::Within(lo, hi) => v.in_range(key, f, lo, hi),
+        Range::PositiveAtMost(hi) => {
+            v.positive(key, f);
+            if f.is_finite() && f > 0.0 {
+                v.check(
+                    key,
+                    f <= hi,
+                    format!("must be <= {} (got {})", num(hi), num(f)),
+                );
+            }
+        }
+        Range::Ints(lo, hi) => {
+            let ok = match x {
+                toml::Value::Integer(i) => *i >= 0 && (*i as u64) >= lo && (*i as u64) <= hi,
+                _ => false,
+            };
+            let want = if hi == NO_MAX {
+                format!("must be >= {lo}")
+            } else {
+                format!("must be in {lo}..={hi}")
+            };
+            v.check(key, ok, format!("{want} (got {x})"));
+        }
+    }
+}
+
+/// A number as the docs write it: `-1`, `0.0003`, `1e8`.
+fn num(v: f64) -> String {
+    let a = v.abs();
+    if v.is_finite() && v != 0.0 && !(1e-4..1e6).contains(&a) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+impl Range {
+    /// The range as the docs write it (empty for [`Range::Any`]).
+    pub fn text(self) -> String {
+        match self {
+            Range::Any => String::new(),
+            Range::Finite => "finite".into(),
+            Range::Positive => "> 0".into(),
+            Range::NonNegative => "≥ 0".into(),
+            Range::Within(lo, hi) => format!("[{}, {}]", num(lo), num(hi)),
+            Range::PositiveAtMost(hi) => format!("(0, {}]", num(hi)),
+            Range::Ints(lo, NO_MAX) => format!("≥ {lo}"),
+            Range::Ints(lo, hi) => format!("{lo}..={hi}"),
+        }
+    }
+}
+
+impl Param {
+    /// The range column: the range, then the rule.
+    pub fn range_text(&self) -> String {
+        match (self.range.text(), self.rule) {
+            (r, "") => r,
+            (r, rule) if r.is_empty() => rule.to_string(),
+            (r, rule) => format!("{r}, {rule}"),
+        }
+    }
+
+    /// The default column.
+    pub fn default_text(&self) -> String {
+        match self.default {
+            Dflt::Req => "—".into(),
+            Dflt::Opt(s) => s.into(),
+            Dflt::Val(s) if s.starts_with('"') || s.starts_with('[') => format!("`{s}`"),
+            Dflt::Val(s) => s.into(),
+        }
+    }
+}
+
+/// The Markdown table of a section's keys.
+pub fn table(s: &Section) -> String {
+    let cell = |t: &str| t.replace('|', "\\|");
+    let mut out = String::from(
+        "| key | unit | default | range | live | description |\n|---|---|---|---|---|---|\n",
+    );
+    for p in s.params {
+        out.push_str(&format!(
+            "| `{}` | {} | {} | {} | {} | {} |\n",
+            p.key,
+            cell(p.unit),
+            cell(&p.default_text()),
+            cell(&p.range_text()),
+            if p.live { "yes" } else { "" },
+            cell(p.doc)
+        ));
+    }
+    out
+}
+
+/// The opening marker of a generated table in `docs/config.md`.
+pub fn marker(id: &str) -> String {
+    format!("<!-- params: {id} -->")
+}
+
+/// The closing marker of a generated table.
+pub const END_MARKER: &str = "<!-- /params -->";
+
+/// `doc` with the table between each `<!-- params: id -->` and the next `<!-- /params -->`
+/// regenerated from [`sections`]. An unknown id is an error, as is a section without a table.
+pub fn render_docs(doc: &str) -> Result<String, String> {
+    let all = sections();
+    let mut out = String::with_capacity(doc.len());
+    let mut rest = doc;
+    let mut seen = Vec::new();
+    while let Some(start) = rest.find("<!-- params: ") {
+        let open_end = rest[start..]
+            .find("-->")
+            .map(|i| start + i + 3)
+            .ok_or("unterminated params marker")?;
+        let id = rest[start + "<!-- params: ".len()..open_end - 3].trim();
+        let s = all
+            .iter()
+            .find(|s| s.id == id)
+            .ok_or_else(|| format!("docs name an unknown section `{id}`"))?;
+        let close = rest[open_end..]
+            .find(END_MARKER)
+            .map(|i| open_end + i)
+            .ok_or_else(|| format!("no {END_MARKER} after {}", marker(id)))?;
+        out.push_str(&rest[..open_end]);
+        out.push('\n');
+        out.push_str(&table(s));
+        out.push_str(END_MARKER);
+        rest = &rest[close + END_MARKER.len()..];
+        seen.push(id.to_string());
+    }
+    out.push_str(rest);
+    for s in &all {
+        if !seen.iter().any(|id| id == s.id) {
+            return Err(format!("docs have no table for section `{}`", s.id));
+        }
+    }
+    Ok(out)
+}
+
+/// Whether the dotted `path` matches the pattern (`*` = any one key).
+pub fn path_matches(pattern: &str, path: &str) -> bool {
+    let (a, b): (Vec<_>, Vec<_>) = (pattern.split('.').collect(), path.split('.').collect());
+    a.len() == b.len() && a.iter().zip(&b).all(|(p, k)| *p == "*" || p == k)
+}
+
+/// Every section of every config file.
+pub fn sections() -> Vec<Section> {
+    let mut all = Vec::new();
+    all.extend_from_slice(super::observers::SECTIONS);
+    all.extend_from_slice(super::models::SECTIONS);
+    all.extend_from_slice(super::closed_loop::SECTIONS);
+    all.extend_from_slice(super::reference::SECTIONS);
+    all.extend_from_slice(super::realtime::SECTIONS);
+    all.extend_from_slice(super::runtime::SECTIONS);
+    all.extend_from_slice(super::bridge::SECTIONS);
+    all.extend_from_slice(super::manipulator::SECTIONS);
+    all
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Validator;
+
+    const PS: &[Param] = &[
+        p("a_s", "s", Dflt::Val("1.0"), Range::Positive, "", true, "a"),
+        p(
+            "n",
+            "",
+            Dflt::Val("1"),
+            Range::Ints(1, NO_MAX),
+            "",
+            false,
+            "n",
+        ),
+        p("c", "", Dflt::Val("0"), Range::Ints(0, 3), "", false, "c"),
+        p(
+            "xs",
+            "",
+            Dflt::Val("[1.0]"),
+            Range::NonNegative,
+            "",
+            false,
+            "xs",
+        ),
+        p(
+            "w",
+            "",
+            Dflt::Val("1.0"),
+            Range::PositiveAtMost(10.0),
+            "",
+            false,
+            "w",
+        ),
+    ];
+
+    #[test]
+    fn ranges_check_every_numeric_value() {
+        let value: toml::Value =
+            toml::from_str("a_s = nan\nn = 0\nc = 4\nxs = [1.0, -2.0]\nw = 11.0\n").unwrap();
+        let mut v = Validator::new();
+        check(&mut v.scope("t"), PS, &value);
+        let src = "[t]\na_s = nan\nn = 0\nc = 4\nxs = [1.0, -2.0]\nw = 11.0\n";
+        let errs = v.finish(std::path::Path::new("f.toml"), src).unwrap_err();
+        let got: Vec<_> = errs
+            .iter()
+            .map(|e| (e.key.as_str(), e.line, e.message.as_str()))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("t.a_s", 2, "must be finite and > 0 (got NaN)"),
+                ("t.n", 3, "must be >= 1 (got 0)"),
+                ("t.c", 4, "must be in 0..=3 (got 4)"),
+                ("t.xs[1]", 5, "must be >= 0 (got -2)"),
+                ("t.w", 6, "must be <= 10 (got 11)"),
+            ]
+        );
+        let ok: toml::Value = toml::from_str("a_s = 1.0\nn = 1\nc = \"none\"\nxs = []\n").unwrap();
+        let mut v = Validator::new();
+        check(&mut v.scope(""), PS, &ok);
+        assert!(v.is_empty());
+    }
+
+    #[test]
+    fn docs_render_between_markers() {
+        let s = Section {
+            id: "t",
+            paths: &["t"],
+            params: PS,
+            default: || toml::Value::Table(toml::Table::new()),
+        };
+        let t = table(&s);
+        assert!(t.contains("| `a_s` | s | 1.0 | > 0 | yes | a |"), "{t}");
+        assert!(t.contains("| `c` |  | 0 | 0..=3 |  | c |"), "{t}");
+        assert!(path_matches("variants.*.y", "variants.hsmo.y"));
+        assert!(!path_matches("variants.*", "variants.hsmo.y"));
+    }
+}
