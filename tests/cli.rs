@@ -431,3 +431,171 @@ fn bad_safety_and_fault_keys_are_refused_before_any_service() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("kind@at"));
 }
+
+/// A bad value anywhere in a closed-loop file — the reference, `[ipc]`, `[realtime]` and its
+/// threads, `[safety]`, `[bridge]`, the faults — is refused by `check-config`, `sim closed-loop`
+/// and `controller` alike: exit 78, `file:line:` and the key, before anything starts (no
+/// outputs written).
+#[test]
+fn bad_values_anywhere_are_refused_by_check_config_and_every_command() {
+    let rig = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
+    // (name, text replaced ("" = append), its replacement, the line to find, the key)
+    let cases = [
+        (
+            "ref-nan",
+            "amplitude_m = 0.02",
+            "amplitude_m = nan",
+            "amplitude_m = nan",
+            "`reference.parts[1].amplitude_m`",
+        ),
+        (
+            "ref-inf",
+            "frequency_hz = 0.5",
+            "frequency_hz = inf",
+            "frequency_hz = inf",
+            "`reference.parts[1].frequency_hz`",
+        ),
+        (
+            "ref-negative",
+            "fade_in_s = 1.0",
+            "fade_in_s = -1.0",
+            "fade_in_s = -1.0",
+            "`reference.parts[1].fade_in_s`",
+        ),
+        (
+            "ref-duration",
+            "duration_s = 1.0\nprofile",
+            "duration_s = 0.0\nprofile",
+            "duration_s = 0.0",
+            "`reference.parts[0].duration_s`",
+        ),
+        (
+            "telemetry-buffer",
+            "",
+            "[ipc]\ntelemetry_buffer = 0\n",
+            "telemetry_buffer = 0",
+            "`ipc.telemetry_buffer`",
+        ),
+        (
+            "telemetry-buffer-huge",
+            "",
+            "[ipc]\ntelemetry_buffer = 100000000\n",
+            "telemetry_buffer = 100000000",
+            "`ipc.telemetry_buffer`",
+        ),
+        (
+            "root-path",
+            "",
+            "[ipc]\nroot_path = \"relative/dir\"\n",
+            "root_path = ",
+            "`ipc.root_path`",
+        ),
+        (
+            "prefix",
+            "",
+            "[ipc]\nprefix = \"bad!prefix\"\n",
+            "prefix = ",
+            "`ipc.prefix`",
+        ),
+        (
+            "cpu",
+            "",
+            "[realtime.controller]\ncpu = 5000\n",
+            "cpu = 5000",
+            "`realtime.controller.cpu`",
+        ),
+        (
+            "priority",
+            "",
+            "[realtime.plant]\nfifo_priority = 0\n",
+            "fifo_priority = 0",
+            "`realtime.plant.fifo_priority`",
+        ),
+        (
+            "lockstep-timeout",
+            "",
+            "[realtime]\nlockstep_timeout_s = inf\n",
+            "lockstep_timeout_s = inf",
+            "`realtime.lockstep_timeout_s`",
+        ),
+        (
+            "prefault",
+            "",
+            "[realtime.controller]\nprefault_heap_bytes = 1000000000000\n",
+            "prefault_heap_bytes",
+            "`realtime.controller.prefault_heap_bytes`",
+        ),
+        (
+            "safety",
+            "",
+            "[safety]\nrearm_blend_s = nan\n",
+            "rearm_blend_s = nan",
+            "`safety.rearm_blend_s`",
+        ),
+        (
+            "bridge",
+            "",
+            "[bridge]\ndriver_timeout_ms = inf\n",
+            "driver_timeout_ms = inf",
+            "`bridge.driver_timeout_ms`",
+        ),
+        (
+            "bridge-cpu",
+            "",
+            "[bridge.rt]\ncpu = 4096\n",
+            "cpu = 4096",
+            "`bridge.rt.cpu`",
+        ),
+        (
+            "fault-lockstep",
+            "",
+            "[realtime]\nmode = \"lockstep\"\n[[faults]]\nkind = \"stop\"\nat_s = 1.0\n",
+            "kind = \"stop\"",
+            "`faults[0].kind`",
+        ),
+        (
+            "fault-axis",
+            "",
+            "[[faults]]\nkind = \"nan\"\nat_s = 1.0\naxis = 7\n",
+            "axis = 7",
+            "`faults[0].axis`",
+        ),
+    ];
+    for (name, from, to, needle, key) in cases {
+        let text = if from.is_empty() {
+            format!("{rig}\n{to}")
+        } else {
+            assert!(rig.contains(from), "{name}: `{from}` not in rig.toml");
+            rig.replacen(from, to, 1)
+        };
+        let line = text.lines().position(|l| l.contains(needle)).unwrap() + 1;
+        let dir = common::scratch(&format!("cli-bad-any-{name}"));
+        let file = dir.join("rig.toml");
+        std::fs::write(&file, &text).unwrap();
+        let f = file.to_str().unwrap();
+        let prefix = format!("ehactl-bad-any-{name}-{}", std::process::id());
+        for args in [
+            vec!["check-config", f],
+            vec!["sim", "closed-loop", "--config", f, "--out", "out"],
+            vec![
+                "controller",
+                "--config",
+                f,
+                "--prefix",
+                &prefix,
+                "--out",
+                "out",
+            ],
+        ] {
+            let o = ehactl(&args, &dir);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(78), "{name} {args:?}: {err}");
+            assert!(
+                err.contains(&format!("{f}:{line}:")),
+                "{name} {args:?}: {err}"
+            );
+            assert!(err.contains(key), "{name} {args:?}: no {key} in {err}");
+            assert!(!dir.join("out").exists(), "{name} {args:?}: wrote outputs");
+        }
+    }
+}

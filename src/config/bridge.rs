@@ -72,7 +72,7 @@ impl Default for BridgeConfig {
     }
 }
 
-/// Largest `driver_timeout_ms` [ms]: a minute.
+/// Largest `driver_timeout_ms`, in ms: a minute.
 pub const MAX_DRIVER_TIMEOUT_MS: f64 = 60_000.0;
 
 /// `[bridge]`'s keys (`rt` and `driver_rt` take [`super::realtime::RT_PARAMS`]).

@@ -201,7 +201,7 @@ pub const MAPPING_PARAMS: &[Param] = &[
         Positive,
         "",
         false,
-        "corner of the low-pass on `φ̂₂` in `x̂₃` (spec §4.4)",
+        "corner of the low-pass on `φ̂₂` in `x̂₃`",
     ),
     p(
         "bias_lpf_rad_s",
@@ -210,7 +210,7 @@ pub const MAPPING_PARAMS: &[Param] = &[
         Positive,
         "",
         false,
-        "corner of the low-pass on the spool-bias estimate (spec §4.1: ≤ 0.5–5)",
+        "corner of the low-pass on the spool-bias estimate (≤ 0.5–5)",
     ),
     p(
         "bias_compensation",
@@ -232,7 +232,7 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         Any,
         "`paper`, `composite`",
         false,
-        "P2's eq. (13) (`D̂` only in `Q`), or `D̂` also fed forward (spec §4.3)",
+        "P2's eq. (13) (`D̂` only in `Q`), or `D̂` also fed forward",
     ),
     p(
         "switching_gain",
@@ -241,7 +241,7 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         Any,
         "`conventional`, `ndo`, `ndo_bound`, `composite`",
         false,
-        "eq. (18); eq. (36); eq. (32); spec §4.3",
+        "eq. (18); eq. (36); eq. (32); the composite of the two",
     ),
     p(
         "k_per_s",
@@ -414,7 +414,7 @@ pub const BOUNDARY_LAYER_PARAMS: &[Param] = &[
         "m/s³",
         Opt("— (varying)"),
         NonNegative,
-        "[ε₁, ε₂] increasing (P2's printed 0.5 > 0.15 is refused, spec §2.9)",
+        "[ε₁, ε₂] increasing (P2's printed 0.5 > 0.15 is refused)",
         true,
         "the thresholds on `|ẽ_D|` between the bands",
     ),
@@ -726,12 +726,9 @@ impl Validate for ClosedLoopConfig {
             "controller.filter_tau_s",
             self.controller.filter_tau_s * l_max < 1.0,
             match self.controller.ndo {
-                NdoGain::Fixed => format!(
-                    "must be < 1/ndo_gain_per_s = {} (spec §4.4: τ < 1/L)",
-                    1.0 / l_max
-                ),
+                NdoGain::Fixed => format!("must be < 1/ndo_gain_per_s = {}", 1.0 / l_max),
                 NdoGain::Adaptive { .. } => format!(
-                    "must be < 1/max(ndo_gain_per_s, ndo.eta_per_s) = {} (spec §4.4: τ < 1/L)",
+                    "must be < 1/max(ndo_gain_per_s, ndo.eta_per_s) = {}",
                     1.0 / l_max
                 ),
             },

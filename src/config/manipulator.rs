@@ -518,7 +518,7 @@ pub const OBSERVER_PARAMS: &[Param] = &[
     ),
 ];
 
-/// `[observer.guard]`'s keys: where `Jᵀ` is singular (spec §3.8.2).
+/// `[observer.guard]`'s keys: where `Jᵀ` is singular.
 pub const GUARD_PARAMS: &[Param] = &[
     p(
         "damping",
@@ -683,7 +683,7 @@ pub const FREQUENCY_PARAMS: &[Param] = &[
         Positive,
         "L·T_s < 1",
         false,
-        "Chen's NDO gain `L` (spec §3.7: η)",
+        "Chen's NDO gain `L`",
     ),
     p(
         "duration_s",

@@ -28,7 +28,7 @@ pub const RIG_PARAMS: &[Param] = &[
         NonNegative,
         "",
         false,
-        "half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)` (spec §1.8 [A])",
+        "half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)`",
     ),
     p(
         "spool_bias_v",
@@ -46,7 +46,7 @@ pub const RIG_PARAMS: &[Param] = &[
         Any,
         "`paper`, `physical`",
         false,
-        "`√(P_s − |P_L|)` (P1 eq. 1) or `√(P_s − sign(v)·P_L)` (spec §1.6.7)",
+        "`√(P_s − |P_L|)` (P1 eq. 1) or `√(P_s − sign(v)·P_L)`",
     ),
     p(
         "leakage_m3_per_s_pa",
@@ -55,7 +55,7 @@ pub const RIG_PARAMS: &[Param] = &[
         NonNegative,
         "",
         false,
-        "internal leakage `C_L`; 0 is P1 exact (spec §1.8)",
+        "internal leakage `C_L`; 0 is P1 exact",
     ),
     p(
         "stroke_min_m",
@@ -82,7 +82,7 @@ pub const RIG_PARAMS: &[Param] = &[
         Positive,
         "divides `sample_period_s`",
         false,
-        "RK4 sub-step (spec §5)",
+        "RK4 sub-step",
     ),
 ];
 
@@ -176,11 +176,11 @@ pub const ACTUATOR_PARAMS: &[Param] = &[
         NonNegative,
         "",
         false,
-        "viscous coefficient `b`; not in P1 (spec §1.8 [A])",
+        "viscous coefficient `b`; not in P1",
     ),
 ];
 
-/// `[plant.friction]`, `model = "lugre"` (the default; spec §1.8 [A]).
+/// `[plant.friction]`, `model = "lugre"` (the default).
 pub const LUGRE_PARAMS: &[Param] = &[
     p(
         "model",

@@ -547,7 +547,7 @@ pub const COMMON_PARAMS: &[Param] = &[
         Any,
         "`differentiator`, `model`",
         false,
-        "reading A (differentiators + eq. 13) or B (model injected), spec §1.3, §1.9",
+        "reading A (differentiators + eq. 13) or B (model injected)",
     ),
     p(
         "stepping",
@@ -556,7 +556,7 @@ pub const COMMON_PARAMS: &[Param] = &[
         Any,
         "`gauss_seidel`, `euler`",
         false,
-        "channel update order of reading B (spec §1.9)",
+        "channel update order of reading B",
     ),
     p(
         "discretisation",
@@ -674,7 +674,7 @@ pub const GAIN_PARAMS: &[Param] = &[
         Finite,
         "≥ m0",
         true,
-        "upper bound on `M` (spec §1.4 [A])",
+        "upper bound on `M`",
     ),
     p(
         "delta",

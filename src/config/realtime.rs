@@ -6,18 +6,18 @@ use super::Scoped;
 use super::params::{Dflt::*, Param, Range::*, Section, check_section, p, to_value};
 use crate::rt::{OverrunPolicy, RtConfig};
 
-/// Largest lockstep timeout [s]: an hour.
+/// Largest lockstep timeout, in s: an hour.
 pub const MAX_LOCKSTEP_TIMEOUT_S: f64 = 3600.0;
-/// Largest deadline budget [µs]: a second.
+/// Largest deadline budget, in µs: a second.
 pub const MAX_DEADLINE_BUDGET_US: f64 = 1e6;
-/// Largest stack a thread prefaults [bytes]: half the main thread's usual 8 MiB.
+/// Largest stack a thread prefaults, in bytes: half the main thread's usual 8 MiB.
 pub const MAX_PREFAULT_STACK_BYTES: u64 = 4 << 20;
-/// Largest heap a thread prefaults [bytes]: 1 GiB.
+/// Largest heap a thread prefaults, in bytes: 1 GiB.
 pub const MAX_PREFAULT_HEAP_BYTES: u64 = 1 << 30;
 /// Largest CPU number a thread may be pinned to (what a `cpu_set_t` can name; whether the CPU
 /// exists is known only at start).
 pub const MAX_CPU: u64 = 1023;
-/// Largest watchdog [periods].
+/// Largest watchdog, in periods.
 pub const MAX_WATCHDOG_PERIODS: u64 = 1_000_000;
 
 /// `[realtime]`'s keys (its tables `controller` and `plant` are [`RT_PARAMS`]).

@@ -11,10 +11,10 @@ use crate::safety::SafetyConfig;
 use crate::safety::validate::AxisLimits;
 use crate::wire::MAX_AXES;
 
-/// Longest `ipc.prefix` [chars]: iceoryx2 names are at most 255, and `ehactl demo` and `soak`
+/// Longest `ipc.prefix`, in chars: iceoryx2 names are at most 255, and `ehactl demo` and `soak`
 /// append a unique suffix and the service's own name.
 pub const MAX_PREFIX_CHARS: usize = 64;
-/// Largest telemetry buffer [frames].
+/// Largest telemetry buffer, in frames.
 pub const MAX_TELEMETRY_BUFFER: u64 = 65_536;
 
 /// `[ipc]`'s keys.
