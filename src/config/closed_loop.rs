@@ -38,11 +38,11 @@ pub enum PlantConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ClosedLoopRun {
-    /// Simulated time [s]. Default 12.
+    /// Simulated time \[s\]. Default 12.
     pub duration_s: f64,
-    /// Control period [s]. Default 1e-3.
+    /// Control period \[s\]. Default 1e-3.
     pub sample_period_s: f64,
-    /// The "after transient" tracking figures start here [s]. Default 5.
+    /// The "after transient" tracking figures start here \[s\]. Default 5.
     pub transient_s: f64,
     /// Seed of the sensor noise. Default 1.
     pub seed: u64,
@@ -232,7 +232,7 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         Any,
         "`paper`, `composite`",
         false,
-        "P2's eq. (13) (`D̂` only in `Q`), or `D̂` also fed forward",
+        "P2's eq. (13) (`D̂` only in `Q`), or `D̂` also fed forward (maths §4.3)",
     ),
     p(
         "switching_gain",
@@ -241,7 +241,7 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         Any,
         "`conventional`, `ndo`, `ndo_bound`, `composite`",
         false,
-        "eq. (18); eq. (36); eq. (32); the composite of the two",
+        "eq. (18); eq. (36); eq. (32); maths §4.3",
     ),
     p(
         "k_per_s",
@@ -414,7 +414,7 @@ pub const BOUNDARY_LAYER_PARAMS: &[Param] = &[
         "m/s³",
         Opt("— (varying)"),
         NonNegative,
-        "[ε₁, ε₂] increasing (P2's printed 0.5 > 0.15 is refused)",
+        "[ε₁, ε₂] increasing (P2's printed 0.5 > 0.15 is refused, maths §2.9)",
         true,
         "the thresholds on `|ẽ_D|` between the bands",
     ),

@@ -28,7 +28,7 @@ pub const RIG_PARAMS: &[Param] = &[
         NonNegative,
         "",
         false,
-        "half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)`",
+        "half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)` (maths §1.8 [A])",
     ),
     p(
         "spool_bias_v",
@@ -46,7 +46,7 @@ pub const RIG_PARAMS: &[Param] = &[
         Any,
         "`paper`, `physical`",
         false,
-        "`√(P_s − |P_L|)` (P1 eq. 1) or `√(P_s − sign(v)·P_L)`",
+        "`√(P_s − |P_L|)` (P1 eq. 1) or `√(P_s − sign(v)·P_L)` (maths §1.6.7)",
     ),
     p(
         "leakage_m3_per_s_pa",
@@ -55,7 +55,7 @@ pub const RIG_PARAMS: &[Param] = &[
         NonNegative,
         "",
         false,
-        "internal leakage `C_L`; 0 is P1 exact",
+        "internal leakage `C_L`; 0 is P1 exact (maths §1.8)",
     ),
     p(
         "stroke_min_m",
@@ -82,7 +82,7 @@ pub const RIG_PARAMS: &[Param] = &[
         Positive,
         "divides `sample_period_s`",
         false,
-        "RK4 sub-step",
+        "RK4 sub-step (maths §5)",
     ),
 ];
 
@@ -176,7 +176,7 @@ pub const ACTUATOR_PARAMS: &[Param] = &[
         NonNegative,
         "",
         false,
-        "viscous coefficient `b`; not in P1",
+        "viscous coefficient `b`; not in P1 (maths §1.8 [A])",
     ),
 ];
 
