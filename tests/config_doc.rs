@@ -130,3 +130,20 @@ fn docs_tables_are_generated_from_the_declarations() {
         );
     }
 }
+
+#[test]
+fn every_effective_key_is_documented() {
+    let doc = std::fs::read_to_string(common::root().join("docs/config.md")).unwrap();
+    for (preset, value, _) in presets() {
+        let mut keys = Vec::new();
+        common::leaf_keys("", &value, &mut keys);
+        assert!(keys.len() > 10, "{preset}: {keys:?}");
+        for key in keys {
+            let leaf = key.rsplit('.').next().unwrap();
+            assert!(
+                doc.contains(&format!("`{leaf}`")),
+                "{preset}: `{key}` is not in docs/config.md"
+            );
+        }
+    }
+}
