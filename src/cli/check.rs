@@ -3,10 +3,7 @@
 use std::path::PathBuf;
 
 use super::{CliError, Context};
-use crate::config::closed_loop::ClosedLoopConfig;
-use crate::config::manipulator::ManipulatorConfig;
-use crate::config::observers::ObserverStudyConfig;
-use crate::config::{self, ConfigKind, LoadError};
+use crate::config;
 use crate::ipc::service_table::service_table;
 use crate::ipc::wire::layout_table;
 use crate::rt::RtConfig;
@@ -40,27 +37,12 @@ pub struct WireLayoutArgs {
     pub json: bool,
 }
 
-/// Parse and validate the file as the kind its sections tell ([`config::kind_of`]) and print
+/// Parse and validate the file as the kind its sections tell ([`config::kind_of`]), exactly as
+/// the commands that run it do ([`config::check_file`], reference tables included), and print
 /// the effective config.
 pub fn check_config(a: &CheckConfigArgs) -> Result<(), CliError> {
-    let file = &a.file;
-    let src = std::fs::read_to_string(file).map_err(|source| LoadError::Read {
-        path: file.clone(),
-        source,
-    })?;
-    let invalid = |e| CliError::BadConfig(LoadError::Invalid(e));
-    let printed = match config::kind_of(&src) {
-        ConfigKind::Manipulator => toml::to_string_pretty(
-            &config::from_str::<ManipulatorConfig>(file, &src).map_err(invalid)?,
-        ),
-        ConfigKind::ClosedLoop => toml::to_string_pretty(
-            &config::from_str::<ClosedLoopConfig>(file, &src).map_err(invalid)?,
-        ),
-        ConfigKind::ObserverStudy => toml::to_string_pretty(
-            &config::from_str::<ObserverStudyConfig>(file, &src).map_err(invalid)?,
-        ),
-    };
-    match printed {
+    let kind = config::check_file(&a.file)?;
+    match kind.to_toml() {
         Ok(s) => print!("{s}"),
         Err(e) => eprintln!("(cannot print the effective config: {e})"),
     }
