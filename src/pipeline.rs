@@ -27,9 +27,9 @@ use crate::observer::{EhaObserver, HsmoEstimate, ObserverParams, Rejected};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MappingParams {
-    /// Corner of the low-pass on `φ̂₂` in `x̂₃` [rad/s]. Spec §4.4: 100.
+    /// Corner of the low-pass on `φ̂₂` in `x̂₃` [rad/s]. docs/maths.md §4.4: 100.
     pub friction_lpf_rad_s: f64,
-    /// Corner of the low-pass on `φ̂₅/ω_nv²` [rad/s]. Spec §4.4: 0.5 (≤ 0.5–5).
+    /// Corner of the low-pass on `φ̂₅/ω_nv²` [rad/s]. docs/maths.md §4.4: 0.5 (≤ 0.5–5).
     pub bias_lpf_rad_s: f64,
     /// Compensate the filtered spool bias in `f̂`. Default true.
     pub bias_compensation: bool,
@@ -155,7 +155,7 @@ impl AxisPipeline {
         let m = &self.model;
         let map = &self.mapping;
         let x = est.x_hat;
-        // Spec §4.1 step 3: acceleration from the estimated pressure, plus the low-passed
+        // docs/maths.md §4.1 step 3: acceleration from the estimated pressure, plus the low-passed
         // friction estimate; the bias estimate low-passed hard.
         self.friction_lp +=
             self.dt * map.friction_lpf_rad_s * (est.phi_hat[ix::Y_DOT] - self.friction_lp);
@@ -163,7 +163,7 @@ impl AxisPipeline {
         let inv_m = 1.0 / m.mass_kg;
         let x3 = (m.piston_area_m2 * x[ix::P_L] - m.viscous_n_s_per_m * x[ix::Y_DOT]) * inv_m
             + self.friction_lp;
-        // Spec §4.2: the third-order model.
+        // docs/maths.md §4.2: the third-order model.
         let omega_h2 = m.hydraulic_stiffness_n_per_m() * inv_m;
         let g_v = m.hydraulic_capacitance_inv()
             * m.piston_area_m2

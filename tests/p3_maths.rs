@@ -22,7 +22,7 @@ fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / (a.abs().max(b.abs()).max(1e-300))
 }
 
-/// Spec §3.6: `Y_m·π = Mθ̈ + Cθ̇ + G` with the corrected mass matrix, and the payload form of
+/// docs/maths.md §3.6: `Y_m·π = Mθ̈ + Cθ̇ + G` with the corrected mass matrix, and the payload form of
 /// eq. (1): the arm with masses `m + Δm` is the nominal arm with `JᵀΔ`, `Jᵀ = −Y_mΦ_m` — both
 /// to rounding, on random states and masses. Also `Ṁ − 2C` is skew and `Ṁ` is `dM/dt`.
 #[test]
@@ -316,7 +316,7 @@ fn the_guard_keeps_the_gain_finite_through_a_singular_jt() {
     );
     assert!(frozen > 150 && frozen < 250, "{frozen} frozen samples");
     assert!((l_jt - 6.0).abs() < 0.1, "lJᵀ after the window = {l_jt}");
-    // The spec's plain freeze: finite, but l·Jᵀ leaves the window near −η and recovers at μ.
+    // The plain freeze of docs/maths.md §3.8.2: finite, but l·Jᵀ leaves the window near −η and recovers at μ.
     let (max_l, l_jt, _) = run(SingularGuard {
         damping: 0.01,
         det_min: 0.1,
@@ -338,7 +338,7 @@ fn the_guard_keeps_the_gain_finite_through_a_singular_jt() {
     );
 }
 
-/// Spec §3.8.4: once `lJᵀ = ηI`, the ANDO is Chen's NDO with gain η. On the single link with a
+/// docs/maths.md §3.8.4: once `lJᵀ = ηI`, the ANDO is Chen's NDO with gain η. On the single link with a
 /// lumped acceleration disturbance `d = sin(ωt)` (`Jᵀ = M`, eq. 44), the two estimates agree once
 /// the gain has converged, and both have the error amplitude `ω/√(ω² + η²)` of `s/(s+η)`.
 #[test]

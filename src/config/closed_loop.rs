@@ -674,7 +674,7 @@ fn validate_boundary_layer(b: &BoundaryLayer, v: &mut Scoped<'_>) {
         v.check(
             "eps_m_s3",
             eps_m_s3[0] >= 0.0 && eps_m_s3[0] < eps_m_s3[1],
-            format!("must satisfy 0 <= ε₁ < ε₂ (got {eps_m_s3:?}; P2's 0.5 > 0.15 is the typo spec §2.9 swaps)"),
+            format!("must satisfy 0 <= ε₁ < ε₂ (got {eps_m_s3:?}; P2's 0.5 > 0.15 is the typo docs/maths.md §2.9 swaps)"),
         );
     }
 }

@@ -19,9 +19,9 @@ use crate::observer::ando::{AndoParams, SingularGuard};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ArmConfig {
-    /// P3 eqs. (38)–(42), spec §3.6.
+    /// P3 eqs. (38)–(42), docs/maths.md §3.6.
     TwoLink(TwoLink),
-    /// P3 eq. (43), spec §3.7.
+    /// P3 eq. (43), docs/maths.md §3.7.
     SingleLink(SingleLink),
 }
 

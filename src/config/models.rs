@@ -712,7 +712,7 @@ pub fn validate_rig(p: &P1RigParams, sample_period_s: f64, v: &mut Scoped<'_>) {
     check_substep(p.substep_s, sample_period_s, v);
 }
 
-/// Checks of P2's cylinder (spec §2.1) stepped at `sample_period_s`.
+/// Checks of P2's cylinder (docs/maths.md §2.1) stepped at `sample_period_s`.
 pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_>) {
     check_section(v, P2_PARAMS, p);
     check_section(&mut v.scope("initial"), P2_INITIAL_PARAMS, &p.initial);

@@ -78,13 +78,13 @@ pub struct Sine {
 }
 
 /// The excitation `u(t) = offset + Σ A·sin(2πft + φ) − k_p·(y_meas − y_target)`, clamped to
-/// `±u_max_v` (spec §1.8: the weak position loop keeps the spool bias from drifting the table).
+/// `±u_max_v` (docs/maths.md §1.8: the weak position loop keeps the spool bias from drifting the table).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InputConfig {
     /// Constant part \[V\]. Default 0.
     pub offset_v: f64,
-    /// The sines. Default: 2 V at 0.5 Hz and 0.5 V at 1.7 Hz (spec §1.8).
+    /// The sines. Default: 2 V at 0.5 Hz and 0.5 V at 1.7 Hz (docs/maths.md §1.8).
     pub sines: Vec<Sine>,
     /// Gain of the drift loop on the measured position `k_p` \[V/m\]. Default 5.
     pub drift_gain_v_per_m: f64,
@@ -141,7 +141,7 @@ pub struct InitialError {
     pub v_e_v: f64,
 }
 
-/// What the three observers share (P1 §3, spec §1.3, §1.9).
+/// What the three observers share (P1 §3, docs/maths.md §1.3, §1.9).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObserverCommon {
@@ -222,7 +222,7 @@ pub enum LawName {
 }
 
 /// One channel's gain law. The rate's time unit is in its key: `_per_s` means
-/// `M += T_s·rate` per sample, `_per_sample` means `M += rate` per sample (spec §1.9).
+/// `M += T_s·rate` per sample, `_per_sample` means `M += rate` per sample (docs/maths.md §1.9).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GainConfig {

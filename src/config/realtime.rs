@@ -221,7 +221,7 @@ impl RealtimeConfig {
     }
 }
 
-/// Who keeps time (DESIGN §2).
+/// Who keeps time (docs/design.md §2).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {

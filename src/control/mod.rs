@@ -1,7 +1,7 @@
 //! Position control, pure: no I/O, no clock, no allocation.
 //!
 //! * [`smc`]: P2's sliding-mode controller (surface, reaching law, switching gains, boundary
-//!   layers) and the spec's composite law for the P1 rig.
+//!   layers) and docs/maths.md's composite law for the P1 rig.
 //! * [`ndo`]: P2's nonlinear disturbance observer (eq. 25) and its reference filter (eq. 26).
 //! * [`obsmc`]: P3's basic SMC (eq. 6) and observer-based SMC (eq. 33) for manipulators.
 //! * [`reference`](mod@reference): references smooth to the third derivative.

@@ -3,7 +3,7 @@
 //!
 //! The surface `S = ë + c₁ė + c₀e` needs `y_d`, `ẏ_d`, `ÿ_d`, and the term
 //! `w = −y_d''' + c₁ë + c₀ė` needs the jerk `y_d'''` as well (docs/maths.md §2.5 eqs. 8–12, generalised
-//! in §4.3). A step in any of the four is a step in `S` or `w`, i.e. a kick in `u`, so spec
+//! in §4.3). A step in any of the four is a step in `S` or `w`, i.e. a kick in `u`, so docs/maths.md
 //! §4.1 step 1 asks for references of class C³. Every kind below says how smooth it is.
 //!
 //! # Kinds ([`ReferenceConfig`])
@@ -45,7 +45,7 @@
 //! to_m = 0.05
 //! start_s = 0.0
 //! duration_s = 1.0
-//! # profile = "quintic"   # the spec's literal profile (jerk steps, see above)
+//! # profile = "quintic"   # docs/maths.md's literal profile (jerk steps, see above)
 //!
 //! [[reference.parts]]
 //! kind = "sine"

@@ -1,6 +1,6 @@
 //! P2's sliding-mode position controller with switching-gain adaptation on the NDO and
 //! varying boundary layers (P2 eqs. (8)–(39), rebuilt in docs/maths.md §2.5–2.9),
-//! with the spec's generalised surface and composite law for the P1 rig (§4.3).
+//! with docs/maths.md's generalised surface and composite law for the P1 rig (§4.3).
 //!
 //! For `ẋ₃ = f̂ + g·u + D`, errors `e = x₁ − y_d`, `ė`, `ë`:
 //!
@@ -35,11 +35,11 @@ pub enum Surface {
         /// `λ` [1/s]. P2: 2300.
         lambda_per_s: f64,
     },
-    /// Spec §4.3: `S = ë + c₁ė + c₀e`.
+    /// docs/maths.md §4.3: `S = ë + c₁ė + c₀e`.
     General {
-        /// `c₀` [1/s²]. Spec §4.4: `ω̂_h² = 1.136e5`.
+        /// `c₀` [1/s²]. docs/maths.md §4.4: `ω̂_h² = 1.136e5`.
         c0_per_s2: f64,
-        /// `c₁` [1/s]. Spec §4.4: 0 (0–34 with known damping).
+        /// `c₁` [1/s]. docs/maths.md §4.4: 0 (0–34 with known damping).
         c1_per_s: f64,
     },
 }
@@ -67,7 +67,7 @@ pub enum SwitchingGain {
     Ndo,
     /// P2 eq. (32), the bound (36) was derived to exceed: `β(|D̂|+η) + (β−1)|f̂+w|`.
     NdoBound,
-    /// Spec §4.3: `D̂` fed forward, `Q` covers the remaining mismatch.
+    /// docs/maths.md §4.3: `D̂` fed forward, `Q` covers the remaining mismatch.
     Composite,
 }
 
@@ -77,7 +77,7 @@ pub enum SwitchingGain {
 pub enum Law {
     /// P2 exactly: `D̂` only in the gain (eq. 13).
     Paper,
-    /// Spec §4.3: `D̂` also fed forward.
+    /// docs/maths.md §4.3: `D̂` also fed forward.
     Composite,
 }
 
@@ -99,7 +99,7 @@ pub enum BoundaryLayer {
         phi_m_s2: [f64; 3],
         /// `[ε₁, ε₂]` [m/s³], increasing.
         eps_m_s3: [f64; 2],
-        /// Dwell before a band change takes effect \[s\]. Spec §2.9: 10–50 ms.
+        /// Dwell before a band change takes effect \[s\]. docs/maths.md §2.9: 10–50 ms.
         dwell_s: f64,
     },
 }

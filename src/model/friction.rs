@@ -1,7 +1,7 @@
 //! Friction models for the piston (docs/maths.md §1.8, §2.3, §5).
 //!
 //! P1 leaves its friction `F_f(ẏ)` to its ref. \[32\], which was not found, so both options
-//! here are the spec's \[A\] proposals: a static Stribeck curve smoothed by `tanh`, and the
+//! here are docs/maths.md's \[A\] proposals: a static Stribeck curve smoothed by `tanh`, and the
 //! LuGre bristle model of Canudas-de-Wit et al. (1995). The viscous part `b·ẏ` is *not*
 //! included here: it belongs to the nominal model ([`crate::model::EhaParams`]).
 
@@ -29,13 +29,13 @@ impl Default for Friction {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StribeckParams {
-    /// Coulomb level `F_c` \[N\]. Spec §1.8: 400.
+    /// Coulomb level `F_c` \[N\]. docs/maths.md §1.8: 400.
     pub coulomb_n: f64,
-    /// Breakaway (static) level `F_s ≥ F_c` \[N\]. Spec §1.8: 600.
+    /// Breakaway (static) level `F_s ≥ F_c` \[N\]. docs/maths.md §1.8: 600.
     pub static_n: f64,
-    /// Stribeck velocity `v_s` [m/s]. Spec §1.8: 0.01.
+    /// Stribeck velocity `v_s` [m/s]. docs/maths.md §1.8: 0.01.
     pub stribeck_velocity_m_s: f64,
-    /// Smoothing velocity of the `tanh` sign `v_t` [m/s]. Spec §1.8: 1e-3.
+    /// Smoothing velocity of the `tanh` sign `v_t` [m/s]. docs/maths.md §1.8: 1e-3.
     pub tanh_velocity_m_s: f64,
 }
 
@@ -67,15 +67,15 @@ impl StribeckParams {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LugreParams {
-    /// Coulomb level `F_c` \[N\]. Spec §1.8: 400.
+    /// Coulomb level `F_c` \[N\]. docs/maths.md §1.8: 400.
     pub coulomb_n: f64,
-    /// Breakaway level `F_s ≥ F_c` \[N\]. Spec §1.8: 600.
+    /// Breakaway level `F_s ≥ F_c` \[N\]. docs/maths.md §1.8: 600.
     pub static_n: f64,
-    /// Stribeck velocity `v_s` [m/s]. Spec §1.8: 0.01.
+    /// Stribeck velocity `v_s` [m/s]. docs/maths.md §1.8: 0.01.
     pub stribeck_velocity_m_s: f64,
-    /// Bristle stiffness `σ₀` [N/m]. Spec §1.8: 1e6.
+    /// Bristle stiffness `σ₀` [N/m]. docs/maths.md §1.8: 1e6.
     pub sigma0_n_per_m: f64,
-    /// Bristle damping `σ₁` [N·s/m]. Spec §1.8: 2e4.
+    /// Bristle damping `σ₁` [N·s/m]. docs/maths.md §1.8: 2e4.
     pub sigma1_n_s_per_m: f64,
 }
 

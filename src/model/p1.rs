@@ -37,9 +37,9 @@ pub enum FlowLaw {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IsolatorLoad {
-    /// Stiffness `k` [N/m]. Spec §1.8 example: 2e5.
+    /// Stiffness `k` [N/m]. docs/maths.md §1.8 example: 2e5.
     pub stiffness_n_per_m: f64,
-    /// Damping `c` [N·s/m]. Spec §1.8 example: 5e3.
+    /// Damping `c` [N·s/m]. docs/maths.md §1.8 example: 5e3.
     pub damping_n_s_per_m: f64,
 }
 
@@ -89,13 +89,13 @@ pub struct P1RigParams {
     pub actuator: EhaParams,
     /// Friction law (docs/maths.md §1.8). Default LuGre.
     pub friction: Friction,
-    /// Half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)` \[V\]. Spec §1.8: 0.2.
+    /// Half-width of the valve dead zone in `Ψ(v_e) = k_q·dz(v_e)` \[V\]. docs/maths.md §1.8: 0.2.
     pub dead_zone_v: f64,
-    /// Spool-signal bias `v_e0` \[V\] (P1 eq. 1). Spec §1.8: 0.05.
+    /// Spool-signal bias `v_e0` \[V\] (P1 eq. 1). docs/maths.md §1.8: 0.05.
     pub spool_bias_v: f64,
     /// Flow law of the simulated valve. Default `physical` (docs/maths.md §1.9).
     pub flow_law: FlowLaw,
-    /// Internal leakage coefficient `C_L` in `−(2β/V_0)·C_L·P_L` [m³/(s·Pa)]. Spec §1.8: 1e-10; 0 is P1 exact.
+    /// Internal leakage coefficient `C_L` in `−(2β/V_0)·C_L·P_L` [m³/(s·Pa)]. docs/maths.md §1.8: 1e-10; 0 is P1 exact.
     pub leakage_m3_per_s_pa: f64,
     /// The isolator under test.
     pub load: IsolatorLoad,
@@ -103,7 +103,7 @@ pub struct P1RigParams {
     pub stroke_min_m: f64,
     /// Upper end of the stroke \[m\].
     pub stroke_max_m: f64,
-    /// RK4 sub-step \[s\]; must divide the sample period. Spec §5: 1e-4.
+    /// RK4 sub-step \[s\]; must divide the sample period. docs/maths.md §5: 1e-4.
     pub substep_s: f64,
     /// Sensor noise.
     pub noise: SensorNoise,

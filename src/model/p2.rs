@@ -24,7 +24,7 @@
 //! (RK4 can step a draining chamber slightly below zero, because `√p` has an unbounded
 //! slope there), `1.5·p_s` stands for a relief valve.
 //!
-//! For the controller this module also gives the third-order model of P2 eq. (1) / spec
+//! For the controller this module also gives the third-order model of P2 eq. (1) / docs/maths.md
 //! §2.2, §2.4 — [`P2Cylinder::model_f_g`] — and the true lumped disturbance
 //! `D = ȧ_p − f − g·u` that P2's NDO (docs/maths.md §2.7) should estimate —
 //! [`P2Cylinder::lumped_disturbance`].
@@ -86,7 +86,7 @@ pub struct P2InitialState {
 pub struct P2CylinderParams {
     /// Supply pressure `p_s` \[Pa\]. Table 1: 7.5e6.
     pub supply_pressure_pa: f64,
-    /// Tank pressure `p_t` \[Pa\]. Spec §2.2: 0.
+    /// Tank pressure `p_t` \[Pa\]. docs/maths.md §2.2: 0.
     pub tank_pressure_pa: f64,
     /// Chamber-1 volume `V_i1` at mid-stroke (`x_p = 0`) \[m³\]. Table 1: 0.602e-3.
     pub volume1_m3: f64,
@@ -122,7 +122,7 @@ pub struct P2CylinderParams {
     pub load_stiffness_n_per_m: f64,
     /// Internal (cross-piston) leakage `C_tl` [m³/(s·Pa)]. Not in P2; default 0.
     pub leakage_m3_per_s_pa: f64,
-    /// RK4 sub-step \[s\]; should divide the sample period. Spec §5: 1e-4.
+    /// RK4 sub-step \[s\]; should divide the sample period. docs/maths.md §5: 1e-4.
     pub substep_s: f64,
     /// Initial state. Default: at rest at mid-stroke, pressures balanced.
     pub initial: P2InitialState,
@@ -550,7 +550,7 @@ impl P2Cylinder {
         (f, g)
     }
 
-    /// The true lumped disturbance `D = ȧ_p − f − g·u` [m/s³] under input `u_v` (spec
+    /// The true lumped disturbance `D = ȧ_p − f − g·u` [m/s³] under input `u_v` (docs/maths.md
     /// §2.2 `d`, §2.4 eq. (5)): what P2's NDO (docs/maths.md §2.7) should estimate. It is
     /// `−(Ḟ_f + k_df v)/m − β C_tl(p₁−p₂)(A₁/V₁ + A₂/V₂)/m` on a free piston and
     /// `−f − g·u` while pinned against an end stop. It is relative to the *true* `g`; an NDO

@@ -22,7 +22,7 @@
 //! `l·Jᵀ ≈ −ηI`, an unstable error dynamics that (22) repairs only at rate μ. So by default
 //! the guard, on leaving the window, restarts `l` at its target `η(Jᵀ)⁺` with `z` shifted
 //! so that `Δ̂` stays continuous ([`SingularGuard::reseed_on_exit`]; our addition, not P3's
-//! nor the spec's).
+//! nor docs/maths.md's).
 //!
 //! Pure: no I/O, no clock, no allocation (fixed-size nalgebra types).
 

@@ -5,7 +5,7 @@
 //! * `ErrorProportional` (A+HSMO, P1 eq. 15): `Ṁ = k_a·|e_0|` while `|e_0| > δ`, else 0.
 //!
 //! Discrete form (docs/maths.md §1.4): `M_{k+1} = min(M_k + T_s·Ṁ, M_max)`. Gains only grow; the cap
-//! `M_max` is the spec's \[A\] addition (without it A+HSMO's positive feedback reached 1e224
+//! `M_max` is docs/maths.md's \[A\] addition (without it A+HSMO's positive feedback reached 1e224
 //! and then NaN, docs/maths.md §1.9). Rates are always per second here; the config layer converts a
 //! per-sample rate by dividing by `T_s`.
 

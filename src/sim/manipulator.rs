@@ -7,7 +7,7 @@
 //! 2. the ANDO's estimate `Δ̂_k = z_k + l_kM(θ_k)θ̇_k` (eq. 8);
 //! 3. the controller's torque: BSMC (eq. 6) or OBSMC (eq. 33) with `Jᵀ(θ_k, θ̇_k, θ̈_k⁻)`;
 //! 4. the ANDO advances with that torque and `Jᵀ(θ_k, θ̇_k, θ̈_k⁺)`, `θ̈_k⁺` the plant's
-//!    acceleration under the new torque ("in simulation, take θ̈ from the plant", spec
+//!    acceleration under the new torque ("in simulation, take θ̈ from the plant", docs/maths.md
 //!    §3.8.1), and `J̇ᵀ` by backward difference;
 //! 5. the plant integrates the held torque over the period (RK4 sub-steps), its payload the
 //!    one of `[[payload]]` at `t_k`.
