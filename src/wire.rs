@@ -45,6 +45,23 @@
 //!   by default) or on an iceoryx2 failure.
 //! * **Operator requests.** [`ControlFrame`]s, read at the cycle boundary (lockstep: at every
 //!   poll, also while idle); see the `ControlFrame` section.
+//! * **`sensor_ready`.** Only a controller in `triggered` mode waits on this event (at most
+//!   1 ms, then it looks anyway); a timer-mode controller follows its own clock and a lockstep
+//!   one polls the sensor service, so a lockstep or timer-mode peer need not notify it. A
+//!   lockstep plant publishes sample k, then polls `{prefix}/command` until a frame with
+//!   `sample_seq` = k arrives (or one with state `Stopped`, the controller's last), skipping
+//!   announcements, and calls `update_connections` on its publisher while it waits so that a
+//!   controller that attached late still receives sample k; only then does it publish k + 1
+//!   (`tests/lockstep_peer.rs`).
+//!
+//! # Reserved bits and fields
+//!
+//! Writers set reserved status bits (4–31 of [`SensorAxis::status`]) and every `_reserved`
+//! field to zero. Readers ignore them: a sensor frame with reserved bits or a non-zero
+//! `_reserved` word is judged as if they were zero, so a newer driver that defines another bit
+//! still talks to this controller. Only [`STATUS_SENSOR_FAULT`] refuses a frame and only
+//! [`STATUS_END_OF_RUN`] ends a run; the bridge passes the driver's bits through and adds its
+//! own [`STATUS_SAFE_COMMAND_LATCHED`].
 //!
 //! # What the controller accepts
 //!

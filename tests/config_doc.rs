@@ -7,7 +7,8 @@
 
 mod common;
 
-use ehactl::config::params::{Dflt, path_matches, render_docs, sections};
+use ehactl::config::params::{Dflt, path_matches};
+use ehactl::config::sections::{render_docs, sections};
 
 /// Every preset, as the effective config (defaults filled in) and as written.
 fn presets() -> Vec<(&'static str, toml::Value, toml::Value)> {

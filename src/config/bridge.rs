@@ -190,7 +190,7 @@ impl BridgeConfig {
                 "command_timeout_us",
                 self.command_timeout_us < period_us,
                 format!(
-                    "must be < the sample period {period_us} µs (got {})",
+                    "must be in (0, the sample period {period_us} µs) (got {})",
                     self.command_timeout_us
                 ),
             );

@@ -10,7 +10,9 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::observers::{GainConfig, ObserverCommon};
-use super::params::{Dflt::*, NO_MAX, Param, Range::*, Section, check_section, p, to_value};
+use super::params::{
+    Dflt::*, NO_MAX, Param, Range::*, Section, check_section, check_transient, p, to_value,
+};
 use super::runtime::{validate_faults, validate_ipc, validate_safety};
 use super::{Scoped, Validate, validate_rig};
 use crate::config::realtime::RealtimeConfig;
@@ -675,17 +677,6 @@ fn validate_boundary_layer(b: &BoundaryLayer, v: &mut Scoped<'_>) {
             "eps_m_s3",
             eps_m_s3[0] >= 0.0 && eps_m_s3[0] < eps_m_s3[1],
             format!("must satisfy 0 <= ε₁ < ε₂ (got {eps_m_s3:?}; P2's 0.5 > 0.15 is the typo docs/maths.md §2.9 swaps)"),
-        );
-    }
-}
-
-/// `transient_s` lies in `[0, duration_s)` (a rule of every `[run]`).
-pub(super) fn check_transient(duration_s: f64, transient_s: f64, v: &mut Scoped<'_>) {
-    if transient_s.is_finite() && transient_s >= 0.0 && duration_s.is_finite() {
-        v.check(
-            "transient_s",
-            transient_s < duration_s,
-            format!("must be < duration_s = {duration_s} (got {transient_s})"),
         );
     }
 }

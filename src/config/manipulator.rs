@@ -7,8 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::closed_loop::check_transient;
 use super::models::check_substep;
+use super::params::check_transient;
 use super::params::{Dflt::*, NO_MAX, Param, Range::*, Section, check_section, p, to_value};
 use super::{Scoped, Validate};
 use crate::control::obsmc::ArmLaw;

@@ -24,6 +24,7 @@ pub mod params;
 pub mod realtime;
 pub mod reference;
 pub mod runtime;
+pub mod sections;
 
 pub use error::{ConfigError, ConfigErrors, LoadError, Scoped, Validator};
 pub use kind::{ConfigKind, kind_of};

@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::closed_loop::check_transient;
+use super::params::check_transient;
 use super::params::{Dflt::*, NO_MAX, Param, Range::*, Section, check_section, p, to_value};
 use super::{Scoped, Validate, validate_rig};
 use crate::model::eha::EhaParams;

@@ -7,10 +7,10 @@
 //!
 //! - the range checks, by [`check`] over the section serialized to a [`toml::Value`] (one
 //!   message style for every section; cross-field rules stay code, in the same [`Scoped`]);
-//! - the tables of `docs/config.md`, by [`render_docs`] (`tests/config_doc.rs` regenerates
+//! - the tables of `docs/config.md`, by [`render_docs`](super::sections::render_docs) (`tests/config_doc.rs` regenerates
 //!   them and fails when the page is out of date);
 //! - the test that the declared defaults are `Default`'s and that the declared keys are the
-//!   struct's ([`sections`] lists every section with its default instance).
+//!   struct's ([`sections`](super::sections::sections) lists every section with its default instance).
 
 use serde::Serialize;
 
@@ -247,61 +247,21 @@ pub fn marker(id: &str) -> String {
 /// The closing marker of a generated table.
 pub const END_MARKER: &str = "<!-- /params -->";
 
-/// `doc` with the table between each `<!-- params: id -->` and the next `<!-- /params -->`
-/// regenerated from [`sections`]. An unknown id is an error, as is a section without a table.
-pub fn render_docs(doc: &str) -> Result<String, String> {
-    let all = sections();
-    let mut out = String::with_capacity(doc.len());
-    let mut rest = doc;
-    let mut seen = Vec::new();
-    while let Some(start) = rest.find("<!-- params: ") {
-        let open_end = rest[start..]
-            .find("-->")
-            .map(|i| start + i + 3)
-            .ok_or("unterminated params marker")?;
-        let id = rest[start + "<!-- params: ".len()..open_end - 3].trim();
-        let s = all
-            .iter()
-            .find(|s| s.id == id)
-            .ok_or_else(|| format!("docs name an unknown section `{id}`"))?;
-        let close = rest[open_end..]
-            .find(END_MARKER)
-            .map(|i| open_end + i)
-            .ok_or_else(|| format!("no {END_MARKER} after {}", marker(id)))?;
-        out.push_str(&rest[..open_end]);
-        out.push('\n');
-        out.push_str(&table(s));
-        out.push_str(END_MARKER);
-        rest = &rest[close + END_MARKER.len()..];
-        seen.push(id.to_string());
-    }
-    out.push_str(rest);
-    for s in &all {
-        if !seen.iter().any(|id| id == s.id) {
-            return Err(format!("docs have no table for section `{}`", s.id));
-        }
-    }
-    Ok(out)
-}
-
 /// Whether the dotted `path` matches the pattern (`*` = any one key).
 pub fn path_matches(pattern: &str, path: &str) -> bool {
     let (a, b): (Vec<_>, Vec<_>) = (pattern.split('.').collect(), path.split('.').collect());
     a.len() == b.len() && a.iter().zip(&b).all(|(p, k)| *p == "*" || p == k)
 }
 
-/// Every section of every config file.
-pub fn sections() -> Vec<Section> {
-    let mut all = Vec::new();
-    all.extend_from_slice(super::observers::SECTIONS);
-    all.extend_from_slice(super::models::SECTIONS);
-    all.extend_from_slice(super::closed_loop::SECTIONS);
-    all.extend_from_slice(super::reference::SECTIONS);
-    all.extend_from_slice(super::realtime::SECTIONS);
-    all.extend_from_slice(super::runtime::SECTIONS);
-    all.extend_from_slice(super::bridge::SECTIONS);
-    all.extend_from_slice(super::manipulator::SECTIONS);
-    all
+/// `transient_s` lies in `[0, duration_s)` (a rule of every `[run]`).
+pub(super) fn check_transient(duration_s: f64, transient_s: f64, v: &mut Scoped<'_>) {
+    if transient_s.is_finite() && transient_s >= 0.0 && duration_s.is_finite() {
+        v.check(
+            "transient_s",
+            transient_s < duration_s,
+            format!("must be < duration_s = {duration_s} (got {transient_s})"),
+        );
+    }
 }
 
 #[cfg(test)]

@@ -554,4 +554,26 @@ mod tests {
         v.check(&next).unwrap();
         assert_eq!(v.lost(), 4);
     }
+
+    #[test]
+    fn reserved_bits_and_fields_set_by_a_peer_are_ignored() {
+        use crate::wire::{STATUS_END_OF_RUN, STATUS_KNOWN_BITS};
+        let mut v = Validator::new(SafetyConfig::default());
+        let mut f = frame(1, 1000);
+        f.axes[0].status = !STATUS_KNOWN_BITS;
+        f.axes[0]._reserved = 0xdead_beef;
+        assert_eq!(
+            v.check(&f),
+            Ok(()),
+            "reserved bits and words are not judged"
+        );
+        let mut g = frame(2, 2000);
+        g.axes[0].y_m = 0.02;
+        g.axes[0].status = (1 << 31) | STATUS_END_OF_RUN;
+        assert_eq!(v.check(&g), Ok(()));
+        let mut h = frame(3, 3000);
+        h.axes[0].y_m = 0.03;
+        h.axes[0].status = (1 << 17) | STATUS_SENSOR_FAULT;
+        assert_eq!(v.check(&h), Err(Rejection::Flagged));
+    }
 }

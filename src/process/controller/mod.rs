@@ -247,6 +247,15 @@ pub struct RunStats {
 
 type CommandSample = Loaned<iceoryx2::service::ipc::Service, CommandFrame>;
 
+/// The shell's own state across the cycles of one [`Controller::run_with`]: the clock, the
+/// command sample loaned ahead of its send, and the lockstep idle bookkeeping.
+struct Shell {
+    ticker: Ticker,
+    loaned: Option<CommandSample>,
+    idle_since_ns: u64,
+    idle_spins: u32,
+}
+
 /// The loop: the shell around a [`ControllerCore`].
 pub struct Controller {
     core: ControllerCore,
@@ -415,31 +424,17 @@ impl Controller {
     /// The loop on ports from [`Controller::connect`]; call [`Controller::finish`] after the
     /// last call and [`Controller::summary`] for the figures. It may be called again to
     /// continue (e.g. after a warm-up). Returns the counters so far (allocation-free).
+    ///
+    /// The shell: wait (`wait`) → receive at the cycle boundary (`receive`) → the core answers
+    /// the frame, the command is sent and the cycle recorded (`answer`), or a cycle without a
+    /// frame (`idle`).
     pub fn run_with(
         &mut self,
         ports: &Ports,
         stop: &AtomicBool,
         max_cycles: u64,
     ) -> Result<RunStats, ControllerError> {
-        let timing = self.timing;
-        let mode = timing.mode;
-        let period_ns = timing.period_ns;
-        let status_period_ns = timing.status_period_ns(self.status_every_cycles);
-        let mut ticker = Ticker::aligned(period_ns, timing.phase_ns)
-            .map_err(|x| ControllerError::Ipc(format!("clock: {x}")))?
-            .with_overrun_policy(timing.overrun);
-        let mut idle_since = rt::now_ns();
-        let mut idle_spins = 0u32;
-        let mut loaned = None;
-        if self.core.state() == ControllerState::Starting {
-            // Armed: say so once (safe command, no sample answered yet).
-            self.core.connected();
-        }
-        self.flush_announcement(ports, &mut loaned)?;
-        if self.core.take_state_changed() {
-            self.publish_status(ports);
-        }
-        loaned = Some(self.loan(ports)?);
+        let mut shell = self.start_loop(ports)?;
         let start_cycles = self.core.cycles();
         self.ended = RunEnd::MaxCycles;
         while self.core.cycles() - start_cycles < max_cycles {
@@ -447,126 +442,17 @@ impl Controller {
                 self.ended = RunEnd::Stopped;
                 break;
             }
-            // 1. Wait: for the clock, the event, or (lockstep) the next frame.
-            let (wake_ns, deadline_ns) = match mode {
-                Mode::Timer => {
-                    // One sleep per period, as cyclictest: wake `prewarm_us` early (that
-                    // wake-up's lateness is the figure), pre-warm, then spin the rest of the
-                    // lead to the deadline (bounded by the lead).
-                    let t = ticker.wait_lead(timing.prewarm_ns);
-                    self.inst.record_wake(t.lateness_ns);
-                    self.inst.skipped_periods += t.skipped;
-                    if timing.prewarm_ns > 0 {
-                        self.core.prewarm();
-                        // Loan the command's sample now: the loan takes back the samples the
-                        // I/O side has released since the last send, so the send does not.
-                        if loaned.is_none() {
-                            loaned = Some(self.loan(ports)?);
-                        }
-                        // And the publishers' view of their subscribers, which every send
-                        // reads first (it also connects a late subscriber, as a send would).
-                        let _ = services::update_connections(&ports.command);
-                        let _ = services::update_connections(&ports.telemetry);
-                    }
-                    t.finish_lead(timing.prewarm_ns);
-                    (t.woke_ns, Some(t.deadline_ns))
-                }
-                Mode::Triggered => {
-                    let _ =
-                        services::wait_events(&ports.listener, std::time::Duration::from_millis(1));
-                    (rt::now_ns(), None)
-                }
-                Mode::Lockstep => (rt::now_ns(), None),
-            };
-            // 2. The cycle boundary: operator requests, announcements, the newest frame.
-            let frame = if mode == Mode::Lockstep {
-                let frame = services::receive_latest(&ports.sensor).map_err(ipc_err)?;
-                self.poll_requests(ports);
-                if frame.is_some() {
-                    self.flush_announcement(ports, &mut loaned)?;
-                }
-                frame
-            } else {
-                self.poll_requests(ports);
-                self.flush_announcement(ports, &mut loaned)?;
-                services::receive_latest(&ports.sensor).map_err(ipc_err)?
-            };
+            let (wake_ns, deadline_ns) = self.wait(ports, &mut shell)?;
+            let frame = self.receive(ports, &mut shell)?;
             let t_taken = rt::now_ns();
             let Some(f) = frame else {
-                if mode != Mode::Lockstep {
-                    // A change without a frame (SafeHold on staleness, an automatic re-arm):
-                    // the I/O side hears it at once, with the safe command.
-                    if self.core.on_stale_cycle() {
-                        self.flush_announcement(ports, &mut loaned)?;
-                    }
-                    self.end_cycle(ports);
-                    continue;
-                }
-                if self.core.take_state_changed() {
-                    // An operator request while idle: the status at once, the announcement
-                    // with the next frame.
-                    self.publish_status(ports);
-                }
-                if t_taken.saturating_sub(idle_since) > timing.lockstep_timeout_ns {
-                    self.core.on_input_timeout();
-                    self.flush_announcement(ports, &mut loaned)?;
-                    self.publish_status(ports);
-                    self.ended = RunEnd::LockstepTimeout;
+                if let Some(end) = self.idle(ports, &mut shell, t_taken)? {
+                    self.ended = end;
                     break;
-                }
-                if t_taken.saturating_sub(self.last_status_ns) >= status_period_ns {
-                    self.publish_status(ports);
-                }
-                // Lockstep runs SCHED_OTHER (see setup_rt): spin briefly, then let others run.
-                idle_spins += 1;
-                if idle_spins.is_multiple_of(512) {
-                    std::thread::yield_now();
-                } else {
-                    std::hint::spin_loop();
                 }
                 continue;
             };
-            if mode == Mode::Triggered {
-                self.inst.wake.record(wake_ns as i64 - f.t_sample_ns as i64);
-            }
-            self.core.on_frame(&f, t_taken);
-            let extra_ns = self.injected.extra_ns(f.seq);
-            if extra_ns > 0 {
-                // Injected fault: the cycle takes longer (sleeping, never spinning under FIFO).
-                self.inst.injected_overruns += 1;
-                rt::sleep_until_ns(rt::now_ns() + extra_ns);
-            }
-            // One instant for the command and its telemetry frame.
-            let t_command = rt::now_ns();
-            // The command goes out in the sample loaned before the frame was taken.
-            let cmd = self.core.stamp_command(t_command);
-            Self::send_command(ports, &mut self.inst, &mut loaned, cmd)?;
-            // Compute time ends when the command is out; the records and telemetry follow it.
-            let t_sent = rt::now_ns();
-            if let Some(tm) = self.core.fill_telemetry(wake_ns, t_command) {
-                services::send_copy(&ports.telemetry, tm).map_err(ipc_err)?;
-                self.inst.telemetry_sent += 1;
-                self.inst.loans += 1;
-            }
-            // Loan the next command's sample outside the next cycle's compute time: in timer
-            // mode at the pre-warm wake-up, otherwise now.
-            if !(mode == Mode::Timer && timing.prewarm_ns > 0) {
-                loaned = Some(self.loan(ports)?);
-            }
-            self.inst
-                .record_cycle(f.t_sample_ns, t_taken, t_command, t_sent, rt::now_ns());
-            if t_sent > f.t_sample_ns + timing.budget_ns && mode != Mode::Lockstep {
-                self.inst.deadline_misses += 1;
-            }
-            let overran = deadline_ns.is_some_and(|d| t_sent > d + period_ns);
-            if overran {
-                self.inst.overruns += 1;
-            }
-            if mode != Mode::Lockstep {
-                self.core.on_overrun(overran);
-            }
-            self.end_cycle(ports);
-            idle_since = rt::now_ns();
+            self.answer(ports, &mut shell, &f, wake_ns, deadline_ns, t_taken)?;
             if self.core.end_of_run() {
                 self.ended = RunEnd::EndOfRun;
                 break;
@@ -577,6 +463,197 @@ impl Controller {
             loans: self.inst.loans,
             ended: self.ended,
         })
+    }
+
+    /// Before the first cycle of a [`Self::run_with`]: the clock, the Armed announcement and
+    /// status (once), and the first command sample loaned. Not on the real-time path (it
+    /// runs once; the loan allocates as every loan does).
+    fn start_loop(&mut self, ports: &Ports) -> Result<Shell, ControllerError> {
+        let ticker = Ticker::aligned(self.timing.period_ns, self.timing.phase_ns)
+            .map_err(|x| ControllerError::Ipc(format!("clock: {x}")))?
+            .with_overrun_policy(self.timing.overrun);
+        let mut shell = Shell {
+            ticker,
+            loaned: None,
+            idle_since_ns: rt::now_ns(),
+            idle_spins: 0,
+        };
+        if self.core.state() == ControllerState::Starting {
+            // Armed: say so once (safe command, no sample answered yet).
+            self.core.connected();
+        }
+        self.flush_announcement(ports, &mut shell.loaned)?;
+        if self.core.take_state_changed() {
+            self.publish_status(ports);
+        }
+        shell.loaned = Some(self.loan(ports)?);
+        Ok(shell)
+    }
+
+    /// Step 1, wait: for the clock (timer: one sleep to the pre-warm lead, pre-warm, loan, spin to
+    /// the deadline), the sensor event (triggered, at most 1 ms), or nothing (lockstep polls).
+    /// Returns the wake-up instant and, in timer mode, the deadline. Real-time path.
+    #[inline]
+    fn wait(
+        &mut self,
+        ports: &Ports,
+        shell: &mut Shell,
+    ) -> Result<(u64, Option<u64>), ControllerError> {
+        let timing = self.timing;
+        Ok(match timing.mode {
+            Mode::Timer => {
+                // One sleep per period, as cyclictest: wake `prewarm_us` early (that wake-up's
+                // lateness is the figure), pre-warm, then spin the rest of the lead to the
+                // deadline (bounded by the lead).
+                let t = shell.ticker.wait_lead(timing.prewarm_ns);
+                self.inst.record_wake(t.lateness_ns);
+                self.inst.skipped_periods += t.skipped;
+                if timing.prewarm_ns > 0 {
+                    self.core.prewarm();
+                    // Loan the command's sample now: the loan takes back the samples the I/O
+                    // side has released since the last send, so the send does not.
+                    if shell.loaned.is_none() {
+                        shell.loaned = Some(self.loan(ports)?);
+                    }
+                    // And the publishers' view of their subscribers, which every send reads
+                    // first (it also connects a late subscriber, as a send would).
+                    let _ = services::update_connections(&ports.command);
+                    let _ = services::update_connections(&ports.telemetry);
+                }
+                t.finish_lead(timing.prewarm_ns);
+                (t.woke_ns, Some(t.deadline_ns))
+            }
+            Mode::Triggered => {
+                let _ = services::wait_events(&ports.listener, std::time::Duration::from_millis(1));
+                (rt::now_ns(), None)
+            }
+            Mode::Lockstep => (rt::now_ns(), None),
+        })
+    }
+
+    /// Step 2, the cycle boundary: operator requests, a pending announcement (in lockstep only once
+    /// the next frame is there, so it cannot overwrite an unread answer), and the newest
+    /// sensor frame. Real-time path.
+    #[inline]
+    fn receive(
+        &mut self,
+        ports: &Ports,
+        shell: &mut Shell,
+    ) -> Result<Option<SensorFrame>, ControllerError> {
+        Ok(if self.timing.mode == Mode::Lockstep {
+            let frame = services::receive_latest(&ports.sensor).map_err(ipc_err)?;
+            self.poll_requests(ports);
+            if frame.is_some() {
+                self.flush_announcement(ports, &mut shell.loaned)?;
+            }
+            frame
+        } else {
+            self.poll_requests(ports);
+            self.flush_announcement(ports, &mut shell.loaned)?;
+            services::receive_latest(&ports.sensor).map_err(ipc_err)?
+        })
+    }
+
+    /// A cycle without a frame. Timer and triggered: a stale cycle for the state machine, and
+    /// a change it brings (SafeHold on staleness, an automatic re-arm) announced at once with
+    /// the safe command. Lockstep: status while idle, the input timeout, and a brief spin
+    /// (it runs `SCHED_OTHER`). Returns how the run ends, if it does. Real-time path.
+    #[inline]
+    fn idle(
+        &mut self,
+        ports: &Ports,
+        shell: &mut Shell,
+        t_taken: u64,
+    ) -> Result<Option<RunEnd>, ControllerError> {
+        if self.timing.mode != Mode::Lockstep {
+            if self.core.on_stale_cycle() {
+                self.flush_announcement(ports, &mut shell.loaned)?;
+            }
+            self.end_cycle(ports);
+            return Ok(None);
+        }
+        if self.core.take_state_changed() {
+            // An operator request while idle: the status at once, the announcement with the
+            // next frame.
+            self.publish_status(ports);
+        }
+        if t_taken.saturating_sub(shell.idle_since_ns) > self.timing.lockstep_timeout_ns {
+            self.core.on_input_timeout();
+            self.flush_announcement(ports, &mut shell.loaned)?;
+            self.publish_status(ports);
+            return Ok(Some(RunEnd::LockstepTimeout));
+        }
+        let status_period_ns = self.timing.status_period_ns(self.status_every_cycles);
+        if t_taken.saturating_sub(self.last_status_ns) >= status_period_ns {
+            self.publish_status(ports);
+        }
+        // Lockstep runs SCHED_OTHER (see setup_rt): spin briefly, then let others run.
+        shell.idle_spins += 1;
+        if shell.idle_spins.is_multiple_of(512) {
+            std::thread::yield_now();
+        } else {
+            std::hint::spin_loop();
+        }
+        Ok(None)
+    }
+
+    /// Step 3: the core answers frame `f` taken at `t_taken`; the command goes out in the sample
+    /// loaned before the frame was taken, then telemetry, the next loan (outside the next
+    /// cycle's compute time), the timings, deadline and overrun accounting, and the status if
+    /// due. Real-time path.
+    #[inline]
+    fn answer(
+        &mut self,
+        ports: &Ports,
+        shell: &mut Shell,
+        f: &SensorFrame,
+        wake_ns: u64,
+        deadline_ns: Option<u64>,
+        t_taken: u64,
+    ) -> Result<(), ControllerError> {
+        let timing = self.timing;
+        let mode = timing.mode;
+        if mode == Mode::Triggered {
+            self.inst.wake.record(wake_ns as i64 - f.t_sample_ns as i64);
+        }
+        self.core.on_frame(f, t_taken);
+        let extra_ns = self.injected.extra_ns(f.seq);
+        if extra_ns > 0 {
+            // Injected fault: the cycle takes longer (sleeping, never spinning under FIFO).
+            self.inst.injected_overruns += 1;
+            rt::sleep_until_ns(rt::now_ns() + extra_ns);
+        }
+        // One instant for the command and its telemetry frame.
+        let t_command = rt::now_ns();
+        let cmd = self.core.stamp_command(t_command);
+        Self::send_command(ports, &mut self.inst, &mut shell.loaned, cmd)?;
+        // Compute time ends when the command is out; the records and telemetry follow it.
+        let t_sent = rt::now_ns();
+        if let Some(tm) = self.core.fill_telemetry(wake_ns, t_command) {
+            services::send_copy(&ports.telemetry, tm).map_err(ipc_err)?;
+            self.inst.telemetry_sent += 1;
+            self.inst.loans += 1;
+        }
+        // Loan the next command's sample outside the next cycle's compute time: in timer mode
+        // at the pre-warm wake-up, otherwise now.
+        if !(mode == Mode::Timer && timing.prewarm_ns > 0) {
+            shell.loaned = Some(self.loan(ports)?);
+        }
+        self.inst
+            .record_cycle(f.t_sample_ns, t_taken, t_command, t_sent, rt::now_ns());
+        if t_sent > f.t_sample_ns + timing.budget_ns && mode != Mode::Lockstep {
+            self.inst.deadline_misses += 1;
+        }
+        let overran = deadline_ns.is_some_and(|d| t_sent > d + timing.period_ns);
+        if overran {
+            self.inst.overruns += 1;
+        }
+        if mode != Mode::Lockstep {
+            self.core.on_overrun(overran);
+        }
+        self.end_cycle(ports);
+        shell.idle_since_ns = rt::now_ns();
+        Ok(())
     }
 
     /// Publish the `Stopped` frame (the safe command, `sample_seq` = [`NO_SAMPLE`]) and a
