@@ -92,7 +92,7 @@ pub const PARAMS: &[Param] = &[
         PositiveAtMost(MAX_LOCKSTEP_TIMEOUT_S),
         "",
         false,
-        "lockstep: how long either side waits for the other",
+        "lockstep: how long either side waits for the other; then the controller enters SafeHold(sensor_stale), writes its outputs and exits with status 4",
     ),
 ];
 

@@ -156,7 +156,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         Ints(1, NO_MAX),
         "",
         false,
-        "a status frame every this many cycles, and on every state change",
+        "a status frame every this many cycles (also while no frames come: stale cycles, or in lockstep this many sample periods of the wall clock), and on every state change",
     ),
     p(
         "limits",
