@@ -11,9 +11,6 @@ use crate::safety::SafetyConfig;
 use crate::safety::validate::AxisLimits;
 use crate::wire::MAX_AXES;
 
-/// Longest `ipc.prefix`, in chars: iceoryx2 names are at most 255, and `ehactl demo` and `soak`
-/// append a unique suffix and the service's own name.
-pub const MAX_PREFIX_CHARS: usize = 64;
 /// Largest telemetry buffer, in frames.
 pub const MAX_TELEMETRY_BUFFER: u64 = 65_536;
 
@@ -297,45 +294,16 @@ pub const SECTIONS: &[Section] = &[
 /// `[ipc]` (keys relative to it).
 pub fn validate_ipc(c: &IpcConfig, v: &mut Scoped<'_>) {
     check_section(v, IPC_PARAMS, c);
-    let prefix = &c.prefix;
-    let names_ok = prefix.split('/').all(|n| {
-        !n.is_empty()
-            && n.chars()
-                .all(|ch| ch.is_ascii_alphanumeric() || matches!(ch, '_' | '-' | '.'))
-    });
-    let len = prefix.chars().count();
-    v.check(
-        "prefix",
-        names_ok && len <= MAX_PREFIX_CHARS,
-        format!(
-            "must be 1 to {MAX_PREFIX_CHARS} of `A-Z a-z 0-9 _ - .`, names joined by single `/` \
-             (got `{prefix}`, {len} chars)"
-        ),
-    );
-    if let Some(r) = &c.root_path {
-        v.check(
-            "root_path",
-            r.starts_with('/'),
-            format!("must be an absolute path (got `{r}`)"),
-        );
-    }
-    // What iceoryx2 itself refuses (reserved names, path syntax), under the key it concerns.
-    if let Err(e) = c.validate() {
-        let key = match e {
-            IpcConfigError::InvalidPrefix { .. } => "prefix",
-            IpcConfigError::InvalidRootPath { .. } => "root_path",
-            IpcConfigError::ZeroTelemetryBuffer => "telemetry_buffer",
-        };
-        // Already reported above in our own words?
-        let reported = match key {
-            "prefix" => !(names_ok && len <= MAX_PREFIX_CHARS),
-            "root_path" => !c.root_path.as_deref().is_some_and(|r| r.starts_with('/')),
-            _ => c.telemetry_buffer == 0,
-        };
-        if !reported {
-            v.check(key, false, e.to_string());
-        }
-    }
+    // The prefix's and the root path's rules are the ones every port constructor applies
+    // (`IpcConfig::validate`), reported under the key they concern; a zero telemetry buffer
+    // is already out of the declared range.
+    let Err(e) = c.validate() else { return };
+    let key = match e {
+        IpcConfigError::ZeroTelemetryBuffer => return,
+        IpcConfigError::InvalidPrefix { .. } => "prefix",
+        IpcConfigError::InvalidRootPath { .. } => "root_path",
+    };
+    v.check(key, false, e.to_string());
 }
 
 /// `[safety]` (keys relative to it).

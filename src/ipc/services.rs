@@ -189,6 +189,10 @@ impl Endpoint {
     }
 }
 
+/// Longest [`IpcConfig::prefix`], in chars: iceoryx2 names are at most 255, and `ehactl demo`
+/// and `soak` append a unique suffix and the service's own name.
+pub const MAX_PREFIX_CHARS: usize = 64;
+
 impl IpcConfig {
     /// The service name of `endpoint`: `{prefix}/{suffix}`.
     pub fn service_name(&self, endpoint: Endpoint) -> String {
@@ -206,6 +210,19 @@ impl IpcConfig {
         }
         if self.prefix.starts_with('/') || self.prefix.ends_with('/') {
             return Err(bad_prefix("starts or ends with '/'"));
+        }
+        if self.prefix.chars().count() > MAX_PREFIX_CHARS {
+            return Err(bad_prefix("too long"));
+        }
+        let name_ok = |n: &str| {
+            !n.is_empty()
+                && n.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+        };
+        if !self.prefix.split('/').all(name_ok) {
+            return Err(bad_prefix(
+                "not names of `A-Z a-z 0-9 _ - .` joined by single `/`",
+            ));
         }
         for e in Endpoint::ALL {
             match ServiceName::new(&self.service_name(e)) {

@@ -522,3 +522,27 @@ fn iceoryx2_installs_no_signal_handlers() {
     let _ = node.wait(Duration::from_millis(1));
     assert_eq!(caught_int_term(), (false, false));
 }
+
+#[test]
+fn a_prefix_outside_the_charset_or_over_64_chars_is_refused_by_every_port() {
+    for prefix in [
+        "bad!prefix",
+        "a//b",
+        "with space",
+        &"x".repeat(MAX_PREFIX_CHARS + 1),
+    ] {
+        let c = IpcConfig {
+            prefix: prefix.into(),
+            ..IpcConfig::default()
+        };
+        assert!(
+            matches!(c.validate(), Err(IpcConfigError::InvalidPrefix { .. })),
+            "{prefix:?}"
+        );
+    }
+    let ok = IpcConfig {
+        prefix: "lab/rig-1/ehactl_v2.0".into(),
+        ..IpcConfig::default()
+    };
+    assert!(ok.validate().is_ok());
+}
