@@ -65,6 +65,56 @@ impl WaitPolicy {
     };
 }
 
+/// The pace of a polling loop: every `check_every`-th poll a check is due (the caller reads
+/// its clock, then [`Pacer::pause`]s), the others spin once. [`wait_for_answer`] paces with it,
+/// and so does the lockstep controller while it waits for a frame between its own duties.
+#[derive(Clone, Copy, Debug)]
+pub struct Pacer {
+    check_every: u32,
+    pause: Pause,
+    polls: u32,
+}
+
+impl Pacer {
+    /// A check every `check_every` polls (at least 1), pausing as `pause` says.
+    pub const fn new(check_every: u32, pause: Pause) -> Self {
+        Self {
+            check_every: if check_every == 0 { 1 } else { check_every },
+            pause,
+            polls: 0,
+        }
+    }
+
+    /// The pace of [`WaitPolicy::spin`]`(lockstep)`.
+    pub const fn spin(lockstep: bool) -> Self {
+        match WaitPolicy::spin(lockstep) {
+            WaitPolicy::Spin { check_every, pause } => Self::new(check_every, pause),
+            WaitPolicy::Block { .. } => Self::new(1, Pause::Yield),
+        }
+    }
+
+    /// One poll done: true when a check is due; otherwise it spins once. Real-time path.
+    #[inline]
+    pub fn due(&mut self) -> bool {
+        self.polls = self.polls.wrapping_add(1);
+        if self.polls.is_multiple_of(self.check_every) {
+            true
+        } else {
+            std::hint::spin_loop();
+            false
+        }
+    }
+
+    /// Yield or sleep, as the pause says (a system call). Real-time path.
+    #[inline]
+    pub fn pause(&self) {
+        match self.pause {
+            Pause::Yield => std::thread::yield_now(),
+            Pause::SleepNs(ns) => std::thread::sleep(Duration::from_nanos(ns)),
+        }
+    }
+}
+
 /// How a wait ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Waited<T> {
@@ -92,8 +142,7 @@ pub fn wait_for_answer<T, E>(
 ) -> Result<Waited<T>, E> {
     match policy {
         WaitPolicy::Spin { check_every, pause } => {
-            let check_every = check_every.max(1);
-            let mut polls = 0u32;
+            let mut pacer = Pacer::new(check_every, pause);
             loop {
                 if let Some(a) = poll(0)? {
                     return Ok(Waited::Answer(a));
@@ -101,18 +150,12 @@ pub fn wait_for_answer<T, E>(
                 if stop.load(Ordering::Relaxed) {
                     return Ok(Waited::Stopped);
                 }
-                polls = polls.wrapping_add(1);
-                if polls.is_multiple_of(check_every) {
+                if pacer.due() {
                     if clock() > give_up_ns {
                         return Ok(Waited::GaveUp);
                     }
                     idle();
-                    match pause {
-                        Pause::Yield => std::thread::yield_now(),
-                        Pause::SleepNs(ns) => std::thread::sleep(Duration::from_nanos(ns)),
-                    }
-                } else {
-                    std::hint::spin_loop();
+                    pacer.pause();
                 }
             }
         }

@@ -76,6 +76,7 @@ use crate::config::closed_loop::ClosedLoopConfig;
 pub use crate::config::controller::{ControllerSettings, ControllerSettingsError, LoopTiming};
 use crate::config::realtime::Mode;
 use crate::faults::OverrunFaults;
+use crate::ipc::answer::Pacer;
 use crate::ipc::services::{self, IpcConfig, Loaned};
 pub use crate::metrics::instruments::LoopInstruments;
 use crate::metrics::latency::{LatencyHistogram, LoopCounters, Percentiles};
@@ -253,7 +254,7 @@ struct Shell {
     ticker: Ticker,
     loaned: Option<CommandSample>,
     idle_since_ns: u64,
-    idle_spins: u32,
+    pacer: Pacer,
 }
 
 /// The loop: the shell around a [`ControllerCore`].
@@ -476,7 +477,7 @@ impl Controller {
             ticker,
             loaned: None,
             idle_since_ns: rt::now_ns(),
-            idle_spins: 0,
+            pacer: Pacer::spin(true),
         };
         if self.core.state() == ControllerState::Starting {
             // Armed: say so once (safe command, no sample answered yet).
@@ -588,11 +589,8 @@ impl Controller {
             self.publish_status(ports);
         }
         // Lockstep runs SCHED_OTHER (see setup_rt): spin briefly, then let others run.
-        shell.idle_spins += 1;
-        if shell.idle_spins.is_multiple_of(512) {
-            std::thread::yield_now();
-        } else {
-            std::hint::spin_loop();
+        if shell.pacer.due() {
+            shell.pacer.pause();
         }
         Ok(None)
     }
