@@ -25,11 +25,13 @@
 
 // `setup`: the thread and process setup, its configuration and report; `clock`: the clock
 // and the ticker; `procfs`: the `/proc` and `/sys` readers; `sys`: the system calls (every
-// `unsafe` block of rt, each with its `// SAFETY:` note); `check`: `ehactl check-rt`.
+// `unsafe` block of rt, each with its `// SAFETY:` note); `signals`: the stop signals an
+// orchestrating process catches; `check`: `ehactl check-rt`.
 pub mod check;
 mod clock;
 mod procfs;
 mod setup;
+mod signals;
 mod sys;
 
 pub use clock::{OverrunPolicy, Tick, Ticker, TickerError, next_deadline, now_ns, sleep_until_ns};
@@ -38,4 +40,5 @@ pub use setup::{
     DMA_LATENCY_PATH, DmaLatencyError, DmaLatencyGuard, RtConfig, RtConfigError, RtError, RtReport,
     StepOutcome, policy_of_current_thread, setup_current_thread, step,
 };
-pub use sys::terminate;
+pub use signals::{SIGKILL, SIGTERM, STOP_SIGNALS, StopSignals, signal_name};
+pub use sys::{die_with_parent, send_signal, terminate};

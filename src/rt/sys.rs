@@ -64,6 +64,45 @@ pub fn terminate(pid: u32) -> bool {
     unsafe { libc::kill(pid, libc::SIGTERM) == 0 }
 }
 
+/// Send signal `sig` to process `pid`. Returns whether it was delivered.
+pub fn send_signal(pid: u32, sig: libc::c_int) -> bool {
+    let Ok(pid) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    // SAFETY: kill(2) only sends a signal; it reads no memory of ours.
+    unsafe { libc::kill(pid, sig) == 0 }
+}
+
+/// Make the child `cmd` will start end with SIGTERM (a signal it handles: it writes its
+/// outputs) when the thread that spawns it ends: `prctl(PR_SET_PDEATHSIG, SIGTERM)` between
+/// fork and exec. The death signal follows the parent *thread*, not the process, so spawn from
+/// the thread that lives for the whole run (the orchestrator's main thread). A parent that
+/// died between the fork and the prctl would never send it: the hook then checks that the
+/// parent is still this process and ends the child at once (status 143) if not.
+pub fn die_with_parent(cmd: &mut std::process::Command) {
+    use std::os::unix::process::CommandExt as _;
+    // SAFETY: getpid takes no arguments and cannot fail.
+    let parent = unsafe { libc::getpid() };
+    let hook = move || -> std::io::Result<()> {
+        // SAFETY: prctl(PR_SET_PDEATHSIG) only stores a signal number in the calling process;
+        // getppid cannot fail; _exit ends the child without running anything of the parent's
+        // copied state. All three are async-signal-safe, as the forked child requires.
+        unsafe {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM, 0, 0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != parent {
+                libc::_exit(128 + libc::SIGTERM);
+            }
+        }
+        Ok(())
+    };
+    // SAFETY: the hook runs in the forked child before exec; it allocates nothing, takes no
+    // lock and calls only the async-signal-safe functions above (io::Error::last_os_error
+    // only reads errno into an integer).
+    unsafe { cmd.pre_exec(hook) };
+}
+
 /// The effective user id of the process.
 pub(super) fn geteuid() -> libc::uid_t {
     // SAFETY: geteuid takes no arguments and cannot fail.
