@@ -134,5 +134,13 @@ pub fn plant(a: &PlantArgs) -> Result<(), CliError> {
         "plant: {} samples, {} late commands",
         summary.samples, summary.late_commands
     );
+    if summary.ended == crate::process::plant::PlantEnd::NoCommand {
+        return Err(CliError::InputTimeout(format!(
+            "plant: lockstep: no command for sample {} within {} s (is the controller running with the same prefix?); ended no_command, outputs written to {}",
+            summary.unanswered_seq.unwrap_or(0),
+            cfg.realtime.lockstep_timeout_s,
+            a.out.display()
+        )));
+    }
     Ok(())
 }

@@ -5,7 +5,9 @@
 //! end-to-end latency (command receipt − sample publish). In `timer` and `triggered` mode the
 //! period is the plant's own absolute 1 kHz clock and the command for sample k is awaited
 //! until 90 % of the period (then the last command is held); in `lockstep` the plant waits for
-//! command k however long it takes (up to `lockstep_timeout_s`), with no wall clock.
+//! command k however long it takes (up to `lockstep_timeout_s`), with no wall clock. A plant
+//! left alone (no command within that timeout: its controller is gone) ends the run there:
+//! it writes its outputs with `ended` = `no_command` and `ehactl plant` exits 4.
 //!
 //! A command watchdog (timer and triggered modes): no fresh command from a Running controller
 //! for `realtime.watchdog_periods` periods → `realtime.plant_safe_command_v`, latched and
@@ -63,7 +65,8 @@ use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::rt::{self, RtReport, Ticker};
 use crate::telemetry::records::Recorder;
 
-/// Why the plant process stopped early.
+/// Why the plant process could not run (a lockstep run with no command in time is not an
+/// error: it ends with its outputs, [`PlantEnd::NoCommand`]).
 #[derive(Debug, thiserror::Error)]
 pub enum PlantError {
     /// Only the P1 rig runs as a real-time plant.
@@ -78,16 +81,6 @@ pub enum PlantError {
     /// A fault needs the wall clock, which lockstep does not have.
     #[error("fault `{0:?}` needs timer or triggered mode (lockstep has no clock)")]
     FaultNeedsClock(crate::faults::FaultKind),
-    /// Lockstep: the controller did not answer in time.
-    #[error(
-        "lockstep: no command for sample {seq} within {timeout_s} s (is the controller running with the same prefix?)"
-    )]
-    NoAnswer {
-        /// The sample waited for.
-        seq: u64,
-        /// The timeout.
-        timeout_s: f64,
-    },
     /// Writing the outputs failed.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -121,8 +114,28 @@ pub struct PlantSummary {
     pub bad_commands: u64,
     /// End-to-end latency, command receipt − sample publish \[ns\].
     pub end_to_end: Percentiles,
+    /// Why the run ended.
+    pub ended: PlantEnd,
+    /// The sample no command came for (`ended` = `no_command`).
+    pub unanswered_seq: Option<u64>,
     /// What the real-time setup achieved.
     pub rt: Vec<String>,
+}
+
+/// Why [`Plant::run`] returned (`plant_summary.json`'s `ended`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantEnd {
+    /// Not run yet.
+    #[default]
+    NotRun,
+    /// All samples done.
+    Done,
+    /// The stop flag (SIGINT, SIGTERM, SIGHUP).
+    Stopped,
+    /// Lockstep: no command within `realtime.lockstep_timeout_s` for the sample in
+    /// `unanswered_seq` (a lone peer: the controller is gone or never came).
+    NoCommand,
 }
 
 /// Column names of `plant_trace.csv`.
@@ -138,6 +151,8 @@ pub struct Plant {
     e2e: LatencyHistogram,
     trace: Recorder<5>,
     rt_report: Option<RtReport>,
+    ended: PlantEnd,
+    unanswered: Option<u64>,
 }
 
 impl From<IoSettingsError> for PlantError {
@@ -168,6 +183,8 @@ impl Plant {
             e2e: LatencyHistogram::new(),
             trace: Recorder::new(PLANT_COLS, samples.min(1_000_000) as usize),
             rt_report: None,
+            ended: PlantEnd::NotRun,
+            unanswered: None,
         }
     }
 
@@ -201,8 +218,10 @@ impl Plant {
             .with_overrun_policy(self.s.overrun);
         let policy = WaitPolicy::spin(lockstep);
         self.core.start(rt::now_ns());
+        self.ended = PlantEnd::Done;
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
+                self.ended = PlantEnd::Stopped;
                 break;
             }
             // The sample's time stamp is when it is taken; the answer window is anchored to
@@ -254,10 +273,11 @@ impl Plant {
                 )?;
                 if waited != Waited::Answer(()) {
                     if lockstep && !stop.load(Ordering::Relaxed) {
-                        return Err(PlantError::NoAnswer {
-                            seq: self.core.frame().seq,
-                            timeout_s: self.s.lockstep_timeout_s,
-                        });
+                        // A lone peer: the controller is gone (or never came). Stop here;
+                        // the caller writes the outputs and says why.
+                        self.ended = PlantEnd::NoCommand;
+                        self.unanswered = Some(self.core.frame().seq);
+                        break;
                     }
                     self.core.missed();
                 }
@@ -283,6 +303,8 @@ impl Plant {
             faults_injected: self.core.faults_injected(),
             bad_commands: c.bad,
             end_to_end: self.e2e.percentiles(),
+            ended: self.ended,
+            unanswered_seq: self.unanswered,
             rt: self
                 .rt_report
                 .as_ref()
