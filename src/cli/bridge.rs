@@ -186,6 +186,7 @@ pub fn udp_demo(a: &UdpDemoArgs) -> Result<(), CliError> {
         config,
         mode: a.mode,
         duration_s: a.duration,
+        sample_period_s: cfg.run.sample_period_s,
         out: a.out.clone(),
         prefix: unique_prefix(&cfg.ipc.prefix, "udp"),
         driver_netns: a.driver_netns.clone(),
@@ -197,6 +198,7 @@ pub fn udp_demo(a: &UdpDemoArgs) -> Result<(), CliError> {
         a.mode, a.duration
     );
     let s = udp_chain::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
+    super::orchestrate::print_verdict(&s.verdict, s.interrupted.as_deref());
     let t = &s.tracking;
     println!(
         "ran {:.1} s of rig time in {:.2} s wall; tracking RMS error {:.3} mm, peak {:.3} mm ({} samples)",
@@ -236,5 +238,5 @@ pub fn udp_demo(a: &UdpDemoArgs) -> Result<(), CliError> {
         "wrote {}/{{summary.json, trace.csv, closed_loop.png, round_trip.hgrm, turnaround.hgrm, …}}",
         a.out.display()
     );
-    Ok(())
+    super::orchestrate::judged("udp-demo", &s.verdict, s.interrupted.as_deref(), &a.out)
 }

@@ -6,7 +6,7 @@ use crate::config::{EXIT_BAD_CONFIG, LoadError};
 
 /// The exit statuses of `ehactl`, each with what it means (the `--help` text is made from
 /// this table).
-pub const EXIT_STATUSES: [(u8, &str); 6] = [
+pub const EXIT_STATUSES: [(u8, &str); 10] = [
     (
         exit::SUCCESS,
         "success (check-rt: fit for `rt.strict = true`)",
@@ -21,13 +21,28 @@ pub const EXIT_STATUSES: [(u8, &str); 6] = [
     ),
     (
         exit::INPUT_TIMEOUT,
-        "controller (lockstep): no sensor frame within realtime.lockstep_timeout_s; \
-         SafeHold(sensor_stale), outputs written",
+        "lockstep: a peer heard nothing within realtime.lockstep_timeout_s; outputs written",
+    ),
+    (
+        exit::BAD_VERDICT,
+        "the run ended but its verdict is bad; outputs written, summary.json says why",
     ),
     (exit::USAGE, "usage error: bad arguments (EX_USAGE)"),
     (
         exit::BAD_CONFIG,
         "bad configuration: every error with file, line and key (EX_CONFIG)",
+    ),
+    (
+        exit::SIGHUP,
+        "interrupted by SIGHUP (128 + 1): children stopped, controller first; outputs written",
+    ),
+    (
+        exit::SIGINT,
+        "interrupted by SIGINT (128 + 2): children stopped, controller first; outputs written",
+    ),
+    (
+        exit::SIGTERM,
+        "interrupted by SIGTERM (128 + 15): children stopped, controller first; outputs written",
     ),
 ];
 
@@ -39,12 +54,25 @@ pub mod exit {
     pub const RUNTIME: u8 = 1;
     /// `check-rt`: unfit for strict real-time mode.
     pub const UNFIT: u8 = crate::rt::check::EXIT_UNFIT_FOR_STRICT;
-    /// The lockstep controller heard nothing for its timeout (outputs written).
+    /// A lockstep peer (controller or plant) heard nothing for its timeout (outputs written).
     pub const INPUT_TIMEOUT: u8 = crate::process::controller::EXIT_LOCKSTEP_TIMEOUT;
+    /// `demo`, `soak`, `udp-demo`: the run ended, but its verdict is bad (outputs written).
+    pub const BAD_VERDICT: u8 = 5;
     /// Bad arguments (`EX_USAGE` of sysexits.h).
     pub const USAGE: u8 = 64;
     /// A bad configuration (`EX_CONFIG` of sysexits.h).
     pub const BAD_CONFIG: u8 = super::EXIT_BAD_CONFIG as u8;
+    /// An orchestrating command stopped by SIGHUP (128 + 1).
+    pub const SIGHUP: u8 = 129;
+    /// An orchestrating command stopped by SIGINT (128 + 2).
+    pub const SIGINT: u8 = 130;
+    /// An orchestrating command stopped by SIGTERM (128 + 15).
+    pub const SIGTERM: u8 = 143;
+}
+
+/// The exit status of a command a stop signal ended: 128 + its number.
+pub fn interrupted_status(signal: i32) -> u8 {
+    u8::try_from(128 + signal).unwrap_or(exit::RUNTIME)
 }
 
 /// Why a command failed.
@@ -66,6 +94,19 @@ pub enum CliError {
     /// [`exit::INPUT_TIMEOUT`].
     #[error("{0}")]
     InputTimeout(String),
+    /// A run that ended with a bad verdict after writing its outputs: exit
+    /// [`exit::BAD_VERDICT`].
+    #[error("{0}")]
+    BadVerdict(String),
+    /// An orchestrating command a stop signal ended after stopping its children and writing
+    /// what there was: exit 128 + the signal's number ([`interrupted_status`]).
+    #[error("{what}")]
+    Interrupted {
+        /// The signal's number.
+        signal: i32,
+        /// What was interrupted, and where the outputs are.
+        what: String,
+    },
     /// A runtime failure, with what was being done: exit [`exit::RUNTIME`].
     #[error("{context}")]
     Context {
@@ -88,6 +129,8 @@ impl CliError {
             CliError::Usage(_) => exit::USAGE,
             CliError::Unfit { .. } => exit::UNFIT,
             CliError::InputTimeout(_) => exit::INPUT_TIMEOUT,
+            CliError::BadVerdict(_) => exit::BAD_VERDICT,
+            CliError::Interrupted { signal, .. } => interrupted_status(*signal),
             CliError::Context { .. } | CliError::Runtime(_) => exit::RUNTIME,
         }
     }
@@ -123,15 +166,39 @@ runtime_errors!(
     serde_json::Error,
     crate::bridge::fake_driver::FakeDriverError,
     crate::bridge::node::BridgeError,
-    crate::orchestrate::bench::BenchError,
     crate::orchestrate::demo::DemoError,
     crate::orchestrate::soak::SoakError,
-    crate::orchestrate::udp_chain::ChainError,
     crate::process::controller::ControllerError,
     crate::process::operator::OperatorError,
     crate::process::plant::PlantError,
     crate::rt::check::CheckRtError,
 );
+
+impl From<crate::orchestrate::bench::BenchError> for CliError {
+    fn from(e: crate::orchestrate::bench::BenchError) -> Self {
+        match e {
+            crate::orchestrate::bench::BenchError::Interrupted(signal) => CliError::Interrupted {
+                signal,
+                what: format!("bench: {e}"),
+            },
+            e => CliError::Runtime(Box::new(e)),
+        }
+    }
+}
+
+impl From<crate::orchestrate::udp_chain::ChainError> for CliError {
+    fn from(e: crate::orchestrate::udp_chain::ChainError) -> Self {
+        match e {
+            crate::orchestrate::udp_chain::ChainError::Interrupted(signal) => {
+                CliError::Interrupted {
+                    signal,
+                    what: format!("udp-demo: {e}"),
+                }
+            }
+            e => CliError::Runtime(Box::new(e)),
+        }
+    }
+}
 
 /// `.context(…)` on any result: its error becomes a [`CliError::Context`].
 pub trait Context<T> {
@@ -171,6 +238,15 @@ mod tests {
             "error: bad configuration\ncannot read x.toml: disk full"
         );
         let codes: Vec<u8> = EXIT_STATUSES.iter().map(|(c, _)| *c).collect();
-        assert_eq!(codes, [0, 1, 3, 4, 64, 78]);
+        assert_eq!(codes, [0, 1, 3, 4, 5, 64, 78, 129, 130, 143]);
+        assert_eq!(CliError::BadVerdict("x".into()).exit_code(), 5);
+        for (sig, code) in crate::rt::STOP_SIGNALS.into_iter().zip([130, 143, 129]) {
+            let e = CliError::Interrupted {
+                signal: sig,
+                what: "demo".into(),
+            };
+            assert_eq!(e.exit_code(), code);
+            assert!(EXIT_STATUSES.iter().any(|(c, _)| *c == code));
+        }
     }
 }

@@ -274,10 +274,11 @@ pub fn config_for_children(
     })
 }
 
-/// SIGINT and SIGTERM set the returned flag; the loops poll it at their cycle boundary.
+/// SIGINT, SIGTERM and SIGHUP set the returned flag; the loops poll it at their cycle
+/// boundary (a closed terminal stops a process as Ctrl-C does: safe command, outputs).
 pub fn stop_flag() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, CliError> {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    for sig in crate::rt::STOP_SIGNALS {
         signal_hook::flag::register(sig, std::sync::Arc::clone(&stop))
             .context("installing the signal handlers")?;
     }

@@ -10,6 +10,7 @@ use super::{
     parse_duration, us,
 };
 use crate::config::realtime::Mode;
+use crate::orchestrate::children::Verdict;
 use crate::orchestrate::demo::{self as run_demo, DemoOptions, DemoSummary};
 use crate::orchestrate::soak::{self as run_soak, PROGRESS_EVERY, SoakOptions};
 use crate::orchestrate::unique_prefix;
@@ -72,6 +73,7 @@ pub fn demo(a: &DemoArgs) -> Result<(), CliError> {
         config,
         mode: a.mode,
         duration_s: a.duration,
+        sample_period_s: cfg.run.sample_period_s,
         out: a.out.clone(),
         prefix: unique_prefix(&cfg.ipc.prefix, "demo"),
         child_args: fault_args(&a.faults),
@@ -82,11 +84,55 @@ pub fn demo(a: &DemoArgs) -> Result<(), CliError> {
         a.mode, a.duration
     );
     let s = run_demo::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
+    print_verdict(&s.verdict, s.interrupted.as_deref());
     print_demo(&s, cfg.run.sample_period_s);
     println!(
         "wrote {}/{{summary.json, trace.csv, closed_loop.png, *.hgrm, wake_lateness_histogram.txt}}",
         a.out.display()
     );
+    judged("demo", &s.verdict, s.interrupted.as_deref(), &a.out)
+}
+
+/// Print a run's verdict: the first lines of its printed summary.
+pub fn print_verdict(v: &Verdict, interrupted: Option<&str>) {
+    match interrupted {
+        Some(sig) => println!("verdict: INTERRUPTED by {sig} (children stopped, controller first)"),
+        None if v.ok => println!("verdict: ok"),
+        None => println!("verdict: BAD"),
+    }
+    for r in &v.reasons {
+        println!("  - {r}");
+    }
+}
+
+/// How an orchestrating command ends once its run folder `out` is written: interrupted →
+/// 128 + the signal's number, a bad verdict → [`crate::cli::exit::BAD_VERDICT`], else 0.
+pub fn judged(
+    what: &str,
+    v: &Verdict,
+    interrupted: Option<&str>,
+    out: &std::path::Path,
+) -> Result<(), CliError> {
+    if let Some(name) = interrupted {
+        let signal = crate::rt::STOP_SIGNALS
+            .into_iter()
+            .find(|&s| crate::rt::signal_name(s) == name)
+            .unwrap_or(crate::rt::SIGTERM);
+        return Err(CliError::Interrupted {
+            signal,
+            what: format!(
+                "{what}: interrupted by {name}; what there was is written to {}",
+                out.display()
+            ),
+        });
+    }
+    if !v.ok {
+        return Err(CliError::BadVerdict(format!(
+            "{what}: the run's verdict is bad: {}; outputs written to {}",
+            v.reasons.join("; "),
+            out.display()
+        )));
+    }
     Ok(())
 }
 
@@ -176,6 +222,7 @@ pub fn soak(a: &SoakArgs) -> Result<(), CliError> {
     if !a.quiet {
         eprintln!();
     }
+    print_verdict(&s.verdict, s.interrupted.as_deref());
     let mib = |b: u64| b as f64 / 1048576.0;
     println!(
         "soak: {} samples in {:.1} s wall ({:.0}x real time), {} commands",
@@ -215,5 +262,5 @@ pub fn soak(a: &SoakArgs) -> Result<(), CliError> {
         },
         a.out.display()
     );
-    Ok(())
+    judged("soak", &s.verdict, s.interrupted.as_deref(), &a.out)
 }

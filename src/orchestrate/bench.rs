@@ -20,8 +20,9 @@ use serde::Serialize;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
 use crate::config::realtime::Mode;
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
+use crate::orchestrate::children::{Kid, as_child};
 use crate::orchestrate::demo::{self, DemoError, DemoOptions, DemoSummary};
-use crate::rt::RtConfig;
+use crate::rt::{self, RtConfig, StopSignals};
 
 /// The shortest side of one round \[s\]: duration / rounds must leave at least this.
 pub const MIN_ROUND_S: f64 = 2.0;
@@ -60,6 +61,9 @@ pub enum BenchError {
     /// The summary could not be written as JSON.
     #[error("writing the summary: {0}")]
     Json(#[from] serde_json::Error),
+    /// A stop signal (its number) ended the rounds.
+    #[error("interrupted by {}", rt::signal_name(*.0))]
+    Interrupted(i32),
 }
 
 /// The two sides and their ratios.
@@ -254,7 +258,9 @@ impl Bench {
 
     /// Run the rounds with `exe` (this ehactl), calling `round_done(r, comparison, loop_run)`
     /// after each, and write `bench.toml` (the effective config), `round-{r}/` and
-    /// `summary.json` into the output folder.
+    /// `summary.json` into the output folder. A stop signal (SIGINT, SIGTERM, SIGHUP) ends
+    /// the rounds: the round's children are stopped (the controller first), the round's
+    /// folder keeps what they wrote, and the error names the signal.
     pub fn run(
         &self,
         exe: &Path,
@@ -267,6 +273,8 @@ impl Bench {
         std::fs::create_dir_all(&self.out).map_err(io(&self.out))?;
         let config = self.out.join("bench.toml");
         std::fs::write(&config, toml::to_string_pretty(&self.cfg)?).map_err(io(&config))?;
+        let signals =
+            StopSignals::install().map_err(|e| BenchError::Loop(DemoError::Signals(e)))?;
         let round_s = (self.settings.duration_s / f64::from(self.rounds)).round();
         let prefix = &self.cfg.ipc.prefix;
         let pid = std::process::id();
@@ -287,7 +295,8 @@ impl Bench {
                 let p = plant_dir.join(name);
                 std::fs::File::create(&p).map_err(io(&p))
             };
-            let mut plant = Command::new(exe)
+            let mut cmd = Command::new(exe);
+            let plant = as_child(&mut cmd)
                 .args(["plant", "--mode", "timer", "--prefix"])
                 .arg(format!("{prefix}-bench-cyc-{pid}-{r}"))
                 .arg("--config")
@@ -300,20 +309,28 @@ impl Bench {
                 .stderr(log("plant.err")?)
                 .spawn()
                 .map_err(BenchError::Plant)?;
+            let mut plant = Kid::new(plant, "plant", &plant_dir, "plant_summary.json");
             let cyc = run_cyclictest(&round_settings, &dir);
-            let _ = plant.kill();
-            let _ = plant.wait();
+            // SIGTERM (the plant writes its outputs), SIGKILL only after the grace.
+            plant.stop();
+            if let Some(sig) = signals.caught() {
+                return Err(BenchError::Interrupted(sig));
+            }
             let cyc = cyc?;
             let loop_dir = dir.join("loop");
             let opts = DemoOptions {
                 config: config.clone(),
                 mode: Mode::Timer,
                 duration_s: round_s,
+                sample_period_s: self.cfg.run.sample_period_s,
                 out: loop_dir.clone(),
                 prefix: format!("{prefix}-bench-{pid}-{r}"),
                 child_args: Vec::new(),
             };
             let run = demo::run(exe, &opts, 0.0)?;
+            if let Some(sig) = signals.caught() {
+                return Err(BenchError::Interrupted(sig));
+            }
             let hist = loop_dir.join("wake_lateness_histogram.txt");
             let text = std::fs::read_to_string(&hist).map_err(io(&hist))?;
             let lp = LatencyHistogram::from_cyclictest_histogram(&text);

@@ -8,12 +8,16 @@
 //! the in-process simulation byte for byte.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
 use crate::config::realtime::Mode;
+use crate::orchestrate::children::{
+    Kid, RunFacts, Verdict, Watch, as_child, expected_samples, judge, stop_all, watch,
+};
+use crate::rt::{self, StopSignals};
 use crate::sim::closed_loop::{column_names, plot};
 use crate::sim::trace::Trace;
 use crate::telemetry::records::read_csv;
@@ -56,6 +60,9 @@ pub enum DemoError {
     /// A child's trace could not be read.
     #[error(transparent)]
     Trace(#[from] TraceReadError),
+    /// The stop signals could not be caught.
+    #[error("installing the signal handlers: {0}")]
+    Signals(std::io::Error),
 }
 
 /// The demo's settings.
@@ -67,6 +74,8 @@ pub struct DemoOptions {
     pub mode: Mode,
     /// Simulated time \[s\].
     pub duration_s: f64,
+    /// The sample period \[s\] (the run's samples, for the verdict).
+    pub sample_period_s: f64,
     /// The run folder.
     pub out: PathBuf,
     /// The iceoryx2 service prefix (unique per run).
@@ -95,6 +104,10 @@ pub struct DemoTracking {
 /// `summary.json` of the run folder.
 #[derive(Clone, Debug, Serialize)]
 pub struct DemoSummary {
+    /// Whether the run is good, and why not.
+    pub verdict: Verdict,
+    /// The signal that interrupted the run (`SIGINT`, `SIGTERM`, `SIGHUP`), `null` if none.
+    pub interrupted: Option<String>,
     /// The mode.
     pub mode: Mode,
     /// Simulated time \[s\].
@@ -110,17 +123,21 @@ pub struct DemoSummary {
 }
 
 /// Start `ehactl {what} --config … --out {dir} --mode … --prefix … --duration …` with its
-/// output in `{dir}/{what}.log`.
+/// output in `{dir}/{what}.log`, as a child of the run ([`children`](super::children): its own
+/// process group, SIGTERM when this thread ends). Its summary is `{dir}/{summary}`.
 pub(crate) fn spawn(
     exe: &Path,
     what: &'static str,
     opts: &DemoOptions,
     dir: &Path,
-) -> Result<Child, DemoError> {
+    summary: &str,
+) -> Result<Kid, DemoError> {
     std::fs::create_dir_all(dir).map_err(|source| DemoError::Io {
         path: dir.to_path_buf(),
         source,
     })?;
+    // A summary left by an earlier run in this folder must not speak for this one.
+    let _ = std::fs::remove_file(dir.join(summary));
     let log = dir.join(format!("{what}.log"));
     let f = std::fs::File::create(&log).map_err(|source| DemoError::Io {
         path: log.clone(),
@@ -135,7 +152,8 @@ pub(crate) fn spawn(
         Mode::Triggered => "triggered",
         Mode::Lockstep => "lockstep",
     };
-    Command::new(exe)
+    let mut cmd = Command::new(exe);
+    as_child(&mut cmd)
         .arg(what)
         .arg("--config")
         .arg(&opts.config)
@@ -149,35 +167,8 @@ pub(crate) fn spawn(
         .stdout(f)
         .stderr(f2)
         .spawn()
+        .map(|c| Kid::new(c, what, dir, summary))
         .map_err(|source| DemoError::Spawn { what, source })
-}
-
-pub(crate) fn wait(
-    child: &mut Child,
-    what: &'static str,
-    timeout: Duration,
-    log: PathBuf,
-) -> Result<(), DemoError> {
-    let start = Instant::now();
-    loop {
-        match child.try_wait() {
-            Ok(Some(st)) if st.success() => return Ok(()),
-            Ok(Some(st)) => {
-                return Err(DemoError::Child {
-                    what,
-                    status: st.to_string(),
-                    log,
-                });
-            }
-            Ok(None) if start.elapsed() > timeout => {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(DemoError::Timeout(what));
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
-            Err(source) => return Err(DemoError::Io { path: log, source }),
-        }
-    }
 }
 
 /// A child's JSON summary, or `null` when it is missing or unreadable (the child failed; its
@@ -271,68 +262,107 @@ pub fn merge(
     Ok((trace, tr))
 }
 
-/// Wait up to 2 s for `child` to end by itself, then SIGTERM it and wait for a clean exit.
-pub(crate) fn wait_or_terminate(
-    child: &mut Child,
-    what: &'static str,
-    log: PathBuf,
-) -> Result<(), DemoError> {
-    let start = Instant::now();
-    loop {
-        match child.try_wait() {
-            Ok(Some(_)) => return wait(child, what, Duration::ZERO, log),
-            Ok(None) if start.elapsed() > Duration::from_secs(2) => {
-                crate::rt::terminate(child.id());
-                return wait(child, what, Duration::from_secs(30), log);
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
-            Err(source) => return Err(DemoError::Io { path: log, source }),
-        }
+/// How long the controller has to end by itself after the I/O side ended (it ends on the
+/// end-of-run frame; one that never saw it holds safe until told to stop).
+pub(crate) const CONTROLLER_PATIENCE: Duration = Duration::from_secs(2);
+
+/// How a run's children ended, as the orchestrators judge it: the signal that interrupted
+/// it, the failures, or the error that ends the command without a run folder.
+pub(crate) fn outcome(
+    how: Watch,
+    kids: &[Kid],
+    main: usize,
+) -> Result<(Option<i32>, Vec<String>), DemoError> {
+    let failures: Vec<String> = kids.iter().filter_map(Kid::failure).collect();
+    match how {
+        Watch::Interrupted(sig) => return Ok((Some(sig), failures)),
+        Watch::TimedOut => return Err(DemoError::Timeout(kids[main].what)),
+        Watch::Ended | Watch::Failed(_) => {}
     }
+    // A child that failed without writing its outputs (it refused to start, or died): the
+    // run failed; the others were stopped and wrote theirs.
+    if let Some(k) = kids.iter().find(|k| !k.succeeded() && !k.wrote_outputs()) {
+        return Err(DemoError::Child {
+            what: k.what,
+            status: k.status.map_or("still running".into(), |s| s.to_string()),
+            log: k.log.clone(),
+        });
+    }
+    Ok((None, failures))
 }
 
-/// Run both processes, merge their records and write the run folder.
+/// Wind a run down after [`watch`]: on its normal end the controller gets
+/// [`CONTROLLER_PATIENCE`] to end by itself; otherwise (a signal, a failure, the budget)
+/// every child still running is stopped, the controller first. `kids[0]` is the controller.
+pub(crate) fn wind_down(how: Watch, kids: &mut [Kid]) {
+    if how == Watch::Ended {
+        kids[0].wait_or_stop(CONTROLLER_PATIENCE);
+    }
+    stop_all(kids);
+}
+
+/// Run both processes, merge their records and write the run folder. SIGINT, SIGTERM and
+/// SIGHUP stop the children (the controller first) and the run folder is written with what
+/// there is, `interrupted` naming the signal.
 pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSummary, DemoError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| DemoError::Io { path, source }
     };
+    let signals = StopSignals::install().map_err(DemoError::Signals)?;
     std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
     let (cdir, pdir) = (opts.out.join("controller"), opts.out.join("plant"));
     let started = Instant::now();
-    let mut controller = spawn(exe, "controller", opts, &cdir)?;
-    let mut plant = spawn(exe, "plant", opts, &pdir)?;
+    let mut kids = vec![spawn(
+        exe,
+        "controller",
+        opts,
+        &cdir,
+        "controller_summary.json",
+    )?];
+    kids.push(spawn(exe, "plant", opts, &pdir, "plant_summary.json")?);
     let budget = Duration::from_secs_f64(opts.duration_s * 3.0 + 60.0);
-    let plant_result = wait(&mut plant, "plant", budget, pdir.join("plant.log"));
-    if plant_result.is_err() {
-        let _ = controller.kill();
-    }
-    // The controller ends on the plant's end-of-run frame; one that never saw it (the plant
-    // stopped publishing, or died) holds safe until told to stop: SIGTERM after 2 s.
-    let controller_result =
-        wait_or_terminate(&mut controller, "controller", cdir.join("controller.log"));
-    plant_result?;
-    controller_result?;
+    let how = watch(&mut kids, 1, signals, budget, |_| {});
+    wind_down(how, &mut kids);
+    let (mut interrupted, failures) = outcome(how, &kids, 1)?;
+    interrupted = interrupted.or(signals.caught());
     let wall_s = started.elapsed().as_secs_f64();
-    let (trace, tr) = merge(
-        &pdir.join("plant_trace.csv"),
-        &cdir.join("controller_trace.csv"),
-        transient_s,
-        opts.duration_s,
-    )?;
-    let names = vec!["default".to_string()];
-    let p = opts.out.join("trace.csv");
-    trace
-        .write_csv(std::fs::File::create(&p).map_err(io(&p))?)
-        .map_err(io(&p))?;
-    plot(&trace, &names, &opts.out)?;
+    let (ptrace, ctrace) = (
+        pdir.join("plant_trace.csv"),
+        cdir.join("controller_trace.csv"),
+    );
+    let mut tr = DemoTracking::default();
+    let mut trace_rows = None;
+    if ptrace.is_file() && ctrace.is_file() {
+        let (trace, t) = merge(&ptrace, &ctrace, transient_s, opts.duration_s)?;
+        tr = t;
+        trace_rows = Some(trace.len());
+        let names = vec!["default".to_string()];
+        let p = opts.out.join("trace.csv");
+        trace
+            .write_csv(std::fs::File::create(&p).map_err(io(&p))?)
+            .map_err(io(&p))?;
+        plot(&trace, &names, &opts.out)?;
+    }
+    let controller = read_json(&cdir.join("controller_summary.json"));
+    let plant = read_json(&pdir.join("plant_summary.json"));
+    let verdict = judge(&RunFacts {
+        controller: Some(&controller),
+        expected_samples: expected_samples(opts.duration_s, opts.sample_period_s),
+        samples_done: plant["samples"].as_u64(),
+        trace_rows,
+        failures,
+        interrupted,
+    });
     let summary = DemoSummary {
+        verdict,
+        interrupted: interrupted.map(rt::signal_name),
         mode: opts.mode,
         duration_s: opts.duration_s,
         wall_s,
         tracking: tr,
-        controller: read_json(&cdir.join("controller_summary.json")),
-        plant: read_json(&pdir.join("plant_summary.json")),
+        controller,
+        plant,
     };
     let p = opts.out.join("summary.json");
     crate::telemetry::write_json(&p, &summary).map_err(io(&p))?;

@@ -1,9 +1,11 @@
 //! Commands that start other ehactl processes and collect their outputs: the demo
 //! ([`demo`](mod@demo), controller + simulated plant), the soak ([`soak`]), the latency benchmark's
 //! rounds ([`bench`](mod@bench)) and the UDP chain ([`udp_chain`], controller + bridge + fake driver).
-//! Nothing here runs on a real-time path.
+//! How their children are started and stopped, and the verdict on a run, are in
+//! [`children`]. Nothing here runs on a real-time path.
 
 pub mod bench;
+pub mod children;
 pub mod demo;
 pub mod soak;
 pub mod udp_chain;

@@ -16,7 +16,8 @@ use serde::Serialize;
 
 use crate::config::realtime::Mode;
 use crate::ipc::services::{self, IpcConfig};
-use crate::orchestrate::demo::{DemoError, DemoOptions, read_json, spawn, wait, wait_or_terminate};
+use crate::orchestrate::children::{RunFacts, Verdict, expected_samples, judge, watch};
+use crate::orchestrate::demo::{DemoError, DemoOptions, outcome, read_json, spawn, wind_down};
 use crate::rt;
 use crate::wire::{ControllerState, FaultCode, StatusFrame};
 
@@ -144,6 +145,10 @@ pub struct MemoryVerdict {
 /// `soak_summary.json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct SoakSummary {
+    /// Whether the run is good, and why not (lost frames alone are in `anything_lost`).
+    pub verdict: Verdict,
+    /// The signal that interrupted the run, `null` if none.
+    pub interrupted: Option<String>,
     /// The mode.
     pub mode: Mode,
     /// Rig time \[s\].
@@ -199,7 +204,8 @@ fn verdict(samples: &[RssSample], pick: impl Fn(&RssSample) -> u64) -> MemoryVer
     }
 }
 
-/// Run the soak; `progress` is called about every 200 ms.
+/// Run the soak; `progress` is called about every 200 ms. SIGINT, SIGTERM and SIGHUP stop
+/// the children (the controller first); the summary is written with what there is.
 pub fn run(
     exe: &Path,
     opts: &SoakOptions,
@@ -216,6 +222,7 @@ pub fn run(
         config: opts.config.clone(),
         mode: opts.mode,
         duration_s: opts.duration_s,
+        sample_period_s: opts.sample_period_s,
         out: opts.out.clone(),
         prefix: opts.prefix.clone(),
         child_args,
@@ -229,10 +236,18 @@ pub fn run(
         .map_err(|e| SoakError::Ipc(e.to_string()))?;
     let status =
         services::status_subscriber(&node, &ipc).map_err(|e| SoakError::Ipc(e.to_string()))?;
+    let signals =
+        rt::StopSignals::install().map_err(|e| SoakError::Child(DemoError::Signals(e)))?;
     let started = Instant::now();
-    let mut controller = spawn(exe, "controller", &demo, &cdir)?;
-    let mut plant = spawn(exe, "plant", &demo, &pdir)?;
-    let (cpid, ppid) = (controller.id(), plant.id());
+    let mut kids = vec![spawn(
+        exe,
+        "controller",
+        &demo,
+        &cdir,
+        "controller_summary.json",
+    )?];
+    kids.push(spawn(exe, "plant", &demo, &pdir, "plant_summary.json")?);
+    let (cpid, ppid) = (kids[0].child.id(), kids[1].child.id());
     // Memory: about 200 samples per run, at least every 5 s, at most every 100 ms.
     let expect_wall_s = if opts.mode == Mode::Lockstep {
         opts.duration_s / 100.0
@@ -242,23 +257,15 @@ pub fn run(
     let every = Duration::from_secs_f64((expect_wall_s / 200.0).clamp(0.1, 5.0));
     let mut rss = Vec::new();
     let mut last_rss = started;
+    let mut last_look = None::<Instant>;
     let mut newest: Option<StatusFrame> = None;
     let mut now_rss = (None, None);
     let budget = Duration::from_secs_f64(expect_wall_s * 3.0 + 60.0);
-    let plant_result = loop {
-        match plant.try_wait() {
-            Ok(Some(_)) => break wait(&mut plant, "plant", Duration::ZERO, pdir.join("plant.log")),
-            Ok(None) if started.elapsed() > budget => {
-                break wait(&mut plant, "plant", Duration::ZERO, pdir.join("plant.log"));
-            }
-            Ok(None) => {}
-            Err(source) => {
-                break Err(DemoError::Io {
-                    path: pdir.clone(),
-                    source,
-                });
-            }
+    let how = watch(&mut kids, 1, signals, budget, |_| {
+        if last_look.is_some_and(|t| t.elapsed() < Duration::from_millis(200).min(every)) {
+            return;
         }
+        last_look = Some(Instant::now());
         if let Ok(Some(s)) = services::receive_latest(&status) {
             newest = Some(s);
         }
@@ -286,15 +293,10 @@ pub fn run(
             status: newest,
             rss: now_rss,
         });
-        std::thread::sleep(Duration::from_millis(200).min(every));
-    };
-    if plant_result.is_err() {
-        let _ = controller.kill();
-    }
-    let controller_result =
-        wait_or_terminate(&mut controller, "controller", cdir.join("controller.log"));
-    plant_result?;
-    controller_result?;
+    });
+    wind_down(how, &mut kids);
+    let (interrupted, failures) = outcome(how, &kids, 1)?;
+    let interrupted = interrupted.or(signals.caught());
     let wall_s = started.elapsed().as_secs_f64();
     let c = read_json(&cdir.join("controller_summary.json"));
     let p = read_json(&pdir.join("plant_summary.json"));
@@ -325,6 +327,15 @@ pub fn run(
         safe_holds,
         fault,
         anything_lost: lost_frames > 0 || bad_commands > 0 || safe_holds > 0,
+        verdict: judge(&RunFacts {
+            controller: Some(&c),
+            expected_samples: expected_samples(opts.duration_s, opts.sample_period_s),
+            samples_done: p["samples"].as_u64(),
+            trace_rows: None,
+            failures,
+            interrupted,
+        }),
+        interrupted: interrupted.map(rt::signal_name),
         controller_memory: verdict(&rss, |s| s.controller_bytes),
         plant_memory: verdict(&rss, |s| s.plant_bytes),
         rss,

@@ -17,7 +17,11 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::config::realtime::Mode;
-use crate::orchestrate::demo::DemoTracking;
+use crate::orchestrate::children::{
+    Kid, RunFacts, STOP_GRACE, Verdict, Watch, as_child, expected_samples, judge, stop_all, watch,
+};
+use crate::orchestrate::demo::{DemoError, DemoTracking, read_json};
+use crate::rt::{self, StopSignals};
 use crate::sim::closed_loop::plot;
 
 /// The line the bridge prints once its socket is bound and its ports are open.
@@ -66,6 +70,9 @@ pub enum ChainError {
     /// A child failed or did not end (as `ehactl demo` reports it).
     #[error(transparent)]
     Process(#[from] crate::orchestrate::demo::DemoError),
+    /// A stop signal arrived before the chain was up (the children started were stopped).
+    #[error("interrupted by {} while starting", rt::signal_name(*.0))]
+    Interrupted(i32),
 }
 
 /// The chain's settings.
@@ -77,6 +84,8 @@ pub struct ChainOptions {
     pub mode: Mode,
     /// Simulated time \[s\].
     pub duration_s: f64,
+    /// The sample period \[s\] (the run's samples, for the verdict).
+    pub sample_period_s: f64,
     /// The run folder.
     pub out: PathBuf,
     /// The iceoryx2 service prefix (unique per run).
@@ -90,6 +99,10 @@ pub struct ChainOptions {
 /// `summary.json` of the run folder.
 #[derive(Clone, Debug, Serialize)]
 pub struct ChainSummary {
+    /// Whether the run is good, and why not.
+    pub verdict: Verdict,
+    /// The signal that interrupted the run, `null` if none.
+    pub interrupted: Option<String>,
     /// The mode.
     pub mode: Mode,
     /// Simulated time \[s\].
@@ -118,8 +131,11 @@ fn spawn(
     args: &[String],
     dir: &Path,
     netns: Option<&str>,
-) -> Result<Child, ChainError> {
+    summary: &str,
+) -> Result<Kid, ChainError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    // A summary left by an earlier run in this folder must not speak for this one.
+    let _ = std::fs::remove_file(dir.join(summary));
     let log = dir.join(format!("{what}.log"));
     let f = std::fs::File::create(&log).map_err(io_err(&log))?;
     let f2 = f.try_clone().map_err(io_err(&log))?;
@@ -131,7 +147,8 @@ fn spawn(
         }
         None => Command::new(exe),
     };
-    cmd.arg(what)
+    as_child(&mut cmd)
+        .arg(what)
         .args(args)
         .arg("--out")
         .arg(dir)
@@ -139,20 +156,12 @@ fn spawn(
         .stdout(f)
         .stderr(f2)
         .spawn()
+        .map(|c| Kid::new(c, what, dir, summary))
         .map_err(|source| ChainError::Spawn { what, source })
 }
 
-/// Wait for `child` to end successfully (killed after `timeout`).
-fn wait(
-    child: &mut Child,
-    what: &'static str,
-    timeout: Duration,
-    log: PathBuf,
-) -> Result<(), ChainError> {
-    Ok(crate::orchestrate::demo::wait(child, what, timeout, log)?)
-}
-
-/// Wait until `log` contains `line` (the child is ready), or the child ends, or `timeout`.
+/// Wait until `log` contains `line` (the child is ready), or the child ends, or `timeout`
+/// (then the child is stopped: SIGTERM, SIGKILL after [`STOP_GRACE`]).
 pub fn wait_ready(
     child: &mut Child,
     what: &'static str,
@@ -177,6 +186,11 @@ pub fn wait_ready(
             });
         }
         if start.elapsed() > timeout {
+            rt::terminate(child.id());
+            let t = Instant::now();
+            while matches!(child.try_wait(), Ok(None)) && t.elapsed() < STOP_GRACE {
+                std::thread::sleep(Duration::from_millis(10));
+            }
             let _ = child.kill();
             let _ = child.wait();
             return Err(ChainError::Timeout(what));
@@ -185,8 +199,48 @@ pub fn wait_ready(
     }
 }
 
-/// Run the three processes, merge their records and write the run folder.
+/// As [`wait_ready`] for a child of the run, which also gives up on a stop signal. The caller
+/// stops the child if this fails.
+fn wait_kid_ready(
+    kid: &mut Kid,
+    line: &str,
+    signals: StopSignals,
+    timeout: Duration,
+) -> Result<(), ChainError> {
+    let start = Instant::now();
+    loop {
+        let mut text = String::new();
+        if let Ok(mut f) = std::fs::File::open(&kid.log) {
+            let _ = f.read_to_string(&mut text);
+        }
+        if text.contains(line) {
+            return Ok(());
+        }
+        if let Some(st) = kid.poll() {
+            return Err(ChainError::Child {
+                what: kid.what,
+                status: st.to_string(),
+                log: kid.log.clone(),
+            });
+        }
+        if let Some(sig) = signals.caught() {
+            return Err(ChainError::Interrupted(sig));
+        }
+        if start.elapsed() > timeout {
+            return Err(ChainError::Timeout(kid.what));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// How long the bridge has to end by itself after the fake driver ended.
+const BRIDGE_PATIENCE: Duration = Duration::from_secs(30);
+
+/// Run the three processes, merge their records and write the run folder. SIGINT, SIGTERM
+/// and SIGHUP stop the children in the safe order (controller, bridge, fake driver) and the
+/// run folder is written with what there is, `interrupted` naming the signal.
 pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSummary, ChainError> {
+    let signals = StopSignals::install().map_err(|e| ChainError::Process(DemoError::Signals(e)))?;
     std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
     let (cdir, bdir, ddir) = (
         opts.out.join("controller"),
@@ -215,95 +269,90 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
     };
     let started = Instant::now();
     let bns = opts.bridge_netns.as_deref();
-    let mut controller = spawn(exe, "controller", &common(true, true), &cdir, bns)?;
-    let mut bridge = match spawn(exe, "bridge", &common(false, true), &bdir, bns) {
-        Ok(b) => b,
-        Err(e) => {
-            let _ = controller.kill();
-            return Err(e);
-        }
-    };
-    let ready = wait_ready(
-        &mut bridge,
+    // In stop order: the controller, the bridge, the fake driver (a dropped Kid is stopped,
+    // so every early return below stops the ones started so far, the controller first).
+    let mut kids = vec![spawn(
+        exe,
+        "controller",
+        &common(true, true),
+        &cdir,
+        bns,
+        "controller_summary.json",
+    )?];
+    kids.push(spawn(
+        exe,
         "bridge",
-        &bdir.join("bridge.log"),
-        BRIDGE_READY,
-        Duration::from_secs(30),
-    );
+        &common(false, true),
+        &bdir,
+        bns,
+        "bridge_summary.json",
+    )?);
+    let ready = wait_kid_ready(&mut kids[1], BRIDGE_READY, signals, Duration::from_secs(30));
     if let Err(e) = ready {
-        let _ = controller.kill();
-        let _ = controller.wait();
+        stop_all(&mut kids);
         return Err(e);
     }
-    let driver = spawn(
+    kids.push(spawn(
         exe,
         "fake-driver",
         &common(true, false),
         &ddir,
         opts.driver_netns.as_deref(),
-    );
-    let mut driver = match driver {
-        Ok(d) => d,
-        Err(e) => {
-            for c in [&mut controller, &mut bridge] {
-                let _ = c.kill();
-                let _ = c.wait();
-            }
-            return Err(e);
-        }
-    };
+        "driver_summary.json",
+    )?);
     let budget = Duration::from_secs_f64(opts.duration_s * 3.0 + 60.0);
-    let driver_result = wait(
-        &mut driver,
-        "fake-driver",
-        budget,
-        ddir.join("fake-driver.log"),
-    );
-    if driver_result.is_err() {
-        // The bridge waits for the driver forever.
-        let _ = bridge.kill();
+    let how = watch(&mut kids, 2, signals, budget, |_| {});
+    if how == Watch::Ended {
+        // The bridge ends after the driver's last frame; the controller on the end-of-run
+        // frame (one that never saw it holds safe until told to stop).
+        kids[1].wait_or_stop(BRIDGE_PATIENCE);
     }
-    let bridge_result = wait(
-        &mut bridge,
-        "bridge",
-        Duration::from_secs(30),
-        bdir.join("bridge.log"),
-    );
-    if bridge_result.is_err() {
-        let _ = controller.kill();
+    // The controller first (after its patience on a normal end), then the I/O side.
+    if how == Watch::Ended {
+        kids[0].wait_or_stop(crate::orchestrate::demo::CONTROLLER_PATIENCE);
     }
-    // The controller ends on the end-of-run frame; one that never saw it holds safe until
-    // told to stop.
-    let controller_result: Result<(), ChainError> = crate::orchestrate::demo::wait_or_terminate(
-        &mut controller,
-        "controller",
-        cdir.join("controller.log"),
-    )
-    .map_err(Into::into);
-    driver_result?;
-    bridge_result?;
-    controller_result?;
+    stop_all(&mut kids);
+    let (interrupted, failures) = crate::orchestrate::demo::outcome(how, &kids, 2)?;
+    let interrupted = interrupted.or(signals.caught());
     let wall_s = started.elapsed().as_secs_f64();
 
-    let (trace, tracking) = crate::orchestrate::demo::merge(
-        &ddir.join("plant_trace.csv"),
-        &cdir.join("controller_trace.csv"),
-        transient_s,
-        opts.duration_s,
-    )?;
-    let p = opts.out.join("trace.csv");
-    trace
-        .write_csv(std::fs::File::create(&p).map_err(io_err(&p))?)
-        .map_err(io_err(&p))?;
-    plot(&trace, &["default".to_string()], &opts.out)?;
+    let (dtrace, ctrace) = (
+        ddir.join("plant_trace.csv"),
+        cdir.join("controller_trace.csv"),
+    );
+    let mut tracking = DemoTracking::default();
+    let mut trace_rows = None;
+    if dtrace.is_file() && ctrace.is_file() {
+        let (trace, t) =
+            crate::orchestrate::demo::merge(&dtrace, &ctrace, transient_s, opts.duration_s)?;
+        tracking = t;
+        trace_rows = Some(trace.len());
+        let p = opts.out.join("trace.csv");
+        trace
+            .write_csv(std::fs::File::create(&p).map_err(io_err(&p))?)
+            .map_err(io_err(&p))?;
+        plot(&trace, &["default".to_string()], &opts.out)?;
+    }
+    let controller = read_json(&cdir.join("controller_summary.json"));
+    let driver = read_json(&ddir.join("driver_summary.json"));
+    let verdict = judge(&RunFacts {
+        controller: Some(&controller),
+        expected_samples: expected_samples(opts.duration_s, opts.sample_period_s),
+        samples_done: driver["samples"].as_u64(),
+        trace_rows,
+        failures,
+        interrupted,
+    });
     let summary = ChainSummary {
+        verdict,
+        interrupted: interrupted.map(rt::signal_name),
         mode: opts.mode,
         duration_s: opts.duration_s,
         wall_s,
         tracking,
-        controller: crate::orchestrate::demo::read_json(&cdir.join("controller_summary.json")),
-        bridge: crate::orchestrate::demo::read_json(&bdir.join("bridge_summary.json")),
-        driver: crate::orchestrate::demo::read_json(&ddir.join("driver_summary.json")),
+        controller,
+        bridge: read_json(&bdir.join("bridge_summary.json")),
+        driver,
     };
     let p = opts.out.join("summary.json");
     crate::telemetry::write_json(&p, &summary).map_err(io_err(&p))?;
