@@ -134,12 +134,33 @@ fn demo(name: &str, mode: &str, duration: &str, extra: &str, faults: &[&str]) ->
         args.extend(["--fault", f]);
     }
     let o = ehactl(&args, &dir);
-    ok(&o);
     let run = dir.join("run");
-    Run {
+    let run = Run {
         s: json(&run.join("summary.json")),
         dir: run,
+    };
+    // A run the controller ended in SafeHold is judged bad: exit 5, the reason in the
+    // summary's verdict.
+    if run.controller()["state"] == "safe_hold" {
+        assert_eq!(o.status.code(), Some(5), "{}", run.s);
+        let want = format!(
+            "the controller ended in SafeHold (fault {})",
+            run.controller()["fault"].as_str().unwrap()
+        );
+        assert_eq!(run.s["verdict"]["ok"], false, "{}", run.s);
+        assert!(
+            run.s["verdict"]["reasons"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|r| r == want.as_str()),
+            "{}",
+            run.s
+        );
+    } else {
+        ok(&o);
     }
+    run
 }
 
 fn lockstep(name: &str, extra: &str, faults: &[&str]) -> Run {

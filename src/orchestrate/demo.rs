@@ -6,6 +6,11 @@
 //! their records are merged by `seq` into `trace.csv` with exactly the columns of
 //! `ehactl sim closed-loop` (variant name `default`), so a lockstep run can be compared with
 //! the in-process simulation byte for byte.
+//!
+//! SIGINT, SIGTERM and SIGHUP stop the children in the safe order (the controller first), and
+//! the run folder is written with what there is; every run is judged
+//! ([`judge`](super::children::judge)) and `summary.json` carries the verdict
+//! ([`children`](super::children) has the rules).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
