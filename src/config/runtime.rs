@@ -43,6 +43,15 @@ pub const IPC_PARAMS: &[Param] = &[
         false,
         "subscriber buffer of the telemetry service",
     ),
+    p(
+        "root_check",
+        "",
+        Val("\"refuse\""),
+        Any,
+        "`refuse`, `warn`",
+        false,
+        "an iceoryx2 root (or its `services/`, `nodes/` or a parent folder) owned by another user than the running one or root, or writable by group or others without the sticky bit: refuse to start, or print one warning and go on (docs/running-on-a-rig.md)",
+    ),
 ];
 
 /// `[safety]`'s keys (`limits` is [`LIMITS_PARAMS`]).

@@ -3,17 +3,22 @@
 //! [`answer`] is the I/O side's wait for the answer to a frame (poll, spin, yield or sleep to
 //! a deadline), shared by the plant, the bridge and the fake driver.
 //!
-//! This module and `rt` are the only ones that touch the OS. Its one `unsafe` is the
+//! [`root`] checks and cleans the iceoryx2 root directory before a node is created.
+//!
+//! This module and `rt` are the only ones that touch the OS. Its `unsafe` is the
 //! `ZeroCopySend` implementation of each pure wire type of [`crate::wire`] ([`wire`]), which
-//! says why the bytes mean the same in every peer.
+//! says why the bytes mean the same in every peer, and two system calls of [`root`] (the
+//! effective user, `faccessat`) in its private `sys` file.
 //!
 //! All peers must run exactly iceoryx2 0.10.0 (pinned `=0.10.0`; `iceoryx2==0.10.0` for
 //! Python) and use the same service prefix and root path ([`IpcConfig`]).
 
 pub mod answer;
 pub mod qos;
+pub mod root;
 pub mod service_table;
 pub mod services;
+mod sys;
 pub mod wire;
 
 pub use services::{

@@ -90,6 +90,8 @@ pub use super::qos::{
 use super::qos::{
     NEEDS_NO_HISTORY, NEEDS_SAFE_OVERFLOW, OpenFailure, Tolerance, open_pubsub_tolerant,
 };
+pub use super::root::RootCheck;
+use super::root::{self, RootError};
 use super::wire::{CommandFrame, ControlFrame, SensorFrame, StatusFrame, TelemetryFrame};
 
 /// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
@@ -108,6 +110,9 @@ pub struct IpcConfig {
     pub root_path: Option<String>,
     /// Subscriber buffer of the telemetry service \[frames\]; ≥ 1. Default 256 (0.256 s at 1 kHz).
     pub telemetry_buffer: usize,
+    /// What a root another user can change does to node creation ([`RootCheck`]): refuse
+    /// (default) or warn.
+    pub root_check: RootCheck,
 }
 
 impl Default for IpcConfig {
@@ -116,6 +121,7 @@ impl Default for IpcConfig {
             prefix: "ehactl".to_owned(),
             root_path: None,
             telemetry_buffer: 256,
+            root_check: RootCheck::Refuse,
         }
     }
 }
@@ -336,6 +342,9 @@ pub enum NodeError {
         #[source]
         source: SemanticStringError,
     },
+    /// The root directory is unsafe or not writable ([`root::check`]).
+    #[error(transparent)]
+    Root(#[from] RootError),
     /// iceoryx2 refused to create the node.
     #[error("cannot create iceoryx2 node {name:?}: {source}")]
     Create {
@@ -348,10 +357,28 @@ pub enum NodeError {
 }
 
 /// A node of `ipc::Service` named `name`, with the config of [`iceoryx2_config`] and iceoryx2's
-/// signal handling **disabled** (ehactl installs its own SIGINT/SIGTERM handling). Creating a
-/// node also cleans up the resources of dead nodes in the domain (iceoryx2 default).
+/// signal handling **disabled** (ehactl installs its own SIGINT/SIGTERM handling).
+///
+/// First the root is checked ([`root::check`]: refused per `cfg.root_check`, or one warning
+/// line on stderr) and cleaned ([`root::clean`]: what dead processes left, one line on stderr
+/// when something was removed). A node creation iceoryx2 refuses for lack of permission is
+/// reported as [`RootError::PermissionDenied`] with the folder.
 pub fn create_node(cfg: &IpcConfig, name: &str) -> Result<Node<ipc::Service>, NodeError> {
-    create_node_with::<ipc::Service>(&iceoryx2_config(cfg)?, name)
+    let config = iceoryx2_config(cfg)?;
+    if let Some(warning) = root::check(&config, cfg.root_check)? {
+        eprintln!("{warning}");
+    }
+    let cleaned = root::clean(&config);
+    if !cleaned.is_empty() {
+        eprintln!(
+            "ipc: cleaned the iceoryx2 root {}: {cleaned}",
+            String::from_utf8_lossy(config.global.root_path().as_bytes())
+        );
+    }
+    create_node_with::<ipc::Service>(&config, name).map_err(|e| match e {
+        NodeError::Create { .. } => root::permission_problem(&config).map_or(e, NodeError::Root),
+        e => e,
+    })
 }
 
 /// A node of any service type with an explicit iceoryx2 config, signal handling disabled.

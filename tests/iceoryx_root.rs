@@ -1,0 +1,277 @@
+//! The iceoryx2 root directory (ipc::root): what processes killed mid-setup leave in it is
+//! removed by the next start, a root another user can change is refused (or warned about),
+//! and a user without permission is told which folder. Real processes over real iceoryx2,
+//! each test with its own `ipc.root_path` and prefix.
+
+mod common;
+
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{ehactl, ok, scratch};
+
+/// `config/rig.toml` with an `[ipc]` section for `root` (and `extra` keys) written to `dir`.
+fn config(dir: &Path, root: &Path, extra: &str) -> PathBuf {
+    let mut text = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
+    let prefix = ehactl::orchestrate::unique_prefix("ioxroot", "t");
+    text.push_str(&format!(
+        "\n[ipc]\nroot_path = \"{}/\"\nprefix = \"{prefix}\"\n{extra}",
+        root.display()
+    ));
+    // iceoryx2's own config as shipped (without it iceoryx2 warns that it uses defaults).
+    std::fs::create_dir_all(dir.join("config")).unwrap();
+    std::fs::copy(
+        common::root().join("config/iceoryx2.toml"),
+        dir.join("config/iceoryx2.toml"),
+    )
+    .unwrap();
+    let p = dir.join("rig.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Every path under `root`, relative and sorted (empty if it does not exist).
+fn tree(root: &Path) -> Vec<String> {
+    fn walk(base: &Path, dir: &Path, out: &mut Vec<String>) {
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in rd.flatten() {
+            let p = e.path();
+            out.push(p.strip_prefix(base).unwrap().display().to_string());
+            if e.file_type().map(|t| t.is_dir()).unwrap_or(false) {
+                walk(base, &p, out);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(root, root, &mut out);
+    out.sort();
+    out
+}
+
+/// A lockstep demo on `cfg`, 0.2 s; its stdout, stderr and both children's logs.
+fn demo(dir: &Path, cfg: &Path, out: &str) -> (std::process::Output, String) {
+    let o = ehactl(
+        &[
+            "demo",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.2s",
+            "--out",
+            out,
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+        dir,
+    );
+    let mut text = String::from_utf8_lossy(&o.stdout).into_owned();
+    text.push_str(&String::from_utf8_lossy(&o.stderr));
+    for log in ["controller/controller.log", "plant/plant.log"] {
+        text.push_str(&std::fs::read_to_string(dir.join(out).join(log)).unwrap_or_default());
+    }
+    (o, text)
+}
+
+fn is_root() -> bool {
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+        .unwrap_or(false)
+}
+
+#[test]
+fn thirty_starts_killed_mid_setup_leave_the_root_as_a_clean_run_does() {
+    let dir = scratch("iox-root-kills");
+    let root = dir.join("root");
+    let cfg = config(&dir, &root, "");
+
+    let (o, _) = demo(&dir, &cfg, "clean");
+    ok(&o);
+    let clean = tree(&root);
+    assert_eq!(
+        clean,
+        ["nodes", "services"],
+        "a clean run leaves its folders only"
+    );
+
+    // Each start is killed once its setup has written `1 + i % 8` entries more than the
+    // root held (node files, service files, tags), or when it stops changing the root.
+    let mut dirty_after = 0;
+    for i in 0..30 {
+        let role = if i % 2 == 0 { "controller" } else { "plant" };
+        let before = tree(&root).len();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_ehactl"))
+            .args([
+                role,
+                "--config",
+                cfg.to_str().unwrap(),
+                "--mode",
+                "lockstep",
+            ])
+            .args(["--out", &format!("killed/{i}")])
+            .current_dir(&dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let want = before + 1 + i % 8;
+        let give_up = Instant::now() + Duration::from_secs(1);
+        while tree(&root).len() < want && Instant::now() < give_up {
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        child.kill().unwrap_or(());
+        child.wait().unwrap();
+        if tree(&root) != clean {
+            dirty_after += 1;
+        }
+    }
+    assert!(
+        dirty_after > 0,
+        "no kill left anything behind: the test did not exercise the clean-up"
+    );
+
+    let (o, text) = demo(&dir, &cfg, "after");
+    ok(&o);
+    assert_eq!(tree(&root), clean, "the root after the final run");
+    assert!(
+        !text.contains("[W]"),
+        "the final run printed an iceoryx2 warning:\n{text}"
+    );
+    // What the last kill left was removed and reported on one line.
+    let reports: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("ipc: cleaned the iceoryx2 root"))
+        .collect();
+    assert!(reports.len() <= 2, "one line per process: {reports:?}");
+}
+
+/// Runs a lockstep controller (it needs no plant to get past node creation: it is refused
+/// before, or it waits for the first sensor frame and is killed).
+fn controller_start(dir: &Path, cfg: &Path) -> (bool, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ehactl"))
+        .args(["controller", "--config", cfg.to_str().unwrap()])
+        .args(["--mode", "lockstep", "--out", "ctl"])
+        .current_dir(dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let give_up = Instant::now() + Duration::from_secs(2);
+    let mut exited = None;
+    while Instant::now() < give_up {
+        if let Some(s) = child.try_wait().unwrap() {
+            exited = Some(s);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if exited.is_none() {
+        child.kill().unwrap_or(());
+    }
+    let o = child.wait_with_output().unwrap();
+    let mut text = String::from_utf8_lossy(&o.stdout).into_owned();
+    text.push_str(&String::from_utf8_lossy(&o.stderr));
+    (exited.is_some_and(|s| !s.success()), text)
+}
+
+#[test]
+fn a_world_writable_root_is_refused_with_the_reason_or_warned_about_and_used() {
+    let dir = scratch("iox-root-0777");
+    let root = dir.join("root");
+    std::fs::create_dir(&root).unwrap();
+    std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o777)).unwrap();
+
+    let strict = config(&dir, &root, "");
+    let (refused, text) = controller_start(&dir, &strict);
+    assert!(refused, "a 0777 root was used:\n{text}");
+    for part in [
+        root.display().to_string().as_str(),
+        "mode 0777",
+        "writable by group or others without the sticky bit",
+        "chmod go-w",
+    ] {
+        assert!(text.contains(part), "{part:?} missing in:\n{text}");
+    }
+    assert_eq!(tree(&root), Vec::<String>::new(), "refused before any file");
+
+    let lenient = config(&dir, &root, "root_check = \"warn\"\n");
+    let (o, text) = demo(&dir, &lenient, "warned");
+    ok(&o);
+    assert!(
+        text.contains("warning: iceoryx2 root") && text.contains("mode 0777"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_root_owned_by_another_user_is_refused_or_warned_about_and_used() {
+    if !is_root() {
+        eprintln!("skipped: chown needs root");
+        return;
+    }
+    let dir = scratch("iox-root-other-owner");
+    let root = dir.join("root");
+    std::fs::create_dir(&root).unwrap();
+    std::os::unix::fs::chown(&root, Some(65534), Some(65534)).unwrap();
+    std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o750)).unwrap();
+
+    let strict = config(&dir, &root, "");
+    let (refused, text) = controller_start(&dir, &strict);
+    assert!(refused, "a root owned by uid 65534 was used:\n{text}");
+    for part in [
+        root.display().to_string().as_str(),
+        "owned by uid 65534",
+        "mode 0750",
+        "owned by another user",
+    ] {
+        assert!(text.contains(part), "{part:?} missing in:\n{text}");
+    }
+
+    let lenient = config(&dir, &root, "root_check = \"warn\"\n");
+    let (o, text) = demo(&dir, &lenient, "warned");
+    ok(&o);
+    assert!(text.contains("owned by uid 65534"), "{text}");
+}
+
+#[test]
+fn a_user_without_permission_is_told_which_folder() {
+    if !is_root() || !Path::new("/usr/bin/setpriv").exists() {
+        eprintln!("skipped: needs root and setpriv");
+        return;
+    }
+    let dir = scratch("iox-root-denied");
+    let root = dir.join("root");
+    let cfg = config(&dir, &root, "");
+    let (o, _) = demo(&dir, &cfg, "made-by-root");
+    ok(&o);
+
+    let o = Command::new("/usr/bin/setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(env!("CARGO_BIN_EXE_ehactl"))
+        .args([
+            "status",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--timeout-s",
+            "1",
+        ])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains(&format!("permission denied on {}/", root.display())),
+        "{text}"
+    );
+    assert!(text.contains("runs as uid 65534"), "{text}");
+    assert!(!text.contains("InternalError"), "{text}");
+}
