@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use super::{CliError, current_exe, load_closed_loop, parse_duration};
+use crate::config::params::bounds::MAX_SAMPLE_PERIOD_S;
 use crate::orchestrate::bench::{self, Bench, MIN_ROUND_S};
 
 /// The benchmark's default duration of each side.
@@ -11,6 +12,10 @@ pub const DURATION: &str = "60s";
 
 /// The highest loop rate the benchmark accepts \[Hz\].
 pub const MAX_RATE_HZ: f64 = 20_000.0;
+
+/// The most rounds the benchmark alternates (each side gets at least
+/// [`MIN_ROUND_S`] a round, so more would only be refused by the duration).
+pub const MAX_ROUNDS: i64 = 10_000;
 
 /// The benchmarks.
 #[derive(clap::Subcommand, Debug)]
@@ -25,28 +30,31 @@ pub struct LatencyArgs {
     /// Config file; without it the embedded config/rig.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Duration of each side, e.g. `60s`.
-    #[arg(long, value_parser = parse_duration, default_value = DURATION)]
+    /// Duration of each side, e.g. `60s` (the range of `run.duration_s`).
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration, default_value = DURATION)]
     pub duration: f64,
-    /// Loop rate, in Hz.
-    #[arg(long, default_value_t = 1000.0, value_parser = parse_rate)]
+    /// Loop rate, in Hz, in [1, 20000].
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1000.0, value_parser = parse_rate)]
     pub rate_hz: f64,
     /// Alternate the sides this many times (each round: cyclictest, then the loop, for
     /// duration / rounds each), so that both meet the same minutes of the VM's weather; the
-    /// histograms are merged.
-    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..))]
+    /// histograms are merged. 1 to 10000.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=MAX_ROUNDS))]
     pub rounds: u32,
     /// Output directory.
     #[arg(long, default_value = "out/bench-latency")]
     pub out: PathBuf,
 }
 
-/// A `--rate-hz` in (0, [`MAX_RATE_HZ`]].
+/// The lowest loop rate the benchmark accepts \[Hz\]: one over the longest sample period.
+pub const MIN_RATE_HZ: f64 = 1.0 / MAX_SAMPLE_PERIOD_S;
+
+/// A `--rate-hz` in [[`MIN_RATE_HZ`], [`MAX_RATE_HZ`]].
 fn parse_rate(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(r) if r > 0.0 && r <= MAX_RATE_HZ => Ok(r),
+    match s.trim().parse::<f64>() {
+        Ok(r) if (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&r) => Ok(r),
         _ => Err(format!(
-            "expected a rate in (0, {MAX_RATE_HZ}] Hz, got `{s}`"
+            "must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz (got `{s}`)"
         )),
     }
 }

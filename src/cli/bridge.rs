@@ -55,7 +55,7 @@ pub struct FakeDriverArgs {
     #[arg(long, value_enum)]
     pub mode: Option<Mode>,
     /// Simulated time, e.g. `10s` (default: the config's `run.duration_s`).
-    #[arg(long, value_parser = parse_duration)]
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration)]
     pub duration: Option<f64>,
     /// Override `bridge.bind` (where the sensor datagrams go).
     #[arg(long)]
@@ -72,7 +72,7 @@ pub struct UdpDemoArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Simulated time, e.g. `10s`.
-    #[arg(long, value_parser = parse_duration, default_value = UDP_DEMO_DURATION)]
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration, default_value = UDP_DEMO_DURATION)]
     pub duration: f64,
     /// Who keeps time.
     #[arg(long, value_enum, default_value_t = Mode::Timer)]

@@ -22,7 +22,9 @@ use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::closed_loop::{self, ClosedLoopConfig};
+use crate::config::params::{Param, Range, bounds};
+use crate::config::runtime::FAULT_PARAMS;
 use crate::config::{self, LoadError};
 use crate::faults::FaultSpec;
 
@@ -189,8 +191,8 @@ pub fn run(command: Command) -> Result<(), CliError> {
     }
 }
 
-/// `10`, `10s`, `250ms`, `2min`, `1h` → seconds (a `--duration` argument).
-pub fn parse_duration(s: &str) -> Result<f64, String> {
+/// `10`, `10s`, `250ms`, `2min`, `1h` → seconds, any number (the range is the caller's).
+fn seconds(s: &str) -> Result<f64, String> {
     let s = s.trim();
     let (num, scale) = if let Some(n) = s.strip_suffix("ms") {
         (n, 1e-3)
@@ -203,17 +205,66 @@ pub fn parse_duration(s: &str) -> Result<f64, String> {
     } else {
         (s, 1.0)
     };
-    match num.trim().parse::<f64>() {
-        Ok(v) if v > 0.0 && v.is_finite() => Ok(v * scale),
-        _ => Err(format!(
-            "expected a positive duration like `10s`, `2min` or `1h`, got `{s}`"
-        )),
-    }
+    num.trim()
+        .parse::<f64>()
+        .map(|v| v * scale)
+        .map_err(|_| format!("expected a duration like `10s`, `250ms`, `2min` or `1h`, got `{s}`"))
 }
 
-/// `kind@at[:frames[:magnitude]]` → a fault, checked (a `--fault` argument).
+/// The declaration of `key` in `params` (a command-line option of the same quantity applies
+/// its range).
+pub fn declared(params: &'static [Param], key: &str) -> &'static Param {
+    params
+        .iter()
+        .find(|p| p.key == key)
+        .unwrap_or_else(|| panic!("`{key}` is declared"))
+}
+
+/// `x` in the declared range of `section.key`, else the range's message naming the key.
+fn in_declared(x: f64, section: &str, p: &Param) -> Result<f64, String> {
+    p.range
+        .check_in(x, p.unit)
+        .map(|()| x)
+        .map_err(|m| format!("{m}, as `{section}.{}`", p.key))
+}
+
+/// A run's length: `10`, `10s`, `250ms`, `2min`, `1h` → seconds, in the range of
+/// `run.duration_s` (a `--duration` argument of every command; the config key and the option
+/// are the same quantity with one range).
+pub fn parse_duration(s: &str) -> Result<f64, String> {
+    in_declared(
+        seconds(s)?,
+        "run",
+        declared(closed_loop::RUN_PARAMS, "duration_s"),
+    )
+}
+
+/// A fault's time (the `at` of `--fault`), in the range of `faults.at_s`.
+fn parse_fault_time(s: &str) -> Result<f64, String> {
+    in_declared(seconds(s)?, "faults", declared(FAULT_PARAMS, "at_s"))
+}
+
+/// A wait of an operator command in seconds, in [`operator::MIN_TIMEOUT_S`,
+/// `MAX_TIMEOUT_S`] (an hour, the bound of every timeout).
+pub fn parse_timeout(s: &str) -> Result<f64, String> {
+    let x = seconds(s)?;
+    Range::Within(operator::MIN_TIMEOUT_S, bounds::MAX_TIMEOUT_S)
+        .check_in(x, "s")
+        .map(|()| x)
+}
+
+/// `kind@at[:frames[:magnitude]]` → a fault, checked by the ranges of `[[faults]]` (a
+/// `--fault` argument).
 pub fn parse_fault(s: &str) -> Result<FaultSpec, String> {
-    let f = FaultSpec::parse(s, parse_duration).map_err(|e| e.to_string())?;
+    let f = FaultSpec::parse(s, parse_fault_time).map_err(|e| e.to_string())?;
+    let frames = declared(FAULT_PARAMS, "frames");
+    if let Err(m) = frames
+        .range
+        .check_int(i64::try_from(f.frames).unwrap_or(i64::MAX))
+    {
+        return Err(format!("frames {m}"));
+    }
+    in_declared(f.magnitude, "faults", declared(FAULT_PARAMS, "magnitude"))?;
     match f.problems().first() {
         Some((key, msg)) => Err(format!("{key} {msg}")),
         None => Ok(f),
@@ -242,6 +293,40 @@ where
         Some(p) => config::load(p)?.0,
         None => config::from_str(Path::new(preset.name), preset.text).map_err(LoadError::from)?,
     })
+}
+
+/// A refusal of a value a config file gave (read from `path`, or the embedded `preset`),
+/// positioned like a validation error: exit [`exit::BAD_CONFIG`] with the file, line and
+/// `key`.
+pub fn config_refusal(path: Option<&Path>, preset: Preset, key: &str, message: String) -> CliError {
+    let (file, src) = match path {
+        Some(p) => (
+            p.to_path_buf(),
+            std::fs::read_to_string(p).unwrap_or_default(),
+        ),
+        None => (PathBuf::from(preset.name), preset.text.to_string()),
+    };
+    let mut v = config::Validator::new();
+    v.check(key, false, message);
+    let errors = match v.finish(&file, &src) {
+        Err(e) => e,
+        Ok(()) => config::ConfigErrors(Vec::new()),
+    };
+    CliError::BadConfig(LoadError::Invalid(errors))
+}
+
+/// A run over the memory limit of the offline simulations: a usage error naming `--duration`
+/// when the command line set the duration, else a config error at `run.duration_s`.
+pub fn over_budget(
+    e: &crate::sim::budget::OverBudget,
+    duration: Option<f64>,
+    path: Option<&Path>,
+    preset: Preset,
+) -> CliError {
+    match duration {
+        Some(d) => CliError::Usage(format!("--duration {d} s: {e}")),
+        None => config_refusal(path, preset, "run.duration_s", e.to_string()),
+    }
 }
 
 /// A closed-loop config from `path` (or the embedded [`RIG`]) and the folder its relative
@@ -289,9 +374,10 @@ pub fn current_exe() -> Result<PathBuf, CliError> {
     std::env::current_exe().context("finding this executable")
 }
 
-/// Samples of a run: `k = 0 … round(duration/T_s)`, as `sim closed-loop` runs them.
+/// Samples of a run: `k = 0 … round(duration/T_s)`, as `sim closed-loop` runs them (at most
+/// 2.6e12 for a config inside its declared ranges, so the cast is exact).
 pub fn samples_of(cfg: &ClosedLoopConfig) -> u64 {
-    (cfg.run.duration_s / cfg.run.sample_period_s).round() as u64 + 1
+    crate::sim::budget::steps(cfg.run.duration_s, cfg.run.sample_period_s) + 1
 }
 
 /// A latency figure \[ns\] of a child's JSON summary in µs with one decimal, `-` if missing.
@@ -310,8 +396,35 @@ mod tests {
         assert_eq!(parse_duration("250ms"), Ok(0.25));
         assert_eq!(parse_duration("2min"), Ok(120.0));
         assert_eq!(parse_duration("1h"), Ok(3600.0));
-        assert!(parse_duration("-1s").is_err());
+        assert_eq!(parse_duration("720h"), Ok(2_592_000.0));
+        for bad in ["-1s", "0", "nan", "inf", "1e300s", "720.001h", "1e300h"] {
+            let e = parse_duration(bad).unwrap_err();
+            assert!(e.contains("must be in (0, 2.592e6] s"), "{bad}: {e}");
+            assert!(e.contains("`run.duration_s`"), "{bad}: {e}");
+        }
         assert!(parse_duration("soon").is_err());
+        assert_eq!(parse_timeout("5"), Ok(5.0));
+        for bad in ["0.05", "nan", "3601", "1e300"] {
+            assert!(
+                parse_timeout(bad).unwrap_err().contains("[0.1, 3600] s"),
+                "{bad}"
+            );
+        }
+        assert!(
+            parse_fault("nan@1e300s")
+                .unwrap_err()
+                .contains("`faults.at_s`")
+        );
+        assert!(
+            parse_fault("nan@1s:1e12")
+                .unwrap_err()
+                .contains("1..=1000000000")
+        );
+        assert!(
+            parse_fault("spike@1s:1:1e300")
+                .unwrap_err()
+                .contains("`faults.magnitude`")
+        );
     }
 
     #[test]

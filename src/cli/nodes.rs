@@ -7,16 +7,42 @@ use super::{CliError, load_closed_loop, parse_duration, parse_fault, samples_of,
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::faults::FaultSpec;
-use crate::process::controller::Controller;
+use crate::process::controller::{CONTROLLER_COLS, Controller};
 use crate::process::plant::Plant;
+use crate::telemetry::records::{MAX_TRACE_BYTES, trace_bytes};
 
 /// The most trace rows a process keeps unless `--trace-rows` says otherwise.
 pub const MAX_TRACE_ROWS: u64 = 1_000_000;
 
+/// The most trace rows `--trace-rows` may ask for: 5e6 rows of the controller's 13 columns are
+/// 520 MB, under [`MAX_TRACE_BYTES`] (checked at compile time).
+pub const TRACE_ROWS_LIMIT: u64 = 5_000_000;
+
+const _: () = assert!(trace_bytes(TRACE_ROWS_LIMIT, CONTROLLER_COLS.len()) <= MAX_TRACE_BYTES);
+const _: () = assert!(MAX_TRACE_ROWS <= TRACE_ROWS_LIMIT);
+
 fn trace_rows_help() -> String {
     format!(
-        "Rows of the trace to keep (default: the whole run, at most {MAX_TRACE_ROWS}; 0 = none)"
+        "Rows of the trace to keep, 0..={TRACE_ROWS_LIMIT} (default: the whole run, at most {MAX_TRACE_ROWS}; 0 = none)"
     )
+}
+
+/// A `--trace-rows`: an integer in `0..=`[`TRACE_ROWS_LIMIT`], the message saying the memory
+/// the limit stands for.
+pub fn parse_trace_rows(s: &str) -> Result<u64, String> {
+    let limit = format!(
+        "must be an integer in 0..={TRACE_ROWS_LIMIT} (the trace buffer is {} bytes a row, at most {} bytes)",
+        CONTROLLER_COLS.len() * 8,
+        MAX_TRACE_BYTES
+    );
+    match s.trim().parse::<u64>() {
+        Ok(r) if r <= TRACE_ROWS_LIMIT => Ok(r),
+        Ok(r) => Err(format!(
+            "{limit}; {r} rows would need {} bytes",
+            trace_bytes(r, CONTROLLER_COLS.len())
+        )),
+        Err(_) => Err(format!("{limit} (got `{s}`)")),
+    }
 }
 
 /// What the controller and the plant share.
@@ -32,15 +58,15 @@ pub struct ProcessArgs {
     #[arg(long)]
     pub prefix: Option<String>,
     /// Simulated time, e.g. `10`, `10s`, `2min`, `1h` (default: the config's `run.duration_s`).
-    #[arg(long, value_parser = parse_duration)]
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration)]
     pub duration: Option<f64>,
     /// Inject a fault, `kind@at[:frames[:magnitude]]` (e.g. `nan@2s:10`, `stop@3s`,
     /// `overrun@2s:20:1500`); repeatable; added to the config's `[[faults]]`.
     #[arg(long = "fault", value_parser = parse_fault)]
     pub faults: Vec<FaultSpec>,
     /// Rows of the trace to keep.
-    #[arg(long, help = trace_rows_help())]
-    pub trace_rows: Option<usize>,
+    #[arg(long, allow_negative_numbers = true, help = trace_rows_help(), value_parser = parse_trace_rows)]
+    pub trace_rows: Option<u64>,
 }
 
 impl ProcessArgs {
@@ -60,10 +86,14 @@ impl ProcessArgs {
         Ok((cfg, base))
     }
 
-    /// `--trace-rows`, else the whole run of `samples` up to [`MAX_TRACE_ROWS`].
+    /// `--trace-rows`, else the whole run of `samples` up to [`MAX_TRACE_ROWS`]; at most
+    /// [`TRACE_ROWS_LIMIT`] either way, so the conversion is exact.
     fn trace_rows(&self, samples: u64) -> usize {
-        self.trace_rows
-            .unwrap_or(samples.min(MAX_TRACE_ROWS) as usize)
+        let rows = self
+            .trace_rows
+            .unwrap_or(samples.min(MAX_TRACE_ROWS))
+            .min(TRACE_ROWS_LIMIT);
+        usize::try_from(rows).unwrap_or(0)
     }
 }
 

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use super::{CliError, load_closed_loop};
+use super::{CliError, load_closed_loop, parse_timeout};
 use crate::ipc::IpcConfig;
 use crate::ipc::wire::ControlRequest;
 use crate::process::operator;
@@ -12,7 +12,9 @@ use crate::process::operator;
 /// How long an operator command waits for the controller by default \[s\].
 pub const TIMEOUT_S: f64 = 5.0;
 
-/// The shortest wait an operator command accepts \[s\]; shorter ones are raised to it.
+/// The shortest wait an operator command accepts \[s\] (the longest is an hour,
+/// [`MAX_TIMEOUT_S`](crate::config::params::bounds::MAX_TIMEOUT_S)); a `--timeout-s` outside
+/// is refused (usage), never raised or cut.
 pub const MIN_TIMEOUT_S: f64 = 0.1;
 
 /// Which controller, and how long to wait for it.
@@ -24,8 +26,8 @@ pub struct OperatorArgs {
     /// Config file (for `ipc`); without it the embedded config/rig.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// How long to wait for the controller, in seconds.
-    #[arg(long, default_value_t = TIMEOUT_S)]
+    /// How long to wait for the controller, in seconds (0.1 to 3600).
+    #[arg(long, allow_negative_numbers = true, default_value_t = TIMEOUT_S, value_parser = parse_timeout)]
     pub timeout_s: f64,
 }
 
@@ -44,7 +46,11 @@ impl OperatorArgs {
 /// Send `request` (or, without one, only read the status) and print the controller's state.
 pub fn run(a: &OperatorArgs, request: Option<ControlRequest>) -> Result<(), CliError> {
     let ipc = a.ipc()?;
-    let timeout = Duration::from_secs_f64(a.timeout_s.max(MIN_TIMEOUT_S));
+    // In range by `parse_timeout`; a value from elsewhere is refused, not cut.
+    let timeout = Duration::try_from_secs_f64(a.timeout_s)
+        .ok()
+        .filter(|_| parse_timeout(&a.timeout_s.to_string()).is_ok())
+        .ok_or_else(|| CliError::Usage(format!("--timeout-s {} is out of range", a.timeout_s)))?;
     let s = match request {
         None => operator::read_status(&ipc, timeout)?,
         Some(r) => operator::request(&ipc, r, timeout)?,

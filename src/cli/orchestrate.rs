@@ -27,7 +27,7 @@ pub struct DemoArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Simulated time, e.g. `10s`.
-    #[arg(long, value_parser = parse_duration, default_value = DEMO_DURATION)]
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration, default_value = DEMO_DURATION)]
     pub duration: f64,
     /// Who keeps time.
     #[arg(long, value_enum, default_value_t = Mode::Timer)]
@@ -51,7 +51,7 @@ pub struct SoakArgs {
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
     /// Rig time, e.g. `1h` (lockstep) or `10min` (timer).
-    #[arg(long, value_parser = parse_duration, default_value = SOAK_DURATION)]
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration, default_value = SOAK_DURATION)]
     pub duration: f64,
     /// The run folder.
     #[arg(long, default_value = "out/soak")]

@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use super::{Context, MANIPULATOR, OBSERVERS, load_closed_loop, load_or, parse_duration};
+use super::{
+    Context, MANIPULATOR, OBSERVERS, RIG, load_closed_loop, load_or, over_budget, parse_duration,
+};
 use crate::cli::CliError;
 use crate::config::manipulator::ManipulatorConfig;
 use crate::config::observers::ObserverStudyConfig;
@@ -57,12 +59,15 @@ pub struct ObserversArgs {
 }
 
 impl ObserversArgs {
-    /// The config, with `--form` applied.
+    /// The config, with `--form` applied, its memory checked.
     fn load(&self) -> Result<ObserverStudyConfig, CliError> {
         let mut cfg: ObserverStudyConfig = load_or(self.config.as_deref(), OBSERVERS)?;
         if let Some(f) = self.form {
             cfg.observer.form = f.into();
         }
+        sim::observers::memory_bytes(&cfg)
+            .check()
+            .map_err(|e| over_budget(&e, None, self.config.as_deref(), OBSERVERS))?;
         Ok(cfg)
     }
 }
@@ -76,8 +81,9 @@ pub struct ClosedLoopArgs {
     /// Output directory.
     #[arg(long, default_value = "out/closed-loop")]
     pub out: PathBuf,
-    /// Override `run.duration_s`, e.g. `10s`.
-    #[arg(long, value_parser = parse_duration)]
+    /// Override `run.duration_s`, e.g. `10s` (its range; and the run's trace must fit in the
+    /// memory limit of a simulation, 2 GiB).
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration)]
     pub duration: Option<f64>,
 }
 
@@ -175,6 +181,9 @@ fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
         cfg.run.duration_s = d;
         cfg.run.transient_s = cfg.run.transient_s.min(0.5 * d);
     }
+    sim::closed_loop::memory_bytes(&cfg)
+        .check()
+        .map_err(|e| over_budget(&e, args.duration, args.config.as_deref(), RIG))?;
     let started = Instant::now();
     let r = sim::closed_loop::run(&cfg, &base).context("running the closed loop")?;
     let compute_s = started.elapsed().as_secs_f64();
@@ -221,6 +230,9 @@ fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
 
 fn manipulator(args: &ManipulatorArgs) -> Result<(), CliError> {
     let cfg: ManipulatorConfig = load_or(args.config.as_deref(), MANIPULATOR)?;
+    sim::manipulator::memory_bytes(&cfg)
+        .check()
+        .map_err(|e| over_budget(&e, None, args.config.as_deref(), MANIPULATOR))?;
     let started = Instant::now();
     let r = sim::manipulator::run(&cfg);
     let compute_s = started.elapsed().as_secs_f64();

@@ -27,24 +27,68 @@ pub enum Dflt {
     Val(&'static str),
 }
 
-/// The valid values of a numeric key (checked by [`check`]); non-numeric keys are [`Range::Any`]
-/// and their rule is in [`Param::rule`].
+/// The valid values of a numeric key (checked by [`check`], and by the command line's parsers
+/// for the same quantity through [`Range::check`]); non-numeric keys are [`Range::Any`] and
+/// their rule is in [`Param::rule`]. Every numeric range is finite at both ends (see
+/// [`bounds`] for why each bound is what it is).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Range {
     /// No numeric check here (a string, bool or enum, or a rule checked by code).
     Any,
-    /// Finite.
-    Finite,
-    /// Finite and > 0.
-    Positive,
-    /// Finite and ≥ 0.
-    NonNegative,
     /// Finite, in `[lo, hi]`.
     Within(f64, f64),
     /// Finite, in `(0, hi]`.
     PositiveAtMost(f64),
     /// An integer in `lo..=hi`.
     Ints(u64, u64),
+}
+
+/// The shared bounds of the declarations and the command line.
+///
+/// Every numeric key and option has a finite range, chosen so that a rig engineer finds it
+/// generous and so that the arithmetic on values inside it stays exact and the memory a run
+/// allocates stays bounded:
+///
+/// - times are at most [`MAX_RUN_S`] (30 days) and sample periods at least
+///   [`MIN_SAMPLE_PERIOD_S`] (1 µs), so a run has at most 2.6e12 samples: a sample index, a
+///   nanosecond time stamp (≤ 2.6e15 ns) and `k·T_s` all stay below 2^53, exact in an `f64`,
+///   and far from `u64::MAX`; `Duration::from_secs_f64` of any of them cannot panic;
+/// - timeouts are at most [`MAX_TIMEOUT_S`] (an hour);
+/// - physical magnitudes are bounded per unit, orders of magnitude beyond any hydraulic rig
+///   (voltages ±1e3 V, pressures 1e12 Pa, masses 1e6 kg, lengths 1e3 m, rates 1e7 1/s, …), so
+///   that the products of two or three of them in the models stay far from `f64::MAX`;
+/// - counts of frames, cycles and samples are at most [`MAX_COUNT`] (1e9).
+///
+/// The memory a run needs is checked separately, before it starts, against what the ranges
+/// allow (`sim::budget`).
+pub mod bounds {
+    use super::Range;
+
+    /// The longest run and the largest time a key may name \[s\]: 30 days.
+    pub const MAX_RUN_S: f64 = 2_592_000.0;
+    /// The shortest sample period \[s\]: 1 µs (1 MHz).
+    pub const MIN_SAMPLE_PERIOD_S: f64 = 1e-6;
+    /// The longest sample period \[s\].
+    pub const MAX_SAMPLE_PERIOD_S: f64 = 1.0;
+    /// The shortest plant integration sub-step \[s\].
+    pub const MIN_SUBSTEP_S: f64 = 1e-8;
+    /// The longest timeout or wait \[s\]: an hour.
+    pub const MAX_TIMEOUT_S: f64 = 3600.0;
+    /// The largest count of frames, cycles or samples a key may name.
+    pub const MAX_COUNT: u64 = 1_000_000_000;
+
+    /// A run's length (`run.duration_s`, `--duration`): `(0, 30 days]`.
+    pub const RUN_TIME: Range = Range::PositiveAtMost(MAX_RUN_S);
+    /// A span of time that may be zero (a hold, a transient): `[0, 30 days]`.
+    pub const TIME_SPAN: Range = Range::Within(0.0, MAX_RUN_S);
+    /// A point in time that may lie before the start: `[-30 days, 30 days]`.
+    pub const TIME_POINT: Range = Range::Within(-MAX_RUN_S, MAX_RUN_S);
+    /// A sample period: `[1 µs, 1 s]`.
+    pub const SAMPLE_PERIOD: Range = Range::Within(MIN_SAMPLE_PERIOD_S, MAX_SAMPLE_PERIOD_S);
+    /// A plant sub-step: `[10 ns, 1 s]`.
+    pub const SUBSTEP: Range = Range::Within(MIN_SUBSTEP_S, MAX_SAMPLE_PERIOD_S);
+    /// A timeout: `(0, 1 h]`.
+    pub const TIMEOUT: Range = Range::PositiveAtMost(MAX_TIMEOUT_S);
 }
 
 /// One key of a config section.
@@ -86,9 +130,6 @@ pub const fn p(
         doc,
     }
 }
-
-/// `u64::MAX` as an open upper bound of [`Range::Ints`].
-pub const NO_MAX: u64 = u64::MAX;
 
 /// One TOML table of a config file and its keys.
 #[derive(Clone, Copy, Debug)]
@@ -136,39 +177,13 @@ pub fn check_section<T: Serialize>(v: &mut Scoped<'_>, params: &[Param], section
 }
 
 fn check_one(v: &mut Scoped<'_>, key: &str, range: Range, x: &toml::Value) {
-    let f = match x {
-        toml::Value::Float(f) => *f,
-        toml::Value::Integer(i) => *i as f64,
+    let r = match x {
+        toml::Value::Float(f) => range.check(*f),
+        toml::Value::Integer(i) => range.check_int(*i),
         _ => return,
     };
-    match range {
-        Range::Any => {}
-        Range::Finite => v.finite(key, f),
-        Range::Positive => v.positive(key, f),
-        Range::NonNegative => v.non_negative(key, f),
-        Range::Within(lo, hi) => v.in_range(key, f, lo, hi),
-        Range::PositiveAtMost(hi) => {
-            v.positive(key, f);
-            if f.is_finite() && f > 0.0 {
-                v.check(
-                    key,
-                    f <= hi,
-                    format!("must be <= {} (got {})", num(hi), num(f)),
-                );
-            }
-        }
-        Range::Ints(lo, hi) => {
-            let ok = match x {
-                toml::Value::Integer(i) => *i >= 0 && (*i as u64) >= lo && (*i as u64) <= hi,
-                _ => false,
-            };
-            let want = if hi == NO_MAX {
-                format!("must be >= {lo}")
-            } else {
-                format!("must be in {lo}..={hi}")
-            };
-            v.check(key, ok, format!("{want} (got {x})"));
-        }
+    if let Err(msg) = r {
+        v.check(key, false, msg);
     }
 }
 
@@ -187,13 +202,53 @@ impl Range {
     pub fn text(self) -> String {
         match self {
             Range::Any => String::new(),
-            Range::Finite => "finite".into(),
-            Range::Positive => "> 0".into(),
-            Range::NonNegative => "≥ 0".into(),
             Range::Within(lo, hi) => format!("[{}, {}]", num(lo), num(hi)),
             Range::PositiveAtMost(hi) => format!("(0, {}]", num(hi)),
-            Range::Ints(lo, NO_MAX) => format!("≥ {lo}"),
             Range::Ints(lo, hi) => format!("{lo}..={hi}"),
+        }
+    }
+
+    /// Whether the number `x` is in the range; else the message (`must be in [0, 1] (got
+    /// NaN)`), the same for a config key and a command-line option.
+    pub fn check(self, x: f64) -> Result<(), String> {
+        self.check_in(x, "")
+    }
+
+    /// As [`Range::check`], the message with the `unit` (`must be in (0, 3600] s (got 0 s)`).
+    pub fn check_in(self, x: f64, unit: &str) -> Result<(), String> {
+        let u = if unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {unit}")
+        };
+        let ok = match self {
+            Range::Any => true,
+            Range::Within(lo, hi) => x.is_finite() && lo <= x && x <= hi,
+            Range::PositiveAtMost(hi) => x.is_finite() && x > 0.0 && x <= hi,
+            Range::Ints(..) => false,
+        };
+        if ok {
+            Ok(())
+        } else if let Range::Ints(..) = self {
+            Err(format!(
+                "must be an integer in {}{u} (got {}{u})",
+                self.text(),
+                num(x)
+            ))
+        } else {
+            Err(format!("must be in {}{u} (got {}{u})", self.text(), num(x)))
+        }
+    }
+
+    /// Whether the integer `i` is in the range (a float range takes it as a number).
+    pub fn check_int(self, i: i64) -> Result<(), String> {
+        match self {
+            Range::Ints(lo, hi) => match u64::try_from(i) {
+                Ok(u) if lo <= u && u <= hi => Ok(()),
+                _ => Err(format!("must be in {} (got {i})", self.text())),
+            },
+            // Exact for every integer of a float range (all bounds are below 2^53).
+            _ => self.check(i as f64),
         }
     }
 }
@@ -270,22 +325,22 @@ mod tests {
     use crate::config::Validator;
 
     const PS: &[Param] = &[
-        p("a_s", "s", Dflt::Val("1.0"), Range::Positive, "", true, "a"),
         p(
-            "n",
+            "a_s",
+            "s",
+            Dflt::Val("1.0"),
+            Range::PositiveAtMost(10.0),
             "",
-            Dflt::Val("1"),
-            Range::Ints(1, NO_MAX),
-            "",
-            false,
-            "n",
+            true,
+            "a",
         ),
+        p("n", "", Dflt::Val("1"), Range::Ints(1, 5), "", false, "n"),
         p("c", "", Dflt::Val("0"), Range::Ints(0, 3), "", false, "c"),
         p(
             "xs",
             "",
             Dflt::Val("[1.0]"),
-            Range::NonNegative,
+            Range::Within(0.0, 100.0),
             "",
             false,
             "xs",
@@ -316,11 +371,11 @@ mod tests {
         assert_eq!(
             got,
             [
-                ("t.a_s", 2, "must be finite and > 0 (got NaN)"),
-                ("t.n", 3, "must be >= 1 (got 0)"),
+                ("t.a_s", 2, "must be in (0, 10] (got NaN)"),
+                ("t.n", 3, "must be in 1..=5 (got 0)"),
                 ("t.c", 4, "must be in 0..=3 (got 4)"),
-                ("t.xs[1]", 5, "must be >= 0 (got -2)"),
-                ("t.w", 6, "must be <= 10 (got 11)"),
+                ("t.xs[1]", 5, "must be in [0, 100] (got -2)"),
+                ("t.w", 6, "must be in (0, 10] (got 11)"),
             ]
         );
         let ok: toml::Value = toml::from_str("a_s = 1.0\nn = 1\nc = \"none\"\nxs = []\n").unwrap();
@@ -338,7 +393,7 @@ mod tests {
             default: || toml::Value::Table(toml::Table::new()),
         };
         let t = table(&s);
-        assert!(t.contains("| `a_s` | s | 1.0 | > 0 | yes | a |"), "{t}");
+        assert!(t.contains("| `a_s` | s | 1.0 | (0, 10] | yes | a |"), "{t}");
         assert!(t.contains("| `c` |  | 0 | 0..=3 |  | c |"), "{t}");
         assert!(path_matches("variants.*.y", "variants.hsmo.y"));
         assert!(!path_matches("variants.*", "variants.hsmo.y"));

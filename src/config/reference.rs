@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use super::Scoped;
+use super::params::bounds::*;
 use super::params::{Dflt::*, Param, Range::*, Section, check_section, p, to_value};
 use crate::control::reference::{Profile, ReferenceConfig, ReferenceError, Segment};
 
@@ -19,7 +20,7 @@ const PATHS: &[&str] = &[
 /// `kind = "hold"`.
 pub const HOLD_PARAMS: &[Param] = &[
     p("kind", "", Req, Any, "`hold`", false, "a constant"),
-    p("y_m", "m", Req, Finite, "", true, "the position"),
+    p("y_m", "m", Req, Within(-1e3, 1e3), "", true, "the position"),
 ];
 
 /// `kind = "point_to_point"`.
@@ -29,7 +30,7 @@ pub const POINT_TO_POINT_PARAMS: &[Param] = &[
         "from_m",
         "m",
         Req,
-        Finite,
+        Within(-1e3, 1e3),
         "",
         false,
         "position before the move",
@@ -38,7 +39,7 @@ pub const POINT_TO_POINT_PARAMS: &[Param] = &[
         "to_m",
         "m",
         Req,
-        Finite,
+        Within(-1e3, 1e3),
         "",
         false,
         "position after the move",
@@ -47,7 +48,7 @@ pub const POINT_TO_POINT_PARAMS: &[Param] = &[
         "start_s",
         "s",
         Req,
-        Finite,
+        TIME_POINT,
         "",
         false,
         "when the move starts",
@@ -56,7 +57,7 @@ pub const POINT_TO_POINT_PARAMS: &[Param] = &[
         "duration_s",
         "s",
         Req,
-        Positive,
+        RUN_TIME,
         "",
         false,
         "how long it takes",
@@ -83,12 +84,20 @@ pub const SINE_PARAMS: &[Param] = &[
         false,
         "a sine from `start_s`, its amplitude faded in with a C³ blend",
     ),
-    p("offset_m", "m", Req, Finite, "", true, "centre position"),
+    p(
+        "offset_m",
+        "m",
+        Req,
+        Within(-1e3, 1e3),
+        "",
+        true,
+        "centre position",
+    ),
     p(
         "amplitude_m",
         "m",
         Req,
-        Finite,
+        Within(-1e3, 1e3),
         "",
         true,
         "amplitude `A` (the sign flips the phase)",
@@ -97,7 +106,7 @@ pub const SINE_PARAMS: &[Param] = &[
         "frequency_hz",
         "Hz",
         Req,
-        NonNegative,
+        Within(0.0, 1e5),
         "",
         true,
         "frequency `f`",
@@ -106,7 +115,7 @@ pub const SINE_PARAMS: &[Param] = &[
         "start_s",
         "s",
         Req,
-        Finite,
+        TIME_POINT,
         "",
         false,
         "when the oscillation starts (phase 0)",
@@ -115,7 +124,7 @@ pub const SINE_PARAMS: &[Param] = &[
         "fade_in_s",
         "s",
         Val("0.0"),
-        NonNegative,
+        TIME_SPAN,
         "",
         false,
         "length of the C³ amplitude fade-in; 0: the velocity steps by `2πfA` at `start_s`",
@@ -137,7 +146,7 @@ pub const SEGMENTS_PARAMS: &[Param] = &[
         "start_m",
         "m",
         Req,
-        Finite,
+        Within(-1e3, 1e3),
         "",
         false,
         "position before the first move",
@@ -146,7 +155,7 @@ pub const SEGMENTS_PARAMS: &[Param] = &[
         "start_s",
         "s",
         Val("0.0"),
-        Finite,
+        TIME_POINT,
         "",
         false,
         "when the first move starts",
@@ -164,12 +173,20 @@ pub const SEGMENTS_PARAMS: &[Param] = &[
 
 /// One of `segments`.
 pub const SEGMENT_PARAMS: &[Param] = &[
-    p("to_m", "m", Req, Finite, "", false, "where the move ends"),
+    p(
+        "to_m",
+        "m",
+        Req,
+        Within(-1e3, 1e3),
+        "",
+        false,
+        "where the move ends",
+    ),
     p(
         "duration_s",
         "s",
         Req,
-        Positive,
+        RUN_TIME,
         "",
         false,
         "how long the move takes",
@@ -178,7 +195,7 @@ pub const SEGMENT_PARAMS: &[Param] = &[
         "hold_s",
         "s",
         Val("0.0"),
-        NonNegative,
+        TIME_SPAN,
         "",
         false,
         "how long to stand still at `to_m` before the next move",

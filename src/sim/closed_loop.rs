@@ -10,6 +10,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::budget::{OverBudget, Plan, row_bytes, steps};
 use super::observers::WriteError;
 use super::trace::Trace;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
@@ -131,6 +132,9 @@ pub enum ClosedLoopError {
     /// The P1 rig needs an observer section.
     #[error("the P1 rig needs an [observer] section")]
     NoObserver,
+    /// The run would allocate more than the limit (checked before anything is allocated).
+    #[error(transparent)]
+    Memory(#[from] OverBudget),
 }
 
 const COLS: [&str; 13] = [
@@ -267,16 +271,36 @@ pub fn column_names(names: &[String]) -> Vec<String> {
     cols
 }
 
-/// Run every variant. Deterministic.
+/// What [`run`] will allocate for `cfg`: the trace's rows twice (built per row over the
+/// variants, then stored by column), planned before anything is allocated.
+pub fn memory_bytes(cfg: &ClosedLoopConfig) -> Plan {
+    let n = steps(cfg.run.duration_s, cfg.run.sample_period_s);
+    let rows = n / u64::from(cfg.run.trace_every.max(1)) + 1;
+    let columns = 1 + COLS.len() as u64 * cfg.variants().len() as u64;
+    Plan {
+        rows,
+        columns,
+        extra: String::new(),
+        bytes: row_bytes(rows, columns).saturating_add(rows.saturating_mul(columns * 8)),
+    }
+}
+
+/// Run every variant. Deterministic. Refuses, before allocating, a run whose
+/// [`memory_bytes`] are over [`MAX_SIM_BYTES`](super::budget::MAX_SIM_BYTES).
 pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, ClosedLoopError> {
+    memory_bytes(cfg).check()?;
     let ts = cfg.run.sample_period_s;
-    let n = (cfg.run.duration_s / ts).round() as u64;
+    let n = steps(cfg.run.duration_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let variants = cfg.variants();
     let names: Vec<String> = variants.iter().map(|v| v.name.clone()).collect();
     let cols = column_names(&names);
-    let mut trace = Trace::new(cols.iter().cloned(), (n / every + 1) as usize);
-    let mut rows: Vec<Vec<f64>> = vec![Vec::new(); (n / every + 1) as usize];
+    // Within the memory check, so the row count fits a `usize`.
+    let trace_rows = usize::try_from(n / every + 1).unwrap_or(usize::MAX);
+    let mut trace = Trace::new(cols.iter().cloned(), trace_rows);
+    let mut rows: Vec<Vec<f64>> = (0..trace_rows)
+        .map(|_| Vec::with_capacity(cols.len()))
+        .collect();
     let mut summaries = Vec::new();
     for (vi, v) in variants.iter().enumerate() {
         let reference =

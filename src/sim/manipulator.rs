@@ -20,6 +20,7 @@
 use nalgebra::SVector;
 use serde::Serialize;
 
+use super::budget::{Plan, row_bytes, steps};
 use super::closed_loop::indexmap_like::OrderedMap;
 use super::trace::Trace;
 use crate::config::manipulator::{
@@ -260,7 +261,7 @@ fn settling(
     // Segment boundaries as sample indices.
     let mut starts: Vec<(f64, usize)> = vec![(0.0, 0)];
     for p in &cfg.payload {
-        let k = (p.start_s / ts).round() as usize;
+        let k = usize::try_from(steps(p.start_s, ts)).unwrap_or(usize::MAX);
         if k == 0 {
             continue;
         }
@@ -309,7 +310,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
 ) -> CaseRun {
     let run = &cfg.run;
     let ts = run.sample_period_s;
-    let n = (run.duration_s / ts).round() as u64;
+    let n = steps(run.duration_s, ts);
     let every = u64::from(run.trace_every.max(1));
     let reference = case.reference.as_ref().unwrap_or(&cfg.reference);
     let law = case.law.unwrap_or(cfg.controller.law);
@@ -504,7 +505,7 @@ fn run_frequency<const N: usize, A: Manipulator<N> + Copy>(
 ) -> Option<(FrequencySummary, Trace)> {
     let f = cfg.frequency.as_ref()?;
     let ts = cfg.run.sample_period_s;
-    let n = (f.duration_s / ts).round() as u64;
+    let n = steps(f.duration_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let mut cols = vec!["t_s".to_string()];
     for (wi, _) in f.omegas_rad_s.iter().enumerate() {
@@ -605,7 +606,7 @@ fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
     cfg: &ManipulatorConfig,
 ) -> ManipulatorResult {
     let ts = cfg.run.sample_period_s;
-    let n = (cfg.run.duration_s / ts).round() as u64;
+    let n = steps(cfg.run.duration_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let cases = cfg.cases();
     let names: Vec<String> = cases.iter().map(|c| c.name.clone()).collect();
@@ -647,7 +648,37 @@ fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
     }
 }
 
-/// Run every case (and the frequency study). Deterministic.
+/// What [`run`] will allocate for `cfg`, planned before anything is allocated: the trace's
+/// rows (built per row over the cases, with room for their growth, then stored by column),
+/// one case's own rows and its per-sample estimates and truths, and the frequency study's
+/// trace.
+pub fn memory_bytes(cfg: &ManipulatorConfig) -> Plan {
+    let joints: u64 = match cfg.plant {
+        ArmConfig::TwoLink(_) => 2,
+        ArmConfig::SingleLink(_) => 1,
+    };
+    let every = u64::from(cfg.run.trace_every.max(1));
+    let n = steps(cfg.run.duration_s, cfg.run.sample_period_s);
+    let rows = n / every + 1;
+    let per_case = 7 * joints + 3;
+    let columns = 1 + per_case * cfg.cases().len() as u64;
+    let trace = row_bytes(rows, columns.saturating_mul(2)).saturating_add(rows * columns * 8);
+    let case = row_bytes(rows, per_case).saturating_add(row_bytes(n + 1, joints).saturating_mul(2));
+    let frequency = cfg.frequency.as_ref().map_or(0, |f| {
+        let rows = steps(f.duration_s, cfg.run.sample_period_s) / every + 1;
+        let columns = 1 + 3 * f.omegas_rad_s.len() as u64;
+        row_bytes(rows, columns).saturating_add(rows.saturating_mul(columns * 8))
+    });
+    Plan {
+        rows,
+        columns,
+        extra: format!(", plus {} per-sample estimates and truths", 2 * (n + 1)),
+        bytes: trace.saturating_add(case).saturating_add(frequency),
+    }
+}
+
+/// Run every case (and the frequency study). Deterministic. The caller checks
+/// [`memory_bytes`] first (as `ehactl sim manipulator` does).
 pub fn run(cfg: &ManipulatorConfig) -> ManipulatorResult {
     match cfg.plant {
         ArmConfig::TwoLink(a) => run_arm::<2, _>(a, cfg),

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use super::budget::{Plan, steps};
 use super::trace::Trace;
 use crate::config::observers::ObserverStudyConfig;
 use crate::metrics::{ConvergenceClock, GainTrajectory, Mean, Rms};
@@ -295,12 +296,27 @@ impl Scorer {
     }
 }
 
-/// Run the comparison. Deterministic: the same config gives a bit-identical result.
+/// What [`run`] (and each run of the sweep) will allocate for `cfg`: the trace, by column,
+/// planned before anything is allocated.
+pub fn memory_bytes(cfg: &ObserverStudyConfig) -> Plan {
+    let n = steps(cfg.run.duration_s, cfg.run.sample_period_s);
+    let rows = n / u64::from(cfg.run.trace_every.max(1)) + 1;
+    let columns = column_names().len() as u64;
+    Plan {
+        rows,
+        columns,
+        extra: String::new(),
+        bytes: rows.saturating_mul(columns * 8),
+    }
+}
+
+/// Run the comparison. Deterministic: the same config gives a bit-identical result. The
+/// caller checks [`memory_bytes`] first (as `ehactl sim observers` does).
 pub fn run(cfg: &ObserverStudyConfig) -> StudyResult {
     let ts = cfg.run.sample_period_s;
-    let n = (cfg.run.duration_s / ts).round() as u64;
+    let n = steps(cfg.run.duration_s, ts);
     let mid = n / 2;
-    let transient_k = (cfg.run.transient_s / ts).round() as u64;
+    let transient_k = steps(cfg.run.transient_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let mut rig = P1Rig::new(cfg.plant, ts, cfg.run.seed);
     let z0 = rig.measure();
@@ -318,7 +334,8 @@ pub fn run(cfg: &ObserverStudyConfig) -> StudyResult {
     });
     let mut scorers = obs.each_ref().map(|o| Scorer::new(cfg, o.estimate().gains));
     let names = column_names();
-    let mut trace = Trace::new(names.iter().cloned(), (n / every + 1) as usize);
+    let rows = usize::try_from(n / every + 1).unwrap_or(usize::MAX);
+    let mut trace = Trace::new(names.iter().cloned(), rows);
     let mut row = Vec::with_capacity(names.len());
     let mut u_prev = 0.0;
     let mut z = z0;

@@ -4,6 +4,16 @@
 use std::io::{self, BufRead, Write};
 use std::path::Path;
 
+/// The most memory a process's trace buffer may take \[bytes\]: 512 MiB. `--trace-rows` is
+/// bounded so that its widest trace (the controller's) stays under it, and the buffer is the
+/// only allocation that grows with the run.
+pub const MAX_TRACE_BYTES: u64 = 512 << 20;
+
+/// Bytes of a trace buffer of `rows` rows of `columns` values.
+pub const fn trace_bytes(rows: u64, columns: usize) -> u64 {
+    rows.saturating_mul(columns as u64 * 8)
+}
+
 /// Rows of `N` values.
 #[derive(Clone, Debug)]
 pub struct Recorder<const N: usize> {
