@@ -150,7 +150,7 @@ fn a_negative_delta_is_refused_with_file_line_and_key() {
         &text,
         line,
         "variants.ahsmo.p_l.delta",
-        "must be >= 0",
+        "must be in [0, 1e18]",
     );
 }
 
