@@ -4,12 +4,11 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+use super::plan::{self, Overrides};
 use super::{
     BRIDGE, CliError, config_for_children, current_exe, load_closed_loop, parse_duration,
-    samples_of, stop_flag, us,
+    stop_flag, us,
 };
-use crate::bridge::fake_driver::FakeDriver;
-use crate::bridge::node::Bridge;
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::config::{ConfigError, ConfigErrors, LoadError};
@@ -96,7 +95,7 @@ fn bridge_config(
     driver: Option<SocketAddr>,
 ) -> Result<ClosedLoopConfig, CliError> {
     let (mut cfg, _) = load_closed_loop(Some(path))?;
-    let Some(b) = cfg.bridge.as_mut() else {
+    if cfg.bridge.is_none() {
         return Err(LoadError::Invalid(ConfigErrors(vec![ConfigError {
             file: path.to_path_buf(),
             line: 1,
@@ -105,23 +104,60 @@ fn bridge_config(
             message: "this command needs a [bridge] section (see config/bridge.toml)".into(),
         }]))
         .into());
-    };
-    b.bind = bind.unwrap_or(b.bind);
-    b.driver = driver.unwrap_or(b.driver);
+    }
+    let mut o = Overrides::new(&mut cfg);
+    if let Some(a) = bind {
+        o.set("--bridge-addr", &a, |c| {
+            if let Some(b) = c.bridge.as_mut() {
+                b.bind = a;
+            }
+        })?;
+    }
+    if let Some(a) = driver {
+        o.set("--driver-addr", &a, |c| {
+            if let Some(b) = c.bridge.as_mut() {
+                b.driver = a;
+            }
+        })?;
+    }
     Ok(cfg)
+}
+
+/// `--mode` applied to a loaded config (checked by its rules).
+fn set_mode(o: &mut Overrides<'_, ClosedLoopConfig>, mode: Option<Mode>) -> Result<(), CliError> {
+    match mode {
+        Some(m) => o.set("--mode", &format!("{m:?}").to_lowercase(), |c| {
+            c.realtime.mode = m;
+        }),
+        None => Ok(()),
+    }
+}
+
+/// `--duration` applied to a loaded config (checked by its rules; the transient shrinks with
+/// a shorter run, as for `sim closed-loop`).
+fn set_duration(
+    o: &mut Overrides<'_, ClosedLoopConfig>,
+    duration_s: Option<f64>,
+) -> Result<(), CliError> {
+    match duration_s {
+        Some(d) => o.set("--duration", &format!("{d}s"), |c| {
+            c.run.duration_s = d;
+            c.run.transient_s = c.run.transient_s.min(0.5 * d);
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Run the bridge until the run ends or a signal stops it.
 pub fn bridge(a: &BridgeArgs) -> Result<(), CliError> {
     let mut cfg = bridge_config(&a.config, a.bridge_addr, a.driver_addr)?;
-    if let Some(m) = a.mode {
-        cfg.realtime.mode = m;
-    }
+    let mut o = Overrides::new(&mut cfg);
+    set_mode(&mut o, a.mode)?;
     if let Some(p) = &a.prefix {
-        cfg.ipc.prefix = p.clone();
+        o.set("--prefix", &format!("{p:?}"), |c| c.ipc.prefix = p.clone())?;
     }
     let stop = stop_flag()?;
-    let mut bridge = Bridge::new(&cfg, cfg.realtime.mode)?;
+    let mut bridge = plan::bridge(&cfg)?;
     for w in bridge.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -148,14 +184,11 @@ pub fn bridge(a: &BridgeArgs) -> Result<(), CliError> {
 /// Run the fake driver for the run's samples or until a signal stops it.
 pub fn fake_driver(a: &FakeDriverArgs) -> Result<(), CliError> {
     let mut cfg = bridge_config(&a.config, a.bridge_addr, a.driver_addr)?;
-    if let Some(m) = a.mode {
-        cfg.realtime.mode = m;
-    }
-    if let Some(d) = a.duration {
-        cfg.run.duration_s = d;
-    }
+    let mut o = Overrides::new(&mut cfg);
+    set_mode(&mut o, a.mode)?;
+    set_duration(&mut o, a.duration)?;
     let stop = stop_flag()?;
-    let mut driver = FakeDriver::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
+    let mut driver = plan::fake_driver(&cfg)?;
     for w in driver.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -181,13 +214,23 @@ pub fn fake_driver(a: &FakeDriverArgs) -> Result<(), CliError> {
 pub fn udp_demo(a: &UdpDemoArgs) -> Result<(), CliError> {
     let config = config_for_children(a.config.as_deref(), &a.out, BRIDGE)?;
     let config = std::path::absolute(&config).unwrap_or(config);
-    let cfg = bridge_config(&config, None, None)?;
+    let mut cfg = bridge_config(&config, None, None)?;
+    // The children get these as flags; refuse here what they would refuse.
+    let mut o = Overrides::new(&mut cfg);
+    set_mode(&mut o, Some(a.mode))?;
+    set_duration(&mut o, Some(a.duration))?;
+    cfg.ipc.prefix = unique_prefix(&cfg.ipc.prefix, "udp");
+    crate::config::check_derived(
+        &config,
+        &cfg,
+        &format!(" (with the run's unique suffix, `{}`)", cfg.ipc.prefix),
+    )?;
     let opts = ChainOptions {
         config,
         mode: a.mode,
         duration_s: a.duration,
         out: a.out.clone(),
-        prefix: unique_prefix(&cfg.ipc.prefix, "udp"),
+        prefix: cfg.ipc.prefix.clone(),
         driver_netns: a.driver_netns.clone(),
         bridge_netns: a.bridge_netns.clone(),
     };

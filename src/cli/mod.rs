@@ -13,6 +13,7 @@ pub mod error;
 pub mod nodes;
 pub mod operator;
 pub mod orchestrate;
+pub mod plan;
 pub mod sim;
 
 pub use error::{CliError, Context, EXIT_STATUSES, exit};
@@ -236,7 +237,7 @@ pub fn fault_args(faults: &[String]) -> Vec<String> {
 /// A config of type `T` from `path`, or from the embedded `preset` without one.
 pub fn load_or<T>(path: Option<&Path>, preset: Preset) -> Result<T, CliError>
 where
-    T: serde::de::DeserializeOwned + config::Validate,
+    T: serde::de::DeserializeOwned + serde::Serialize + config::Validate,
 {
     Ok(match path {
         Some(p) => config::load(p)?.0,

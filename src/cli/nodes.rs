@@ -3,15 +3,12 @@
 
 use std::path::PathBuf;
 
-use super::{CliError, load_closed_loop, parse_duration, parse_fault, samples_of, stop_flag};
+pub use super::plan::MAX_TRACE_ROWS;
+use super::plan::{self, Overrides};
+use super::{CliError, load_closed_loop, parse_duration, parse_fault, stop_flag};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::faults::FaultSpec;
-use crate::process::controller::Controller;
-use crate::process::plant::Plant;
-
-/// The most trace rows a process keeps unless `--trace-rows` says otherwise.
-pub const MAX_TRACE_ROWS: u64 = 1_000_000;
 
 fn trace_rows_help() -> String {
     format!(
@@ -44,26 +41,30 @@ pub struct ProcessArgs {
 }
 
 impl ProcessArgs {
-    /// The config, with the command line's overrides applied, and its base folder.
-    fn load(&self) -> Result<(ClosedLoopConfig, PathBuf), CliError> {
+    /// The config, with the command line's overrides applied (each checked by the config's
+    /// rules: one that breaks a rule is a usage error naming its flag), and its base folder.
+    pub fn load(&self) -> Result<(ClosedLoopConfig, PathBuf), CliError> {
         let (mut cfg, base) = load_closed_loop(self.config.as_deref())?;
+        let mut o = Overrides::new(&mut cfg);
         if let Some(m) = self.mode {
-            cfg.realtime.mode = m;
+            o.set("--mode", &format!("{m:?}").to_lowercase(), |c| {
+                c.realtime.mode = m;
+            })?;
         }
         if let Some(p) = &self.prefix {
-            cfg.ipc.prefix = p.clone();
+            o.set("--prefix", &format!("{p:?}"), |c| c.ipc.prefix = p.clone())?;
         }
         if let Some(d) = self.duration {
-            cfg.run.duration_s = d;
+            // As `sim closed-loop --duration`: the transient shrinks with a shorter run.
+            o.set("--duration", &format!("{d}s"), |c| {
+                c.run.duration_s = d;
+                c.run.transient_s = c.run.transient_s.min(0.5 * d);
+            })?;
         }
-        cfg.faults.extend(self.faults.iter().copied());
+        for f in &self.faults {
+            o.set("--fault", &format!("{f:?}"), |c| c.faults.push(*f))?;
+        }
         Ok((cfg, base))
-    }
-
-    /// `--trace-rows`, else the whole run of `samples` up to [`MAX_TRACE_ROWS`].
-    fn trace_rows(&self, samples: u64) -> usize {
-        self.trace_rows
-            .unwrap_or(samples.min(MAX_TRACE_ROWS) as usize)
     }
 }
 
@@ -93,8 +94,7 @@ pub struct PlantArgs {
 pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
     let (cfg, base) = a.process.load()?;
     let stop = stop_flag()?;
-    let rows = a.process.trace_rows(samples_of(&cfg));
-    let mut c = Controller::new(&cfg, &base, cfg.realtime.mode, rows)?;
+    let mut c = plan::controller(&cfg, &base, a.process.trace_rows)?;
     for w in c.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -122,9 +122,7 @@ pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
 pub fn plant(a: &PlantArgs) -> Result<(), CliError> {
     let (cfg, _) = a.process.load()?;
     let stop = stop_flag()?;
-    let samples = samples_of(&cfg);
-    let rows = a.process.trace_rows(samples);
-    let mut p = Plant::new(&cfg, cfg.realtime.mode, samples)?.with_trace_rows(rows);
+    let mut p = plan::plant(&cfg, a.process.trace_rows)?;
     for w in p.setup_rt()? {
         eprintln!("warning: {w}");
     }

@@ -2,13 +2,15 @@
 //! iceoryx2 ([`crate::orchestrate::demo`], [`crate::orchestrate::soak`]).
 
 use std::io::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use super::plan::Overrides;
 use super::{
     CliError, RIG, check_fault, config_for_children, current_exe, fault_args, load_closed_loop,
-    parse_duration, us,
+    parse_duration, parse_fault, us,
 };
+use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::orchestrate::demo::{self as run_demo, DemoOptions, DemoSummary};
 use crate::orchestrate::soak::{self as run_soak, PROGRESS_EVERY, SoakOptions};
@@ -64,16 +66,48 @@ pub struct SoakArgs {
     pub quiet: bool,
 }
 
+/// The config the children will run: the file's, with the flags they are given (`--mode`,
+/// `--duration`, `--fault`) checked here by the config's rules (a usage error naming the
+/// flag), and the run's unique prefix (`kind` names the run) checked as a config rule.
+fn children_config(
+    config: &Path,
+    mode: Mode,
+    duration_s: f64,
+    faults: &[String],
+    kind: &str,
+) -> Result<ClosedLoopConfig, CliError> {
+    let (mut cfg, _) = load_closed_loop(Some(config))?;
+    let mut o = Overrides::new(&mut cfg);
+    o.set("--mode", &format!("{mode:?}").to_lowercase(), |c| {
+        c.realtime.mode = mode;
+    })?;
+    o.set("--duration", &format!("{duration_s}s"), |c| {
+        c.run.duration_s = duration_s;
+        c.run.transient_s = c.run.transient_s.min(0.5 * duration_s);
+    })?;
+    for f in faults {
+        let spec = parse_fault(f).map_err(CliError::Usage)?;
+        o.set("--fault", f, |c| c.faults.push(spec))?;
+    }
+    cfg.ipc.prefix = unique_prefix(&cfg.ipc.prefix, kind);
+    crate::config::check_derived(
+        config,
+        &cfg,
+        &format!(" (with the run's unique suffix, `{}`)", cfg.ipc.prefix),
+    )?;
+    Ok(cfg)
+}
+
 /// Run the demo and print its figures.
 pub fn demo(a: &DemoArgs) -> Result<(), CliError> {
     let config = config_for_children(a.config.as_deref(), &a.out, RIG)?;
-    let (cfg, _) = load_closed_loop(Some(&config))?;
+    let cfg = children_config(&config, a.mode, a.duration, &a.faults, "demo")?;
     let opts = DemoOptions {
         config,
         mode: a.mode,
         duration_s: a.duration,
         out: a.out.clone(),
-        prefix: unique_prefix(&cfg.ipc.prefix, "demo"),
+        prefix: cfg.ipc.prefix.clone(),
         child_args: fault_args(&a.faults),
     };
     let exe = current_exe()?;
@@ -147,14 +181,14 @@ fn print_demo(s: &DemoSummary, ts: f64) {
 /// Run the soak with a progress bar on stderr and print its verdicts.
 pub fn soak(a: &SoakArgs) -> Result<(), CliError> {
     let config = config_for_children(a.config.as_deref(), &a.out, RIG)?;
-    let (cfg, _) = load_closed_loop(Some(&config))?;
+    let cfg = children_config(&config, a.mode, a.duration, &a.faults, "soak")?;
     let opts = SoakOptions {
         config,
         mode: a.mode,
         duration_s: a.duration,
         sample_period_s: cfg.run.sample_period_s,
         out: a.out.clone(),
-        prefix: unique_prefix(&cfg.ipc.prefix, "soak"),
+        prefix: cfg.ipc.prefix.clone(),
         fault_args: fault_args(&a.faults),
     };
     let exe = current_exe()?;

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use super::plan::Overrides;
 use super::{Context, MANIPULATOR, OBSERVERS, load_closed_loop, load_or, parse_duration};
 use crate::cli::CliError;
 use crate::config::manipulator::ManipulatorConfig;
@@ -61,7 +62,9 @@ impl ObserversArgs {
     fn load(&self) -> Result<ObserverStudyConfig, CliError> {
         let mut cfg: ObserverStudyConfig = load_or(self.config.as_deref(), OBSERVERS)?;
         if let Some(f) = self.form {
-            cfg.observer.form = f.into();
+            Overrides::new(&mut cfg).set("--form", &format!("{f:?}").to_lowercase(), |c| {
+                c.observer.form = f.into();
+            })?;
         }
         Ok(cfg)
     }
@@ -172,8 +175,10 @@ fn sweep(args: &ObserversArgs) -> Result<(), CliError> {
 fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
     let (mut cfg, base) = load_closed_loop(args.config.as_deref())?;
     if let Some(d) = args.duration {
-        cfg.run.duration_s = d;
-        cfg.run.transient_s = cfg.run.transient_s.min(0.5 * d);
+        Overrides::new(&mut cfg).set("--duration", &format!("{d}s"), |c| {
+            c.run.duration_s = d;
+            c.run.transient_s = c.run.transient_s.min(0.5 * d);
+        })?;
     }
     let started = Instant::now();
     let r = sim::closed_loop::run(&cfg, &base).context("running the closed loop")?;

@@ -164,12 +164,99 @@ pub fn parse_str<T: DeserializeOwned>(file: &Path, src: &str) -> Result<T, Confi
 /// Reads `path` and deserializes it with [`parse_str`]; returns the value and
 /// the source text (keep it for [`Validator::finish`]).
 pub fn load<T: DeserializeOwned>(path: &Path) -> Result<(T, String), LoadError> {
-    let src = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
+    let src = read_source(path)?;
+    let value = parse_str(path, &src)?;
+    Ok((value, src))
+}
+
+/// Reads the text of the config file `path`: a file that cannot be read is
+/// [`LoadError::Read`]; one that is not UTF-8 is a [`ConfigError`] at the line and column of
+/// its first bad byte, under the key written on that line (best effort).
+pub fn read_source(path: &Path) -> Result<String, LoadError> {
+    let bytes = std::fs::read(path).map_err(|source| LoadError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    let value = parse_str(path, &src)?;
-    Ok((value, src))
+    let e = match String::from_utf8(bytes) {
+        Ok(src) => return Ok(src),
+        Err(e) => e,
+    };
+    let good = e.utf8_error().valid_up_to();
+    let bytes = e.into_bytes();
+    // The text before the bad byte is unchanged by the lossy conversion, so offsets agree.
+    let text = String::from_utf8_lossy(&bytes);
+    let (line, column) = line_col(&text, good);
+    let (tree, _) = DeTable::parse_recoverable(&text);
+    let nodes = collect_nodes(&text, tree.get_ref());
+    Err(LoadError::Invalid(ConfigErrors(vec![ConfigError {
+        file: path.to_path_buf(),
+        line,
+        column,
+        key: fmt_path(&syntax_key(&text, &nodes, good)),
+        message: format!(
+            "the file is not UTF-8: byte {:#04x} at offset {good} starts no UTF-8 character",
+            bytes[good]
+        ),
+    }])))
+}
+
+/// Refuses every array of the source `src` (of `file`) that has more elements than the
+/// parsed config keeps: `parsed` is the config serialized back, in which a fixed-length
+/// array (`[f64; 3]`) has its length whatever the file gave (serde reads the first N and
+/// ignores the rest). Each error is at the array's key and says the expected length.
+pub fn check_array_lengths(
+    file: &Path,
+    src: &str,
+    parsed: &toml::Value,
+) -> Result<(), ConfigErrors> {
+    fn walk(
+        path: &mut Vec<Seg>,
+        given: &toml::Value,
+        kept: &toml::Value,
+        out: &mut Vec<(String, String)>,
+    ) {
+        match (given, kept) {
+            (toml::Value::Table(g), toml::Value::Table(k)) => {
+                for (key, gv) in g {
+                    if let Some(kv) = k.get(key) {
+                        path.push(Seg::Key(key.clone()));
+                        walk(path, gv, kv, out);
+                        path.pop();
+                    }
+                }
+            }
+            (toml::Value::Array(g), toml::Value::Array(k)) => {
+                if g.len() > k.len() && !g.iter().any(toml::Value::is_table) {
+                    out.push((
+                        fmt_path(path),
+                        format!(
+                            "expected {} element{} (got {})",
+                            k.len(),
+                            if k.len() == 1 { "" } else { "s" },
+                            g.len()
+                        ),
+                    ));
+                }
+                for (i, (gv, kv)) in g.iter().zip(k).enumerate() {
+                    path.push(Seg::Index(i));
+                    walk(path, gv, kv, out);
+                    path.pop();
+                }
+            }
+            _ => {}
+        }
+    }
+    let Ok(given) = src.parse::<toml::Table>() else {
+        return Ok(());
+    };
+    let mut v = Validator::new();
+    walk(
+        &mut Vec::new(),
+        &toml::Value::Table(given),
+        parsed,
+        &mut v.entries,
+    );
+    v.finish(file, src)
 }
 
 /// Returns the 1-based `(line, column)` where the dotted key path `key` is
@@ -272,6 +359,12 @@ impl Validator {
     /// Whether no failure was recorded.
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
+    }
+
+    /// The recorded failures as (key path, message), unpositioned (for a config that no
+    /// longer matches a file, e.g. after the command line changed it).
+    pub fn into_entries(self) -> Vec<(String, String)> {
+        self.entries
     }
 
     /// Turns the recorded failures into [`ConfigErrors`] positioned in `src`
@@ -689,9 +782,26 @@ fn schema_error(
             }
         }
     }
-    let (line, column) = match inner.span() {
-        Some(span) => line_col(src, span.start),
-        None => {
+    let mut message = message;
+    let refined = match inner.span().zip(described_value(&message)) {
+        Some((span, what)) => match value_inside(src, &span, &what) {
+            Ok(found) => Some(found),
+            Err(several) => {
+                if let Some(keys) = several {
+                    message.push_str(&format!(" (one of {keys})"));
+                }
+                None
+            }
+        },
+        None => None,
+    };
+    if let Some((path, _)) = &refined {
+        segs = path.clone();
+    }
+    let (line, column) = match (refined, inner.span()) {
+        (Some((_, off)), _) => line_col(src, off),
+        (None, Some(span)) => line_col(src, span.start),
+        (None, None) => {
             let (tree, _) = DeTable::parse_recoverable(src);
             find_in(tree.get_ref(), &segs)
                 .0
@@ -707,6 +817,54 @@ fn schema_error(
     }
 }
 
+/// A type error inside an internally tagged enum (e.g. `[plant]` with its `kind`) is reported
+/// by toml at the enclosing table, since serde buffers the table before it reads the tag. When
+/// `span` is such a table, the value inside it that the message describes (the first one in
+/// source order): its key path and the offset of its key (of its value for an array element).
+/// `Err(Some(keys))` when several values fit the description (e.g. two arrays of the same
+/// length), `Err(None)` when none does or `span` is no table.
+fn value_inside(
+    src: &str,
+    span: &Range<usize>,
+    what: &Leaf,
+) -> Result<(Vec<Seg>, usize), Option<String>> {
+    let (tree, _) = DeTable::parse_recoverable(src);
+    let nodes = collect_nodes(src, tree.get_ref());
+    let container = nodes
+        .iter()
+        .position(|n| n.val_span == *span && n.leaf == Leaf::Table)
+        .ok_or(None)?;
+    let inside = |mut i: usize| {
+        while let Some(p) = nodes[i].parent {
+            if p == container {
+                return true;
+            }
+            i = p;
+        }
+        false
+    };
+    let mut found: Vec<(usize, &Node)> = nodes
+        .iter()
+        .enumerate()
+        .filter(|(i, n)| n.leaf.is(what) && inside(*i))
+        .collect();
+    found.sort_by_key(|(_, n)| n.val_span.start);
+    match found.as_slice() {
+        [(i, n)] => {
+            let off = n.key_span.as_ref().map_or(n.val_span.start, |k| k.start);
+            Ok((node_path(&nodes, *i), off))
+        }
+        [] => Err(None),
+        several => Err(Some(
+            several
+                .iter()
+                .map(|(i, _)| format!("`{}`", fmt_path(&node_path(&nodes, *i))))
+                .collect::<Vec<_>>()
+                .join(", "),
+        )),
+    }
+}
+
 // ---------------------------------------------------------------------------
 // Syntax errors
 
@@ -719,6 +877,107 @@ struct Node {
     val_span: Range<usize>,
     /// A `[table]` or `[[array]]` element defined by a header.
     header: bool,
+    /// What the value is (to find the value a type error describes).
+    leaf: Leaf,
+}
+
+/// A value of the document as serde's error messages describe it (`string "x"`, `integer
+/// `5``, `sequence`, …).
+#[derive(Debug, Clone, PartialEq)]
+enum Leaf {
+    Str(String),
+    Int(i128),
+    Float(f64),
+    Bool(bool),
+    Array(usize),
+    Table,
+    Other,
+}
+
+impl Leaf {
+    fn of(v: &DeValue<'_>) -> Leaf {
+        match v {
+            DeValue::String(s) => Leaf::Str(s.to_string()),
+            DeValue::Integer(i) => {
+                let text = i.as_str().replace('_', "");
+                i128::from_str_radix(text.trim_start_matches('+'), i.radix())
+                    .map_or(Leaf::Other, Leaf::Int)
+            }
+            DeValue::Float(f) => parse_float(f.as_str()).map_or(Leaf::Other, Leaf::Float),
+            DeValue::Boolean(b) => Leaf::Bool(*b),
+            DeValue::Array(a) => Leaf::Array(a.len()),
+            DeValue::Table(_) => Leaf::Table,
+            DeValue::Datetime(_) => Leaf::Other,
+        }
+    }
+
+    /// Whether this is the value serde's `unexpected` (the text after `invalid type: ` or
+    /// `invalid value: `, up to the `, expected`) describes.
+    fn is(&self, what: &Leaf) -> bool {
+        match (self, what) {
+            (Leaf::Float(a), Leaf::Float(b)) => a == b || (a.is_nan() && b.is_nan()),
+            (Leaf::Array(_), Leaf::Array(usize::MAX)) => true,
+            (a, b) => a == b,
+        }
+    }
+}
+
+/// A TOML float's text (`1e3`, `-inf`, `nan`, `1_000.5`) as a number.
+fn parse_float(text: &str) -> Option<f64> {
+    let t = text.replace('_', "");
+    match t.trim_start_matches(['+', '-']) {
+        "nan" => Some(f64::NAN),
+        "inf" if t.starts_with('-') => Some(f64::NEG_INFINITY),
+        "inf" => Some(f64::INFINITY),
+        _ => t.parse().ok(),
+    }
+}
+
+/// The value a serde message describes: `invalid type: string "x", expected f64`, `invalid
+/// value: integer `-1`, expected u32`, `unknown variant `bogus`, expected one of …`, `invalid
+/// length 4, expected …`.
+fn described_value(msg: &str) -> Option<Leaf> {
+    if let Some(name) = backticked_name(msg, "unknown variant `") {
+        return Some(Leaf::Str(name.to_string()));
+    }
+    if let Some(rest) = msg.strip_prefix("invalid length ") {
+        let n = rest.split(|c: char| !c.is_ascii_digit()).next()?;
+        return n.parse().ok().map(Leaf::Array);
+    }
+    let rest = msg
+        .strip_prefix("invalid type: ")
+        .or_else(|| msg.strip_prefix("invalid value: "))?;
+    let what = &rest[..rest.rfind(", expected").unwrap_or(rest.len())];
+    let tick = |s: &str| {
+        s.strip_prefix('`')
+            .and_then(|s| s.strip_suffix('`'))
+            .map(str::to_string)
+    };
+    if let Some(s) = what.strip_prefix("string ") {
+        // serde writes the string with Rust's escapes (`{:?}`); the plain ones are enough.
+        let body = s.strip_prefix('"')?.strip_suffix('"')?;
+        return Some(Leaf::Str(body.replace("\\\"", "\"").replace("\\\\", "\\")));
+    }
+    if let Some(s) = what.strip_prefix("integer ") {
+        return tick(s)?.parse().ok().map(Leaf::Int);
+    }
+    if let Some(s) = what.strip_prefix("floating point ") {
+        let t = tick(s)?;
+        return match t.as_str() {
+            "NaN" => Some(Leaf::Float(f64::NAN)),
+            "inf" => Some(Leaf::Float(f64::INFINITY)),
+            "-inf" => Some(Leaf::Float(f64::NEG_INFINITY)),
+            t => t.parse().ok().map(Leaf::Float),
+        };
+    }
+    if let Some(s) = what.strip_prefix("boolean ") {
+        return tick(s)?.parse().ok().map(Leaf::Bool);
+    }
+    match what {
+        "map" => Some(Leaf::Table),
+        "sequence" => Some(Leaf::Array(usize::MAX)),
+        _ => None,
+    }
 }
 
 fn collect_nodes(src: &str, root: &DeTable<'_>) -> Vec<Node> {
@@ -743,6 +1002,7 @@ fn collect_nodes(src: &str, root: &DeTable<'_>) -> Vec<Node> {
             key_span,
             val_span,
             header,
+            leaf: Leaf::of(v.get_ref()),
         });
         nodes.len() - 1
     };

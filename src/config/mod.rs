@@ -52,24 +52,51 @@ pub trait Validate {
 /// Parse and validate a config of type `T` from its source text.
 pub fn from_str<T>(file: &Path, src: &str) -> Result<T, ConfigErrors>
 where
-    T: serde::de::DeserializeOwned + Validate,
+    T: serde::de::DeserializeOwned + serde::Serialize + Validate,
 {
     let cfg: T = error::parse_str(file, src)?;
+    if let Ok(kept) = toml::Value::try_from(&cfg) {
+        error::check_array_lengths(file, src, &kept)?;
+    }
     let mut v = Validator::new();
     cfg.validate(&mut v.scope(""));
     v.finish(file, src)?;
     Ok(cfg)
 }
 
+/// The rules `cfg` breaks, as (key path, message): [`Validate::validate`] on a config that was
+/// changed after it was loaded (the command line's overrides), whose keys no longer point
+/// into a file.
+pub fn violations<T: Validate>(cfg: &T) -> Vec<(String, String)> {
+    let mut v = Validator::new();
+    cfg.validate(&mut v.scope(""));
+    v.into_entries()
+}
+
+/// [`violations`] of a config loaded from `path` and then changed by the program itself, not
+/// by a flag (e.g. `ehactl demo`'s unique service prefix): positioned in the file as
+/// [`load`]'s errors are, `note` appended to each message.
+pub fn check_derived<T: Validate>(path: &Path, cfg: &T, note: &str) -> Result<(), LoadError> {
+    let mut v = Validator::new();
+    cfg.validate(&mut v.scope(""));
+    if v.is_empty() {
+        return Ok(());
+    }
+    let src = error::read_source(path)?;
+    v.finish(path, &src).map_err(|mut errors| {
+        for e in &mut errors.0 {
+            e.message.push_str(note);
+        }
+        LoadError::Invalid(errors)
+    })
+}
+
 /// Read, parse and validate a config file.
 pub fn load<T>(path: &Path) -> Result<(T, String), LoadError>
 where
-    T: serde::de::DeserializeOwned + Validate,
+    T: serde::de::DeserializeOwned + serde::Serialize + Validate,
 {
-    let src = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let src = error::read_source(path)?;
     let cfg: T = from_str(path, &src).map_err(LoadError::Invalid)?;
     let mut v = Validator::new();
     let base = path.parent().unwrap_or(Path::new(""));
@@ -103,10 +130,7 @@ impl Kind {
 /// `ehactl check-config`: reads `path`, tells its kind ([`kind_of`]) and validates it exactly
 /// as the commands that run it do ([`load`]).
 pub fn check_file(path: &Path) -> Result<Kind, LoadError> {
-    let src = std::fs::read_to_string(path).map_err(|source| LoadError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let src = error::read_source(path)?;
     Ok(match kind_of(&src) {
         ConfigKind::Manipulator => Kind::Manipulator(Box::new(load(path)?.0)),
         ConfigKind::ClosedLoop => Kind::ClosedLoop(Box::new(load(path)?.0)),

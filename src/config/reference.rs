@@ -363,6 +363,12 @@ pub fn validate_reference_files(r: &ReferenceConfig, base_dir: &Path, v: &mut Sc
                 v.check("path", false, message);
             }
         }
-        _ => {}
+        // The run builds every reference before its loop ([`ReferenceConfig::build`]):
+        // whatever that refuses is refused here, under its key.
+        other => {
+            if let Err(ReferenceError::Invalid { key, message }) = other.build(base_dir) {
+                v.check(&key, false, message);
+            }
+        }
     }
 }
