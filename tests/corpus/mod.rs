@@ -40,6 +40,11 @@ impl Rng {
     }
 }
 
+/// One of the words `xs` (non-empty).
+fn word(rng: &mut Rng, xs: &[&'static str]) -> &'static str {
+    xs[rng.below(xs.len())]
+}
+
 /// A token of a value on a `key = value` line.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Tok {
@@ -246,9 +251,13 @@ fn mutate(class: &'static str, a: &Anatomy, src: &str, rng: &mut Rng) -> Option<
         "wrong_type_bool" => replace_site(a, site(rng, &nums)?, "true"),
         "wrong_type_table" => replace_site(a, site(rng, &nums)?, "{ a = 1 }"),
         "wrong_type_number" => replace_site(a, site(rng, &strs)?, "1"),
-        "nan" => replace_site(a, site(rng, &nums)?, rng.pick(&["nan", "-nan"])),
-        "inf" => replace_site(a, site(rng, &nums)?, rng.pick(&["inf", "-inf"])),
-        "huge" => replace_site(a, site(rng, &nums)?, rng.pick(&["1e300", "-1e300", "1e20"])),
+        "nan" => replace_site(a, site(rng, &nums)?, word(rng, &["nan", "-nan"])),
+        "inf" => replace_site(a, site(rng, &nums)?, word(rng, &["inf", "-inf"])),
+        "huge" => replace_site(
+            a,
+            site(rng, &nums)?,
+            word(rng, &["1e300", "-1e300", "1e20"]),
+        ),
         "negative" => {
             let s = site(rng, &nums)?;
             let text = &a.lines[s.line][s.start..s.end];
@@ -267,7 +276,7 @@ fn mutate(class: &'static str, a: &Anatomy, src: &str, rng: &mut Rng) -> Option<
             replace_site(
                 a,
                 site(rng, &ints)?,
-                rng.pick(&["9223372036854775807", "4294967296", "65536", "-1"]),
+                word(rng, &["9223372036854775807", "4294967296", "65536", "-1"]),
             )
         }
         "array_extra" | "array_missing" => {
