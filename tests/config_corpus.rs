@@ -150,6 +150,7 @@ fn what_check_config_accepts_every_command_prepares() {
         .filter(|(p, _, _)| matches!(config::check_file(p), Ok(Kind::ClosedLoop(_))))
         .collect();
     let step = (runnable.len() / RUN_SAMPLE).max(1);
+    let mut ran = 0;
     for (i, (path, class, p1)) in runnable.iter().step_by(step).take(RUN_SAMPLE).enumerate() {
         let out = dir.join(format!("run-{i}"));
         let (p, o) = (path.to_str().unwrap(), out.to_str().unwrap());
@@ -184,6 +185,11 @@ fn what_check_config_accepts_every_command_prepares() {
         };
         let r = common::ehactl(&args, &common::root());
         let code = r.status.code();
+        println!(
+            "ran `ehactl {}` ({class}): exit {code:?}",
+            args[..2].join(" ")
+        );
+        ran += 1;
         assert!(
             matches!(code, Some(0) | Some(4)),
             "{} ({class}): `ehactl {}` exited {code:?}\n{}",
@@ -192,6 +198,11 @@ fn what_check_config_accepts_every_command_prepares() {
             String::from_utf8_lossy(&r.stderr)
         );
     }
+    assert_eq!(ran, RUN_SAMPLE.min(runnable.len()));
+    assert!(
+        ran >= RUN_SAMPLE.min(5),
+        "only {ran} accepted closed-loop mutants ran"
+    );
 }
 
 /// `config/rig.toml` with `edit` applied (`from` → `to`, which must occur), written to `dir`.
@@ -317,6 +328,24 @@ fn fixed_length_arrays_refuse_extra_and_missing_elements() {
         assert!(message.contains(says), "{message}");
         assert_eq!(line, line_of(&path, to), "{key}: {message}");
     }
+    // Inside a tagged table two arrays of the given length are both named, at the table.
+    let path = rig_with(
+        &dir,
+        "both.toml",
+        &[(
+            "eps_m_s3 = [150.0, 500.0]",
+            "eps_m_s3 = [150.0, 500.0, 600.0]",
+        )],
+    );
+    let (line, key, message) = the_error(&path);
+    assert_eq!(key, "controller.boundary_layer", "{message}");
+    assert_eq!(line, line_of(&path, "[controller.boundary_layer]"));
+    assert!(
+        message.contains(
+            "one of `controller.boundary_layer.phi_m_s2`, `controller.boundary_layer.eps_m_s3`"
+        ),
+        "{message}"
+    );
 }
 
 #[test]
