@@ -3,23 +3,15 @@
 
 use std::path::PathBuf;
 
-use super::{CliError, load_closed_loop, parse_duration, parse_fault, samples_of, stop_flag};
+pub use super::plan::MAX_TRACE_ROWS;
+use super::plan::{self, Overrides};
+use super::{CliError, load_closed_loop, parse_duration, parse_fault, stop_flag};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::faults::FaultSpec;
-use crate::process::controller::{CONTROLLER_COLS, Controller};
-use crate::process::plant::Plant;
+pub use super::plan::TRACE_ROWS_LIMIT;
+use crate::process::controller::CONTROLLER_COLS;
 use crate::telemetry::records::{MAX_TRACE_BYTES, trace_bytes};
-
-/// The most trace rows a process keeps unless `--trace-rows` says otherwise.
-pub const MAX_TRACE_ROWS: u64 = 1_000_000;
-
-/// The most trace rows `--trace-rows` may ask for: 5e6 rows of the controller's 13 columns are
-/// 520 MB, under [`MAX_TRACE_BYTES`] (checked at compile time).
-pub const TRACE_ROWS_LIMIT: u64 = 5_000_000;
-
-const _: () = assert!(trace_bytes(TRACE_ROWS_LIMIT, CONTROLLER_COLS.len()) <= MAX_TRACE_BYTES);
-const _: () = assert!(MAX_TRACE_ROWS <= TRACE_ROWS_LIMIT);
 
 fn trace_rows_help() -> String {
     format!(
@@ -70,30 +62,30 @@ pub struct ProcessArgs {
 }
 
 impl ProcessArgs {
-    /// The config, with the command line's overrides applied, and its base folder.
-    fn load(&self) -> Result<(ClosedLoopConfig, PathBuf), CliError> {
+    /// The config, with the command line's overrides applied (each checked by the config's
+    /// rules: one that breaks a rule is a usage error naming its flag), and its base folder.
+    pub fn load(&self) -> Result<(ClosedLoopConfig, PathBuf), CliError> {
         let (mut cfg, base) = load_closed_loop(self.config.as_deref())?;
+        let mut o = Overrides::new(&mut cfg);
         if let Some(m) = self.mode {
-            cfg.realtime.mode = m;
+            o.set("--mode", &format!("{m:?}").to_lowercase(), |c| {
+                c.realtime.mode = m;
+            })?;
         }
         if let Some(p) = &self.prefix {
-            cfg.ipc.prefix = p.clone();
+            o.set("--prefix", &format!("{p:?}"), |c| c.ipc.prefix = p.clone())?;
         }
         if let Some(d) = self.duration {
-            cfg.run.duration_s = d;
+            // As `sim closed-loop --duration`: the transient shrinks with a shorter run.
+            o.set("--duration", &format!("{d}s"), |c| {
+                c.run.duration_s = d;
+                c.run.transient_s = c.run.transient_s.min(0.5 * d);
+            })?;
         }
-        cfg.faults.extend(self.faults.iter().copied());
+        for f in &self.faults {
+            o.set("--fault", &format!("{f:?}"), |c| c.faults.push(*f))?;
+        }
         Ok((cfg, base))
-    }
-
-    /// `--trace-rows`, else the whole run of `samples` up to [`MAX_TRACE_ROWS`]; at most
-    /// [`TRACE_ROWS_LIMIT`] either way, so the conversion is exact.
-    fn trace_rows(&self, samples: u64) -> usize {
-        let rows = self
-            .trace_rows
-            .unwrap_or(samples.min(MAX_TRACE_ROWS))
-            .min(TRACE_ROWS_LIMIT);
-        usize::try_from(rows).unwrap_or(0)
     }
 }
 
@@ -123,8 +115,7 @@ pub struct PlantArgs {
 pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
     let (cfg, base) = a.process.load()?;
     let stop = stop_flag()?;
-    let rows = a.process.trace_rows(samples_of(&cfg));
-    let mut c = Controller::new(&cfg, &base, cfg.realtime.mode, rows)?;
+    let mut c = plan::controller(&cfg, &base, a.process.trace_rows)?;
     for w in c.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -152,9 +143,7 @@ pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
 pub fn plant(a: &PlantArgs) -> Result<(), CliError> {
     let (cfg, _) = a.process.load()?;
     let stop = stop_flag()?;
-    let samples = samples_of(&cfg);
-    let rows = a.process.trace_rows(samples);
-    let mut p = Plant::new(&cfg, cfg.realtime.mode, samples)?.with_trace_rows(rows);
+    let mut p = plan::plant(&cfg, a.process.trace_rows)?;
     for w in p.setup_rt()? {
         eprintln!("warning: {w}");
     }
