@@ -21,7 +21,8 @@
 //! Why `command_ready` stays silent: with the plant blocked on it instead of polling, the
 //! controller's compute time got worse, not better (timer demo, 60 s: p99 7.0 µs against
 //! 5.7 µs), since each notify is a system call on the real-time thread; and the listener's
-//! timed wait counts scheduler ticks, so a sub-millisecond give-up instant cannot be kept.
+//! iceoryx2's listener timed wait counts scheduler ticks, so a sub-millisecond give-up instant
+//! could not be kept ([`wait_events`] now polls the socket with an hrtimer instead).
 //!
 //! Every constructor uses `open_or_create`, so either process may start first, and both sides
 //! request the same settings (the tables' constants); iceoryx2 rejects an open whose requested
@@ -74,8 +75,8 @@ use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::port::update_connections::{ConnectionFailure, UpdateConnections};
 use iceoryx2::port::{LoanError, ReceiveError as IoxReceiveError, SendError as IoxSendError};
 use iceoryx2::prelude::{
-    FilePath, Node, NodeBuilder, NodeName, Path, SemanticString, SemanticStringError, ServiceName,
-    SignalHandlingMode, ZeroCopySend, ipc,
+    FileDescriptorBased, FilePath, Node, NodeBuilder, NodeName, Path, SemanticString,
+    SemanticStringError, ServiceName, SignalHandlingMode, ZeroCopySend, ipc,
 };
 use iceoryx2::service::Service;
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
@@ -92,6 +93,7 @@ use super::qos::{
 };
 pub use super::root::RootCheck;
 use super::root::{self, RootError};
+use super::sys::Readable;
 use super::wire::{CommandFrame, ControlFrame, SensorFrame, StatusFrame, TelemetryFrame};
 
 /// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
@@ -890,6 +892,9 @@ pub enum WaitError {
     /// iceoryx2 could not wait.
     #[error("cannot wait for events: {0}")]
     Wait(#[source] ListenerWaitError),
+    /// `ppoll` on the listener's socket failed (errno).
+    #[error("cannot wait for events: ppoll failed, errno {0}")]
+    Poll(i32),
 }
 
 impl From<ListenerWaitError> for WaitError {
@@ -907,12 +912,20 @@ pub fn drain_events<S: Service>(listener: &Listener<S>) -> Result<u64, WaitError
 }
 
 /// Waits up to `timeout` for a notification, then consumes every pending one; returns how many
-/// (0 on timeout). A relative, millisecond-scale wait: not a clock.
-pub fn wait_events<S: Service>(
-    listener: &Listener<S>,
-    timeout: Duration,
-) -> Result<u64, WaitError> {
-    Ok(listener.timed_wait(|_| {}, timeout)?)
+/// (0 on timeout). The wait is a `ppoll` on the listener's socket, whose timeout is an
+/// hrtimer: iceoryx2's own `timed_wait` sets the socket's `SO_RCVTIMEO`, which the kernel
+/// counts in scheduler ticks (a 1 ms wait lasted up to a tick, 4 ms at HZ = 250, and
+/// longer). A relative wait: not a clock. Allocates nothing.
+pub fn wait_events<S>(listener: &Listener<S>, timeout: Duration) -> Result<u64, WaitError>
+where
+    S: Service,
+    Listener<S>: FileDescriptorBased,
+{
+    match super::sys::wait_readable(listener.file_descriptor(), timeout) {
+        Readable::Yes | Readable::TimedOut => drain_events(listener),
+        Readable::Interrupted => Err(WaitError::Interrupted),
+        Readable::Failed(errno) => Err(WaitError::Poll(errno)),
+    }
 }
 
 #[cfg(test)]

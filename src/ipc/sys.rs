@@ -29,3 +29,46 @@ pub(super) fn may_write(dir: &Path) -> bool {
         ) == 0
     }
 }
+
+/// What [`wait_readable`] saw.
+pub(super) enum Readable {
+    /// The descriptor has data.
+    Yes,
+    /// The timeout passed.
+    TimedOut,
+    /// A signal interrupted the wait.
+    Interrupted,
+    /// ppoll failed otherwise (errno).
+    Failed(i32),
+}
+
+/// Waits until `fd` is readable or `timeout` has passed: `ppoll`, whose timeout is an
+/// hrtimer (nanosecond resolution, plus the thread's timer slack), unlike a socket's
+/// `SO_RCVTIMEO`, which the kernel counts in scheduler ticks. Allocates nothing.
+pub(super) fn wait_readable(
+    fd: &iceoryx2::prelude::FileDescriptor,
+    timeout: std::time::Duration,
+) -> Readable {
+    // SAFETY: the descriptor stays owned by the listener, which outlives this call; it is
+    // only polled, never closed or read here.
+    let raw = unsafe { fd.native_handle() };
+    let mut pfd = libc::pollfd {
+        fd: raw,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as _,
+        tv_nsec: timeout.subsec_nanos() as _,
+    };
+    // SAFETY: `pfd` and `ts` are valid for the call and the count is 1; no signal mask.
+    let n = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+    match n {
+        0 => Readable::TimedOut,
+        n if n > 0 => Readable::Yes,
+        _ => match std::io::Error::last_os_error().raw_os_error() {
+            Some(libc::EINTR) => Readable::Interrupted,
+            e => Readable::Failed(e.unwrap_or(0)),
+        },
+    }
+}

@@ -23,7 +23,7 @@ impl Domain {
         let cfg = IpcConfig {
             prefix: id,
             root_path: Some(format!("{}/", root.display())),
-            telemetry_buffer: 256,
+            ..IpcConfig::default()
         };
         Self { cfg, root }
     }
