@@ -275,3 +275,48 @@ fn a_user_without_permission_is_told_which_folder() {
     assert!(text.contains("runs as uid 65534"), "{text}");
     assert!(!text.contains("InternalError"), "{text}");
 }
+
+#[test]
+fn the_clean_up_of_a_later_start_leaves_a_running_controller_alone() {
+    let dir = scratch("iox-root-live");
+    let root = dir.join("root");
+    let cfg = config(&dir, &root, "");
+    let mut controller = Command::new(env!("CARGO_BIN_EXE_ehactl"))
+        .args(["controller", "--config", cfg.to_str().unwrap()])
+        .args(["--mode", "lockstep", "--out", "ctl"])
+        .current_dir(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Three operator starts on the same root, each cleaning it first; the controller's node
+    // and services must stay usable throughout.
+    let mut answers = Vec::new();
+    for _ in 0..3 {
+        let o = ehactl(
+            &[
+                "status",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--timeout-s",
+                "5",
+            ],
+            &dir,
+        );
+        answers.push((
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        ));
+    }
+    let alive = controller.try_wait().unwrap().is_none();
+    controller.kill().unwrap_or(());
+    controller.wait().unwrap();
+    assert!(alive, "the controller ended while others cleaned the root");
+    for (ok, stderr) in &answers {
+        assert!(ok, "status failed: {stderr}");
+        assert!(
+            !stderr.contains("ipc: cleaned"),
+            "a live node was cleaned: {stderr}"
+        );
+    }
+}
