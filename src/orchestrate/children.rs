@@ -12,7 +12,7 @@
 //! command, outputs, exit 0), SIGKILL only after [`STOP_GRACE`]; a SIGKILL in the middle of a
 //! child's setup would leave iceoryx2 state behind. The order is the safe one: the controller
 //! first (it goes to its safe command), then the I/O side (the plant, or the bridge and then
-//! the fake driver). A [`Kid`] that is dropped while its process still runs is stopped the
+//! the fake driver). A child handle (`Kid`) that is dropped while its process still runs is stopped the
 //! same way, so no error path leaves a child behind.
 
 use std::path::{Path, PathBuf};

@@ -9,7 +9,7 @@
 //!
 //! SIGINT, SIGTERM and SIGHUP stop the children in the safe order (the controller first), and
 //! the run folder is written with what there is; every run is judged
-//! ([`judge`](super::children::judge)) and `summary.json` carries the verdict
+//! ([`super::children::judge`]) and `summary.json` carries the verdict
 //! ([`children`](super::children) has the rules).
 
 use std::path::{Path, PathBuf};
