@@ -339,9 +339,14 @@ fn check_rt_judges_the_cpu_asked_for() {
         "{text}"
     );
 
+    // A priority outside `rt.fifo_priority`'s range is a usage error, like every number.
     let o = ehactl(&["check-rt", "--priority", "0"], &dir);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("outside 1..=99"));
+    assert_eq!(o.status.code(), Some(64));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--priority") && err.contains("must be in 1..=99"),
+        "{err}"
+    );
 }
 
 /// `sim manipulator` refuses a per-joint array of the wrong length, naming the line and key,

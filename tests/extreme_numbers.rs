@@ -50,7 +50,9 @@ fn every_numeric_option_refuses_values_outside_its_range_with_status_64() {
     let with = |base: &str, flag: &str, v: &str| {
         let mut c = cmd(base);
         c.push(format!("{flag}={v}"));
-        c.extend(["--out".into(), "out".into()]);
+        if !base.starts_with("check-rt") {
+            c.extend(["--out".into(), "out".into()]);
+        }
         c
     };
     // --duration of every command that takes one: the range of `run.duration_s`.
@@ -106,6 +108,13 @@ fn every_numeric_option_refuses_values_outside_its_range_with_status_64() {
     }
     for v in ["nan", "-1", "0", "1e300", "1e12", "10001", "2.5"] {
         table.push((with("bench latency", "--rounds", v), "--rounds"));
+    }
+    // check-rt --cpu and --priority: the ranges of `rt.cpu` and `rt.fifo_priority`.
+    for v in ["nan", "-1", "1024", "1e300", "1000000000000"] {
+        table.push((with("check-rt", "--cpu", v), "0..=1023"));
+    }
+    for v in ["nan", "-1", "0", "100", "255", "1e300"] {
+        table.push((with("check-rt", "--priority", v), "1..=99"));
     }
     // --fault's time, frames and magnitude: the ranges of `[[faults]]`.
     for base in ["demo", "soak", "controller", "plant"] {

@@ -19,10 +19,10 @@ pub struct CheckConfigArgs {
 #[derive(clap::Args, Debug)]
 pub struct CheckRtArgs {
     /// The CPU the controller would be pinned to (default: `rt.cpu`'s default).
-    #[arg(long, default_value_t = RtConfig::default().cpu.unwrap_or_default())]
+    #[arg(long, allow_negative_numbers = true, value_parser = super::parse_cpu, default_value_t = RtConfig::default().cpu.unwrap_or_default())]
     pub cpu: usize,
     /// The SCHED_FIFO priority it would run at (default: `rt.fifo_priority`'s default).
-    #[arg(long, default_value_t = RtConfig::default().fifo_priority.unwrap_or_default())]
+    #[arg(long, allow_negative_numbers = true, value_parser = super::parse_priority, default_value_t = RtConfig::default().fifo_priority.unwrap_or_default())]
     pub priority: u8,
     /// Machine-readable JSON instead of text.
     #[arg(long)]

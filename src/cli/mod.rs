@@ -24,6 +24,7 @@ use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 use crate::config::closed_loop::{self, ClosedLoopConfig};
 use crate::config::params::{Param, Range, bounds};
+use crate::config::realtime;
 use crate::config::runtime::FAULT_PARAMS;
 use crate::config::{self, LoadError};
 use crate::faults::FaultSpec;
@@ -251,6 +252,31 @@ pub fn parse_timeout(s: &str) -> Result<f64, String> {
     Range::Within(operator::MIN_TIMEOUT_S, bounds::MAX_TIMEOUT_S)
         .check_in(x, "s")
         .map(|()| x)
+}
+
+/// An integer option in the declared range of `rt.key` (the key's message, naming it).
+fn declared_int<T: TryFrom<i64>>(s: &str, key: &str) -> Result<T, String> {
+    let p = declared(realtime::RT_PARAMS, key);
+    let i: i64 = s.trim().parse().map_err(|_| {
+        format!(
+            "must be an integer in {} (got `{s}`), as `rt.{key}`",
+            p.range.text()
+        )
+    })?;
+    p.range
+        .check_int(i)
+        .map_err(|m| format!("{m}, as `rt.{key}`"))?;
+    T::try_from(i).map_err(|_| format!("`{s}` does not fit"))
+}
+
+/// A CPU number (`check-rt --cpu`), in the range of `rt.cpu`.
+pub fn parse_cpu(s: &str) -> Result<usize, String> {
+    declared_int(s, "cpu")
+}
+
+/// A SCHED_FIFO priority (`check-rt --priority`), in the range of `rt.fifo_priority`.
+pub fn parse_priority(s: &str) -> Result<u8, String> {
+    declared_int(s, "fifo_priority")
 }
 
 /// `kind@at[:frames[:magnitude]]` → a fault, checked by the ranges of `[[faults]]` (a

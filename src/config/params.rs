@@ -385,6 +385,28 @@ mod tests {
     }
 
     #[test]
+    fn a_range_says_itself_and_the_value_with_its_unit() {
+        let t = bounds::RUN_TIME;
+        assert_eq!(t.check(2_592_000.0), Ok(()));
+        assert_eq!(
+            t.check_in(f64::NAN, "s"),
+            Err("must be in (0, 2.592e6] s (got NaN s)".into())
+        );
+        assert_eq!(
+            bounds::SAMPLE_PERIOD.check(1e-7),
+            Err("must be in [1e-6, 1] (got 1e-7)".into())
+        );
+        assert_eq!(t.check_int(3), Ok(()));
+        let n = Range::Ints(1, 5);
+        assert_eq!(n.check_int(-1), Err("must be in 1..=5 (got -1)".into()));
+        assert_eq!(
+            n.check(2.0),
+            Err("must be an integer in 1..=5 (got 2)".into())
+        );
+        assert_eq!(Range::Any.check(f64::NAN), Ok(()));
+    }
+
+    #[test]
     fn docs_render_between_markers() {
         let s = Section {
             id: "t",
