@@ -46,11 +46,9 @@ impl OperatorArgs {
 /// Send `request` (or, without one, only read the status) and print the controller's state.
 pub fn run(a: &OperatorArgs, request: Option<ControlRequest>) -> Result<(), CliError> {
     let ipc = a.ipc()?;
-    // In range by `parse_timeout`; a value from elsewhere is refused, not cut.
+    // In [0.1 s, 1 h] by `parse_timeout`: the conversion cannot fail; were it to, it is refused.
     let timeout = Duration::try_from_secs_f64(a.timeout_s)
-        .ok()
-        .filter(|_| parse_timeout(&a.timeout_s.to_string()).is_ok())
-        .ok_or_else(|| CliError::Usage(format!("--timeout-s {} is out of range", a.timeout_s)))?;
+        .map_err(|e| CliError::Usage(format!("--timeout-s {}: {e}", a.timeout_s)))?;
     let s = match request {
         None => operator::read_status(&ipc, timeout)?,
         Some(r) => operator::request(&ipc, r, timeout)?,
