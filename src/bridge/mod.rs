@@ -6,6 +6,7 @@
 //! [`crate::orchestrate::udp_chain`] (`ehactl udp-demo`).
 
 pub mod fake_driver;
+pub mod mac;
 pub mod node;
 pub mod socket;
 pub mod udp_wire;

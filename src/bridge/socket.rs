@@ -68,6 +68,7 @@ pub struct UdpPort {
     local: SocketAddr,
     peer: SocketAddr,
     timeout: Option<Duration>,
+    nonblocking: bool,
 }
 
 impl UdpPort {
@@ -85,6 +86,7 @@ impl UdpPort {
             local,
             peer,
             timeout: None,
+            nonblocking: false,
         })
     }
 
@@ -100,7 +102,18 @@ impl UdpPort {
 
     /// Wait up to `timeout` (at least 1 µs) for one datagram into `buf`. A datagram longer
     /// than `buf` is truncated to it, so give a buffer longer than any valid datagram.
+    ///
+    /// The kernel rounds the timeout up to its timer tick (4 ms at HZ = 250), so this is for
+    /// waits whose length does not matter (the bridge waiting for the driver to speak); a wait
+    /// that must end at a deadline polls [`UdpPort::try_recv`] against the clock instead.
     pub fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<Received, RecvError> {
+        let err = |local, source| RecvError { local, source };
+        if self.nonblocking {
+            self.sock
+                .set_nonblocking(false)
+                .map_err(|e| err(self.local, e))?;
+            self.nonblocking = false;
+        }
         let t = Some(timeout.max(Duration::from_micros(1)));
         if t != self.timeout {
             self.sock.set_read_timeout(t).map_err(|source| RecvError {
@@ -109,6 +122,26 @@ impl UdpPort {
             })?;
             self.timeout = t;
         }
+        self.receive(buf)
+    }
+
+    /// One datagram into `buf` if one is queued, without waiting ([`Received::Timeout`] if
+    /// none is). The first call after [`UdpPort::recv`] switches the socket to non-blocking
+    /// (one system call); after that each call is one `recvfrom`.
+    pub fn try_recv(&mut self, buf: &mut [u8]) -> Result<Received, RecvError> {
+        if !self.nonblocking {
+            self.sock
+                .set_nonblocking(true)
+                .map_err(|source| RecvError {
+                    local: self.local,
+                    source,
+                })?;
+            self.nonblocking = true;
+        }
+        self.receive(buf)
+    }
+
+    fn receive(&mut self, buf: &mut [u8]) -> Result<Received, RecvError> {
         match self.sock.recv_from(buf) {
             Ok((len, from)) => Ok(Received::Datagram {
                 len,
@@ -184,6 +217,29 @@ mod tests {
                 len: 1,
                 from_peer: false
             }
+        );
+        assert_eq!(b.try_recv(&mut buf).unwrap(), Received::Timeout);
+        a.send(b"again").unwrap();
+        let start = std::time::Instant::now();
+        loop {
+            match b.try_recv(&mut buf).unwrap() {
+                Received::Timeout => assert!(start.elapsed() < Duration::from_secs(5)),
+                r => {
+                    assert_eq!(
+                        r,
+                        Received::Datagram {
+                            len: 5,
+                            from_peer: true
+                        }
+                    );
+                    break;
+                }
+            }
+        }
+        assert_eq!(
+            b.recv(&mut buf, Duration::from_millis(1)).unwrap(),
+            Received::Timeout,
+            "blocking again"
         );
         assert!(UdpPort::bind(a_addr, any()).is_err(), "address in use");
     }

@@ -15,7 +15,8 @@
 //! writes into a caller's fixed array. Pure: no I/O, no clock.
 //!
 //! What is not the codec's business: whether the datagram came from the configured peer and
-//! whether its `seq` is fresh ([`SeqGate`]); both are counted in [`MalformedCounts`] beside
+//! whether its `seq` is fresh and within the window ([`SeqGate`]), whether its MAC tag is
+//! right ([`crate::bridge::mac`]); all are counted in [`MalformedCounts`] beside
 //! the codec's own classes, so one struct tells every reason a datagram was not forwarded.
 
 use serde::Serialize;
@@ -37,9 +38,10 @@ pub const COMMAND_LEN: usize = 92;
 /// Bytes of the common header a decoder needs before it can tell anything but "short":
 /// magic, version, axis count.
 pub const HEADER_LEN: usize = 8;
-/// A receive buffer one byte longer than the longest datagram, so an over-long datagram is
-/// seen as such instead of being silently truncated to a valid length.
-pub const RECV_BUF_LEN: usize = SENSOR_LEN + 1;
+/// A receive buffer one byte longer than the longest datagram (a sensor datagram with its
+/// MAC tag, [`crate::bridge::mac::TAG_LEN`]), so an over-long datagram is seen as such instead
+/// of being silently truncated to a valid length.
+pub const RECV_BUF_LEN: usize = SENSOR_LEN + crate::bridge::mac::TAG_LEN + 1;
 
 /// [`CommandDatagram::flags`] bit: the bridge's command watchdog has latched; the `u_v` are
 /// its safe command.
@@ -335,27 +337,69 @@ pub fn decode_command(bytes: &[u8]) -> Result<&CommandDatagram, Malformed> {
 // Freshness and counting
 // ------------------------------------------------------------------------------------------
 
-/// Accepts only strictly increasing `seq` values (the first one is always accepted).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// What [`SeqGate::judge`] says of a `seq`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SeqVerdict {
+    /// Newer than the last accepted one, and within the window (or the first one).
+    Fresh,
+    /// Not newer than the last accepted one (a duplicate or going back).
+    Stale,
+    /// More than the window ahead of the last accepted one.
+    Jump,
+}
+
+/// Accepts only strictly increasing `seq` values no more than `window` ahead of the last
+/// accepted one (the first one is always accepted). A refused `seq` is never adopted: one
+/// forged datagram numbered far ahead does not make every later genuine one look stale.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SeqGate {
     last: Option<u64>,
+    window: u64,
+}
+
+impl Default for SeqGate {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl SeqGate {
-    /// A gate that has seen nothing.
+    /// A gate that has seen nothing, with no window (any increase is fresh).
     pub const fn new() -> Self {
-        Self { last: None }
+        Self::with_window(u64::MAX)
     }
 
-    /// Whether `seq` is newer than every accepted one; if so it becomes the last accepted.
-    pub fn accept(&mut self, seq: u64) -> bool {
-        match self.last {
-            Some(l) if seq <= l => false,
-            _ => {
-                self.last = Some(seq);
-                true
-            }
+    /// A gate that has seen nothing and refuses a `seq` more than `window` (at least 1)
+    /// ahead of the last accepted one.
+    pub const fn with_window(window: u64) -> Self {
+        Self {
+            last: None,
+            window: if window == 0 { 1 } else { window },
         }
+    }
+
+    /// What `seq` would be, without accepting it.
+    pub fn judge(&self, seq: u64) -> SeqVerdict {
+        match self.last {
+            None => SeqVerdict::Fresh,
+            Some(l) if seq <= l => SeqVerdict::Stale,
+            Some(l) if seq - l > self.window => SeqVerdict::Jump,
+            Some(_) => SeqVerdict::Fresh,
+        }
+    }
+
+    /// Whether `seq` is [`SeqVerdict::Fresh`]; if so it becomes the last accepted.
+    pub fn accept(&mut self, seq: u64) -> bool {
+        let fresh = self.judge(seq) == SeqVerdict::Fresh;
+        if fresh {
+            self.last = Some(seq);
+        }
+        fresh
+    }
+
+    /// Forget the last accepted `seq` (a new session of the driver).
+    pub fn reset(&mut self) {
+        self.last = None;
     }
 
     /// The last accepted `seq`.
@@ -383,6 +427,15 @@ pub struct MalformedCounts {
     pub wrong_peer: u64,
     /// Well-formed, but its `seq` is not newer than the last accepted one.
     pub stale_seq: u64,
+    /// Well-formed, but its `seq` is more than `bridge.seq_window` ahead of the last accepted
+    /// one (never adopted).
+    pub seq_jump: u64,
+    /// The MAC is enabled and the datagram has no tag or a wrong one (checked right after
+    /// the source address, before anything else reads it).
+    pub unauthenticated: u64,
+    /// Timer and triggered modes: a sensor datagram flagged end of run that the driver did not
+    /// confirm by falling silent (another datagram of the driver came after it): not forwarded.
+    pub unconfirmed_end_of_run: u64,
 }
 
 impl MalformedCounts {
@@ -409,6 +462,9 @@ impl MalformedCounts {
             + self.bad_axis_count
             + self.wrong_peer
             + self.stale_seq
+            + self.seq_jump
+            + self.unauthenticated
+            + self.unconfirmed_end_of_run
     }
 }
 
@@ -580,6 +636,20 @@ mod tests {
     }
 
     #[test]
+    fn seq_gate_refuses_a_jump_beyond_its_window_without_adopting_it() {
+        let mut g = SeqGate::with_window(10);
+        assert!(g.accept(100));
+        assert_eq!(g.judge(1 << 63), SeqVerdict::Jump);
+        assert!(!g.accept(1 << 63));
+        assert!(!g.accept(111));
+        assert_eq!(g.last(), Some(100), "a refused jump is not adopted");
+        assert!(g.accept(110), "exactly the window ahead is fresh");
+        assert_eq!(g.judge(110), SeqVerdict::Stale);
+        g.reset();
+        assert!(g.accept(3), "a reset gate takes any seq");
+    }
+
+    #[test]
     fn counts_add_up() {
         let mut c = MalformedCounts::default();
         for m in [
@@ -594,6 +664,9 @@ mod tests {
         }
         c.wrong_peer += 1;
         c.stale_seq += 1;
-        assert_eq!(c.total(), 8);
+        c.seq_jump += 1;
+        c.unauthenticated += 1;
+        c.unconfirmed_end_of_run += 1;
+        assert_eq!(c.total(), 11);
     }
 }

@@ -8,8 +8,9 @@ use super::{
     BRIDGE, CliError, config_for_children, current_exe, load_closed_loop, parse_duration,
     samples_of, stop_flag, us,
 };
-use crate::bridge::fake_driver::FakeDriver;
-use crate::bridge::node::Bridge;
+use crate::bridge::fake_driver::{DriverEnd, FakeDriver, FakeDriverError};
+use crate::bridge::mac::MacKeyError;
+use crate::bridge::node::{Bridge, BridgeError};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::config::{ConfigError, ConfigErrors, LoadError};
@@ -108,7 +109,32 @@ fn bridge_config(
     };
     b.bind = bind.unwrap_or(b.bind);
     b.driver = driver.unwrap_or(b.driver);
+    if let Some(f) = b.mac_key_file.as_mut()
+        && f.is_relative()
+    {
+        *f = path.parent().unwrap_or(Path::new("")).join(&*f);
+    }
     Ok(cfg)
+}
+
+/// A refused MAC key file as a bad config (exit 78): the config file, the line of
+/// `mac_key_file` in it, the key, and what is wrong with the key file.
+fn mac_key_error(config: &Path, e: &MacKeyError) -> CliError {
+    let line = std::fs::read_to_string(config)
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .position(|l| l.trim_start().starts_with("mac_key_file"))
+        })
+        .map_or(1, |i| i + 1);
+    LoadError::Invalid(ConfigErrors(vec![ConfigError {
+        file: config.to_path_buf(),
+        line,
+        column: 1,
+        key: "bridge.mac_key_file".into(),
+        message: e.to_string(),
+    }]))
+    .into()
 }
 
 /// Run the bridge until the run ends or a signal stops it.
@@ -121,7 +147,10 @@ pub fn bridge(a: &BridgeArgs) -> Result<(), CliError> {
         cfg.ipc.prefix = p.clone();
     }
     let stop = stop_flag()?;
-    let mut bridge = Bridge::new(&cfg, cfg.realtime.mode)?;
+    let mut bridge = Bridge::new(&cfg, cfg.realtime.mode).map_err(|e| match e {
+        BridgeError::MacKey(k) => mac_key_error(&a.config, &k),
+        e => e.into(),
+    })?;
     for w in bridge.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -142,6 +171,23 @@ pub fn bridge(a: &BridgeArgs) -> Result<(), CliError> {
         summary.malformed.total(),
         summary.watchdog_trips
     );
+    if summary.ended.is_lockstep_timeout() {
+        let why = match summary.waited_for_seq {
+            Some(k) => format!(
+                "no command from the controller for sample {k} within realtime.lockstep_timeout_s = {} s",
+                cfg.realtime.lockstep_timeout_s
+            ),
+            None => format!(
+                "no sensor datagram from the driver within realtime.lockstep_timeout_s = {} s",
+                cfg.realtime.lockstep_timeout_s
+            ),
+        };
+        return Err(CliError::InputTimeout(format!(
+            "bridge: lockstep: {why} (ended {:?}; outputs written to {})",
+            summary.ended,
+            a.out.display()
+        )));
+    }
     Ok(())
 }
 
@@ -155,7 +201,11 @@ pub fn fake_driver(a: &FakeDriverArgs) -> Result<(), CliError> {
         cfg.run.duration_s = d;
     }
     let stop = stop_flag()?;
-    let mut driver = FakeDriver::new(&cfg, cfg.realtime.mode, samples_of(&cfg))?;
+    let mut driver =
+        FakeDriver::new(&cfg, cfg.realtime.mode, samples_of(&cfg)).map_err(|e| match e {
+            FakeDriverError::MacKey(k) => mac_key_error(&a.config, &k),
+            e => e.into(),
+        })?;
     for w in driver.setup_rt()? {
         eprintln!("warning: {w}");
     }
@@ -174,6 +224,15 @@ pub fn fake_driver(a: &FakeDriverArgs) -> Result<(), CliError> {
         summary.round_trip.p50_ns as f64 / 1e3,
         summary.round_trip.p99_ns as f64 / 1e3
     );
+    if summary.ended == DriverEnd::NoCommand {
+        return Err(CliError::InputTimeout(format!(
+            "fake-driver: lockstep: no command datagram for sample {} from the bridge at {} within realtime.lockstep_timeout_s = {} s (ended no_command; outputs written to {})",
+            summary.waited_for_seq.unwrap_or_default(),
+            summary.bridge,
+            cfg.realtime.lockstep_timeout_s,
+            a.out.display()
+        )));
+    }
     Ok(())
 }
 

@@ -5,6 +5,7 @@
 //! without it; every other command ignores it.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
@@ -40,6 +41,13 @@ pub struct BridgeConfig {
     pub driver_watchdog_periods: u32,
     /// The fake driver's safe command \[V\]. Default 0.
     pub driver_safe_command_v: f64,
+    /// A sensor datagram whose `seq` is more than this ahead of the last accepted one is
+    /// refused (`seq_jump`), never adopted \[samples\]. Default 500.
+    pub seq_window: u64,
+    /// The shared key of the datagrams' HMAC-SHA256 tag, for the bridge and the fake driver
+    /// (`docs/wire-udp.md`); relative to the config file's folder. Absent: no MAC.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mac_key_file: Option<PathBuf>,
     /// The bridge's thread (default CPU 0, SCHED_FIFO 70, as the plant's; SCHED_OTHER in
     /// lockstep).
     pub rt: RtConfig,
@@ -58,6 +66,8 @@ impl Default for BridgeConfig {
             driver_timeout_ms: 100.0,
             driver_watchdog_periods: 3,
             driver_safe_command_v: 0.0,
+            seq_window: 500,
+            mac_key_file: None,
             rt: RtConfig {
                 cpu: Some(0),
                 fifo_priority: Some(70),
@@ -74,6 +84,9 @@ impl Default for BridgeConfig {
 
 /// Largest `driver_timeout_ms`, in ms: a minute.
 pub const MAX_DRIVER_TIMEOUT_MS: f64 = 60_000.0;
+
+/// Largest `seq_window`: a million samples.
+pub const MAX_SEQ_WINDOW: u64 = 1_000_000;
 
 /// `[bridge]`'s keys (`rt` and `driver_rt` take [`super::realtime::RT_PARAMS`]).
 pub const PARAMS: &[Param] = &[
@@ -148,6 +161,24 @@ pub const PARAMS: &[Param] = &[
         "within ±controller.u_max_v",
         false,
         "the fake driver's safe command",
+    ),
+    p(
+        "seq_window",
+        "samples",
+        Val("500"),
+        Ints(1, MAX_SEQ_WINDOW),
+        "",
+        false,
+        "a sensor datagram numbered more than this ahead of the last accepted `seq` is refused and counted (`seq_jump`), never adopted; a driver restart is taken only after `driver_timeout_ms` of silence",
+    ),
+    p(
+        "mac_key_file",
+        "",
+        Opt("no MAC: the datagrams carry no tag"),
+        Any,
+        "a file of ≥ 64 hex digits, owned by the user running the process, no group/other read or write bits",
+        false,
+        "the shared key of the HMAC-SHA256 tag on every datagram, both directions (bridge and fake driver); a datagram without the right tag is dropped (`unauthenticated`); relative to the config file's folder",
     ),
 ];
 

@@ -7,6 +7,7 @@
 //! ([`IoSettingsError`]).
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
 use crate::config::realtime::Mode;
@@ -106,6 +107,13 @@ pub struct BridgeSettings {
     pub driver_timeout_ms: f64,
     /// `realtime.lockstep_timeout_s` \[s\].
     pub lockstep_timeout_s: f64,
+    /// `bridge.seq_window` \[samples\].
+    pub seq_window: u64,
+    /// `bridge.mac_key_file`: the MAC's key, if enabled.
+    pub mac_key_file: Option<PathBuf>,
+    /// `run.sample_period_s` \[s\]: timer and triggered modes confirm an end of run by
+    /// [`BridgeSettings::END_CONFIRM_PERIODS`] periods of the driver's silence.
+    pub sample_period_s: f64,
     /// The thread set-up in this mode (`[bridge.rt]`, SCHED_OTHER in lockstep).
     pub rt: RtConfig,
 }
@@ -126,6 +134,9 @@ impl BridgeSettings {
             safe_command_v: b.safe_command_v,
             driver_timeout_ms: b.driver_timeout_ms,
             lockstep_timeout_s: cfg.realtime.lockstep_timeout_s,
+            seq_window: b.seq_window,
+            mac_key_file: b.mac_key_file.clone(),
+            sample_period_s: cfg.run.sample_period_s,
             rt: mode.rt_config(&b.rt),
         })
     }
@@ -143,6 +154,16 @@ impl BridgeSettings {
     /// `driver_timeout_ms` \[ns\].
     pub fn driver_timeout_ns(&self) -> u64 {
         (self.driver_timeout_ms * 1e6) as u64
+    }
+
+    /// Sample periods of the driver's silence that confirm a sensor datagram flagged end of
+    /// run in timer and triggered modes (the driver's next sample would have come within one).
+    pub const END_CONFIRM_PERIODS: f64 = 5.0;
+
+    /// How long a datagram flagged end of run is held before it is taken as the driver's last
+    /// (timer and triggered modes) \[ns\].
+    pub fn end_confirm_ns(&self) -> u64 {
+        (Self::END_CONFIRM_PERIODS * self.sample_period_s * 1e9) as u64
     }
 }
 
@@ -169,6 +190,8 @@ pub struct FakeDriverSettings {
     pub lockstep_timeout_s: f64,
     /// `realtime.overrun`: its clock after an overrun.
     pub overrun: OverrunPolicy,
+    /// `bridge.mac_key_file`: the MAC's key, if enabled.
+    pub mac_key_file: Option<PathBuf>,
     /// The thread set-up in this mode (`[bridge.driver_rt]`, SCHED_OTHER in lockstep).
     pub rt: RtConfig,
 }
@@ -194,6 +217,7 @@ impl FakeDriverSettings {
             safe_command_v: b.driver_safe_command_v,
             lockstep_timeout_s: cfg.realtime.lockstep_timeout_s,
             overrun: cfg.realtime.overrun,
+            mac_key_file: b.mac_key_file.clone(),
             rt: mode.rt_config(&b.driver_rt),
         })
     }

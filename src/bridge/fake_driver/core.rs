@@ -10,6 +10,7 @@
 
 use zerocopy::little_endian::{F64, U16, U32, U64};
 
+use crate::bridge::mac::{MacKey, TAG_LEN};
 use crate::bridge::udp_wire::{
     self, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, SENSOR_LEN, SensorDatagram,
 };
@@ -47,6 +48,8 @@ pub struct DriverCounts {
 #[derive(Clone, Debug)]
 pub struct DriverCore {
     lockstep: bool,
+    mac: Option<MacKey>,
+    wire: [u8; SENSOR_LEN + TAG_LEN],
     samples: u64,
     ts: f64,
     safe_u: f64,
@@ -69,6 +72,8 @@ impl DriverCore {
         d.axis_count = U16::new(1);
         Self {
             lockstep: s.mode == Mode::Lockstep,
+            mac: None,
+            wire: [0; SENSOR_LEN + TAG_LEN],
             samples,
             ts: s.sample_period_s,
             safe_u: s.safe_command_v,
@@ -123,17 +128,55 @@ impl DriverCore {
         self.d.seal()
     }
 
+    /// The same core with the MAC enabled: every command datagram must carry `key`'s tag,
+    /// and [`DriverCore::seal_wire`] tags every sensor datagram. Not real-time.
+    pub fn with_mac(mut self, key: MacKey) -> Self {
+        self.mac = Some(key);
+        self
+    }
+
+    /// [`DriverCore::seal`], as it goes on the wire: with the MAC enabled, the sensor
+    /// datagram followed by its tag. Real-time path.
+    pub fn seal_wire(&mut self, t_send_ns: u64) -> &[u8] {
+        let bytes = *self.seal(t_send_ns);
+        self.wire[..SENSOR_LEN].copy_from_slice(&bytes);
+        let len = match &self.mac {
+            Some(k) => {
+                self.wire[SENSOR_LEN..].copy_from_slice(&k.tag(&bytes));
+                SENSOR_LEN + TAG_LEN
+            }
+            None => SENSOR_LEN,
+        };
+        &self.wire[..len]
+    }
+
+    /// Whether sample `k` is the run's last.
+    pub fn is_last(&self, k: u64) -> bool {
+        k + 1 == self.samples
+    }
+
     /// A datagram `bytes` received at `t_rx_ns`, `from_peer` if its source is the bridge.
     /// `Some` when it is the command datagram answering the current sample (matched by its
     /// `sample_seq`, not by the bridge's own `seq`, so a restarted bridge counting from 0
     /// again is answered at once); a finite command is then applied. Refused and counted: a
-    /// wrong source, a malformed datagram, an answer to another sample (late, as
-    /// `stale_seq`). Real-time path.
+    /// wrong source, a missing or wrong MAC tag (if enabled; before anything else reads
+    /// it), a malformed datagram, an answer to another sample (late, as `stale_seq`).
+    /// Real-time path.
     pub fn datagram(&mut self, bytes: &[u8], from_peer: bool, t_rx_ns: u64) -> Option<Reply> {
         if !from_peer {
             self.malformed.wrong_peer += 1;
             return None;
         }
+        let bytes = match &self.mac {
+            Some(k) => match k.verify(bytes) {
+                Some(b) => b,
+                None => {
+                    self.malformed.unauthenticated += 1;
+                    return None;
+                }
+            },
+            None => bytes,
+        };
         let c = match udp_wire::decode_command(bytes) {
             Ok(c) => c,
             Err(m) => {

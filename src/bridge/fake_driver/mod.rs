@@ -30,11 +30,11 @@ pub mod core;
 use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
 use serde::Serialize;
 
 pub use self::core::{DriverCore, DriverCounts, Reply};
+use crate::bridge::mac::MacKey;
 use crate::bridge::socket::{self, Received, UdpPort};
 use crate::bridge::udp_wire::{MalformedCounts, RECV_BUF_LEN};
 use crate::config::closed_loop::ClosedLoopConfig;
@@ -69,18 +69,9 @@ pub enum FakeDriverError {
     /// Real-time setup failed in strict mode.
     #[error(transparent)]
     Rt(#[from] rt::RtError),
-    /// Lockstep: no command datagram answered the sample in time.
-    #[error(
-        "lockstep: no command datagram for sample {seq} from {bridge} within {timeout_s} s (is the bridge running there? a datagram may also have been lost)"
-    )]
-    NoAnswer {
-        /// The sample waited for.
-        seq: u64,
-        /// The bridge's address.
-        bridge: SocketAddr,
-        /// The timeout.
-        timeout_s: f64,
-    },
+    /// The MAC key file was refused.
+    #[error(transparent)]
+    MacKey(#[from] crate::bridge::mac::MacKeyError),
     /// Writing the outputs failed.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -89,6 +80,19 @@ pub enum FakeDriverError {
         /// The cause.
         source: std::io::Error,
     },
+}
+
+/// Why the fake driver's run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriverEnd {
+    /// Every sample was sent.
+    Completed,
+    /// SIGINT or SIGTERM.
+    Stopped,
+    /// Lockstep: no command datagram answered a sample within `realtime.lockstep_timeout_s`
+    /// (exit status 4, outputs written).
+    NoCommand,
 }
 
 /// `driver_summary.json`.
@@ -102,6 +106,16 @@ pub struct DriverSummary {
     pub bridge: SocketAddr,
     /// Sensor datagrams sent (= samples).
     pub samples: u64,
+    /// Why it ended.
+    pub ended: DriverEnd,
+    /// Lockstep: the sample whose answer never came, with [`DriverEnd::NoCommand`].
+    pub waited_for_seq: Option<u64>,
+    /// Timer and triggered: periods whose sample was taken more than half a period after its
+    /// deadline on the clock (the answer wait ends on the clock, so this stays near 0 even
+    /// when nobody answers).
+    pub missed_deadlines: u64,
+    /// Whether the datagrams carry a MAC tag (`bridge.mac_key_file`).
+    pub mac: bool,
     /// Samples whose command datagram did not arrive in time.
     pub late_commands: u64,
     /// Command datagrams the bridge flagged as its latched safe command.
@@ -132,6 +146,7 @@ pub const DRIVER_COLS: [&str; 6] = ["seq", "t_s", "y_m", "u_applied_v", "fresh",
 /// [`DriverCore`].
 pub struct FakeDriver {
     s: FakeDriverSettings,
+    mac: bool,
     samples: u64,
     core: DriverCore,
     round_trip: LatencyHistogram,
@@ -150,20 +165,27 @@ impl FakeDriver {
                 FakeDriverError::NoBridgeSection
             }
         })?;
-        Ok(Self::with_settings(s, samples))
+        Self::with_settings(s, samples)
     }
 
-    /// A driver for `samples` samples with these settings.
-    pub fn with_settings(s: FakeDriverSettings, samples: u64) -> Self {
-        Self {
-            core: DriverCore::new(&s, samples),
+    /// A driver for `samples` samples with these settings; reads and checks the MAC key
+    /// file if one is set ([`MacKey::load`]).
+    pub fn with_settings(s: FakeDriverSettings, samples: u64) -> Result<Self, FakeDriverError> {
+        let mut core = DriverCore::new(&s, samples);
+        let mac = s.mac_key_file.is_some();
+        if let Some(p) = &s.mac_key_file {
+            core = core.with_mac(MacKey::load(p)?);
+        }
+        Ok(Self {
+            core,
+            mac,
             s,
             samples,
             round_trip: LatencyHistogram::new(),
             command_hop: LatencyHistogram::new(),
             trace: Recorder::new(DRIVER_COLS, samples.min(1_000_000) as usize),
             rt_report: None,
-        }
+        })
     }
 
     /// Pin and prioritise the calling thread as `[bridge.driver_rt]` says; returns the
@@ -190,35 +212,45 @@ impl FakeDriver {
         let timeout_ns = (timeout_s * 1e9) as u64;
         let mut ticker = Ticker::aligned(period_ns, 0)?.with_overrun_policy(self.s.overrun);
         let mut buf = [0u8; RECV_BUF_LEN];
+        let policy = WaitPolicy::spin(lockstep);
+        let mut ended = DriverEnd::Completed;
+        let mut waited_for_seq = None;
+        let mut missed_deadlines = 0;
         for k in 0..self.samples {
             if stop.load(Ordering::Relaxed) {
+                ended = DriverEnd::Stopped;
                 break;
             }
             let t_sample = if lockstep {
                 rt::now_ns()
             } else {
-                ticker.wait().deadline_ns.max(rt::now_ns())
+                let tick = ticker.wait();
+                missed_deadlines += u64::from(tick.lateness_ns > (period_ns / 2) as i64);
+                tick.deadline_ns.max(rt::now_ns())
             };
             self.core.sample(k, t_sample);
             let t_send = rt::now_ns();
-            port.send(self.core.seal(t_send))?;
-            // Wait for the command datagram answering sample k.
+            port.send(self.core.seal_wire(t_send))?;
+            // Wait for the command datagram answering sample k, polling the socket without
+            // blocking until a deadline on the clock (a socket timeout would round up to the
+            // kernel's tick). The last sample of a clocked run waits longer: the bridge
+            // answers it only once this driver's silence has confirmed the end of the run.
             let give_up = if lockstep {
                 t_send + timeout_ns
+            } else if self.core.is_last(k) {
+                t_sample + period_ns * 10
             } else {
                 t_sample + period_ns * 9 / 10
             };
             let (core, round_trip, command_hop) =
                 (&mut self.core, &mut self.round_trip, &mut self.command_hop);
             answer::wait_for_answer(
-                WaitPolicy::BLOCK_100_MS,
+                policy,
                 give_up,
                 stop,
                 rt::now_ns,
-                |wait_ns| {
-                    let Received::Datagram { len, from_peer } =
-                        port.recv(&mut buf, Duration::from_nanos(wait_ns))?
-                    else {
+                |_| {
+                    let Received::Datagram { len, from_peer } = port.try_recv(&mut buf)? else {
                         return Ok(None);
                     };
                     let reply = core.datagram(&buf[..len], from_peer, rt::now_ns());
@@ -231,12 +263,14 @@ impl FakeDriver {
                 || {},
             )?;
             if !self.core.answered() {
-                if lockstep && !stop.load(Ordering::Relaxed) {
-                    return Err(FakeDriverError::NoAnswer {
-                        seq: k,
-                        bridge: port.peer(),
-                        timeout_s,
-                    });
+                if stop.load(Ordering::Relaxed) {
+                    ended = DriverEnd::Stopped;
+                    break;
+                }
+                if lockstep {
+                    ended = DriverEnd::NoCommand;
+                    waited_for_seq = Some(k);
+                    break;
                 }
                 self.core.missed();
             }
@@ -250,6 +284,10 @@ impl FakeDriver {
             bind: port.local_addr(),
             bridge: port.peer(),
             samples: c.sent,
+            ended,
+            waited_for_seq,
+            missed_deadlines,
+            mac: self.mac,
             late_commands: c.late,
             bridge_safe_commands: c.bridge_safe,
             bridge_held_commands: c.bridge_held,

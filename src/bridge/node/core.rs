@@ -10,8 +10,10 @@
 
 use zerocopy::little_endian::{F64, U16, U32, U64};
 
+use crate::bridge::mac::{MacKey, TAG_LEN};
 use crate::bridge::udp_wire::{
-    self, COMMAND_LEN, CommandDatagram, FLAG_HELD, FLAG_SAFE_COMMAND, MalformedCounts, SeqGate,
+    self, COMMAND_LEN, CommandDatagram, FLAG_HELD, FLAG_SAFE_COMMAND, Malformed, MalformedCounts,
+    SensorDatagram, SeqGate, SeqVerdict,
 };
 use crate::config::io_nodes::BridgeSettings;
 use crate::config::realtime::Mode;
@@ -49,12 +51,34 @@ pub struct BridgeCounts {
     pub driver_sessions: u64,
 }
 
+/// Why [`BridgeCore::judge`] refuses a datagram: one class of [`MalformedCounts`] each.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Refusal {
+    WrongPeer,
+    Unauthenticated,
+    Malformed(Malformed),
+    Stale,
+    Jump,
+}
+
+/// A datagram [`BridgeCore::judge`] would accept.
+#[derive(Clone, Copy, Debug)]
+struct Judged {
+    d: SensorDatagram,
+    /// The driver came back after a silence numbering from elsewhere: a new session.
+    new_session: bool,
+    /// The driver was silent (or never seen) before it.
+    after_silence: bool,
+}
+
 /// The bridge without its socket and ports.
 #[derive(Clone, Debug)]
 pub struct BridgeCore {
     lockstep: bool,
     safe_u: f64,
     driver_timeout_ns: u64,
+    mac: Option<MacKey>,
+    wire: [u8; COMMAND_LEN + TAG_LEN],
     gate: SeqGate,
     seq_offset: u64,
     last_published: Option<u64>,
@@ -83,7 +107,9 @@ impl BridgeCore {
             lockstep: s.mode == Mode::Lockstep,
             safe_u: s.safe_command_v,
             driver_timeout_ns: s.driver_timeout_ns(),
-            gate: SeqGate::new(),
+            mac: None,
+            wire: [0; COMMAND_LEN + TAG_LEN],
+            gate: SeqGate::with_window(s.seq_window),
             seq_offset: 0,
             last_published: None,
             watchdog: CommandWatchdog::new(s.watchdog_periods),
@@ -120,49 +146,107 @@ impl BridgeCore {
         }
     }
 
+    /// The same core with the MAC enabled: every datagram must carry `key`'s tag, and every
+    /// answer from [`BridgeCore::answer_wire`] carries one. Not real-time.
+    pub fn with_mac(mut self, key: MacKey) -> Self {
+        self.mac = Some(key);
+        self
+    }
+
+    /// What [`BridgeCore::datagram`] would do with `bytes`, without doing it: the checks in
+    /// order — the source, the MAC tag (if enabled), the codec, then the `seq` (fresh and
+    /// within the window; after a silence of `driver_timeout_ms` a driver numbering from
+    /// an earlier `seq`, or from beyond the window, starts a new session). Real-time path.
+    fn judge(&self, bytes: &[u8], from_peer: bool, t_rx_ns: u64) -> Result<Judged, Refusal> {
+        if !from_peer {
+            return Err(Refusal::WrongPeer);
+        }
+        let bytes = match &self.mac {
+            Some(k) => k.verify(bytes).ok_or(Refusal::Unauthenticated)?,
+            None => bytes,
+        };
+        let d = *udp_wire::decode_sensor(bytes).map_err(Refusal::Malformed)?;
+        let seq = d.seq.get();
+        let after_silence = !self.present
+            || self
+                .last_rx
+                .is_some_and(|t| t_rx_ns.saturating_sub(t) > self.driver_timeout_ns);
+        let verdict = self.gate.judge(seq);
+        let new_session =
+            after_silence && self.last_published.is_some() && verdict != SeqVerdict::Fresh;
+        match verdict {
+            _ if new_session => {}
+            SeqVerdict::Fresh => {}
+            SeqVerdict::Stale => return Err(Refusal::Stale),
+            SeqVerdict::Jump => return Err(Refusal::Jump),
+        }
+        Ok(Judged {
+            d,
+            new_session,
+            after_silence,
+        })
+    }
+
+    /// Whether [`BridgeCore::datagram`] would accept `bytes` now, and if so whether it is
+    /// flagged end of run. Changes nothing, counts nothing. Real-time path.
+    pub fn peek(&self, bytes: &[u8], from_peer: bool, t_rx_ns: u64) -> Option<bool> {
+        let j = self.judge(bytes, from_peer, t_rx_ns).ok()?;
+        let n = usize::from(j.d.axis_count.get());
+        Some(
+            j.d.axes[..n]
+                .iter()
+                .any(|a| a.status.get() & STATUS_END_OF_RUN != 0),
+        )
+    }
+
+    /// Timer and triggered modes: a datagram flagged end of run was held, and another
+    /// datagram of the driver came after it, so it was not the driver's last: dropped, counted
+    /// (`unconfirmed_end_of_run`). Real-time path.
+    pub fn unconfirmed_end_of_run(&mut self) {
+        self.counts.received += 1;
+        self.malformed.unconfirmed_end_of_run += 1;
+    }
+
     /// A datagram `bytes` received at `t_rx_ns`, `from_peer` if its source is the configured
-    /// driver. Refused (counted by class, never forwarded): a wrong source, a malformed
-    /// datagram, a `seq` not newer than the last. A driver that comes back after a silence
-    /// counting from an earlier `seq` has restarted: a new session, whose samples are
-    /// published as `seq` + offset so the published `seq` keeps increasing. Returns the
-    /// sensor frame to publish (its `t_sample_ns` is `t_rx_ns`, the controller's time base).
-    /// Real-time path.
+    /// driver. Refused (counted by class, never forwarded): a wrong source, a missing or wrong
+    /// MAC tag (if enabled), a malformed datagram, a `seq` not newer than the last, a `seq`
+    /// more than `bridge.seq_window` ahead (never adopted). A driver that comes back after a
+    /// silence of `driver_timeout_ms` numbering from an earlier `seq` (or from beyond the
+    /// window) has restarted: a new session, whose samples are published as `seq` + offset
+    /// so the published `seq` keeps increasing by one. Returns the sensor frame to publish
+    /// (its `t_sample_ns` is `t_rx_ns`, the controller's time base). Real-time path.
     pub fn datagram(&mut self, bytes: &[u8], from_peer: bool, t_rx_ns: u64) -> Option<Forward<'_>> {
         self.counts.received += 1;
-        if !from_peer {
-            self.malformed.wrong_peer += 1;
-            return None;
-        }
-        let d = match udp_wire::decode_sensor(bytes) {
-            Ok(d) => *d,
-            Err(m) => {
-                self.malformed.record(m);
+        let j = match self.judge(bytes, from_peer, t_rx_ns) {
+            Ok(j) => j,
+            Err(r) => {
+                let m = &mut self.malformed;
+                match r {
+                    Refusal::WrongPeer => m.wrong_peer += 1,
+                    Refusal::Unauthenticated => m.unauthenticated += 1,
+                    Refusal::Malformed(x) => m.record(x),
+                    Refusal::Stale => m.stale_seq += 1,
+                    Refusal::Jump => m.seq_jump += 1,
+                }
                 return None;
             }
         };
+        let d = j.d;
         let driver_seq = d.seq.get();
-        let silent = self
-            .last_rx
-            .is_some_and(|t| t_rx_ns - t > self.driver_timeout_ns);
-        if !self.present || silent {
-            // A silence (counted here if the receive timeouts did not see it, e.g. other
-            // senders kept the socket busy).
-            if self.present {
-                self.counts.driver_losses += 1;
-            }
-            if let (Some(last), Some(published)) = (self.gate.last(), self.last_published)
-                && driver_seq <= last
-            {
-                self.gate = SeqGate::new();
-                self.seq_offset = published + 1 - driver_seq;
-                self.counts.driver_sessions += 1;
-            }
+        if j.after_silence && self.present {
+            // A silence the receive timeouts did not see (other senders kept the socket busy).
+            self.counts.driver_losses += 1;
         }
-        if !self.gate.accept(driver_seq) {
-            self.malformed.stale_seq += 1;
-            return None;
+        if j.new_session
+            && let Some(published) = self.last_published
+        {
+            self.gate.reset();
+            self.seq_offset = (published + 1).wrapping_sub(driver_seq);
+            self.counts.driver_sessions += 1;
         }
-        let k = driver_seq + self.seq_offset;
+        let fresh = self.gate.accept(driver_seq);
+        debug_assert!(fresh);
+        let k = driver_seq.wrapping_add(self.seq_offset);
         self.last_published = Some(k);
         self.present = true;
         self.last_rx = Some(t_rx_ns);
@@ -257,6 +341,27 @@ impl BridgeCore {
             self.counts.held += 1;
         }
         (self.answer.seal(), self.end_of_run)
+    }
+
+    /// [`BridgeCore::answer`], as it goes on the wire: with the MAC enabled, the command
+    /// datagram followed by its tag. Real-time path.
+    pub fn answer_wire(&mut self, t_command_ns: u64) -> (&[u8], bool) {
+        let (bytes, end) = self.answer(t_command_ns);
+        let bytes = *bytes;
+        self.wire[..COMMAND_LEN].copy_from_slice(&bytes);
+        let len = match &self.mac {
+            Some(k) => {
+                self.wire[COMMAND_LEN..].copy_from_slice(&k.tag(&bytes));
+                COMMAND_LEN + TAG_LEN
+            }
+            None => COMMAND_LEN,
+        };
+        (&self.wire[..len], end)
+    }
+
+    /// When the last accepted datagram arrived \[ns\].
+    pub fn last_rx_ns(&self) -> Option<u64> {
+        self.last_rx
     }
 
     /// The sensor frame of the sample being answered.

@@ -38,6 +38,7 @@ use std::time::Duration;
 use serde::Serialize;
 
 pub use self::core::{BridgeCore, BridgeCounts, Forward};
+use crate::bridge::mac::MacKey;
 use crate::bridge::socket::{self, Received, UdpPort};
 use crate::bridge::udp_wire::{MalformedCounts, RECV_BUF_LEN};
 use crate::config::closed_loop::ClosedLoopConfig;
@@ -48,6 +49,12 @@ use crate::ipc::services::{self, IpcConfig};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::rt::{self, RtReport};
 use crate::safety::CommandWatchdog;
+
+/// How the bridge polls the socket while it holds a datagram flagged end of run.
+const HOLD_POLL: WaitPolicy = WaitPolicy::Spin {
+    check_every: 1,
+    pause: answer::Pause::SleepNs(50_000),
+};
 
 /// Why the bridge stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -70,16 +77,9 @@ pub enum BridgeError {
     /// Real-time setup failed in strict mode.
     #[error(transparent)]
     Rt(#[from] rt::RtError),
-    /// Lockstep: the controller did not answer in time.
-    #[error(
-        "lockstep: no command for sample {seq} within {timeout_s} s (is the controller running with the same prefix?)"
-    )]
-    NoAnswer {
-        /// The sample waited for.
-        seq: u64,
-        /// The timeout.
-        timeout_s: f64,
-    },
+    /// The MAC key file was refused.
+    #[error(transparent)]
+    MacKey(#[from] crate::bridge::mac::MacKeyError),
     /// Writing the outputs failed.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -98,6 +98,19 @@ pub enum EndReason {
     EndOfRun,
     /// SIGINT or SIGTERM.
     Stopped,
+    /// Lockstep: the controller did not answer a forwarded sample within
+    /// `realtime.lockstep_timeout_s` (exit status 4, outputs written).
+    NoCommand,
+    /// Lockstep: the driver, once heard, sent nothing for `realtime.lockstep_timeout_s`
+    /// (exit status 4, outputs written).
+    NoSensor,
+}
+
+impl EndReason {
+    /// Whether it is a lockstep peer's timeout (`EXIT_LOCKSTEP_TIMEOUT`).
+    pub fn is_lockstep_timeout(self) -> bool {
+        matches!(self, Self::NoCommand | Self::NoSensor)
+    }
 }
 
 /// `bridge_summary.json`.
@@ -125,6 +138,10 @@ pub struct BridgeSummary {
     pub latched_samples: u64,
     /// Datagrams dropped, per class; none of them was forwarded.
     pub malformed: MalformedCounts,
+    /// Whether the datagrams carry a MAC tag (`bridge.mac_key_file`).
+    pub mac: bool,
+    /// Lockstep: the sample whose command never came, with [`EndReason::NoCommand`].
+    pub waited_for_seq: Option<u64>,
     /// Times the driver went silent for longer than `bridge.driver_timeout_ms`.
     pub driver_losses: u64,
     /// The `seq` of the last published sample.
@@ -148,6 +165,7 @@ pub struct BridgeSummary {
 /// The bridge process, built and ready to run: the shell around a [`BridgeCore`].
 pub struct Bridge {
     s: BridgeSettings,
+    mac: Option<MacKey>,
     turnaround: LatencyHistogram,
     sensor_hop: LatencyHistogram,
     rt_report: Option<RtReport>,
@@ -162,17 +180,23 @@ impl Bridge {
             | IoSettingsError::NotP1
             | IoSettingsError::FaultNeedsClock(_) => BridgeError::NoBridgeSection,
         })?;
-        Ok(Self::with_settings(s))
+        Self::with_settings(s)
     }
 
-    /// A bridge with these settings.
-    pub fn with_settings(s: BridgeSettings) -> Self {
-        Self {
+    /// A bridge with these settings; reads and checks the MAC key file if one is set
+    /// ([`MacKey::load`]).
+    pub fn with_settings(s: BridgeSettings) -> Result<Self, BridgeError> {
+        let mac = match &s.mac_key_file {
+            Some(p) => Some(MacKey::load(p)?),
+            None => None,
+        };
+        Ok(Self {
             s,
+            mac,
             turnaround: LatencyHistogram::new(),
             sensor_hop: LatencyHistogram::new(),
             rt_report: None,
-        }
+        })
     }
 
     /// Pin and prioritise the calling thread as `[bridge.rt]` says; returns the warnings.
@@ -196,27 +220,99 @@ impl Bridge {
         let sensor = services::sensor_publisher(&node, ipc).map_err(|x| e(&x))?;
         let command = services::command_subscriber(&node, ipc).map_err(|x| e(&x))?;
         let notifier = services::sensor_ready_notifier(&node, ipc).map_err(|x| e(&x))?;
+        let mac = self.mac.clone();
         let mut port = UdpPort::bind(self.s.bind, self.s.driver)?;
         ready(port.local_addr());
 
         let lockstep = self.s.mode == Mode::Lockstep;
         let wait_ns = self.s.command_wait_ns();
+        let lockstep_timeout_ns = (self.s.lockstep_timeout_s * 1e9) as u64;
+        let confirm_ns = self.s.end_confirm_ns();
         let poll = Duration::from_nanos(self.s.driver_timeout_ns().min(100_000_000));
         let policy = WaitPolicy::spin(lockstep);
         let mut core = BridgeCore::new(&self.s);
+        if let Some(k) = &mac {
+            core = core.with_mac(k.clone());
+        }
         let mut buf = [0u8; RECV_BUF_LEN];
+        // Timer and triggered: a datagram flagged end of run waits here until the driver's
+        // silence confirms it (`held` = its length and receipt instant).
+        let mut held_buf = [0u8; RECV_BUF_LEN];
+        let mut held: Option<(usize, u64)> = None;
         let mut ended = EndReason::Stopped;
+        let mut waited_for_seq = None;
 
         while !stop.load(Ordering::Relaxed) {
-            let (len, from_peer) = match port.recv(&mut buf, poll)? {
-                Received::Timeout => {
-                    core.quiet(rt::now_ns());
-                    continue;
+            // The next datagram: the held one once confirmed, or the socket's.
+            let mut release = None;
+            let (len, from_peer, t_rx) = if let Some((hlen, t_held)) = held {
+                // Poll without blocking until the confirmation deadline (the clock's, not a
+                // socket timeout's), sleeping 50 µs between polls: a spin here would starve a
+                // driver sharing the CPU at a lower priority, the very silence it waits for.
+                let got = answer::wait_for_answer(
+                    HOLD_POLL,
+                    t_held + confirm_ns,
+                    stop,
+                    rt::now_ns,
+                    |_| -> Result<_, BridgeError> {
+                        Ok(match port.try_recv(&mut buf)? {
+                            Received::Datagram { len, from_peer } => Some((len, from_peer)),
+                            Received::Timeout => None,
+                        })
+                    },
+                    || {},
+                )?;
+                match got {
+                    Waited::Answer((len, from_peer)) => {
+                        let t = rt::now_ns();
+                        if core.peek(&buf[..len], from_peer, t).is_none() {
+                            // Refused anyway (counted there); the hold goes on.
+                            let _ = core.datagram(&buf[..len], from_peer, t);
+                            continue;
+                        }
+                        // The driver spoke again: the flagged datagram was not its last.
+                        core.unconfirmed_end_of_run();
+                        held = None;
+                        (len, from_peer, t)
+                    }
+                    Waited::GaveUp => {
+                        held = None;
+                        release = Some(hlen);
+                        (hlen, true, t_held)
+                    }
+                    Waited::Stopped => break,
                 }
-                Received::Datagram { from_peer, len } => (len, from_peer),
+            } else {
+                match port.recv(&mut buf, poll)? {
+                    Received::Timeout => {
+                        let now = rt::now_ns();
+                        core.quiet(now);
+                        if lockstep
+                            && core
+                                .last_rx_ns()
+                                .is_some_and(|t| now.saturating_sub(t) > lockstep_timeout_ns)
+                        {
+                            ended = EndReason::NoSensor;
+                            break;
+                        }
+                        continue;
+                    }
+                    Received::Datagram { from_peer, len } => (len, from_peer, rt::now_ns()),
+                }
             };
-            let t_rx = rt::now_ns();
-            let Some(fwd) = core.datagram(&buf[..len], from_peer, t_rx) else {
+            if !lockstep
+                && release.is_none()
+                && core.peek(&buf[..len], from_peer, t_rx) == Some(true)
+            {
+                held_buf[..len].copy_from_slice(&buf[..len]);
+                held = Some((len, t_rx));
+                continue;
+            }
+            let bytes: &[u8] = match release {
+                Some(n) => &held_buf[..n],
+                None => &buf[..len],
+            };
+            let Some(fwd) = core.datagram(bytes, from_peer, t_rx) else {
                 continue;
             };
             self.sensor_hop.record(fwd.sensor_hop_ns);
@@ -227,7 +323,7 @@ impl Bridge {
             // Wait for command k (polling, as the plant does).
             let waited = answer::wait_for_answer(
                 policy,
-                t_rx + wait_ns,
+                rt::now_ns().max(t_rx) + wait_ns,
                 stop,
                 rt::now_ns,
                 |_| -> Result<_, BridgeError> {
@@ -242,15 +338,14 @@ impl Bridge {
                     let _ = services::update_connections(&sensor);
                 },
             )?;
-            if waited != Waited::Answer(()) && lockstep && !stop.load(Ordering::Relaxed) {
-                return Err(BridgeError::NoAnswer {
-                    seq: k,
-                    timeout_s: self.s.lockstep_timeout_s,
-                });
+            if waited == Waited::GaveUp && lockstep {
+                ended = EndReason::NoCommand;
+                waited_for_seq = Some(k);
+                break;
             }
 
             // Answer the driver: exactly one command datagram per forwarded sample.
-            let (bytes, end_of_run) = core.answer(rt::now_ns());
+            let (bytes, end_of_run) = core.answer_wire(rt::now_ns());
             port.send(bytes)?;
             self.turnaround.record(rt::now_ns() as i64 - t_rx as i64);
             if end_of_run {
@@ -272,6 +367,8 @@ impl Bridge {
             watchdog_trips: w.trips(),
             latched_samples: w.latched_periods(),
             malformed: core.malformed(),
+            mac: mac.is_some(),
+            waited_for_seq,
             driver_losses: c.driver_losses,
             last_seq: core.last_published(),
             driver_sessions: c.driver_sessions,
