@@ -155,7 +155,7 @@ impl MacKey {
 /// ignored, at least [`MIN_KEY_BYTES`] bytes.
 fn parse_hex(text: &[u8]) -> Result<Vec<u8>, String> {
     let t = text.trim_ascii();
-    if t.len() % 2 != 0 {
+    if !t.len().is_multiple_of(2) {
         return Err(format!("an odd number of hex digits ({})", t.len()));
     }
     let digit = |c: u8| -> Result<u8, String> {

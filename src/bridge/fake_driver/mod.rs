@@ -7,8 +7,12 @@
 //! trace as `ehactl demo --mode lockstep` and `ehactl sim closed-loop`. Each period: send the
 //! sensor datagram of sample k, wait for the command datagram answering it, apply it
 //! zero-order-held. In `timer` and `triggered` mode it keeps its own absolute 1 kHz clock and
-//! waits until 90 % of the period; in `lockstep` it waits up to `realtime.lockstep_timeout_s`
-//! and then fails with a clear error (UDP may drop; on loopback it does not in practice).
+//! waits until 90 % of the period (the last sample up to 10 periods: the bridge confirms the
+//! end of a clocked run by this driver's silence first); in `lockstep` it waits up to
+//! `realtime.lockstep_timeout_s` and then ends with [`DriverEnd::NoCommand`], outputs written,
+//! exit 4 (UDP may drop; on loopback it does not in practice). Every wait polls the socket
+//! without blocking against a deadline on the clock ([`crate::ipc::answer`]), never a socket
+//! receive timeout, which the kernel rounds up to its tick.
 //!
 //! Its own command watchdog, as a real driver would have: no command datagram for
 //! `bridge.driver_watchdog_periods` periods → `bridge.driver_safe_command_v`, latched and
@@ -21,8 +25,8 @@
 //!
 //! [`DriverCore`] ([`core`]) is the rig and the watchdog without socket or clock;
 //! [`FakeDriver::run`] is the shell: wait for the clock → [`DriverCore::sample`] →
-//! [`DriverCore::seal`] → send → wait for the answer ([`crate::ipc::answer`], a blocking
-//! receive into [`DriverCore::datagram`]) → [`DriverCore::end_period`] → record. Its settings
+//! [`DriverCore::seal_wire`] → send → wait for the answer ([`crate::ipc::answer`], non-blocking
+//! receives into [`DriverCore::datagram`]) → [`DriverCore::end_period`] → record. Its settings
 //! are [`FakeDriverSettings`].
 
 pub mod core;

@@ -14,10 +14,18 @@
 //! [`FLAG_HELD`](crate::bridge::udp_wire::FLAG_HELD); the command watchdog (the plant's [`CommandWatchdog`]) latches the safe
 //! command after `bridge.watchdog_periods` such samples, flags it in the command datagrams
 //! ([`FLAG_SAFE_COMMAND`](crate::bridge::udp_wire::FLAG_SAFE_COMMAND)) and in the sensor frames (`STATUS_SAFE_COMMAND_LATCHED`), until a
-//! Running controller answers again. In `lockstep` it waits `realtime.lockstep_timeout_s`
-//! and fails with a clear error if the controller never answers.
+//! Running controller answers again. In `lockstep` it waits `realtime.lockstep_timeout_s`;
+//! if the controller never answers (or the driver, once heard, falls silent that long) it
+//! ends with [`EndReason::NoCommand`] ([`EndReason::NoSensor`]): outputs written, exit 4.
 //!
-//! It ends on SIGINT/SIGTERM or after answering a sample flagged `STATUS_END_OF_RUN`. When the
+//! A `seq` more than `bridge.seq_window` ahead is refused and never adopted; with
+//! `bridge.mac_key_file` every datagram must carry the right HMAC-SHA256 tag
+//! ([`crate::bridge::mac`]), and every answer carries one.
+//!
+//! It ends on SIGINT/SIGTERM or after answering a sample flagged `STATUS_END_OF_RUN` — in
+//! lockstep at once; on a clock only once [`BridgeSettings::END_CONFIRM_PERIODS`] periods of
+//! the driver's silence confirm it (any other acceptable datagram of the driver first voids
+//! it, `unconfirmed_end_of_run`), so one forged datagram cannot end a run. When the
 //! driver goes silent it publishes nothing (the controller sees no new `seq`) and counts the
 //! loss; it keeps waiting for the driver to come back. A driver that returns after a loss
 //! counting from an earlier `seq` (restarted) starts a new session: its samples are forwarded
