@@ -9,6 +9,7 @@ use super::{
     BRIDGE, CliError, config_for_children, current_exe, load_closed_loop, parse_duration,
     stop_flag, us,
 };
+use crate::bridge::fake_driver::DriverEnd;
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::config::{ConfigError, ConfigErrors, LoadError};
@@ -94,7 +95,11 @@ fn bridge_config(
     bind: Option<SocketAddr>,
     driver: Option<SocketAddr>,
 ) -> Result<ClosedLoopConfig, CliError> {
-    let (mut cfg, _) = load_closed_loop(Some(path))?;
+    let (mut cfg, base) = load_closed_loop(Some(path))?;
+    // The MAC key file is relative to the config file's folder, as its check was.
+    if let Some(f) = cfg.bridge.as_mut().and_then(|b| b.mac_key_file.as_mut()) {
+        *f = base.join(&*f);
+    }
     if cfg.bridge.is_none() {
         return Err(LoadError::Invalid(ConfigErrors(vec![ConfigError {
             file: path.to_path_buf(),
@@ -178,6 +183,23 @@ pub fn bridge(a: &BridgeArgs) -> Result<(), CliError> {
         summary.malformed.total(),
         summary.watchdog_trips
     );
+    if summary.ended.is_lockstep_timeout() {
+        let why = match summary.waited_for_seq {
+            Some(k) => format!(
+                "no command from the controller for sample {k} within realtime.lockstep_timeout_s = {} s",
+                cfg.realtime.lockstep_timeout_s
+            ),
+            None => format!(
+                "no sensor datagram from the driver within realtime.lockstep_timeout_s = {} s",
+                cfg.realtime.lockstep_timeout_s
+            ),
+        };
+        return Err(CliError::InputTimeout(format!(
+            "bridge: lockstep: {why} (ended {:?}; outputs written to {})",
+            summary.ended,
+            a.out.display()
+        )));
+    }
     Ok(())
 }
 
@@ -207,6 +229,15 @@ pub fn fake_driver(a: &FakeDriverArgs) -> Result<(), CliError> {
         summary.round_trip.p50_ns as f64 / 1e3,
         summary.round_trip.p99_ns as f64 / 1e3
     );
+    if summary.ended == DriverEnd::NoCommand {
+        return Err(CliError::InputTimeout(format!(
+            "fake-driver: lockstep: no command datagram for sample {} from the bridge at {} within realtime.lockstep_timeout_s = {} s (ended no_command; outputs written to {})",
+            summary.waited_for_seq.unwrap_or_default(),
+            summary.bridge,
+            cfg.realtime.lockstep_timeout_s,
+            a.out.display()
+        )));
+    }
     Ok(())
 }
 

@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 
 pub use super::plan::MAX_TRACE_ROWS;
+pub use super::plan::TRACE_ROWS_LIMIT;
 use super::plan::{self, Overrides};
 use super::{CliError, load_closed_loop, parse_duration, parse_fault, stop_flag};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::faults::FaultSpec;
-pub use super::plan::TRACE_ROWS_LIMIT;
 use crate::process::controller::CONTROLLER_COLS;
 use crate::telemetry::records::{MAX_TRACE_BYTES, trace_bytes};
 

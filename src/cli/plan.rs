@@ -13,8 +13,8 @@ use crate::bridge::node::Bridge;
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::{self, Validate};
 use crate::process::controller::{CONTROLLER_COLS, Controller};
-use crate::telemetry::records::{MAX_TRACE_BYTES, trace_bytes};
 use crate::process::plant::Plant;
+use crate::telemetry::records::{MAX_TRACE_BYTES, trace_bytes};
 
 /// The most trace rows a process keeps unless `--trace-rows` says otherwise.
 pub const MAX_TRACE_ROWS: u64 = 1_000_000;

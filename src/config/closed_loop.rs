@@ -787,5 +787,12 @@ impl Validate for ClosedLoopConfig {
             let mut v = v.scope("references");
             super::reference::validate_reference_files(rc, base_dir, &mut v.scope(name));
         }
+        // The bridge's and the fake driver's MAC key file, by the rules they load it with.
+        if let Some(f) = self.bridge.as_ref().and_then(|b| b.mac_key_file.as_ref()) {
+            let key = super::mac_key::read_key(&base_dir.join(f));
+            if let Err(e) = key {
+                v.check("bridge.mac_key_file", false, e.to_string());
+            }
+        }
     }
 }
