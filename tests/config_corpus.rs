@@ -191,7 +191,9 @@ fn what_check_config_accepts_every_command_prepares() {
         );
         ran += 1;
         assert!(
-            matches!(code, Some(0) | Some(4)),
+            // 4: a lockstep peer's timeout, 5: a bad verdict (a 50 ms timer run may lose its
+            // first frames to the start-up): outcomes of the run, not refusals of its config.
+            matches!(code, Some(0) | Some(4) | Some(5)),
             "{} ({class}): `ehactl {}` exited {code:?}\n{}",
             path.display(),
             args.join(" "),

@@ -17,7 +17,7 @@ use crate::process::plant::Plant;
 use crate::telemetry::records::{MAX_TRACE_BYTES, trace_bytes};
 
 /// The most trace rows a process keeps unless `--trace-rows` says otherwise.
-pub const MAX_TRACE_ROWS: u64 = 1_000_000;
+pub const MAX_TRACE_ROWS: u64 = crate::orchestrate::children::TRACE_ROWS_CAP;
 
 /// A loaded (valid) config that the command line's flags change one at a time.
 pub struct Overrides<'a, T> {
