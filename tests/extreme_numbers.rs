@@ -377,7 +377,22 @@ fn a_simulation_too_big_for_memory_is_refused_up_front_with_the_bytes() {
             err.contains("`run.duration_s`") && err.contains("bytes"),
             "{cmd}: {err}"
         );
+        // check-config refuses the study as its one run does: the same key, the same file.
+        let err = refused(&["check-config", f], &dir, 78);
+        assert!(
+            err.contains("`run.duration_s`") && err.contains("bytes"),
+            "check-config of {preset}: {err}"
+        );
     }
+    // A closed-loop config also serves the real-time processes (their trace is bounded):
+    // check-config accepts it and says that `sim closed-loop` alone refuses it.
+    let o = ehactl(&["check-config", file.to_str().unwrap()], &dir);
+    assert_eq!(o.status.code(), Some(0));
+    let note = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        note.contains("sim closed-loop") && note.contains("bytes"),
+        "{note}"
+    );
     assert!(
         !dir.join("out").exists(),
         "a refused simulation wrote outputs"

@@ -212,7 +212,9 @@ fn wait(child: &mut Child, bound: Duration, what: &str) -> ExitStatus {
 /// One interruption: `sig` to `cmd` in `mode` once its controller runs.
 fn interrupt(cmd: &'static str, mode: &'static str, sig: &'static str) {
     let name = format!("{cmd}-{mode}-{sig}");
-    let duration = if mode == "lockstep" { "300s" } else { "120s" };
+    // Lockstep runs as fast as the two processes can: give it the longest run the range
+    // allows, so that the signal always lands mid-run.
+    let duration = if mode == "lockstep" { "720h" } else { "120s" };
     let (dir, out, mut orch) = start(&name, cmd, mode, duration);
     await_running(&mut orch.0, &out, &dir);
     signal(orch.0.id(), sig);
@@ -293,7 +295,7 @@ fn a_signal_stops_the_children_controller_first_and_the_run_folder_is_written() 
 /// kernel (their parent-death signal), write their outputs and end by themselves.
 #[test]
 fn children_end_by_themselves_with_their_outputs_when_the_orchestrator_is_killed() {
-    let (dir, out, mut orch) = start("sigkill", "demo", "lockstep", "300s");
+    let (dir, out, mut orch) = start("sigkill", "demo", "lockstep", "720h");
     await_running(&mut orch.0, &out, &dir);
     orch.0.kill().unwrap();
     orch.0.wait().unwrap();

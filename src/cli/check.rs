@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::{CliError, Context};
+use super::{CliError, Context, MANIPULATOR, OBSERVERS, over_budget};
 use crate::config;
 use crate::ipc::service_table::service_table;
 use crate::ipc::wire::layout_table;
@@ -42,6 +42,27 @@ pub struct WireLayoutArgs {
 /// the effective config.
 pub fn check_config(a: &CheckConfigArgs) -> Result<(), CliError> {
     let kind = config::check_file(&a.file)?;
+    // The offline studies' memory plan is part of their run: a study over it is refused here
+    // as `sim` would refuse it. A closed-loop config also serves the real-time processes,
+    // whose trace is bounded, so there the plan is a note about `sim closed-loop` alone.
+    let file = Some(a.file.as_path());
+    match &kind {
+        config::Kind::ObserverStudy(c) => crate::sim::observers::memory_bytes(c)
+            .check()
+            .map(drop)
+            .map_err(|e| over_budget(&e, None, file, OBSERVERS))?,
+        config::Kind::Manipulator(c) => crate::sim::manipulator::memory_bytes(c)
+            .check()
+            .map(drop)
+            .map_err(|e| over_budget(&e, None, file, MANIPULATOR))?,
+        config::Kind::ClosedLoop(c) => {
+            if let Err(e) = crate::sim::closed_loop::memory_bytes(c).check() {
+                eprintln!(
+                    "note: valid for the real-time processes, but `ehactl sim closed-loop` refuses it: {e}"
+                );
+            }
+        }
+    }
     match kind.to_toml() {
         Ok(s) => print!("{s}"),
         Err(e) => eprintln!("(cannot print the effective config: {e})"),
