@@ -49,15 +49,15 @@ pub enum Range {
 /// generous and so that the arithmetic on values inside it stays exact and the memory a run
 /// allocates stays bounded:
 ///
-/// - times are at most [`MAX_RUN_S`] (30 days) and sample periods at least
-///   [`MIN_SAMPLE_PERIOD_S`] (1 µs), so a run has at most 2.6e12 samples: a sample index, a
+/// - times are at most [`MAX_RUN_S`](bounds::MAX_RUN_S) (30 days) and sample periods at least
+///   [`MIN_SAMPLE_PERIOD_S`](bounds::MIN_SAMPLE_PERIOD_S) (1 µs), so a run has at most 2.6e12 samples: a sample index, a
 ///   nanosecond time stamp (≤ 2.6e15 ns) and `k·T_s` all stay below 2^53, exact in an `f64`,
 ///   and far from `u64::MAX`; `Duration::from_secs_f64` of any of them cannot panic;
-/// - timeouts are at most [`MAX_TIMEOUT_S`] (an hour);
+/// - timeouts are at most [`MAX_TIMEOUT_S`](bounds::MAX_TIMEOUT_S) (an hour);
 /// - physical magnitudes are bounded per unit, orders of magnitude beyond any hydraulic rig
 ///   (voltages ±1e3 V, pressures 1e12 Pa, masses 1e6 kg, lengths 1e3 m, rates 1e7 1/s, …), so
 ///   that the products of two or three of them in the models stay far from `f64::MAX`;
-/// - counts of frames, cycles and samples are at most [`MAX_COUNT`] (1e9).
+/// - counts of frames, cycles and samples are at most [`MAX_COUNT`](bounds::MAX_COUNT) (1e9).
 ///
 /// The memory a run needs is checked separately, before it starts, against what the ranges
 /// allow (`sim::budget`).
