@@ -161,28 +161,6 @@ fn free_ports() -> (u16, u16) {
     )
 }
 
-/// `config/bridge.toml` with `bind` and `driver` replaced, written into `dir`.
-fn bridge_config(dir: &Path, bind: SocketAddr, driver: SocketAddr, extra: &str) -> PathBuf {
-    let src = std::fs::read_to_string(common::root().join("config/bridge.toml")).unwrap();
-    let mut out = String::new();
-    for line in src.lines() {
-        if line.starts_with("bind = ") {
-            out += &format!("bind = \"{bind}\"\n");
-        } else if line.starts_with("driver = ") {
-            out += &format!("driver = \"{driver}\"\n");
-        } else {
-            out += line;
-            out.push('\n');
-            if line == "[bridge]" {
-                out += extra;
-            }
-        }
-    }
-    let p = dir.join("bridge.toml");
-    std::fs::write(&p, out).unwrap();
-    p
-}
-
 fn loopback(port: u16) -> SocketAddr {
     SocketAddr::from(([127, 0, 0, 1], port))
 }
@@ -244,7 +222,7 @@ fn a_lockstep_run_through_the_udp_bridge_reproduces_the_simulated_plant_bit_for_
     let _s = serial();
     let dir = common::scratch("bridge-lockstep");
     let (pb, pd) = free_ports();
-    let cfg = bridge_config(&dir, loopback(pb), loopback(pd), "");
+    let cfg = common::bridge_config(&dir, loopback(pb), loopback(pd), "");
     let cfg = cfg.to_str().unwrap();
     let o = ehactl(
         &[
@@ -316,7 +294,7 @@ fn malformed_datagrams_are_counted_by_class_and_never_forwarded() {
     let bport = UdpSocket::bind("127.0.0.1:0").unwrap();
     let baddr = bport.local_addr().unwrap();
     drop(bport);
-    let cfg = bridge_config(&dir, baddr, driver.local_addr().unwrap(), "");
+    let cfg = common::bridge_config(&dir, baddr, driver.local_addr().unwrap(), "");
     let pre = prefix("malformed");
     let log = dir.join("bridge.log");
     let mut bridge = Guard(
@@ -468,7 +446,7 @@ fn bridge_config_errors_name_the_file_line_and_key() {
     assert!(err.contains("rig.toml:1:1: key `bridge`"), "{err}");
 
     let (pb, pd) = free_ports();
-    let cfg = bridge_config(
+    let cfg = common::bridge_config(
         &dir,
         loopback(pb),
         loopback(pd),
@@ -684,7 +662,7 @@ impl Chain {
     fn start(name: &str, driver_duration: &str, controller_duration: &str) -> Self {
         let dir = common::scratch(name);
         let (pb, pd) = free_ports();
-        let cfg = bridge_config(&dir, loopback(pb), loopback(pd), "");
+        let cfg = common::bridge_config(&dir, loopback(pb), loopback(pd), "");
         let cfg = cfg.to_str().unwrap().to_string();
         let pre = prefix(name);
         let proc = |what: &str, extra: &[&str]| {
@@ -1003,7 +981,7 @@ fn the_chain_runs_across_two_network_namespaces_joined_by_a_veth_pair() {
         }
     };
     let dir = common::scratch("bridge-netns");
-    let cfg = bridge_config(
+    let cfg = common::bridge_config(
         &dir,
         "10.77.0.1:47100".parse().unwrap(),
         "10.77.0.2:47101".parse().unwrap(),

@@ -94,24 +94,10 @@ fn loopback(port: u16) -> SocketAddr {
 /// `config/bridge.toml` with `bind` and `driver` replaced, `extra` added to `[bridge]`, and
 /// a `[realtime]` lockstep timeout of 1 s; written into `dir`.
 fn config(dir: &Path, bind: SocketAddr, driver: SocketAddr, extra: &str) -> PathBuf {
-    let src = std::fs::read_to_string(common::root().join("config/bridge.toml")).unwrap();
-    let mut out = String::new();
-    for line in src.lines() {
-        if line.starts_with("bind = ") {
-            out += &format!("bind = \"{bind}\"\n");
-        } else if line.starts_with("driver = ") {
-            out += &format!("driver = \"{driver}\"\n");
-        } else {
-            out += line;
-            out.push('\n');
-            if line == "[bridge]" {
-                out += extra;
-            }
-        }
-    }
-    out += "\n[realtime]\nlockstep_timeout_s = 1.0\n";
-    let p = dir.join("bridge.toml");
-    std::fs::write(&p, out).unwrap();
+    let p = common::bridge_config(dir, bind, driver, extra);
+    let mut text = std::fs::read_to_string(&p).unwrap();
+    text += "\n[realtime]\nlockstep_timeout_s = 1.0\n";
+    std::fs::write(&p, text).unwrap();
     p
 }
 

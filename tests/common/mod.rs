@@ -97,3 +97,31 @@ pub fn leaf_keys(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
         _ => out.push(prefix.to_string()),
     }
 }
+
+/// `config/bridge.toml` with `bind` and `driver` replaced and `extra` added to `[bridge]`,
+/// written into `dir` as `bridge.toml`.
+pub fn bridge_config(
+    dir: &Path,
+    bind: std::net::SocketAddr,
+    driver: std::net::SocketAddr,
+    extra: &str,
+) -> PathBuf {
+    let src = std::fs::read_to_string(root().join("config/bridge.toml")).unwrap();
+    let mut out = String::new();
+    for line in src.lines() {
+        if line.starts_with("bind = ") {
+            out += &format!("bind = \"{bind}\"\n");
+        } else if line.starts_with("driver = ") {
+            out += &format!("driver = \"{driver}\"\n");
+        } else {
+            out += line;
+            out.push('\n');
+            if line == "[bridge]" {
+                out += extra;
+            }
+        }
+    }
+    let p = dir.join("bridge.toml");
+    std::fs::write(&p, out).unwrap();
+    p
+}
