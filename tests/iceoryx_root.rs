@@ -84,6 +84,51 @@ fn is_root() -> bool {
         .unwrap_or(false)
 }
 
+/// Starts `roles[i % 2]` for each `i` of `starts` and kills it once its setup has written
+/// `1 + i % 8` entries more than the root held (node files, service files, tags), or when it
+/// stops changing the root; how many kills left the root other than `clean`.
+fn kill_starts(
+    dir: &Path,
+    root: &Path,
+    cfg: &Path,
+    starts: std::ops::Range<usize>,
+    clean: &[String],
+) -> usize {
+    let mut dirty_after = 0;
+    for i in starts {
+        let role = if i % 2 == 0 { "controller" } else { "plant" };
+        let before = tree(root).len();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_ehactl"))
+            .args([
+                role,
+                "--config",
+                cfg.to_str().unwrap(),
+                "--mode",
+                "lockstep",
+            ])
+            .args(["--out", &format!("killed/{i}")])
+            .current_dir(dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let want = before + 1 + i % 8;
+        let give_up = Instant::now() + Duration::from_secs(1);
+        while tree(root).len() < want && Instant::now() < give_up {
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        child.kill().unwrap_or(());
+        child.wait().unwrap();
+        if tree(root) != clean {
+            dirty_after += 1;
+        }
+    }
+    dirty_after
+}
+
 #[test]
 fn thirty_starts_killed_mid_setup_leave_the_root_as_a_clean_run_does() {
     let dir = scratch("iox-root-kills");
@@ -99,40 +144,7 @@ fn thirty_starts_killed_mid_setup_leave_the_root_as_a_clean_run_does() {
         "a clean run leaves its folders only"
     );
 
-    // Each start is killed once its setup has written `1 + i % 8` entries more than the
-    // root held (node files, service files, tags), or when it stops changing the root.
-    let mut dirty_after = 0;
-    for i in 0..30 {
-        let role = if i % 2 == 0 { "controller" } else { "plant" };
-        let before = tree(&root).len();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_ehactl"))
-            .args([
-                role,
-                "--config",
-                cfg.to_str().unwrap(),
-                "--mode",
-                "lockstep",
-            ])
-            .args(["--out", &format!("killed/{i}")])
-            .current_dir(&dir)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let want = before + 1 + i % 8;
-        let give_up = Instant::now() + Duration::from_secs(1);
-        while tree(&root).len() < want && Instant::now() < give_up {
-            if child.try_wait().unwrap().is_some() {
-                break;
-            }
-            std::thread::sleep(Duration::from_micros(200));
-        }
-        child.kill().unwrap_or(());
-        child.wait().unwrap();
-        if tree(&root) != clean {
-            dirty_after += 1;
-        }
-    }
+    let dirty_after = kill_starts(&dir, &root, &cfg, 0..30, &clean);
     assert!(
         dirty_after > 0,
         "no kill left anything behind: the test did not exercise the clean-up"
@@ -317,6 +329,154 @@ fn the_clean_up_of_a_later_start_leaves_a_running_controller_alone() {
         assert!(
             !stderr.contains("ipc: cleaned"),
             "a live node was cleaned: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn four_demos_started_at_once_on_one_root_each_succeed_while_all_clean_it() {
+    let dir = scratch("iox-root-parallel");
+    let root = dir.join("root");
+    let cfg = config(&dir, &root, "");
+    let (o, _) = demo(&dir, &cfg, "clean");
+    ok(&o);
+    let clean = tree(&root);
+
+    // Each round: killed starts leave dead and half-made nodes, services and tags; then four
+    // demos (each its own prefix, one root) start together, so eight processes clean the same
+    // leftovers while the others create their nodes, services and ports. None may take a
+    // live peer's files for dead.
+    for round in 0..3 {
+        kill_starts(&dir, &root, &cfg, round * 8..round * 8 + 8, &clean);
+        let runs: Vec<_> = (0..4)
+            .map(|k| {
+                let (dir, cfg) = (dir.clone(), cfg.clone());
+                std::thread::spawn(move || demo(&dir, &cfg, &format!("par/{round}-{k}")))
+            })
+            .collect();
+        for (k, run) in runs.into_iter().enumerate() {
+            let (o, text) = run.join().unwrap();
+            assert!(o.status.success(), "round {round}, demo {k}:\n{text}");
+            assert!(
+                !text.contains("[W]"),
+                "round {round}, demo {k} printed an iceoryx2 warning:\n{text}"
+            );
+        }
+        assert_eq!(tree(&root), clean, "the root after round {round}");
+    }
+}
+
+/// The number in the name of a service's dynamic-config segment: its unique id, from the
+/// `[unique_service_id]` table of its static config (`unique_value` high, `payload_value` low).
+fn service_id(static_config: &str) -> u128 {
+    let table = static_config
+        .split("[unique_service_id]")
+        .nth(1)
+        .expect("a unique_service_id table");
+    let value = |key: &str| -> u128 {
+        table
+            .lines()
+            .find_map(|l| {
+                l.strip_prefix(key)?
+                    .trim()
+                    .strip_prefix('=')?
+                    .trim()
+                    .parse()
+                    .ok()
+            })
+            .unwrap_or_else(|| panic!("{key} in {table}"))
+    };
+    (value("unique_value") << 64) | value("payload_value")
+}
+
+#[test]
+fn a_segment_left_empty_and_a_tag_left_unfinished_by_killed_starts_do_not_stop_the_next() {
+    let dir = scratch("iox-root-empty-segment");
+    let root = dir.join("root");
+    let cfg = config(&dir, &root, "");
+    let (o, _) = demo(&dir, &cfg, "clean");
+    ok(&o);
+    let clean = tree(&root);
+
+    // A lockstep controller with all its services up (it answers `status` while it waits for
+    // its first sensor frame), killed there.
+    let mut controller = Command::new(env!("CARGO_BIN_EXE_ehactl"))
+        .args(["controller", "--config", cfg.to_str().unwrap()])
+        .args(["--mode", "lockstep", "--out", "ctl"])
+        .current_dir(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let status = ehactl(
+        &[
+            "status",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--timeout-s",
+            "10",
+        ],
+        &dir,
+    );
+    controller.kill().unwrap();
+    controller.wait().unwrap();
+    ok(&status);
+
+    // What a start killed between creating a service's dynamic config and sizing it leaves:
+    // the segment, 0 bytes long, still in its creation mode (write-only). iceoryx2 0.10 waits
+    // for it to get a size without end, so the clean-up of the dead controller hung.
+    let service = std::fs::read_dir(root.join("services"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "service"))
+        .expect("the dead controller's services");
+    let id = service_id(&std::fs::read_to_string(&service).unwrap());
+    let segment = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .ends_with(&format!("_{id}.dynamic"))
+        })
+        .unwrap_or_else(|| panic!("the dynamic config of {}", service.display()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&segment)
+        .unwrap()
+        .set_len(0)
+        .unwrap();
+    std::fs::set_permissions(&segment, std::fs::Permissions::from_mode(0o200)).unwrap();
+    // And what a start killed while writing a port tag leaves: the tag, still owner-writable.
+    // iceoryx2 skips it, removes the node's details and then fails on the folder.
+    let node = std::fs::read_dir(root.join("nodes"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.is_dir())
+        .expect("the dead controller's node folder");
+    let tag = node.join("iox2_158456568306478053121578777468.port_tag");
+    std::fs::write(&tag, b"").unwrap();
+    std::fs::set_permissions(&tag, std::fs::Permissions::from_mode(0o600)).unwrap();
+
+    let (o, text) = demo(&dir, &cfg, "after");
+    ok(&o);
+    assert_eq!(tree(&root), clean, "the root after the next run:\n{text}");
+    assert!(
+        !text.contains("[W]"),
+        "the next run printed an iceoryx2 warning:\n{text}"
+    );
+    assert!(text.contains("1 unfinished tag(s)"), "{text}");
+    // Only root opens a write-only segment (and waits on it); any other user is refused and
+    // iceoryx2 removes the service as corrupted.
+    if is_root() {
+        assert!(!segment.exists(), "{} is left", segment.display());
+        assert!(
+            text.contains("1 unfinished shared-memory segment(s)"),
+            "{text}"
         );
     }
 }

@@ -13,13 +13,16 @@
 //! * [`clean`]: what processes killed mid-setup left behind. iceoryx2 cleans a dead node
 //!   only when its monitor says dead and its details file is there; a process killed while
 //!   creating its node, or while cleaning another one, or between a service's first file and
-//!   its contents, leaves files that no later start removes (and one that makes every later
-//!   open of that service fail with `HangsInCreation`). [`clean`] removes them: see
-//!   [`Cleaned`] for each kind and the rule that proves its owner dead.
+//!   its contents, or between creating a shared-memory segment and sizing it, leaves files
+//!   that no later start removes (one makes every later open of that service fail with
+//!   `HangsInCreation`, an empty segment makes iceoryx2 wait for ever). [`clean`] removes
+//!   them: see [`Cleaned`] for each kind and the rule that proves its owner dead, also while
+//!   other processes start on the same root.
 //!
 //! Neither runs on a real-time path: they read directories and remove files.
 
 use std::fmt;
+use std::os::unix::ffi::OsStrExt;
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
@@ -212,14 +215,26 @@ pub struct Cleaned {
     /// every service, services they alone held are removed, their files go.
     pub dead_nodes: u32,
     /// Dead nodes iceoryx2 cannot remove: a process killed while creating its node (a node
-    /// folder without a monitor, or a monitor still in its starting state) whose details (or,
-    /// while those are unfinished, its id) name a process that no longer exists, or a node whose details or folder a killed cleaner
+    /// folder without a monitor, or a monitor still in its starting state) whose id and
+    /// details (once written) both name a process that no longer exists, or a node whose details or folder a killed cleaner
     /// had already removed. Their services are first left through iceoryx2 with this root's
     /// config; then their files are removed.
     pub half_nodes: u32,
     /// Listener sockets in the root whose port id names a process that no longer exists:
     /// the listener was killed before its port tag was written, so no clean-up knew of it.
     pub event_sockets: u32,
+    /// Unfinished shared-memory segments: a service's dynamic config or a connection (in
+    /// `/dev/shm`, named by an id of a service file or port tag in this root) still 0 bytes
+    /// long and open in no process. Its creator was killed between creating it and sizing
+    /// it; iceoryx2 0.10 waits without end for such a segment to get a size (as root, who
+    /// may open its write-only creation mode), so the clean-up of the dead node that used it
+    /// and every open of its service would hang. A live creator keeps the segment open from
+    /// its creation until it is sized, hence the proof.
+    pub unfinished_segments: u32,
+    /// Tags still in their creation mode in the folder of a dead node: it was killed while
+    /// writing a port or service tag, before it made anything that tag names. iceoryx2 skips
+    /// such tags, removes the details and then fails on the folder that is not empty.
+    pub unfinished_tags: u32,
     /// Dead nodes that could not be removed (permissions, or another process is cleaning
     /// them now); left for a later start.
     pub failed: u32,
@@ -240,6 +255,13 @@ impl fmt::Display for Cleaned {
              file(s), {} stale listener socket(s)",
             self.dead_nodes, self.half_nodes, self.unfinished_services, self.event_sockets
         )?;
+        if self.unfinished_segments > 0 || self.unfinished_tags > 0 {
+            write!(
+                f,
+                ", {} unfinished shared-memory segment(s), {} unfinished tag(s)",
+                self.unfinished_segments, self.unfinished_tags
+            )?;
+        }
         if self.failed > 0 {
             write!(f, "; {} dead node(s) left (not removable now)", self.failed)?;
         }
@@ -271,10 +293,66 @@ fn id_pid(id: u128) -> u32 {
     (id >> 64) as u32
 }
 
+/// Where glibc's `shm_open` keeps POSIX shared memory: iceoryx2's dynamic service configs,
+/// connections and data segments (named `{prefix}{type hash}_{id}{suffix}`, for every root).
+const SHM_DIR: &str = "/dev/shm";
+
+/// A service's unique id, from its static config file (`[unique_service_id]`: the two
+/// halves of iceoryx2 0.10's `UniqueId`, `repr(C)` payload then unique value, read as one
+/// little-endian `u128`); the number in its dynamic config's segment name.
+fn service_id(file: &Path) -> Option<u128> {
+    let t = std::fs::read_to_string(file).ok()?;
+    let v: toml::Table = toml::from_str(&t).ok()?;
+    let id = v.get("unique_service_id")?.as_table()?;
+    let half = |k: &str| u64::try_from(id.get(k)?.as_integer()?).ok();
+    Some((u128::from(half("unique_value")?) << 64) | u128::from(half("payload_value")?))
+}
+
+/// Which of `wanted` some process has open, by its file descriptors in `/proc`; `None` when
+/// a process could not be looked at (then none is proven closed).
+fn held_open(wanted: &[PathBuf]) -> Option<Vec<PathBuf>> {
+    let mut held = Vec::new();
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        if !e.file_name().as_bytes().iter().all(u8::is_ascii_digit) {
+            continue;
+        }
+        let fds = match std::fs::read_dir(e.path().join("fd")) {
+            Ok(fds) => fds,
+            // It ended meanwhile.
+            Err(err) if err.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(_) => return None,
+        };
+        for fd in fds.flatten() {
+            if let Ok(target) = std::fs::read_link(fd.path())
+                && wanted.contains(&target)
+                && !held.contains(&target)
+            {
+                held.push(target);
+            }
+        }
+    }
+    Some(held)
+}
+
+/// The id numbers at the end of an iceoryx2 segment name without prefix and suffix
+/// (`{type hash}_{id}` or `{type hash}_{sender}_{receiver}`), last first.
+fn trailing_ids(rest: &str, n: usize) -> Option<Vec<u128>> {
+    let ids: Vec<u128> = rest
+        .rsplit('_')
+        .take(n)
+        .map_while(|p| p.parse().ok())
+        .collect();
+    (ids.len() == n && rest.matches('_').count() >= n).then_some(ids)
+}
+
 /// Removes what dead processes left in the root of `config` (see [`Cleaned`]). Call before
 /// creating this process's node. iceoryx2's own log is lowered to errors meanwhile, so that
 /// its per-file warnings about what is being removed do not reach stderr; the caller prints
 /// one line with the result instead.
+///
+/// Every rule holds while other processes start on the same root: a live process is never
+/// taken for dead (its monitor, or its process id, or its open descriptor says so), and
+/// what a live process is still creating is left alone.
 pub fn clean(config: &Config) -> Cleaned {
     let mut out = Cleaned::default();
     let [root_dir, services_dir, nodes_dir] = folders(config);
@@ -282,26 +360,76 @@ pub fn clean(config: &Config) -> Cleaned {
     let prefix = String::from_utf8_lossy(g.prefix.as_bytes()).into_owned();
     let suffix =
         |s: &iceoryx2::prelude::FileName| String::from_utf8_lossy(s.as_bytes()).into_owned();
-    let (service_suffix, tag_suffix, monitor_suffix, details_suffix) = (
+    let (service_suffix, tag_suffix, port_tag_suffix, monitor_suffix, details_suffix) = (
         suffix(&g.service.static_config_storage_suffix),
         suffix(&g.node.service_tag_suffix),
+        suffix(&g.node.port_tag_suffix),
         suffix(&g.node.monitor_suffix),
         suffix(&g.node.static_config_suffix),
+    );
+    let (dynamic_suffix, connection_suffix) = (
+        suffix(&g.service.dynamic_config_storage_suffix),
+        suffix(&g.service.connection_suffix),
     );
 
     // Unfinished service files are read before the nodes are listed: a creator writes its
     // service tag before the file, so a living creator is listed alive below.
-    let unfinished: Vec<(PathBuf, String)> = names(&services_dir)
-        .into_iter()
+    let mut unfinished = Vec::new();
+    let mut service_ids = Vec::new();
+    for n in names(&services_dir) {
+        let Some(hash) = n
+            .strip_prefix(&prefix)
+            .and_then(|r| r.strip_suffix(&service_suffix))
+        else {
+            continue;
+        };
+        let p = services_dir.join(&n);
+        let Ok(m) = std::fs::symlink_metadata(&p) else {
+            continue;
+        };
+        if !m.is_file() {
+            continue;
+        }
+        if m.mode() & 0o200 != 0 {
+            unfinished.push((p, hash.to_owned()));
+        } else if let Some(id) = service_id(&p) {
+            service_ids.push(id);
+        }
+    }
+
+    // Zero-byte segments of this root's services and ports, this user's. A creator holds
+    // its segment open from `shm_open` until it has sized it, so one open nowhere (looked
+    // at after it was seen empty) and still empty afterwards has a dead creator.
+    let port_ids: Vec<u128> = names(&nodes_dir)
+        .iter()
+        .flat_map(|node| names(&nodes_dir.join(node)))
         .filter_map(|n| {
-            let hash = n
-                .strip_prefix(&prefix)?
-                .strip_suffix(&service_suffix)?
-                .to_owned();
-            let p = services_dir.join(&n);
-            let m = std::fs::symlink_metadata(&p).ok()?;
-            (m.is_file() && m.mode() & 0o200 != 0).then_some((p, hash))
+            n.strip_prefix(&prefix)?
+                .strip_suffix(&port_tag_suffix)?
+                .parse()
+                .ok()
         })
+        .collect();
+    let me = euid();
+    let empty = |p: &Path| {
+        std::fs::symlink_metadata(p).is_ok_and(|m| m.is_file() && m.len() == 0 && m.uid() == me)
+    };
+    let segments: Vec<PathBuf> = names(Path::new(SHM_DIR))
+        .into_iter()
+        .filter(|n| {
+            let Some(rest) = n.strip_prefix(&prefix) else {
+                return false;
+            };
+            if let Some(r) = rest.strip_suffix(&dynamic_suffix) {
+                trailing_ids(r, 1).is_some_and(|ids| service_ids.contains(&ids[0]))
+            } else if let Some(r) = rest.strip_suffix(&connection_suffix) {
+                trailing_ids(r, 2).is_some_and(|ids| ids.iter().any(|i| port_ids.contains(i)))
+            } else {
+                false
+            }
+        })
+        .map(|n| Path::new(SHM_DIR).join(n))
+        .filter(|p| empty(p))
         .collect();
 
     let mut alive = Vec::new();
@@ -330,6 +458,29 @@ pub fn clean(config: &Config) -> Cleaned {
         }
     }
 
+    // A process stuck opening such a segment (one that started before it was found) holds
+    // it for a few microseconds of every millisecond: look again a few times. A live creator
+    // holds it throughout, so one look that finds it open nowhere is the proof.
+    let mut left = segments;
+    for _ in 0..5 {
+        let Some(held) = held_open(&left) else {
+            break;
+        };
+        left.retain(|p| {
+            if held.contains(p) {
+                return true;
+            }
+            if empty(p) && std::fs::remove_file(p).is_ok() {
+                out.unfinished_segments += 1;
+            }
+            false
+        });
+        if left.is_empty() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+
     let details_of = |id: u128| {
         nodes_dir
             .join(id.to_string())
@@ -337,6 +488,18 @@ pub fn clean(config: &Config) -> Cleaned {
     };
     for node in dead {
         let id = *node.id();
+        // The monitor says dead: nothing writes these tags any more.
+        let folder = nodes_dir.join(id.value().to_string());
+        for n in names(&folder) {
+            let tag = n.ends_with(&tag_suffix) || n.ends_with(&port_tag_suffix);
+            let p = folder.join(&n);
+            if tag
+                && std::fs::symlink_metadata(&p).is_ok_and(|m| m.is_file() && m.mode() & 0o200 != 0)
+                && std::fs::remove_file(&p).is_ok()
+            {
+                out.unfinished_tags += 1;
+            }
+        }
         let complete = details_of(id.value()).is_file();
         let result = if complete {
             node.try_remove_stale_resources()
@@ -367,7 +530,7 @@ pub fn clean(config: &Config) -> Cleaned {
     }
 
     // Nodes iceoryx2 does not list as alive or dead: a folder without a monitor, or a monitor
-    // still starting. Removed when the process their details name is gone.
+    // still starting. Removed when the process they name is gone.
     let mut others: Vec<u128> = names(&nodes_dir)
         .iter()
         .filter_map(|n| {
@@ -380,10 +543,11 @@ pub fn clean(config: &Config) -> Cleaned {
     others.sort_unstable();
     others.dedup();
     for id in others {
-        // The details name the process; while they are still being written (or when a
-        // killed cleaner removed them) the node's id does.
-        let pid = details_pid(&details_of(id)).unwrap_or(id_pid(id));
-        let gone = !process_exists(pid);
+        // The node's id names the process as this `/proc` numbers it (iceoryx2 takes the
+        // host's pid); the details, once written, as the process itself sees it (they differ
+        // in a pid namespace). Both must be gone.
+        let gone = !process_exists(id_pid(id))
+            && details_pid(&details_of(id)).is_none_or(|pid| !process_exists(pid));
         if gone && remove_node_files(&nodes_dir, &prefix, &monitor_suffix, id) {
             out.half_nodes += 1;
         }
