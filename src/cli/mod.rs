@@ -389,12 +389,7 @@ pub fn config_for_children(
 /// SIGINT, SIGTERM and SIGHUP set the returned flag; the loops poll it at their cycle
 /// boundary (a closed terminal stops a process as Ctrl-C does: safe command, outputs).
 pub fn stop_flag() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>, CliError> {
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for sig in crate::rt::STOP_SIGNALS {
-        signal_hook::flag::register(sig, std::sync::Arc::clone(&stop))
-            .context("installing the signal handlers")?;
-    }
-    Ok(stop)
+    crate::rt::stop_flag().context("installing the signal handlers")
 }
 
 /// This executable, for the child processes of the orchestrating commands.

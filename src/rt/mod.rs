@@ -40,5 +40,5 @@ pub use setup::{
     DMA_LATENCY_PATH, DmaLatencyError, DmaLatencyGuard, RtConfig, RtConfigError, RtError, RtReport,
     StepOutcome, policy_of_current_thread, setup_current_thread, step,
 };
-pub use signals::{SIGKILL, SIGTERM, STOP_SIGNALS, StopSignals, signal_name};
+pub use signals::{SIGKILL, SIGTERM, STOP_SIGNALS, StopSignals, signal_name, stop_flag};
 pub use sys::{die_with_parent, send_signal, terminate};

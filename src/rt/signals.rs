@@ -1,8 +1,9 @@
-//! The signals that ask an orchestrating process to stop (SIGINT, SIGTERM, SIGHUP), caught
-//! once per process: the handler (signal-hook, async-signal-safe) only stores the signal's
-//! number, which the orchestrator polls between its waits.
+//! The signals that ask a process to stop (SIGINT, SIGTERM, SIGHUP): caught once per process
+//! by an orchestrator ([`StopSignals`]), whose handler (signal-hook, async-signal-safe) only
+//! stores the signal's number, which it polls between its waits; and by a real-time process
+//! ([`stop_flag`]), whose loop reads the flag at its cycle boundary.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
 /// The signals that stop a run, by number.
@@ -41,6 +42,16 @@ impl StopSignals {
             n => i32::try_from(n).ok(),
         }
     }
+}
+
+/// A flag that SIGINT, SIGTERM and SIGHUP set from now on (the loops of the controller, the
+/// plant, the bridge and the fake driver poll it at their cycle boundary). Not real-time.
+pub fn stop_flag() -> std::io::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in STOP_SIGNALS {
+        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+    }
+    Ok(stop)
 }
 
 /// A signal's name (`SIGINT`), or `signal N`.
