@@ -306,6 +306,32 @@ pub(crate) fn wind_down(how: Watch, kids: &mut [Kid]) {
     stop_all(kids);
 }
 
+/// When both the I/O side's trace and the controller's were written: merge them ([`merge`])
+/// into `out/trace.csv` and its plot; the merged rows (`None` when a trace is missing) and
+/// the tracking figures (zero then).
+pub(crate) fn write_merged(
+    io_trace: &Path,
+    controller_trace: &Path,
+    transient_s: f64,
+    duration_s: f64,
+    out: &Path,
+) -> Result<(Option<usize>, DemoTracking), DemoError> {
+    if !(io_trace.is_file() && controller_trace.is_file()) {
+        return Ok((None, DemoTracking::default()));
+    }
+    let (trace, tr) = merge(io_trace, controller_trace, transient_s, duration_s)?;
+    let p = out.join("trace.csv");
+    let io = |source| DemoError::Io {
+        path: p.clone(),
+        source,
+    };
+    trace
+        .write_csv(std::fs::File::create(&p).map_err(io)?)
+        .map_err(io)?;
+    plot(&trace, &["default".to_string()], out)?;
+    Ok((Some(trace.len()), tr))
+}
+
 /// Run both processes, merge their records and write the run folder. SIGINT, SIGTERM and
 /// SIGHUP stop the children (the controller first) and the run folder is written with what
 /// there is, `interrupted` naming the signal.
@@ -336,19 +362,7 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
         pdir.join("plant_trace.csv"),
         cdir.join("controller_trace.csv"),
     );
-    let mut tr = DemoTracking::default();
-    let mut trace_rows = None;
-    if ptrace.is_file() && ctrace.is_file() {
-        let (trace, t) = merge(&ptrace, &ctrace, transient_s, opts.duration_s)?;
-        tr = t;
-        trace_rows = Some(trace.len());
-        let names = vec!["default".to_string()];
-        let p = opts.out.join("trace.csv");
-        trace
-            .write_csv(std::fs::File::create(&p).map_err(io(&p))?)
-            .map_err(io(&p))?;
-        plot(&trace, &names, &opts.out)?;
-    }
+    let (trace_rows, tr) = write_merged(&ptrace, &ctrace, transient_s, opts.duration_s, &opts.out)?;
     let controller = read_json(&cdir.join("controller_summary.json"));
     let plant = read_json(&pdir.join("plant_summary.json"));
     let verdict = judge(&RunFacts {

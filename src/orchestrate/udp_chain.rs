@@ -22,7 +22,6 @@ use crate::orchestrate::children::{
 };
 use crate::orchestrate::demo::{DemoError, DemoTracking, read_json};
 use crate::rt::{self, StopSignals};
-use crate::sim::closed_loop::plot;
 
 /// The line the bridge prints once its socket is bound and its ports are open.
 pub const BRIDGE_READY: &str = "bridge: listening on";
@@ -61,12 +60,6 @@ pub enum ChainError {
         /// The cause.
         source: std::io::Error,
     },
-    /// The plot could not be drawn.
-    #[error(transparent)]
-    Plot(#[from] crate::sim::observers::WriteError),
-    /// A child's trace could not be read.
-    #[error(transparent)]
-    Trace(#[from] crate::orchestrate::demo::TraceReadError),
     /// A child failed or did not end (as `ehactl demo` reports it).
     #[error(transparent)]
     Process(#[from] crate::orchestrate::demo::DemoError),
@@ -320,19 +313,13 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         ddir.join("plant_trace.csv"),
         cdir.join("controller_trace.csv"),
     );
-    let mut tracking = DemoTracking::default();
-    let mut trace_rows = None;
-    if dtrace.is_file() && ctrace.is_file() {
-        let (trace, t) =
-            crate::orchestrate::demo::merge(&dtrace, &ctrace, transient_s, opts.duration_s)?;
-        tracking = t;
-        trace_rows = Some(trace.len());
-        let p = opts.out.join("trace.csv");
-        trace
-            .write_csv(std::fs::File::create(&p).map_err(io_err(&p))?)
-            .map_err(io_err(&p))?;
-        plot(&trace, &["default".to_string()], &opts.out)?;
-    }
+    let (trace_rows, tracking) = crate::orchestrate::demo::write_merged(
+        &dtrace,
+        &ctrace,
+        transient_s,
+        opts.duration_s,
+        &opts.out,
+    )?;
     let controller = read_json(&cdir.join("controller_summary.json"));
     let driver = read_json(&ddir.join("driver_summary.json"));
     let verdict = judge(&RunFacts {
