@@ -15,7 +15,7 @@
 //!
 //! Layers, bottom to top: `math` < `model` < `observer` < `control` < `pipeline` < `wire` <
 //! `safety` < `faults` < `metrics`, `telemetry` < `rt`, `ipc` < `config` < `sim` <
-//! `process`, `bridge` < `orchestrate` < `cli`.
+//! `process`, `bridge`, `record` < `replay`, `view` < `orchestrate` < `cli`.
 //!
 //! A module uses only modules of the layers below its own (`tests/layering.rs` checks it);
 //! the architecture as built is `docs/design.md`.
@@ -36,8 +36,11 @@ pub mod observer;
 pub mod orchestrate;
 pub mod pipeline;
 pub mod process;
+pub mod record;
+pub mod replay;
 pub mod rt;
 pub mod safety;
 pub mod sim;
 pub mod telemetry;
+pub mod view;
 pub mod wire;

@@ -1,0 +1,2 @@
+//! Recording: the recorder process that writes a run's frames into MCAP files, the channels
+//! (topics, JSON schemas, messages) those files hold, and reading them back.

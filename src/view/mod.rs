@@ -1,0 +1,1 @@
+//! The live view: a run's channels served over the Foxglove WebSocket protocol.
