@@ -117,7 +117,7 @@
 //! are explicit padding, written as zero and ignored on reading. Times are
 //! `CLOCK_MONOTONIC` nanoseconds of the machine both processes run on.
 //!
-//! ## `SensorAxis` — type name `ehactl.SensorAxis.v1`, size 32, align 8
+//! ## `SensorAxis` — type name `ehactl.SensorAxis.v2`, size 32, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
@@ -133,27 +133,27 @@
 //! this axis's reading as invalid), bit 3 [`STATUS_END_OF_RUN`] (the last sample of a finite
 //! run). Other bits are reserved, zero.
 //!
-//! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v1`, size 152, align 8
+//! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v2`, size 152, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per frame |
 //! | 16 | u64 | `t_sample_ns` | sample instant, `CLOCK_MONOTONIC` \[ns\] |
 //! | 24 | `SensorAxis[4]` | `axes` | 4 × 32 bytes (axis `i` at `24 + 32·i`) |
 //!
-//! ## `CommandAxis` — type name `ehactl.CommandAxis.v1`, size 8, align 8
+//! ## `CommandAxis` — type name `ehactl.CommandAxis.v2`, size 8, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
 //! | 0 | f64 | `u_v` | valve command \[V\], saturated |
 //!
-//! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v1`, size 80, align 8
+//! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v2`, size 80, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per command frame published (answers, announcements, `Stopped`) |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers; `u64::MAX` ([`NO_SAMPLE`]) answers none |
@@ -163,7 +163,7 @@
 //! | 44 | u32 | `fault_code` | [`FaultCode`]: 0 in `Running`; otherwise the latched SafeHold reason, or the last one (0 if none) |
 //! | 48 | `CommandAxis[4]` | `axes` | 4 × 8 bytes (axis `i` at `48 + 8·i`) |
 //!
-//! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v1`, size 168, align 8
+//! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v2`, size 168, align 8
 //!
 //! 21 × f64, in this order (offset = 8 × index). Gains `m_*` are in the units of reading A
 //! of the observer (`docs/maths.md`): m/s³, Pa/s², V/s³.
@@ -192,11 +192,11 @@
 //! | 152 | `bias_filtered_v` | low-passed spool-bias estimate `v̂_e0ᶠ` \[V\] |
 //! | 160 | `u_v` | command sent \[V\] |
 //!
-//! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v1`, size 728, align 8
+//! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v2`, size 728, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per telemetry frame (its own count, not the command's); a reader detects lost frames by gaps |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame used |
@@ -206,7 +206,7 @@
 //! | 48 | u64 | `t_command_ns` | the cycle's command frame's `t_command_ns` (the same instant) \[ns\] |
 //! | 56 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `56 + 168·i`) |
 //!
-//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v1`, size 216, align 8
+//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v2`, size 232, align 8
 //!
 //! The controller's state and counters, published every `safety.status_every_cycles` cycles,
 //! on every state change, and while idle every status period (latest value: a reader sees
@@ -214,7 +214,7 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
 //! | 4 | u32 | `state` | [`ControllerState`] |
 //! | 8 | u32 | `fault_code` | [`FaultCode`] of the latched SafeHold (or of the last one, once re-armed), 0 = none |
 //! | 12 | u32 | `axis_count` | axes of the last accepted frame |
@@ -235,8 +235,11 @@
 //! | 128 | u64 | `compute_max_ns` | largest compute time \[ns\] |
 //! | 136 | u64 | `wake_late_max_ns` | largest wake-up lateness (timer mode) \[ns\] |
 //! | 144 | u64\[9\] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen, flagged by the driver |
+//! | 216 | u32 | `recorder` | [`RecorderState`]: 0 none, 1 recording, 2 behind (dropping), 3 failed (cannot write), 4 lost (no acknowledgement) |
+//! | 220 | u32 | `_reserved` | zero |
+//! | 224 | u64 | `journal_dropped` | journal frames the recorder may lack (published while its queue was full or it was lost) |
 //!
-//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v1`, size 24, align 8
+//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v2`, size 24, align 8
 //!
 //! Operator requests to the controller (`ehactl rearm`, `ehactl stop`), read at the cycle
 //! boundary (in lockstep at every poll, idle or not). The controller's queue holds 4 frames
@@ -251,10 +254,63 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 1 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
 //! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop (SafeHold, operator stop) |
 //! | 8 | u64 | `request_id` | chosen by the sender; an id among the last 8 acted on is ignored |
 //! | 16 | u64 | `t_request_ns` | send instant \[ns\] |
+//!
+//! ## `JournalFrame` — service `{prefix}/journal`, type name `ehactl.JournalFrame.v2`, size 376, align 8
+//!
+//! Everything the controller's core was given in one step of its loop, for recorders: with
+//! these frames in order `ehactl replay` reproduces every command exactly. One frame per step
+//! in which something reached the core (a frame taken, a stale cycle, operator requests, the
+//! lockstep timeout, the start, the end). The service keeps no history; its queue is the
+//! recorder's (`record.queue_s` × the sample rate). In lockstep the controller waits for a
+//! recorder that acknowledges (`{prefix}/record_ack`) before it would overwrite an
+//! unread frame, at most `record.wait_s`; in timer and triggered modes it never waits.
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 4 | u32 | `events` | bits: 0 connected (Starting → Armed), 1 frame taken, 2 stale cycle, 3 overrun checked, 4 overran, 5 lockstep input timeout, 6 finished (last frame), 7 more requests than fit |
+//! | 8 | u64 | `seq` | +1 per journal frame, from 0 |
+//! | 16 | u64 | `cycles` | the core's loop cycles after this step |
+//! | 24 | u64 | `t_wake_ns` | wake-up of the step \[ns\] |
+//! | 32 | u64 | `t_taken_ns` | when the sensor frame was taken (or the step ran) \[ns\] |
+//! | 40 | u32 | `request_count` | valid entries of `requests`, 0..=4 |
+//! | 44 | u32 | `_reserved` | zero |
+//! | 48 | `ControlFrame[4]` | `requests` | operator requests handed to the core in this step, in order (before the frame) |
+//! | 144 | `SensorFrame` | `sensor` | the sensor frame taken, as received (zero without bit 1) |
+//! | 296 | `CommandFrame` | `command` | its answer, as sent (zero without bit 1) |
+//!
+//! ## `PlantFrame` — service `{prefix}/plant`, type name `ehactl.PlantFrame.v2`, size 120, align 8
+//!
+//! The simulated plant's truth per period, for recorders (a rig has no such frame). Axis
+//! `PlantAxis` (size 24): `y_true_m` f64 (true position before sensor noise \[m\]),
+//! `u_applied_v` f64 (command applied over the period \[V\]), `latched` u32 (1 while the
+//! plant's watchdog holds its safe command), `_reserved` u32.
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 8 | u64 | `seq` | the sample's `seq` |
+//! | 16 | u64 | `t_sample_ns` | the sample's `t_sample_ns` \[ns\] |
+//! | 24 | `PlantAxis[4]` | `axes` | 4 × 24 bytes |
+//!
+//! ## `RecorderAck` — service `{prefix}/record_ack`, type name `ehactl.RecorderAck.v2`, size 48, align 8
+//!
+//! The recorder's acknowledgement (latest value), recorder → controller.
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 4 | u32 | `state` | [`RecorderState`]: 1 recording, 3 failed (cannot write) |
+//! | 8 | u64 | `seq` | newest journal `seq` taken from the queue; `u64::MAX` ([`NO_JOURNAL`]) before the first |
+//! | 16 | u64 | `queue_frames` | the recorder's journal queue \[frames\] |
+//! | 24 | u64 | `gaps` | journal frames found missing |
+//! | 32 | u64 | `ack_seq` | +1 per acknowledgement |
+//! | 40 | u64 | `t_ack_ns` | publish instant \[ns\] |
 //!
 //! ## Python mirror (sketch)
 //!
@@ -270,7 +326,7 @@
 //!                 ("axes", SensorAxis * 4)]
 //!     @staticmethod
 //!     def type_name() -> str:
-//!         return "ehactl.SensorFrame.v1"
+//!         return "ehactl.SensorFrame.v2"
 //! ```
 //!
 //! and check `ctypes.sizeof(SensorFrame) == 152` before opening the service.
@@ -280,7 +336,7 @@ pub const MAX_AXES: usize = 4;
 
 /// Value of `layout_version` in every frame this build writes. Bumped with the `.vN` suffix of
 /// the type names whenever any wire type changes.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// [`CommandFrame::sample_seq`] of a command that answers no sample (the controller's
 /// announcements of state changes and its last frame, `Stopped`).
@@ -296,7 +352,7 @@ pub const STATUS_SENSOR_FAULT: u32 = 1 << 2;
 /// [`SensorAxis::status`] bit: the last sample of a finite run (the simulated plant sets it so
 /// the controller can end cleanly after answering it).
 pub const STATUS_END_OF_RUN: u32 = 1 << 3;
-/// All status bits defined in layout version 1; others must be zero.
+/// All status bits defined (layout versions 1 and 2); others must be zero.
 pub const STATUS_KNOWN_BITS: u32 =
     STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED | STATUS_SENSOR_FAULT | STATUS_END_OF_RUN;
 
@@ -713,6 +769,14 @@ pub struct StatusFrame {
     pub wake_late_max_ns: u64,
     /// Refusals per class (see the byte table).
     pub rejections: [u64; 9],
+    /// [`RecorderState`] as `u32`: what the controller knows of the recorder.
+    pub recorder: u32,
+    /// Zero.
+    pub _reserved: u32,
+    /// Journal frames published while the recorder's queue was full as far as the
+    /// controller knew (its acknowledgements lagged a whole queue behind), or with no
+    /// recorder acknowledging although one had been there: frames the recording may lack.
+    pub journal_dropped: u64,
 }
 
 impl StatusFrame {
@@ -740,6 +804,9 @@ impl StatusFrame {
             compute_max_ns: 0,
             wake_late_max_ns: 0,
             rejections: [0; 9],
+            recorder: 0,
+            _reserved: 0,
+            journal_dropped: 0,
         }
     }
 }
@@ -779,6 +846,246 @@ pub struct ControlFrame {
     pub t_request_ns: u64,
 }
 
+/// What the controller knows of the recorder, [`StatusFrame::recorder`].
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum RecorderState {
+    /// No recorder has acknowledged a journal frame (none attached, or not yet).
+    #[default]
+    None = 0,
+    /// The recorder acknowledges within its queue.
+    Recording = 1,
+    /// Its acknowledgements lag a whole queue behind: journal frames are being overwritten
+    /// (timer and triggered modes; lockstep waits instead).
+    Behind = 2,
+    /// The recorder reports that it cannot write (disk full, directory gone).
+    Failed = 3,
+    /// No acknowledgement for `record.lost_after_s` while frames were outstanding (the
+    /// recorder stalled or died), or a lockstep wait ran out (`record.wait_s`).
+    Lost = 4,
+}
+
+impl RecorderState {
+    /// The state with wire value `v`, or `None`.
+    pub const fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::None),
+            1 => Some(Self::Recording),
+            2 => Some(Self::Behind),
+            3 => Some(Self::Failed),
+            4 => Some(Self::Lost),
+            _ => None,
+        }
+    }
+
+    /// The name written in summaries and recordings.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Recording => "recording",
+            Self::Behind => "behind",
+            Self::Failed => "failed",
+            Self::Lost => "lost",
+        }
+    }
+}
+
+/// [`JournalFrame::events`] bit: the services were opened, `Starting → Armed`.
+pub const JOURNAL_CONNECTED: u32 = 1 << 0;
+/// [`JournalFrame::events`] bit: a sensor frame was taken (`sensor`) and answered (`command`).
+pub const JOURNAL_FRAME: u32 = 1 << 1;
+/// [`JournalFrame::events`] bit: a cycle without a new frame (timer and triggered modes).
+pub const JOURNAL_STALE: u32 = 1 << 2;
+/// [`JournalFrame::events`] bit: the overrun check ran for this frame (timer and triggered).
+pub const JOURNAL_OVERRUN_CHECKED: u32 = 1 << 3;
+/// [`JournalFrame::events`] bit: the frame's command went out after the next period began.
+pub const JOURNAL_OVERRAN: u32 = 1 << 4;
+/// [`JournalFrame::events`] bit: lockstep, no frame for `realtime.lockstep_timeout_s`.
+pub const JOURNAL_INPUT_TIMEOUT: u32 = 1 << 5;
+/// [`JournalFrame::events`] bit: the controller's last journal frame (it is ending).
+pub const JOURNAL_FINISHED: u32 = 1 << 6;
+/// [`JournalFrame::events`] bit: more operator requests came in this step than
+/// [`JOURNAL_REQUESTS`]; the later ones are missing from `requests`.
+pub const JOURNAL_REQUESTS_OVERFLOW: u32 = 1 << 7;
+/// All journal event bits.
+pub const JOURNAL_KNOWN_BITS: u32 = (1 << 8) - 1;
+/// Operator requests one journal frame holds.
+pub const JOURNAL_REQUESTS: usize = 4;
+
+/// Everything the controller's core was given in one step of its loop, controller →
+/// recorders: with these frames in order, the core (and so every command) is reproduced
+/// exactly by `ehactl replay`.
+///
+/// One frame per loop step in which something reached the core: a sensor frame taken (and its
+/// answer), a stale cycle, operator requests, the lockstep input timeout, the start, the end.
+/// Within one frame the core saw, in this order: `JOURNAL_CONNECTED`, the `requests`, then
+/// the sensor frame (`JOURNAL_FRAME`, followed by the overrun check) or the stale cycle or the
+/// input timeout.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JournalFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// `JOURNAL_*` bits.
+    pub events: u32,
+    /// +1 per journal frame, from 0; a recorder detects lost frames by gaps.
+    pub seq: u64,
+    /// The core's loop cycles after this step.
+    pub cycles: u64,
+    /// The step's wake-up instant, `CLOCK_MONOTONIC` \[ns\].
+    pub t_wake_ns: u64,
+    /// When the sensor frame was taken (or the step ran) \[ns\].
+    pub t_taken_ns: u64,
+    /// Valid entries of `requests`.
+    pub request_count: u32,
+    /// Zero.
+    pub _reserved: u32,
+    /// The operator requests handed to the core in this step, in arrival order.
+    pub requests: [ControlFrame; JOURNAL_REQUESTS],
+    /// The sensor frame taken, as received (all zero without `JOURNAL_FRAME`).
+    pub sensor: SensorFrame,
+    /// Its answer as sent (all zero without `JOURNAL_FRAME`).
+    pub command: CommandFrame,
+}
+
+impl ControlFrame {
+    /// All zero.
+    pub const ZERO: Self = Self {
+        layout_version: 0,
+        request: 0,
+        request_id: 0,
+        t_request_ns: 0,
+    };
+}
+
+impl JournalFrame {
+    /// All zero except `layout_version`.
+    pub const fn zeroed() -> Self {
+        let mut sensor = SensorFrame::zeroed();
+        sensor.layout_version = 0;
+        let mut command = CommandFrame::zeroed();
+        command.layout_version = 0;
+        Self {
+            layout_version: LAYOUT_VERSION,
+            events: 0,
+            seq: 0,
+            cycles: 0,
+            t_wake_ns: 0,
+            t_taken_ns: 0,
+            request_count: 0,
+            _reserved: 0,
+            requests: [ControlFrame::ZERO; JOURNAL_REQUESTS],
+            sensor,
+            command,
+        }
+    }
+
+    /// Whether `bit` (a `JOURNAL_*` constant) is set.
+    pub const fn has(&self, bit: u32) -> bool {
+        self.events & bit != 0
+    }
+
+    /// The valid requests.
+    pub fn requests(&self) -> &[ControlFrame] {
+        &self.requests[..(self.request_count as usize).min(JOURNAL_REQUESTS)]
+    }
+}
+
+/// One axis of a [`PlantFrame`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantAxis {
+    /// True piston position of the sample (before sensor noise) \[m\].
+    pub y_true_m: f64,
+    /// Command applied over the period that ends with the next sample \[V\].
+    pub u_applied_v: f64,
+    /// 1 while the plant's command watchdog holds its safe command latched, else 0.
+    pub latched: u32,
+    /// Zero.
+    pub _reserved: u32,
+}
+
+impl PlantAxis {
+    /// All zero.
+    pub const ZERO: Self = Self {
+        y_true_m: 0.0,
+        u_applied_v: 0.0,
+        latched: 0,
+        _reserved: 0,
+    };
+}
+
+/// The simulated plant's truth for one period, plant → recorders (a real rig has no such
+/// frame; its recordings hold the measured position only).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantFrame {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// Axes in use, `1..=MAX_AXES`.
+    pub axis_count: u32,
+    /// The sample's `seq` (the sensor frame's).
+    pub seq: u64,
+    /// The sample's `t_sample_ns` \[ns\].
+    pub t_sample_ns: u64,
+    /// Axis slots; only the first `axis_count` are meaningful.
+    pub axes: [PlantAxis; MAX_AXES],
+}
+
+impl PlantFrame {
+    /// All zero except `layout_version`.
+    pub const fn zeroed() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            axis_count: 0,
+            seq: 0,
+            t_sample_ns: 0,
+            axes: [PlantAxis::ZERO; MAX_AXES],
+        }
+    }
+}
+
+/// [`RecorderAck::seq`] before the recorder has received any journal frame.
+pub const NO_JOURNAL: u64 = u64::MAX;
+
+/// The recorder's acknowledgement, recorder → controller (latest value): how far it has
+/// taken the journal, so a lockstep controller can wait for it and a timer-mode one can
+/// tell whether it is keeping up.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecorderAck {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`RecorderState::Recording`] or [`RecorderState::Failed`] as `u32`.
+    pub state: u32,
+    /// `seq` of the newest journal frame taken from the queue; [`NO_JOURNAL`] before the first.
+    pub seq: u64,
+    /// The recorder's journal queue \[frames\]: a controller more than this far ahead of `seq`
+    /// is overwriting frames.
+    pub queue_frames: u64,
+    /// Journal frames the recorder found missing (gaps in `seq`).
+    pub gaps: u64,
+    /// +1 per acknowledgement.
+    pub ack_seq: u64,
+    /// Publish instant, `CLOCK_MONOTONIC` \[ns\].
+    pub t_ack_ns: u64,
+}
+
+impl RecorderAck {
+    /// A recorder that has taken nothing yet.
+    pub const fn zeroed() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            state: RecorderState::Recording as u32,
+            seq: NO_JOURNAL,
+            queue_frames: 0,
+            gaps: 0,
+            ack_seq: 0,
+            t_ack_ns: 0,
+        }
+    }
+}
+
 const fn clamp_axes(axis_count: u32) -> usize {
     if axis_count as usize > MAX_AXES {
         MAX_AXES
@@ -799,28 +1106,40 @@ pub trait WireType: Copy {
 }
 
 impl WireType for SensorAxis {
-    const TYPE_NAME: &'static str = "ehactl.SensorAxis.v1";
+    const TYPE_NAME: &'static str = "ehactl.SensorAxis.v2";
 }
 impl WireType for SensorFrame {
-    const TYPE_NAME: &'static str = "ehactl.SensorFrame.v1";
+    const TYPE_NAME: &'static str = "ehactl.SensorFrame.v2";
 }
 impl WireType for CommandAxis {
-    const TYPE_NAME: &'static str = "ehactl.CommandAxis.v1";
+    const TYPE_NAME: &'static str = "ehactl.CommandAxis.v2";
 }
 impl WireType for CommandFrame {
-    const TYPE_NAME: &'static str = "ehactl.CommandFrame.v1";
+    const TYPE_NAME: &'static str = "ehactl.CommandFrame.v2";
 }
 impl WireType for TelemetryAxis {
-    const TYPE_NAME: &'static str = "ehactl.TelemetryAxis.v1";
+    const TYPE_NAME: &'static str = "ehactl.TelemetryAxis.v2";
 }
 impl WireType for TelemetryFrame {
-    const TYPE_NAME: &'static str = "ehactl.TelemetryFrame.v1";
+    const TYPE_NAME: &'static str = "ehactl.TelemetryFrame.v2";
 }
 impl WireType for StatusFrame {
-    const TYPE_NAME: &'static str = "ehactl.StatusFrame.v1";
+    const TYPE_NAME: &'static str = "ehactl.StatusFrame.v2";
 }
 impl WireType for ControlFrame {
-    const TYPE_NAME: &'static str = "ehactl.ControlFrame.v1";
+    const TYPE_NAME: &'static str = "ehactl.ControlFrame.v2";
+}
+impl WireType for JournalFrame {
+    const TYPE_NAME: &'static str = "ehactl.JournalFrame.v2";
+}
+impl WireType for PlantAxis {
+    const TYPE_NAME: &'static str = "ehactl.PlantAxis.v2";
+}
+impl WireType for PlantFrame {
+    const TYPE_NAME: &'static str = "ehactl.PlantFrame.v2";
+}
+impl WireType for RecorderAck {
+    const TYPE_NAME: &'static str = "ehactl.RecorderAck.v2";
 }
 
 // No implicit padding: every type's size is the sum of its fields' sizes. A compile error
@@ -833,8 +1152,20 @@ const _: () = {
     assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 2 * 4 + MAX_AXES * 8);
     assert!(size_of::<TelemetryAxis>() == 21 * 8);
     assert!(size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + MAX_AXES * size_of::<TelemetryAxis>());
-    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8);
+    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8 + 2 * 4 + 8);
     assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);
+    assert!(
+        size_of::<JournalFrame>()
+            == 2 * 4
+                + 4 * 8
+                + 2 * 4
+                + JOURNAL_REQUESTS * size_of::<ControlFrame>()
+                + size_of::<SensorFrame>()
+                + size_of::<CommandFrame>()
+    );
+    assert!(size_of::<PlantAxis>() == 2 * 8 + 2 * 4);
+    assert!(size_of::<PlantFrame>() == 2 * 4 + 2 * 8 + MAX_AXES * size_of::<PlantAxis>());
+    assert!(size_of::<RecorderAck>() == 2 * 4 + 5 * 8);
 };
 
 #[cfg(test)]

@@ -167,7 +167,7 @@ pub fn bridge(a: &BridgeArgs) -> Result<(), CliError> {
         eprintln!("warning: {w}");
     }
     let driver = cfg.bridge.as_ref().map(|b| b.driver);
-    let summary = bridge.run(&cfg.ipc, &stop, |addr| {
+    let summary = bridge.run(&cfg.run_ipc(), &stop, |addr| {
         eprintln!(
             "{BRIDGE_READY} {addr}, driver {}, iceoryx2 prefix {}",
             driver.map_or("-".into(), |d| d.to_string()),

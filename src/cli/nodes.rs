@@ -119,7 +119,7 @@ pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
     for w in c.setup_rt()? {
         eprintln!("warning: {w}");
     }
-    let summary = c.run(&cfg.ipc, &stop, u64::MAX)?;
+    let summary = c.run(&cfg.run_ipc(), &stop, u64::MAX)?;
     c.write_outputs(&summary, &a.out)?;
     eprintln!(
         "controller: {} cycles, {} stale, {} rejected, {} lost; compute p99 {:.1} µs",
@@ -147,7 +147,7 @@ pub fn plant(a: &PlantArgs) -> Result<(), CliError> {
     for w in p.setup_rt()? {
         eprintln!("warning: {w}");
     }
-    let summary = p.run(&cfg.ipc, &stop)?;
+    let summary = p.run(&cfg.run_ipc(), &stop)?;
     p.write_outputs(&summary, &a.out)?;
     eprintln!(
         "plant: {} samples, {} late commands",

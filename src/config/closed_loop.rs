@@ -140,6 +140,9 @@ pub struct ClosedLoopConfig {
     /// Injected faults (`[[faults]]`; the real-time processes only).
     #[serde(default)]
     pub faults: Vec<crate::faults::FaultSpec>,
+    /// How the run is recorded (`ehactl record` and the controller's side of it).
+    #[serde(default)]
+    pub record: super::record::RecordConfig,
     /// The UDP bridge to a rig's driver and the fake driver (`ehactl bridge`, `ehactl
     /// fake-driver`); absent in a config that runs the simulated plant only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -584,6 +587,17 @@ pub const SECTIONS: &[Section] = &[
 ];
 
 impl ClosedLoopConfig {
+    /// The iceoryx2 settings the processes of a run open their services with: `[ipc]`, with
+    /// the recording queues (journal, telemetry, plant) sized by `[record]` for this sample
+    /// rate ([`RecordConfig::queue_frames`](super::record::RecordConfig::queue_frames)).
+    pub fn run_ipc(&self) -> crate::ipc::services::IpcConfig {
+        let mut ipc = self.ipc.clone();
+        ipc.telemetry_buffer = self
+            .record
+            .queue_frames(self.run.sample_period_s, self.ipc.telemetry_buffer);
+        ipc
+    }
+
     /// The variants to run (at least one).
     pub fn variants(&self) -> Vec<VariantConfig> {
         if self.variants.is_empty() {
@@ -753,6 +767,7 @@ impl Validate for ClosedLoopConfig {
             );
         }
         validate_ipc(&self.ipc, &mut v.scope("ipc"));
+        super::record::validate_record(&self.record, &mut v.scope("record"));
         let mut names = std::collections::BTreeSet::new();
         for (i, var) in self.variants.iter().enumerate() {
             let mut v = v.scope(&format!("variants[{i}]"));

@@ -58,6 +58,9 @@ pub struct CoreSettings {
     pub limits: [AxisLimits; MAX_AXES],
     /// A status frame every this many cycles (≥ 1) \[cycles\].
     pub status_every_cycles: u64,
+    /// The recorder is lost after this long without an acknowledgement while journal frames
+    /// are outstanding (`record.lost_after_s`) \[ns\].
+    pub recorder_lost_after_ns: u64,
 }
 
 /// The loop's timing, in nanoseconds of `CLOCK_MONOTONIC`.
@@ -77,6 +80,8 @@ pub struct LoopTiming {
     pub overrun: OverrunPolicy,
     /// Lockstep: no sensor frame for this long ends the run in SafeHold \[ns\].
     pub lockstep_timeout_ns: u64,
+    /// Lockstep: the longest wait for a recorder a whole queue behind (`record.wait_s`) \[ns\].
+    pub record_wait_ns: u64,
 }
 
 impl LoopTiming {
@@ -135,6 +140,7 @@ impl ControllerSettings {
                 },
                 limits: sc.limits,
                 status_every_cycles: u64::from(sc.status_every_cycles.max(1)),
+                recorder_lost_after_ns: (cfg.record.lost_after_s * 1e9) as u64,
             },
             timing: LoopTiming {
                 mode,
@@ -144,6 +150,7 @@ impl ControllerSettings {
                 budget_ns: (rc.deadline_budget_us * 1e3) as u64,
                 overrun: rc.overrun,
                 lockstep_timeout_ns: (rc.lockstep_timeout_s * 1e9) as u64,
+                record_wait_ns: (cfg.record.wait_s * 1e9) as u64,
             },
             rt: rc.controller.clone(),
             overruns: OverrunFaults::new(&cfg.faults, dt),

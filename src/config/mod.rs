@@ -23,6 +23,7 @@ pub mod models;
 pub mod observers;
 pub mod params;
 pub mod realtime;
+pub mod record;
 pub mod reference;
 pub mod runtime;
 pub mod sections;

@@ -1,4 +1,4 @@
-//! The settings (QoS) of the seven services ([`super::services`] tabulates them) and the
+//! The settings (QoS) of the ten services ([`super::services`] tabulates them) and the
 //! rule for a service that another client created first with other settings: open it as it
 //! is when it still serves the port, refuse it by name otherwise ([`QosMismatch`]).
 
@@ -76,6 +76,10 @@ pub const fn telemetry_qos(buffer: usize) -> PubSubQos {
 
 /// QoS of the status service: latest value, like sensor and command, for up to 8 monitors.
 pub const STATUS: PubSubQos = LATEST_VALUE;
+
+/// QoS of the recorder's acknowledgements: latest value; one publisher, so one recorder per
+/// run.
+pub const RECORD_ACK: PubSubQos = LATEST_VALUE;
 
 /// QoS of the control service: several operator tools may publish (one at a time in
 /// practice); the controller's queue holds 4 requests, no history (a request is meant for the

@@ -3,7 +3,9 @@
 
 use serde::Serialize;
 
-use super::qos::{CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, STATUS, telemetry_qos};
+use super::qos::{
+    CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, RECORD_ACK, STATUS, telemetry_qos,
+};
 use super::services::{Endpoint, IpcConfig};
 
 /// The services of one run as a third-party mirror needs them (`ehactl wire-layout`): the
@@ -116,6 +118,11 @@ pub fn service_table() -> ServiceTable {
                 }
                 Endpoint::Status => pubsub("StatusFrame", STATUS),
                 Endpoint::Control => pubsub("ControlFrame", CONTROL),
+                Endpoint::Journal => {
+                    pubsub("JournalFrame", telemetry_qos(defaults.telemetry_buffer))
+                }
+                Endpoint::Plant => pubsub("PlantFrame", telemetry_qos(defaults.telemetry_buffer)),
+                Endpoint::RecordAck => pubsub("RecorderAck", RECORD_ACK),
                 Endpoint::SensorReady | Endpoint::CommandReady => ("event", "", EVENT.into()),
             };
             ServiceEntry {

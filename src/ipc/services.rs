@@ -8,6 +8,9 @@
 //! | `{prefix}/telemetry` | [`TelemetryFrame`] | [`telemetry_qos`]: history 0, buffer `telemetry_buffer` (256), safe overflow, 1 publisher, 8 subscribers, 20 nodes | the controller's publisher takes it as it is if safe overflow is on; a recorder's subscriber needs its buffer |
 //! | `{prefix}/status` | [`StatusFrame`] | [`STATUS`]: history 1, buffer 1, safe overflow, 1 publisher, 8 subscribers, 20 nodes | both sides take it as it is if safe overflow is on (without history a monitor waits for the next status frame) |
 //! | `{prefix}/control` | [`ControlFrame`] | [`CONTROL`]: history 0, buffer 4, safe overflow, 4 publishers, 2 subscribers, 20 nodes | both sides take it as it is if it has no history (the controller's queue is then the service's buffer, if smaller than 4) |
+//! | `{prefix}/journal` | [`JournalFrame`] | [`telemetry_qos`]`(telemetry_buffer)`, as telemetry | the controller's publisher takes it as it is if safe overflow is on; a recorder's subscriber needs its queue; a live view's small queue takes it as it is |
+//! | `{prefix}/plant` | [`PlantFrame`] | as journal (the simulated plant publishes) | as journal |
+//! | `{prefix}/record_ack` | [`RecorderAck`] | [`RECORD_ACK`]: as status (latest value, 1 publisher: one recorder per run) | both sides take it as it is if safe overflow is on |
 //! | `{prefix}/sensor_ready` | event, notified by the plant or bridge after each sensor frame | [`EVENT`]: 2 notifiers, 8 listeners, 20 nodes | opened if it admits at least these (iceoryx2's defaults, 16 / 16 / 36, do) |
 //! | `{prefix}/command_ready` | event, reserved: the controller does not notify it; the I/O side polls the command queue | [`EVENT`] | as `sensor_ready` |
 //!
@@ -86,7 +89,8 @@ use iceoryx2::service::service_name::ServiceNameError;
 use serde::{Deserialize, Serialize};
 
 pub use super::qos::{
-    CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, QosMismatch, STATUS, telemetry_qos,
+    CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, QosMismatch, RECORD_ACK, STATUS,
+    telemetry_qos,
 };
 use super::qos::{
     NEEDS_NO_HISTORY, NEEDS_SAFE_OVERFLOW, OpenFailure, Tolerance, open_pubsub_tolerant,
@@ -94,7 +98,10 @@ use super::qos::{
 pub use super::root::RootCheck;
 use super::root::{self, RootError};
 use super::sys::Readable;
-use super::wire::{CommandFrame, ControlFrame, SensorFrame, StatusFrame, TelemetryFrame};
+use super::wire::{
+    CommandFrame, ControlFrame, JournalFrame, PlantFrame, RecorderAck, SensorFrame, StatusFrame,
+    TelemetryFrame,
+};
 
 /// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
 /// reads the same file (see [`iceoryx2_config`]).
@@ -169,11 +176,17 @@ pub enum Endpoint {
     Status,
     /// Operator requests (re-arm, stop), tools → controller.
     Control,
+    /// Journal frames (what the core was given, per step), controller → recorders.
+    Journal,
+    /// The simulated plant's truth per period, plant → recorders.
+    Plant,
+    /// The recorder's acknowledgements, recorder → controller.
+    RecordAck,
 }
 
 impl Endpoint {
     /// All endpoints.
-    pub const ALL: [Endpoint; 7] = [
+    pub const ALL: [Endpoint; 10] = [
         Endpoint::Sensor,
         Endpoint::Command,
         Endpoint::Telemetry,
@@ -181,6 +194,9 @@ impl Endpoint {
         Endpoint::CommandReady,
         Endpoint::Status,
         Endpoint::Control,
+        Endpoint::Journal,
+        Endpoint::Plant,
+        Endpoint::RecordAck,
     ];
 
     /// The part of the service name after `{prefix}/`.
@@ -193,6 +209,9 @@ impl Endpoint {
             Endpoint::CommandReady => "command_ready",
             Endpoint::Status => "status",
             Endpoint::Control => "control",
+            Endpoint::Journal => "journal",
+            Endpoint::Plant => "plant",
+            Endpoint::RecordAck => "record_ack",
         }
     }
 }
@@ -680,6 +699,141 @@ pub fn telemetry_subscriber<S: Service>(
         Endpoint::Telemetry,
         &telemetry_qos(cfg.telemetry_buffer),
         None,
+    )
+}
+
+/// The journal publisher (controller side), [`telemetry_qos`]`(cfg.telemetry_buffer)`: it
+/// takes the service as it is if safe overflow is on (it never blocks).
+pub fn journal_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, JournalFrame, ()>, PublisherOpenError> {
+    publisher(
+        node,
+        cfg,
+        Endpoint::Journal,
+        &telemetry_qos(cfg.telemetry_buffer),
+        NEEDS_SAFE_OVERFLOW,
+    )
+}
+
+/// A journal subscriber (recorder side), [`telemetry_qos`]`(cfg.telemetry_buffer)`; it needs
+/// its queue.
+pub fn journal_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, JournalFrame, ()>, SubscriberOpenError> {
+    subscriber(
+        node,
+        cfg,
+        Endpoint::Journal,
+        &telemetry_qos(cfg.telemetry_buffer),
+        None,
+    )
+}
+
+/// A journal subscriber with a queue of `frames` (a live view that wants the newest few),
+/// on the service as it is if safe overflow is on.
+pub fn journal_viewer<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+    frames: usize,
+) -> Result<Subscriber<S, JournalFrame, ()>, SubscriberOpenError> {
+    subscriber(
+        node,
+        cfg,
+        Endpoint::Journal,
+        &telemetry_qos(frames.max(1)),
+        NEEDS_SAFE_OVERFLOW,
+    )
+}
+
+/// The plant-truth publisher (simulated plant), [`telemetry_qos`]`(cfg.telemetry_buffer)`.
+pub fn plant_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, PlantFrame, ()>, PublisherOpenError> {
+    publisher(
+        node,
+        cfg,
+        Endpoint::Plant,
+        &telemetry_qos(cfg.telemetry_buffer),
+        NEEDS_SAFE_OVERFLOW,
+    )
+}
+
+/// A plant-truth subscriber (recorder side), [`telemetry_qos`]`(cfg.telemetry_buffer)`.
+pub fn plant_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, PlantFrame, ()>, SubscriberOpenError> {
+    subscriber(
+        node,
+        cfg,
+        Endpoint::Plant,
+        &telemetry_qos(cfg.telemetry_buffer),
+        None,
+    )
+}
+
+/// A telemetry subscriber with a queue of `frames` (a live view), on the service as it is if
+/// safe overflow is on.
+pub fn telemetry_viewer<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+    frames: usize,
+) -> Result<Subscriber<S, TelemetryFrame, ()>, SubscriberOpenError> {
+    subscriber(
+        node,
+        cfg,
+        Endpoint::Telemetry,
+        &telemetry_qos(frames.max(1)),
+        NEEDS_SAFE_OVERFLOW,
+    )
+}
+
+/// A plant-truth subscriber with a queue of `frames` (a live view), on the service as it is
+/// if safe overflow is on.
+pub fn plant_viewer<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+    frames: usize,
+) -> Result<Subscriber<S, PlantFrame, ()>, SubscriberOpenError> {
+    subscriber(
+        node,
+        cfg,
+        Endpoint::Plant,
+        &telemetry_qos(frames.max(1)),
+        NEEDS_SAFE_OVERFLOW,
+    )
+}
+
+/// The acknowledgement publisher (recorder side), [`RECORD_ACK`] QoS: one recorder per run
+/// (a second fails at port creation).
+pub fn record_ack_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, RecorderAck, ()>, PublisherOpenError> {
+    publisher(
+        node,
+        cfg,
+        Endpoint::RecordAck,
+        &RECORD_ACK,
+        NEEDS_SAFE_OVERFLOW,
+    )
+}
+
+/// The acknowledgement subscriber (controller side), [`RECORD_ACK`] QoS.
+pub fn record_ack_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, RecorderAck, ()>, SubscriberOpenError> {
+    subscriber(
+        node,
+        cfg,
+        Endpoint::RecordAck,
+        &RECORD_ACK,
+        NEEDS_SAFE_OVERFLOW,
     )
 }
 

@@ -33,6 +33,10 @@ zero_copy_send!(
     TelemetryFrame,
     StatusFrame,
     ControlFrame,
+    JournalFrame,
+    PlantAxis,
+    PlantFrame,
+    RecorderAck,
 );
 
 /// One field of a wire type as the compiler laid it out ([`layout_table`]).
@@ -248,6 +252,9 @@ pub fn layout_table() -> WireLayout {
                 field!(StatusFrame, compute_max_ns, u64),
                 field!(StatusFrame, wake_late_max_ns, u64),
                 field!(StatusFrame, rejections, [u64; 9]),
+                field!(StatusFrame, recorder, u32),
+                field!(StatusFrame, _reserved, u32),
+                field!(StatusFrame, journal_dropped, u64),
             ],
         ),
         type_layout::<ControlFrame>(
@@ -257,6 +264,53 @@ pub fn layout_table() -> WireLayout {
                 field!(ControlFrame, request, u32),
                 field!(ControlFrame, request_id, u64),
                 field!(ControlFrame, t_request_ns, u64),
+            ],
+        ),
+        type_layout::<JournalFrame>(
+            "JournalFrame",
+            vec![
+                field!(JournalFrame, layout_version, u32),
+                field!(JournalFrame, events, u32),
+                field!(JournalFrame, seq, u64),
+                field!(JournalFrame, cycles, u64),
+                field!(JournalFrame, t_wake_ns, u64),
+                field!(JournalFrame, t_taken_ns, u64),
+                field!(JournalFrame, request_count, u32),
+                field!(JournalFrame, _reserved, u32),
+                field!(JournalFrame, requests, [ControlFrame; JOURNAL_REQUESTS]),
+                field!(JournalFrame, sensor, SensorFrame),
+                field!(JournalFrame, command, CommandFrame),
+            ],
+        ),
+        type_layout::<PlantAxis>(
+            "PlantAxis",
+            vec![
+                field!(PlantAxis, y_true_m, f64),
+                field!(PlantAxis, u_applied_v, f64),
+                field!(PlantAxis, latched, u32),
+                field!(PlantAxis, _reserved, u32),
+            ],
+        ),
+        type_layout::<PlantFrame>(
+            "PlantFrame",
+            vec![
+                field!(PlantFrame, layout_version, u32),
+                field!(PlantFrame, axis_count, u32),
+                field!(PlantFrame, seq, u64),
+                field!(PlantFrame, t_sample_ns, u64),
+                field!(PlantFrame, axes, [PlantAxis; MAX_AXES]),
+            ],
+        ),
+        type_layout::<RecorderAck>(
+            "RecorderAck",
+            vec![
+                field!(RecorderAck, layout_version, u32),
+                field!(RecorderAck, state, u32),
+                field!(RecorderAck, seq, u64),
+                field!(RecorderAck, queue_frames, u64),
+                field!(RecorderAck, gaps, u64),
+                field!(RecorderAck, ack_seq, u64),
+                field!(RecorderAck, t_ack_ns, u64),
             ],
         ),
     ];
@@ -300,7 +354,11 @@ mod tests {
                 "TelemetryAxis",
                 "TelemetryFrame",
                 "StatusFrame",
-                "ControlFrame"
+                "ControlFrame",
+                "JournalFrame",
+                "PlantAxis",
+                "PlantFrame",
+                "RecorderAck"
             ]
         );
         let sizes: Vec<(usize, usize)> = t.types.iter().map(|ty| (ty.size, ty.align)).collect();
@@ -313,8 +371,12 @@ mod tests {
                 (80, 8),
                 (168, 8),
                 (728, 8),
-                (216, 8),
-                (24, 8)
+                (232, 8),
+                (24, 8),
+                (376, 8),
+                (24, 8),
+                (120, 8),
+                (48, 8)
             ]
         );
         for ty in &t.types {

@@ -402,7 +402,7 @@ mod tests {
             (
                 {
                     let mut f = frame(11, 2000);
-                    f.layout_version = 2;
+                    f.layout_version = LAYOUT_VERSION + 1;
                     f
                 },
                 Rejection::Layout,

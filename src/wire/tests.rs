@@ -170,7 +170,7 @@ fn helpers() {
     assert!(!s.is_well_formed());
     assert_eq!(s.active_axes().len(), MAX_AXES, "clamped, never panics");
     s.axis_count = 1;
-    s.layout_version = 2;
+    s.layout_version = LAYOUT_VERSION + 1;
     assert!(!s.is_well_formed());
 
     let a = SensorAxis {
@@ -203,7 +203,7 @@ fn controller_state_round_trips() {
 fn status_and_control_layouts_are_pinned() {
     assert_eq!(
         (size_of::<StatusFrame>(), align_of::<StatusFrame>()),
-        (216, 8)
+        (232, 8)
     );
     macro_rules! f {
         ($t:ty, $($name:ident: $size:expr),*) => {
@@ -214,11 +214,13 @@ fn status_and_control_layouts_are_pinned() {
         seq: 8, t_status_ns: 8, last_sample_seq: 8, cycles: 8, stale_cycles: 8,
         rejected_frames: 8, lost_frames: 8, overruns: 8, skipped_periods: 8,
         deadline_misses: 8, state_changes: 8, safe_holds: 8, rearms: 8,
-        compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 72);
+        compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 72,
+        recorder: 4, _reserved: 4, journal_dropped: 8);
     assert_eq!(
         st.map(|x| x.1),
         [
-            0, 4, 8, 12, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144
+            0, 4, 8, 12, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
+            216, 220, 224
         ]
     );
     assert_tiles::<StatusFrame>(&st);
@@ -241,4 +243,49 @@ fn fault_codes_and_requests_round_trip() {
     assert_eq!(ControlRequest::from_u32(1), Some(ControlRequest::Rearm));
     assert_eq!(ControlRequest::from_u32(2), Some(ControlRequest::Stop));
     assert_eq!(ControlRequest::from_u32(0), None);
+}
+
+#[test]
+fn journal_plant_and_ack_layouts_are_pinned() {
+    macro_rules! f {
+        ($t:ty, $($name:ident: $size:expr),*) => {
+            [$((stringify!($name), offset_of!($t, $name), $size)),*]
+        };
+    }
+    assert_eq!(
+        (size_of::<JournalFrame>(), align_of::<JournalFrame>()),
+        (376, 8)
+    );
+    let j = f!(JournalFrame, layout_version: 4, events: 4, seq: 8, cycles: 8, t_wake_ns: 8,
+        t_taken_ns: 8, request_count: 4, _reserved: 4, requests: 96, sensor: 152, command: 80);
+    assert_eq!(j.map(|x| x.1), [0, 4, 8, 16, 24, 32, 40, 44, 48, 144, 296]);
+    assert_tiles::<JournalFrame>(&j);
+    assert_eq!(
+        (size_of::<PlantFrame>(), align_of::<PlantFrame>()),
+        (120, 8)
+    );
+    let p = f!(PlantFrame, layout_version: 4, axis_count: 4, seq: 8, t_sample_ns: 8, axes: 96);
+    assert_tiles::<PlantFrame>(&p);
+    let a = f!(PlantAxis, y_true_m: 8, u_applied_v: 8, latched: 4, _reserved: 4);
+    assert_tiles::<PlantAxis>(&a);
+    assert_eq!(
+        (size_of::<RecorderAck>(), align_of::<RecorderAck>()),
+        (48, 8)
+    );
+    let r = f!(RecorderAck, layout_version: 4, state: 4, seq: 8, queue_frames: 8, gaps: 8,
+        ack_seq: 8, t_ack_ns: 8);
+    assert_tiles::<RecorderAck>(&r);
+    let z = JournalFrame::zeroed();
+    assert_eq!(
+        (z.layout_version, z.events, z.request_count),
+        (LAYOUT_VERSION, 0, 0)
+    );
+    assert_eq!(
+        z.sensor.layout_version, 0,
+        "no frame taken: the sensor slot is all zero"
+    );
+    for v in 0..5 {
+        assert_eq!(RecorderState::from_u32(v).map(|s| s as u32), Some(v));
+    }
+    assert_eq!(RecorderState::from_u32(5), None);
 }

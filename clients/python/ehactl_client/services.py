@@ -9,6 +9,9 @@ service                    payload / kind  QoS (requested identically by every p
 ``{prefix}/telemetry``     TelemetryFrame  history 0, buffer 256, safe overflow, 1 publisher
 ``{prefix}/sensor_ready``  event           notified by the plant/driver after each sensor frame
 ``{prefix}/command_ready`` event           reserved for the controller (lockstep peers poll)
+``{prefix}/journal``       JournalFrame    as telemetry; what the controller's core was given
+``{prefix}/plant``         PlantFrame      as telemetry; the simulated plant's truth
+``{prefix}/record_ack``    RecorderAck     history 1, buffer 1, safe overflow, 1 publisher
 =========================  ==============  ==================================================
 
 Why every setting is spelled out: iceoryx2 refuses an open whose requested limits exceed the
@@ -52,6 +55,9 @@ SENSOR_READY = "sensor_ready"
 COMMAND_READY = "command_ready"
 STATUS = "status"
 CONTROL = "control"
+JOURNAL = "journal"
+PLANT = "plant"
+RECORD_ACK = "record_ack"
 
 
 class Iceoryx2Unavailable(ImportError):
@@ -157,6 +163,9 @@ SERVICES = {
     COMMAND_READY: ("event", None, EVENT),
     STATUS: ("publish_subscribe", wire.StatusFrame, STATUS_QOS),
     CONTROL: ("publish_subscribe", wire.ControlFrame, CONTROL_QOS),
+    JOURNAL: ("publish_subscribe", wire.JournalFrame, telemetry_qos()),
+    PLANT: ("publish_subscribe", wire.PlantFrame, telemetry_qos()),
+    RECORD_ACK: ("publish_subscribe", wire.RecorderAck, LATEST_VALUE),
 }
 
 T = TypeVar("T", bound=ctypes.Structure)

@@ -18,7 +18,7 @@ import ctypes
 import enum
 
 #: Value of ``layout_version`` in every frame of this layout.
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 
 #: Axis slots in every frame; ``axis_count`` says how many are used.
 MAX_AXES = 4
@@ -31,7 +31,7 @@ STATUS_SIMULATED = 1 << 1
 STATUS_SENSOR_FAULT = 1 << 2
 #: Sensor status bit: the last sample of a finite run (the controller ends after answering it).
 STATUS_END_OF_RUN = 1 << 3
-#: Every status bit defined in layout version 1; the others must be zero.
+#: Every status bit defined (layout versions 1 and 2); the others must be zero.
 STATUS_KNOWN_BITS = (
     STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED | STATUS_SENSOR_FAULT | STATUS_END_OF_RUN
 )
@@ -256,6 +256,9 @@ class StatusFrame(ctypes.Structure):
         ("compute_max_ns", ctypes.c_uint64),
         ("wake_late_max_ns", ctypes.c_uint64),
         ("rejections", ctypes.c_uint64 * 9),  # REJECTION_CLASSES
+        ("recorder", ctypes.c_uint32),  # RECORDER_STATES
+        ("_reserved", ctypes.c_uint32),
+        ("journal_dropped", ctypes.c_uint64),
     ]
 
     @staticmethod
@@ -278,6 +281,91 @@ class ControlFrame(ctypes.Structure):
         return _type_name("ControlFrame")
 
 
+#: ``StatusFrame.recorder`` values: what the controller knows of the recorder.
+RECORDER_STATES = ("none", "recording", "behind", "failed", "lost")
+
+#: ``JournalFrame.events`` bits.
+JOURNAL_CONNECTED = 1 << 0
+JOURNAL_FRAME = 1 << 1
+JOURNAL_STALE = 1 << 2
+JOURNAL_OVERRUN_CHECKED = 1 << 3
+JOURNAL_OVERRAN = 1 << 4
+JOURNAL_INPUT_TIMEOUT = 1 << 5
+JOURNAL_FINISHED = 1 << 6
+JOURNAL_REQUESTS_OVERFLOW = 1 << 7
+
+
+class JournalFrame(ctypes.Structure):
+    """What the controller's core was given in one step (service ``{prefix}/journal``)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("events", ctypes.c_uint32),  # JOURNAL_* bits
+        ("seq", ctypes.c_uint64),
+        ("cycles", ctypes.c_uint64),
+        ("t_wake_ns", ctypes.c_uint64),
+        ("t_taken_ns", ctypes.c_uint64),
+        ("request_count", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        ("requests", ControlFrame * 4),
+        ("sensor", SensorFrame),
+        ("command", CommandFrame),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("JournalFrame")
+
+
+class PlantAxis(ctypes.Structure):
+    """One axis of the simulated plant's truth."""
+
+    _fields_ = [
+        ("y_true_m", ctypes.c_double),
+        ("u_applied_v", ctypes.c_double),
+        ("latched", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("PlantAxis")
+
+
+class PlantFrame(ctypes.Structure):
+    """The simulated plant's truth per period (service ``{prefix}/plant``)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("axis_count", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("t_sample_ns", ctypes.c_uint64),
+        ("axes", PlantAxis * MAX_AXES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("PlantFrame")
+
+
+class RecorderAck(ctypes.Structure):
+    """The recorder's acknowledgement (service ``{prefix}/record_ack``, latest value)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("state", ctypes.c_uint32),  # RECORDER_STATES index
+        ("seq", ctypes.c_uint64),
+        ("queue_frames", ctypes.c_uint64),
+        ("gaps", ctypes.c_uint64),
+        ("ack_seq", ctypes.c_uint64),
+        ("t_ack_ns", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("RecorderAck")
+
+
 #: Every mirrored wire type, by its Rust name.
 WIRE_TYPES = {
     cls.__name__: cls
@@ -290,6 +378,10 @@ WIRE_TYPES = {
         TelemetryFrame,
         StatusFrame,
         ControlFrame,
+        JournalFrame,
+        PlantAxis,
+        PlantFrame,
+        RecorderAck,
     )
 }
 
@@ -302,8 +394,12 @@ PINNED_SIZES = {
     "CommandFrame": 80,
     "TelemetryAxis": 168,
     "TelemetryFrame": 728,
-    "StatusFrame": 216,
+    "StatusFrame": 232,
     "ControlFrame": 24,
+    "JournalFrame": 376,
+    "PlantAxis": 24,
+    "PlantFrame": 120,
+    "RecorderAck": 48,
 }
 
 for _name, _size in PINNED_SIZES.items():

@@ -34,11 +34,14 @@ use crate::safety::{Action, RejectionCounts, Supervisor, Validator};
 use crate::telemetry::records::Recorder;
 use crate::wire::{
     CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
-    LAYOUT_VERSION, MAX_AXES, NO_SAMPLE, STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusFrame,
-    TelemetryAxis, TelemetryFrame,
+    JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME, JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN,
+    JOURNAL_OVERRUN_CHECKED, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW, JOURNAL_STALE,
+    JournalFrame, LAYOUT_VERSION, MAX_AXES, NO_SAMPLE, RecorderAck, STATUS_END_OF_RUN, SensorAxis,
+    SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
 };
 
 use super::CONTROLLER_COLS;
+use super::recording::RecorderLink;
 
 /// Request ids remembered: a request whose `request_id` is among the last this many acted
 /// on is ignored.
@@ -112,6 +115,12 @@ pub struct ControllerCore {
     command: CommandFrame,
     telemetry: TelemetryFrame,
     status: StatusFrame,
+    /// What this step gave the core so far (for the journal).
+    journal: JournalFrame,
+    /// The journal frame last taken ([`ControllerCore::take_journal`]).
+    journal_out: JournalFrame,
+    journal_seq: u64,
+    recorder: RecorderLink,
 }
 
 /// The measurement of one axis of a sensor frame.
@@ -128,6 +137,7 @@ impl ControllerCore {
     /// A core in `Starting`; `trace_rows` sizes the trace buffer. Allocates (not real-time).
     pub fn new(s: CoreSettings, trace_rows: usize) -> Self {
         Self {
+            recorder: RecorderLink::new(s.recorder_lost_after_ns),
             validator: Validator::new(s.safety),
             supervisor: Supervisor::new(s.supervisor),
             s,
@@ -151,6 +161,9 @@ impl ControllerCore {
             command: CommandFrame::zeroed(),
             telemetry: TelemetryFrame::zeroed(),
             status: StatusFrame::zeroed(),
+            journal: JournalFrame::zeroed(),
+            journal_out: JournalFrame::zeroed(),
+            journal_seq: 0,
         }
     }
 
@@ -171,6 +184,7 @@ impl ControllerCore {
 
     /// The services are open: `Starting → Armed`, to be announced. Real-time path.
     pub fn connected(&mut self) {
+        self.journal.events |= JOURNAL_CONNECTED;
         let before = self.state();
         self.supervisor.connected(self.cycles);
         self.pending_announcement |= self.state() != before;
@@ -287,6 +301,9 @@ impl ControllerCore {
     /// command goes out. Real-time path.
     #[inline]
     pub fn on_frame(&mut self, f: &SensorFrame, t_taken_ns: u64) -> &CommandFrame {
+        self.journal.events |= JOURNAL_FRAME;
+        self.journal.sensor = *f;
+        self.journal.t_taken_ns = t_taken_ns;
         let cyc = self.cycles;
         let valid = self.validator.check(f).is_ok();
         let n = if valid {
@@ -472,6 +489,7 @@ impl ControllerCore {
     /// ([`ControllerCore::announce`]). Real-time path.
     #[inline]
     pub fn on_stale_cycle(&mut self) -> bool {
+        self.journal.events |= JOURNAL_STALE;
         self.stale_cycles += 1;
         let before = self.state();
         self.supervisor.on_stale_cycle(self.cycles);
@@ -486,6 +504,7 @@ impl ControllerCore {
     /// the answer just sent must reach the I/O side first. Real-time path.
     #[inline]
     pub fn on_overrun(&mut self, overran: bool) {
+        self.journal.events |= JOURNAL_OVERRUN_CHECKED | if overran { JOURNAL_OVERRAN } else { 0 };
         let before = self.state();
         self.supervisor.on_overrun(overran, self.cycles);
         self.pending_announcement |= self.state() != before;
@@ -495,6 +514,7 @@ impl ControllerCore {
     /// Running (a SafeHold already latched keeps its reason); returns whether the state
     /// changed (an announcement is then pending). Real-time path.
     pub fn on_input_timeout(&mut self) -> bool {
+        self.journal.events |= JOURNAL_INPUT_TIMEOUT;
         let before = self.state();
         self.supervisor.trip(FaultCode::SensorStale, self.cycles);
         let changed = self.state() != before;
@@ -508,6 +528,14 @@ impl ControllerCore {
     /// (nothing elsewhere), stop enters SafeHold(operator_stop) from Armed or Running. Returns
     /// whether the state changed (an announcement is then pending). Real-time path.
     pub fn on_request(&mut self, r: &ControlFrame) -> bool {
+        let j = &mut self.journal;
+        match j.requests.get_mut(j.request_count as usize) {
+            Some(slot) => {
+                *slot = *r;
+                j.request_count += 1;
+            }
+            None => j.events |= JOURNAL_REQUESTS_OVERFLOW,
+        }
         if r.layout_version != LAYOUT_VERSION {
             self.requests.wrong_version += 1;
             return false;
@@ -618,6 +646,9 @@ impl ControllerCore {
         s.compute_max_ns = inst.compute_max_ns;
         s.wake_late_max_ns = inst.wake_max_ns;
         s.rejections = self.validator.counts().as_array();
+        s.recorder = self.recorder.state() as u32;
+        s._reserved = 0;
+        s.journal_dropped = self.recorder.dropped();
         self.status_seq += 1;
         &self.status
     }
@@ -646,6 +677,72 @@ impl ControllerCore {
             let r = self.reference_at(f.seq + 1, 0);
             std::hint::black_box(copy.step(&z, &r, self.u_applied[0]).control.u_v);
             std::hint::black_box((&self.command, &self.telemetry));
+        }
+    }
+
+    /// Whether this step has given the core anything a journal frame must carry (or `finished`,
+    /// the last frame, is asked for). Real-time path.
+    pub fn journal_pending(&self, finished: bool) -> bool {
+        finished || self.journal.events != 0 || self.journal.request_count != 0
+    }
+
+    /// The `seq` the next journal frame will carry. Real-time path.
+    pub fn next_journal_seq(&self) -> u64 {
+        self.journal_seq
+    }
+
+    /// Close this step's journal frame — `t_wake_ns` of the step, `finished` for the last one,
+    /// the answer as sent if a frame was taken — and return it (`None` if nothing reached the
+    /// core and it is not the last). The next step starts an empty one. Real-time path.
+    #[inline]
+    pub fn take_journal(&mut self, t_wake_ns: u64, finished: bool) -> Option<&JournalFrame> {
+        if !self.journal_pending(finished) {
+            return None;
+        }
+        let j = &mut self.journal;
+        j.layout_version = LAYOUT_VERSION;
+        if finished {
+            j.events |= JOURNAL_FINISHED;
+        }
+        j.seq = self.journal_seq;
+        j.cycles = self.cycles;
+        j.t_wake_ns = t_wake_ns;
+        if j.events & JOURNAL_FRAME != 0 {
+            j.command = self.command;
+        } else {
+            j.t_taken_ns = t_wake_ns;
+        }
+        debug_assert!(j.request_count as usize <= JOURNAL_REQUESTS);
+        self.journal_seq += 1;
+        self.journal_out = std::mem::replace(&mut self.journal, JournalFrame::zeroed());
+        Some(&self.journal_out)
+    }
+
+    /// What the controller knows of the recorder. Real-time path.
+    pub fn recorder(&self) -> &RecorderLink {
+        &self.recorder
+    }
+
+    /// The recorder's acknowledgement, taken at `now_ns`. Real-time path.
+    pub fn on_recorder_ack(&mut self, a: &RecorderAck, now_ns: u64) {
+        self.recorder.on_ack(a, now_ns);
+    }
+
+    /// Lockstep: the wait for the recorder ran out. Real-time path.
+    pub fn recorder_wait_given_up(&mut self) {
+        self.recorder.give_up();
+    }
+
+    /// Journal frame `seq` was published at `now_ns`. Real-time path.
+    pub fn journal_published(&mut self, seq: u64, now_ns: u64) {
+        self.recorder.on_publish(seq, now_ns);
+    }
+
+    /// Replay with other settings: the command the rig applied over the last period, per axis,
+    /// instead of the core's own (the observers' `u_{k−1}`). Real-time path.
+    pub fn set_applied(&mut self, u_v: &[f64]) {
+        for (a, u) in self.u_applied.iter_mut().zip(u_v) {
+            *a = *u;
         }
     }
 

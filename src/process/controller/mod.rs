@@ -65,6 +65,7 @@
 //! [`ControllerSummary::loans`] counts.
 
 pub mod core;
+pub mod recording;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -84,8 +85,8 @@ use crate::rt::{self, RtReport, Ticker};
 use crate::safety::RejectionCounts;
 use crate::safety::state::{StateName, SupervisorCounters, Transition};
 use crate::wire::{
-    CommandFrame, ControlFrame, ControllerState, FaultCode, NO_SAMPLE, SensorFrame, StatusFrame,
-    TelemetryFrame,
+    CommandFrame, ControlFrame, ControllerState, FaultCode, JournalFrame, NO_SAMPLE, RecorderAck,
+    SensorFrame, StatusFrame, TelemetryFrame,
 };
 
 /// Exit status of `ehactl controller` after a lockstep run that ended because no sensor frame
@@ -183,10 +184,31 @@ pub struct ControllerSummary {
     pub loans: u64,
     /// Trace rows that did not fit the pre-sized buffer.
     pub trace_dropped: u64,
+    /// The journal and the recorder, as the controller saw them.
+    pub recording: RecordingSummary,
     /// What the real-time setup achieved.
     pub rt: Vec<String>,
     /// Why the loop ended.
     pub ended: RunEnd,
+}
+
+/// `controller_summary.json`'s `recording`: the journal the controller published and what it
+/// knew of the recorder.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct RecordingSummary {
+    /// Journal frames published (one per loop step that gave the core anything).
+    pub journal_sent: u64,
+    /// The recorder's state at the end (`none`: no recorder acknowledged).
+    pub recorder: &'static str,
+    /// Journal frames the recording may lack (published while the recorder's queue was full
+    /// or it was lost).
+    pub journal_dropped: u64,
+    /// The recorder's own count of missing journal frames, as last acknowledged.
+    pub recorder_gaps: u64,
+    /// Lockstep waits for the recorder that ran out (`record.wait_s`).
+    pub waits_given_up: u64,
+    /// Lockstep: time spent waiting for the recorder \[ns\].
+    pub waited_ns: u64,
 }
 
 /// Column names of `controller_trace.csv` (axis 0; one row per command published for a
@@ -222,6 +244,10 @@ pub struct Ports {
     control:
         iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, ControlFrame, ()>,
     listener: iceoryx2::port::listener::Listener<iceoryx2::service::ipc::Service>,
+    journal:
+        iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, JournalFrame, ()>,
+    record_ack:
+        iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, RecorderAck, ()>,
 }
 
 impl ControllerSummary {
@@ -270,6 +296,10 @@ pub struct Controller {
     last_status_ns: u64,
     /// The state when [`Controller::finish`] was called (before `Stopped`).
     state_at_finish: Option<ControllerState>,
+    /// Journal frames published.
+    journal_sent: u64,
+    /// Lockstep: time spent waiting for the recorder \[ns\].
+    recording_waited_ns: u64,
 }
 
 impl Controller {
@@ -300,6 +330,8 @@ impl Controller {
             ended: RunEnd::NotRun,
             last_status_ns: 0,
             state_at_finish: None,
+            journal_sent: 0,
+            recording_waited_ns: 0,
         }
     }
 
@@ -338,6 +370,8 @@ impl Controller {
             status: services::status_publisher(&node, ipc).map_err(|x| e(&x))?,
             control: services::control_subscriber(&node, ipc).map_err(|x| e(&x))?,
             listener: services::sensor_ready_listener(&node, ipc).map_err(|x| e(&x))?,
+            journal: services::journal_publisher(&node, ipc).map_err(|x| e(&x))?,
+            record_ack: services::record_ack_subscriber(&node, ipc).map_err(|x| e(&x))?,
             node,
         })
     }
@@ -447,13 +481,16 @@ impl Controller {
             let frame = self.receive(ports, &mut shell)?;
             let t_taken = rt::now_ns();
             let Some(f) = frame else {
-                if let Some(end) = self.idle(ports, &mut shell, t_taken)? {
+                let end = self.idle(ports, &mut shell, t_taken)?;
+                self.record(ports, &mut shell, wake_ns, false)?;
+                if let Some(end) = end {
                     self.ended = end;
                     break;
                 }
                 continue;
             };
             self.answer(ports, &mut shell, &f, wake_ns, deadline_ns, t_taken)?;
+            self.record(ports, &mut shell, wake_ns, false)?;
             if self.core.end_of_run() {
                 self.ended = RunEnd::EndOfRun;
                 break;
@@ -487,8 +524,64 @@ impl Controller {
         if self.core.take_state_changed() {
             self.publish_status(ports);
         }
+        let _ = services::update_connections(&ports.journal);
+        let now = rt::now_ns();
+        self.record(ports, &mut shell, now, false)?;
         shell.loaned = Some(self.loan(ports)?);
         Ok(shell)
+    }
+
+    /// Step 4, record: the step's journal frame, if the core was given anything (or `finished`,
+    /// the last one). Lockstep first waits, at most `record.wait_s`, for a recorder that would
+    /// otherwise lose a frame (there is no clock to miss); timer and triggered modes never
+    /// wait. Real-time path (one loan per frame, as every send).
+    #[inline]
+    fn record(
+        &mut self,
+        ports: &Ports,
+        shell: &mut Shell,
+        wake_ns: u64,
+        finished: bool,
+    ) -> Result<(), ControllerError> {
+        let now = rt::now_ns();
+        self.poll_ack(ports, now);
+        if !self.core.journal_pending(finished) {
+            return Ok(());
+        }
+        let seq = self.core.next_journal_seq();
+        if self.timing.mode == Mode::Lockstep && self.core.recorder().must_wait(seq) {
+            let start = now;
+            loop {
+                if shell.pacer.due() {
+                    shell.pacer.pause();
+                }
+                let t = rt::now_ns();
+                self.poll_ack(ports, t);
+                if !self.core.recorder().must_wait(seq) {
+                    break;
+                }
+                if t.saturating_sub(start) > self.timing.record_wait_ns {
+                    self.core.recorder_wait_given_up();
+                    break;
+                }
+            }
+            self.recording_waited_ns += rt::now_ns().saturating_sub(start);
+        }
+        if let Some(j) = self.core.take_journal(wake_ns, finished) {
+            services::send_copy(&ports.journal, j).map_err(ipc_err)?;
+            self.inst.loans += 1;
+            self.journal_sent += 1;
+        }
+        self.core.journal_published(seq, rt::now_ns());
+        Ok(())
+    }
+
+    /// Take the recorder's newest acknowledgement, if a new one came. Real-time path.
+    #[inline]
+    fn poll_ack(&mut self, ports: &Ports, now_ns: u64) {
+        if let Ok(Some(a)) = services::receive_latest::<_, RecorderAck>(&ports.record_ack) {
+            self.core.on_recorder_ack(&a, now_ns);
+        }
     }
 
     /// Step 1, wait: for the clock (timer: one sleep to the pre-warm lead, pre-warm, loan, spin to
@@ -658,6 +751,17 @@ impl Controller {
     /// last status frame on the way out (after the loop; two loans).
     pub fn finish(&mut self, ports: &Ports) {
         self.state_at_finish.get_or_insert(self.core.state());
+        // The last journal frame: nothing waits for the recorder any more (the run is over).
+        let now = rt::now_ns();
+        self.poll_ack(ports, now);
+        let seq = self.core.next_journal_seq();
+        if let Some(j) = self.core.take_journal(now, true)
+            && services::send_copy(&ports.journal, j).is_ok()
+        {
+            self.journal_sent += 1;
+        }
+        self.inst.loans += 1;
+        self.core.journal_published(seq, now);
         let frame = self.core.finish(rt::now_ns());
         debug_assert_eq!(frame.sample_seq, NO_SAMPLE);
         if services::send_copy(&ports.command, frame).is_ok() {
@@ -705,6 +809,14 @@ impl Controller {
             injected_overruns: self.inst.injected_overruns,
             loans: self.inst.loans,
             trace_dropped: c.trace().dropped(),
+            recording: RecordingSummary {
+                journal_sent: self.journal_sent,
+                recorder: c.recorder().state().name(),
+                journal_dropped: c.recorder().dropped(),
+                recorder_gaps: c.recorder().gaps(),
+                waits_given_up: c.recorder().waits_given_up(),
+                waited_ns: self.recording_waited_ns,
+            },
             rt: self
                 .rt_report
                 .as_ref()

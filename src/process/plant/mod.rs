@@ -64,6 +64,7 @@ use crate::ipc::services::{self, IpcConfig};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
 use crate::rt::{self, RtReport, Ticker};
 use crate::telemetry::records::Recorder;
+use crate::wire::{PlantAxis, PlantFrame};
 
 /// Why the plant process could not run (a lockstep run with no command in time is not an
 /// error: it ends with its outputs, [`PlantEnd::NoCommand`]).
@@ -118,6 +119,8 @@ pub struct PlantSummary {
     pub ended: PlantEnd,
     /// The sample no command came for (`ended` = `no_command`).
     pub unanswered_seq: Option<u64>,
+    /// Truth frames published for recorders (`{prefix}/plant`, one per period).
+    pub truth_sent: u64,
     /// What the real-time setup achieved.
     pub rt: Vec<String>,
 }
@@ -153,6 +156,8 @@ pub struct Plant {
     rt_report: Option<RtReport>,
     ended: PlantEnd,
     unanswered: Option<u64>,
+    /// Truth frames published on `{prefix}/plant`.
+    truth_sent: u64,
 }
 
 impl From<IoSettingsError> for PlantError {
@@ -185,6 +190,7 @@ impl Plant {
             rt_report: None,
             ended: PlantEnd::NotRun,
             unanswered: None,
+            truth_sent: 0,
         }
     }
 
@@ -210,6 +216,10 @@ impl Plant {
         let sensor = services::sensor_publisher(&node, ipc).map_err(|x| e(&x))?;
         let command = services::command_subscriber(&node, ipc).map_err(|x| e(&x))?;
         let ready = services::sensor_ready_notifier(&node, ipc).map_err(|x| e(&x))?;
+        let plant = services::plant_publisher(&node, ipc).map_err(|x| e(&x))?;
+        let _ = services::update_connections(&plant);
+        let mut truth = PlantFrame::zeroed();
+        truth.axis_count = 1;
         let lockstep = self.s.mode == Mode::Lockstep;
         let period_ns = (self.s.sample_period_s * 1e9).round() as u64;
         let timeout_ns = (self.s.lockstep_timeout_s * 1e9) as u64;
@@ -284,6 +294,17 @@ impl Plant {
             }
             let row = self.core.end_period(k, rt::now_ns());
             self.trace.push(row);
+            // The truth for recorders (a real rig has none): never waited for.
+            truth.seq = k;
+            truth.t_sample_ns = self.core.frame().t_sample_ns;
+            truth.axes[0] = PlantAxis {
+                y_true_m: row[2],
+                u_applied_v: row[3],
+                latched: u32::from(row[4] != 0.0),
+                _reserved: 0,
+            };
+            let _ = services::send_copy(&plant, &truth);
+            self.truth_sent += 1;
         }
         Ok(self.summary())
     }
@@ -305,6 +326,7 @@ impl Plant {
             end_to_end: self.e2e.percentiles(),
             ended: self.ended,
             unanswered_seq: self.unanswered,
+            truth_sent: self.truth_sent,
             rt: self
                 .rt_report
                 .as_ref()
