@@ -2,3 +2,5 @@
 //! (topics, JSON schemas, messages) those files hold, and reading them back.
 
 pub mod channels;
+pub mod file;
+pub mod repair;
