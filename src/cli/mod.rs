@@ -14,6 +14,7 @@ pub mod nodes;
 pub mod operator;
 pub mod orchestrate;
 pub mod plan;
+pub mod record;
 pub mod sim;
 
 pub use error::{CliError, Context, EXIT_STATUSES, exit};
@@ -124,6 +125,9 @@ pub enum Command {
     /// (ok / warn / bad with the reason). Exit status 0 when fit for `rt.strict = true`
     /// (warnings allowed), 3 when a check is bad (a real-time setup step would fail).
     CheckRt(check::CheckRtArgs),
+    /// Record a run into MCAP files (a separate, non-real-time process beside the run), or
+    /// repair a recording whose recorder was killed (`--repair FILE`).
+    Record(record::RecordArgs),
     /// Print the wire contract as compiled: every frame's size, alignment, field offsets and
     /// iceoryx2 type name, the constants, and the services' names and QoS (for third-party
     /// mirrors such as the Python client).
@@ -190,6 +194,7 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::CheckConfig(a) => check::check_config(&a),
         Command::CheckRt(a) => check::check_rt(&a),
         Command::WireLayout(a) => check::wire_layout(&a),
+        Command::Record(a) => record::record(&a),
     }
 }
 

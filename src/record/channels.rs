@@ -426,15 +426,19 @@ pub struct EventMsg {
 // Frames ⇄ messages
 // ------------------------------------------------------------------------------------------
 
+/// The name of a controller state, as summaries write it (`safe_hold`, …).
+pub fn state_text(s: ControllerState) -> &'static str {
+    match s {
+        ControllerState::Starting => "starting",
+        ControllerState::Armed => "armed",
+        ControllerState::Running => "running",
+        ControllerState::SafeHold => "safe_hold",
+        ControllerState::Stopped => "stopped",
+    }
+}
+
 fn state_name(v: u32) -> String {
-    ControllerState::from_u32(v)
-        .map(|s| {
-            serde_json::to_value(crate::safety::state::StateName::from(s))
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_owned))
-                .unwrap_or_default()
-        })
-        .unwrap_or_else(|| format!("unknown({v})"))
+    ControllerState::from_u32(v).map_or_else(|| format!("unknown({v})"), |s| state_text(s).into())
 }
 
 fn fault_name(v: u32) -> String {

@@ -3,4 +3,5 @@
 
 pub mod channels;
 pub mod file;
+pub mod recorder;
 pub mod repair;

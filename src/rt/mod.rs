@@ -41,4 +41,4 @@ pub use setup::{
     StepOutcome, policy_of_current_thread, setup_current_thread, step,
 };
 pub use signals::{SIGKILL, SIGTERM, STOP_SIGNALS, StopSignals, signal_name, stop_flag};
-pub use sys::{die_with_parent, send_signal, terminate};
+pub use sys::{die_with_parent, process_cpu_ns, send_signal, terminate};

@@ -30,6 +30,18 @@ pub(super) fn monotonic_now_ns() -> u64 {
     ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64
 }
 
+/// CPU time this process has used, all threads (`CLOCK_PROCESS_CPUTIME_ID`) \[ns\].
+pub fn process_cpu_ns() -> u64 {
+    // SAFETY: `timespec` is a plain C struct of integers, for which all-zero is valid.
+    let mut ts: libc::timespec = unsafe { std::mem::zeroed() };
+    // SAFETY: `ts` is a live, writable timespec; the process CPU clock exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64
+}
+
 /// One `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` to `deadline_ns`; returns its result
 /// (0, or an error number such as `EINTR`). The caller retries.
 #[inline]
