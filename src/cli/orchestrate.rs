@@ -42,6 +42,9 @@ pub struct DemoArgs {
     /// docs/reliability.md); repeatable.
     #[arg(long = "fault", value_parser = check_fault)]
     pub faults: Vec<String>,
+    /// Do not record the run (no `ehactl record` beside it, no `record/` folder).
+    #[arg(long)]
+    pub no_record: bool,
 }
 
 /// `ehactl soak`.
@@ -65,6 +68,9 @@ pub struct SoakArgs {
     /// No progress bar (e.g. in a log file).
     #[arg(long)]
     pub quiet: bool,
+    /// Do not record the run (no `ehactl record` beside it, no `record/` folder).
+    #[arg(long)]
+    pub no_record: bool,
 }
 
 /// The config the children will run: the file's, with the flags they are given (`--mode`,
@@ -111,6 +117,7 @@ pub fn demo(a: &DemoArgs) -> Result<(), CliError> {
         out: a.out.clone(),
         prefix: cfg.ipc.prefix.clone(),
         child_args: fault_args(&a.faults),
+        record: !a.no_record,
     };
     let exe = current_exe()?;
     println!(
@@ -236,6 +243,7 @@ pub fn soak(a: &SoakArgs) -> Result<(), CliError> {
         out: a.out.clone(),
         prefix: cfg.ipc.prefix.clone(),
         fault_args: fault_args(&a.faults),
+        record: !a.no_record,
     };
     let exe = current_exe()?;
     eprintln!(

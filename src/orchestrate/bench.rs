@@ -326,6 +326,7 @@ impl Bench {
                 out: loop_dir.clone(),
                 prefix: format!("{prefix}-bench-{pid}-{r}"),
                 child_args: Vec::new(),
+                record: false,
             };
             let run = demo::run(exe, &opts, 0.0)?;
             if let Some(sig) = signals.caught() {

@@ -187,6 +187,30 @@ pub(crate) fn watch(
     }
 }
 
+/// How long the recorder has to open its ports and its first file before the run starts
+/// without it.
+pub(crate) const RECORDER_READY: Duration = Duration::from_secs(20);
+/// How long the recorder has to write the last frames after the other children ended (it
+/// ends by itself on the controller's last journal frame).
+pub(crate) const RECORDER_PATIENCE: Duration = Duration::from_secs(15);
+
+/// Wait until the recorder `kid` has written `ready` (its ports exist, so the controller's
+/// first journal frame reaches it), it ended, or [`RECORDER_READY`] passed. Returns whether
+/// it is ready.
+pub(crate) fn await_ready(kid: &mut Kid, ready: &Path) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < RECORDER_READY {
+        if ready.is_file() {
+            return true;
+        }
+        if kid.poll().is_some() {
+            return false;
+        }
+        std::thread::sleep(POLL);
+    }
+    false
+}
+
 /// Stop every child still running, in the order of `kids` (the controller first).
 pub(crate) fn stop_all(kids: &mut [Kid]) {
     for k in kids {
@@ -218,6 +242,9 @@ pub struct RunFacts<'a> {
     pub failures: Vec<String>,
     /// The signal that interrupted the run.
     pub interrupted: Option<i32>,
+    /// The recorder's `record_summary.json`, if the run was recorded (`null` if it wrote
+    /// none).
+    pub recording: Option<&'a serde_json::Value>,
 }
 
 /// The samples of a run of `duration_s` at `sample_period_s`: `k = 0 … round(duration/T_s)`.
@@ -262,6 +289,21 @@ pub fn judge(f: &RunFacts) -> Verdict {
         )),
         None => reasons.push("the I/O side wrote no summary".into()),
         _ => {}
+    }
+    if let Some(r) = f.recording {
+        if r.is_null() {
+            reasons.push("the recorder wrote no summary".into());
+        } else {
+            let gaps = r["gaps"].as_u64().unwrap_or(0);
+            if gaps > 0 {
+                reasons.push(format!(
+                    "the recording lost {gaps} frame(s): the recorder fell behind (record_summary.json)"
+                ));
+            }
+            if let Some(e) = r["write_failed"].as_str() {
+                reasons.push(format!("the recording failed: {e}"));
+            }
+        }
     }
     if let Some(rows) = f.trace_rows {
         let of = f.expected_samples.min(TRACE_ROWS_CAP);

@@ -20,7 +20,8 @@ use serde::Serialize;
 
 use crate::config::realtime::Mode;
 use crate::orchestrate::children::{
-    Kid, RunFacts, Verdict, Watch, as_child, expected_samples, judge, stop_all, watch,
+    Kid, RECORDER_PATIENCE, RunFacts, Verdict, Watch, as_child, await_ready, expected_samples,
+    judge, stop_all, watch,
 };
 use crate::rt::{self, StopSignals};
 use crate::sim::closed_loop::{column_names, plot};
@@ -87,6 +88,8 @@ pub struct DemoOptions {
     pub prefix: String,
     /// More arguments for both children (e.g. `--fault …`, `--trace-rows 0`).
     pub child_args: Vec<String>,
+    /// Record the run (`ehactl record` into `{out}/record`).
+    pub record: bool,
 }
 
 /// Tracking and observer figures of the merged trace.
@@ -125,6 +128,8 @@ pub struct DemoSummary {
     pub controller: serde_json::Value,
     /// The plant's summary (end-to-end latency).
     pub plant: serde_json::Value,
+    /// The recorder's summary (`record/record_summary.json`), if the run was recorded.
+    pub recording: Option<serde_json::Value>,
 }
 
 /// Start `ehactl {what} --config … --out {dir} --mode … --prefix … --duration …` with its
@@ -174,6 +179,31 @@ pub(crate) fn spawn(
         .spawn()
         .map(|c| Kid::new(c, what, dir, summary))
         .map_err(|source| DemoError::Spawn { what, source })
+}
+
+/// Start `ehactl record` for the run into `dir` and wait until it is ready (its ports exist),
+/// so the controller's first journal frame reaches it. A recorder that does not get ready is
+/// left running (its log says why); the run goes on without waiting for it.
+pub(crate) fn spawn_recorder(exe: &Path, opts: &DemoOptions, dir: &Path) -> Result<Kid, DemoError> {
+    let ready = dir.join(crate::record::recorder::READY_FILE);
+    let _ = std::fs::remove_file(&ready);
+    let mut kid = spawn(exe, "record", opts, dir, "record_summary.json")?;
+    if !await_ready(&mut kid, &ready) {
+        eprintln!(
+            "warning: the recorder is not ready; the run goes on (see {})",
+            kid.log.display()
+        );
+    }
+    Ok(kid)
+}
+
+/// After the run: give the recorder [`RECORDER_PATIENCE`] to write the last frames (it ends
+/// by itself on the controller's last journal frame), then stop it; its summary (`null` if
+/// none).
+pub(crate) fn finish_recorder(kid: Option<&mut Kid>) -> Option<serde_json::Value> {
+    let kid = kid?;
+    kid.wait_or_stop(RECORDER_PATIENCE);
+    Some(read_json(&kid.summary))
 }
 
 /// A child's JSON summary, or `null` when it is missing or unreadable (the child failed; its
@@ -344,6 +374,10 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
     std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
     let (cdir, pdir) = (opts.out.join("controller"), opts.out.join("plant"));
     let started = Instant::now();
+    let mut recorder = match opts.record {
+        true => Some(spawn_recorder(exe, opts, &opts.out.join("record"))?),
+        false => None,
+    };
     let mut kids = vec![spawn(
         exe,
         "controller",
@@ -355,6 +389,7 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
     let budget = Duration::from_secs_f64(opts.duration_s * 3.0 + 60.0);
     let how = watch(&mut kids, 1, signals, budget, |_| {});
     wind_down(how, &mut kids);
+    let recording = finish_recorder(recorder.as_mut());
     let (mut interrupted, failures) = outcome(how, &kids, 1)?;
     interrupted = interrupted.or(signals.caught());
     let wall_s = started.elapsed().as_secs_f64();
@@ -372,6 +407,7 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
         trace_rows,
         failures,
         interrupted,
+        recording: recording.as_ref(),
     });
     let summary = DemoSummary {
         verdict,
@@ -382,6 +418,7 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
         tracking: tr,
         controller,
         plant,
+        recording,
     };
     let p = opts.out.join("summary.json");
     crate::telemetry::write_json(&p, &summary).map_err(io(&p))?;

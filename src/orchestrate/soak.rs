@@ -17,7 +17,9 @@ use serde::Serialize;
 use crate::config::realtime::Mode;
 use crate::ipc::services::{self, IpcConfig};
 use crate::orchestrate::children::{RunFacts, Verdict, expected_samples, judge, watch};
-use crate::orchestrate::demo::{DemoError, DemoOptions, outcome, read_json, spawn, wind_down};
+use crate::orchestrate::demo::{
+    DemoError, DemoOptions, finish_recorder, outcome, read_json, spawn, spawn_recorder, wind_down,
+};
 use crate::rt;
 use crate::wire::{ControllerState, FaultCode, StatusFrame};
 
@@ -61,6 +63,8 @@ pub struct SoakOptions {
     pub prefix: String,
     /// `--fault …` arguments for both children.
     pub fault_args: Vec<String>,
+    /// Record the run (`ehactl record` into `{out}/record`).
+    pub record: bool,
 }
 
 /// What the progress callback is told, about every 200 ms.
@@ -185,6 +189,9 @@ pub struct SoakSummary {
     pub controller: serde_json::Value,
     /// The plant's summary.
     pub plant: serde_json::Value,
+    /// The recorder's summary (`record/record_summary.json`: gaps, messages, size per hour,
+    /// CPU), if the run was recorded.
+    pub recording: Option<serde_json::Value>,
 }
 
 fn verdict(samples: &[RssSample], pick: impl Fn(&RssSample) -> u64) -> MemoryVerdict {
@@ -226,6 +233,7 @@ pub fn run(
         out: opts.out.clone(),
         prefix: opts.prefix.clone(),
         child_args,
+        record: opts.record,
     };
     let (cdir, pdir) = (opts.out.join("controller"), opts.out.join("plant"));
     let ipc = IpcConfig {
@@ -239,6 +247,10 @@ pub fn run(
     let signals =
         rt::StopSignals::install().map_err(|e| SoakError::Child(DemoError::Signals(e)))?;
     let started = Instant::now();
+    let mut recorder = match opts.record {
+        true => Some(spawn_recorder(exe, &demo, &opts.out.join("record"))?),
+        false => None,
+    };
     let mut kids = vec![spawn(
         exe,
         "controller",
@@ -295,6 +307,7 @@ pub fn run(
         });
     });
     wind_down(how, &mut kids);
+    let recording = finish_recorder(recorder.as_mut());
     let (interrupted, failures) = outcome(how, &kids, 1)?;
     let interrupted = interrupted.or(signals.caught());
     let wall_s = started.elapsed().as_secs_f64();
@@ -334,6 +347,7 @@ pub fn run(
             trace_rows: None,
             failures,
             interrupted,
+            recording: recording.as_ref(),
         }),
         interrupted: interrupted.map(rt::signal_name),
         controller_memory: verdict(&rss, |s| s.controller_bytes),
@@ -341,6 +355,7 @@ pub fn run(
         rss,
         controller: c,
         plant: p,
+        recording,
     };
     let path = opts.out.join("soak_summary.json");
     crate::telemetry::write_json(&path, &summary).map_err(io(&path))?;

@@ -329,6 +329,7 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         trace_rows,
         failures,
         interrupted,
+        recording: None,
     });
     let summary = ChainSummary {
         verdict,
