@@ -12,9 +12,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use ehactl::record::file::{
-    ChannelDef, Compression, Message, OpenError, RUN_METADATA, Recording, RecordingWriter,
-    RunMeta, SUMMARY_METADATA, Split, WriteError, WriterOptions, file_name, read_dir, read_file,
-    read_files,
+    ChannelDef, Compression, Message, OpenError, RUN_METADATA, Recording, RecordingWriter, RunMeta,
+    SUMMARY_METADATA, Split, WriteError, WriterOptions, file_name, read_dir, read_file, read_files,
 };
 use ehactl::record::repair::{REPAIR_METADATA, RepairError, repair};
 use serde_json::Value;
@@ -66,31 +65,42 @@ fn put(w: &mut RecordingWriter, i: u64, step_ns: u64, pad: usize) -> Result<(), 
     w.write((i % 3) as usize, t, t - 7, &payload(i, pad))
 }
 
-/// Message `i` as it must read back.
-fn expected(i: u64, step_ns: u64, pad: usize) -> (String, u32, u64, u64, Vec<u8>) {
-    let t = log_time(i, step_ns);
-    let ch = &channels()[(i % 3) as usize];
-    (ch.topic.clone(), (i / 3) as u32, t, t - 7, payload(i, pad))
+/// Topic and schema name of channel `k`.
+fn channel_names(k: usize) -> (&'static str, &'static str) {
+    [
+        ("/ehactl/cycle", "ehactl.cycle"),
+        ("/ehactl/telemetry", "ehactl.telemetry"),
+        ("/ehactl/status", "ehactl.status"),
+    ][k]
 }
 
-fn as_tuple(m: &Message) -> (String, u32, u64, u64, Vec<u8>) {
-    (
-        m.topic.to_string(),
-        m.sequence,
-        m.log_time_ns,
-        m.publish_time_ns,
-        m.data.clone(),
-    )
+/// Assert message `i` of `m` is as written.
+fn assert_message(m: &Message, i: u64, step_ns: u64, pad: usize) {
+    let t = log_time(i, step_ns);
+    let (topic, schema) = channel_names((i % 3) as usize);
+    assert_eq!(&*m.topic, topic, "message {i}");
+    assert_eq!(&*m.schema_name, schema, "message {i}");
+    assert_eq!(m.sequence, (i / 3) as u32, "message {i}");
+    assert_eq!(
+        (m.log_time_ns, m.publish_time_ns),
+        (t, t - 7),
+        "message {i}"
+    );
+    assert!(m.data == payload(i, pad), "message {i}: data");
 }
 
 /// Assert the messages of `rec` are messages `0..n` as written.
 fn assert_prefix(rec: &Recording, n: u64, step_ns: u64, pad: usize) {
     assert_eq!(rec.messages.len() as u64, n, "{:?}", rec.truncated);
     for (i, m) in rec.messages.iter().enumerate() {
-        assert_eq!(as_tuple(m), expected(i as u64, step_ns, pad), "message {i}");
-        let ch = &channels()[i % 3];
-        assert_eq!(&*m.schema_name, ch.schema_name);
+        assert_message(m, i as u64, step_ns, pad);
     }
+}
+
+/// Assert `rec`'s messages are the first ones of `all` (checked once with [`assert_prefix`]).
+fn assert_prefix_of(rec: &Recording, all: &Recording) {
+    assert!(rec.messages.len() <= all.messages.len());
+    assert!(rec.messages[..] == all.messages[..rec.messages.len()]);
 }
 
 /// The Python reader on `files`: one JSON object per file.
@@ -119,12 +129,19 @@ fn python(files: &[PathBuf], messages: bool) -> Vec<Value> {
 fn assert_python_agrees(py: &Value, rec: &Recording) {
     let mut counts = serde_json::Map::new();
     for m in &rec.messages {
-        let n = counts.entry(m.topic.to_string()).or_insert(Value::from(0u64));
+        let n = counts
+            .entry(m.topic.to_string())
+            .or_insert(Value::from(0u64));
         *n = Value::from(n.as_u64().unwrap() + 1);
     }
     assert_eq!(py["counts"], Value::Object(counts), "{py:#}");
     assert_eq!(py["footer"].as_bool(), Some(rec.truncated.is_none()));
-    assert_eq!(py["error"].is_null(), rec.truncated.is_none(), "{}", py["error"]);
+    assert_eq!(
+        py["error"].is_null(),
+        rec.truncated.is_none(),
+        "{}",
+        py["error"]
+    );
     if let Some(ms) = py.get("messages") {
         let ms = ms.as_array().unwrap();
         assert_eq!(ms.len(), rec.messages.len());
@@ -141,10 +158,7 @@ fn assert_python_agrees(py: &Value, rec: &Recording) {
 }
 
 fn summary() -> Vec<(String, String)> {
-    vec![
-        ("gaps".into(), "0".into()),
-        ("dropped".into(), "0".into()),
-    ]
+    vec![("gaps".into(), "0".into()), ("dropped".into(), "0".into())]
 }
 
 #[test]
@@ -174,9 +188,8 @@ fn three_channels_and_100k_messages_come_back_bit_for_bit() {
     let dir = common::scratch("recording_file_round_trip");
     let n = 100_000;
     let (step, pad) = (1_000, 20);
-    let mut w =
-        RecordingWriter::create(&dir, "rt", &channels(), &meta(), WriterOptions::default())
-            .unwrap();
+    let mut w = RecordingWriter::create(&dir, "rt", &channels(), &meta(), WriterOptions::default())
+        .unwrap();
     for i in 0..n {
         put(&mut w, i, step, pad).unwrap();
     }
@@ -239,7 +252,10 @@ fn three_channels_and_100k_messages_come_back_bit_for_bit() {
         .map(|m| m["name"].as_str().unwrap())
         .collect();
     assert_eq!(names, [RUN_METADATA, SUMMARY_METADATA]);
-    assert_eq!(py[0]["attachments"], serde_json::json!(["config.toml", "machine.json"]));
+    assert_eq!(
+        py[0]["attachments"],
+        serde_json::json!(["config.toml", "machine.json"])
+    );
 }
 
 /// Every file of a split recording opens alone and is whole; the names sort by start; the
@@ -276,7 +292,11 @@ fn assert_split(dir: &Path, report_files: &[PathBuf], n: u64, step: u64, pad: us
         .iter()
         .flat_map(|f| {
             assert!(f["error"].is_null(), "{f}");
-            f["counts"].as_object().unwrap().values().map(|v| v.as_u64().unwrap())
+            f["counts"]
+                .as_object()
+                .unwrap()
+                .values()
+                .map(|v| v.as_u64().unwrap())
         })
         .sum();
     assert_eq!(total, n);
@@ -373,13 +393,18 @@ fn chunks_close_by_log_time_and_by_tick() {
 fn bad_options_are_open_errors() {
     let dir = common::scratch("recording_file_bad_options");
     let bad = |opts: WriterOptions, ch: &[ChannelDef], stem: &str| {
-        RecordingWriter::create(&dir, stem, ch, &meta(), opts).err().unwrap()
+        RecordingWriter::create(&dir, stem, ch, &meta(), opts)
+            .err()
+            .unwrap()
     };
     let close = |ns| WriterOptions {
         chunk_close_ns: ns,
         ..WriterOptions::default()
     };
-    assert!(matches!(bad(close(0), &channels(), "s"), OpenError::ChunkClose(0)));
+    assert!(matches!(
+        bad(close(0), &channels(), "s"),
+        OpenError::ChunkClose(0)
+    ));
     assert!(matches!(
         bad(close(1_000_000_001), &channels(), "s"),
         OpenError::ChunkClose(_)
@@ -387,7 +412,10 @@ fn bad_options_are_open_errors() {
     assert!(matches!(bad(close(1), &[], "s"), OpenError::Channels(_)));
     let twice = [channels()[0].clone(), channels()[0].clone()];
     assert!(matches!(bad(close(1), &twice, "s"), OpenError::Channels(_)));
-    assert!(matches!(bad(close(1), &channels(), "a/b"), OpenError::Stem(_)));
+    assert!(matches!(
+        bad(close(1), &channels(), "a/b"),
+        OpenError::Stem(_)
+    ));
     assert!(matches!(bad(close(1), &channels(), ""), OpenError::Stem(_)));
     // A writer refuses a channel it does not have, and keeps working.
     let mut w = RecordingWriter::create(&dir, "ok", &channels(), &meta(), close(1)).unwrap();
@@ -422,11 +450,23 @@ fn a_file_cut_at_any_offset_gives_every_closed_chunk() {
     let n = i;
     w.finish(&summary()).unwrap();
     let whole = std::fs::read(&path).unwrap();
+    let all = read_file(&path).unwrap();
+    assert_eq!(all.truncated, None);
+    assert_prefix(&all, n, step, pad);
     let cut_path = dir.join("cut.mcap");
     let mut python_cuts = Vec::new();
     let len = whole.len() as u64;
-    let mut at = 0;
-    while at < len {
+    // Every byte of the file's start and of its summary, every byte around each chunk's end,
+    // and a stride through the chunks.
+    let mut cuts: Vec<u64> = (0..closed[0].0 + 16).collect();
+    for &(size, _) in &closed {
+        cuts.extend(size.saturating_sub(24)..(size + 24).min(len));
+    }
+    cuts.extend(closed.last().unwrap().0..len);
+    cuts.extend((0..len).step_by(97));
+    cuts.sort();
+    cuts.dedup();
+    for at in cuts {
         std::fs::write(&cut_path, &whole[..at as usize]).unwrap();
         let rec = match read_file(&cut_path) {
             Ok(r) => r,
@@ -434,21 +474,26 @@ fn a_file_cut_at_any_offset_gives_every_closed_chunk() {
         };
         assert!(rec.truncated.is_some(), "cut at {at}");
         // Every chunk closed before the cut is there; at most the one being cut is not.
-        let k = closed.iter().rposition(|&(size, _)| size <= at).unwrap_or(0);
+        let k = closed
+            .iter()
+            .rposition(|&(size, _)| size <= at)
+            .unwrap_or(0);
         let lo = if at >= closed[0].0 { closed[k].1 } else { 0 };
         let hi = closed.get(k + 1).map_or(n, |c| c.1);
         let got = rec.messages.len() as u64;
-        assert!(lo <= got && got <= hi, "cut at {at}: {got} not in {lo}..={hi}");
-        assert_prefix(&rec, got, step, pad);
+        assert!(
+            lo <= got && got <= hi,
+            "cut at {at}: {got} not in {lo}..={hi}"
+        );
+        assert_prefix_of(&rec, &all);
         if at >= closed.last().unwrap().0 {
             assert_eq!(got, n, "cut in the summary at {at}");
         }
-        if python_cuts.len() < 40 && at % 211 == 0 {
+        if python_cuts.len() < 40 && at % 211 < 2 {
             let p = dir.join(format!("cut-{at}.mcap"));
             std::fs::write(&p, &whole[..at as usize]).unwrap();
             python_cuts.push((p, rec));
         }
-        at += 1 + at % 5;
     }
     // The Python package reads the same messages up to the damage.
     let paths: Vec<PathBuf> = python_cuts.iter().map(|(p, _)| p.clone()).collect();
@@ -478,7 +523,7 @@ fn a_file_cut_at_any_offset_gives_every_closed_chunk() {
     assert_eq!(note.entries["messages"], closed[4].1.to_string());
     assert_eq!(note.entries["damage_offset"], off.to_string());
     assert_eq!(rec.attachments.len(), 2);
-    assert_python_agrees(&python(&[fixed.clone()], true)[0], &rec);
+    assert_python_agrees(&python(std::slice::from_ref(&fixed), true)[0], &rec);
     // Repair never overwrites.
     assert!(matches!(
         repair(&cut_path, &fixed),
@@ -560,12 +605,18 @@ fn child_writer() {
             // Every later call refuses at once; the caller goes on counting.
             let mut refused = 0;
             for k in 0..1000 {
-                if matches!(put(&mut w, i + k, step, pad), Err(WriteError::Failed { .. })) {
+                if matches!(
+                    put(&mut w, i + k, step, pad),
+                    Err(WriteError::Failed { .. })
+                ) {
                     refused += 1;
                 }
             }
             assert!(matches!(w.close_chunk(), Err(WriteError::Failed { .. })));
-            assert!(matches!(w.tick(Instant::now()), Err(WriteError::Failed { .. })));
+            assert!(matches!(
+                w.tick(Instant::now()),
+                Err(WriteError::Failed { .. })
+            ));
             say(format!("refused {refused}"));
             assert!(matches!(w.finish(&[]), Err(WriteError::Failed { .. })));
             say("done".into());
@@ -633,7 +684,7 @@ fn a_sigkilled_writer_loses_at_most_the_open_chunk() {
     assert!(rec.truncated.is_some());
     assert_prefix(&rec, closed, step, pad);
     assert_eq!(rec.chunks, 6);
-    assert_python_agrees(&python(&[path.clone()], true)[0], &rec);
+    assert_python_agrees(&python(std::slice::from_ref(&path), true)[0], &rec);
 
     let fixed = dir.join("repaired.mcap");
     let report = repair(&path, &fixed).unwrap();
@@ -696,7 +747,10 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
     let e = RecordingWriter::create(&dir, "x", &channels(), &meta(), WriterOptions::default())
         .err()
         .unwrap();
-    assert!(matches!(&e, OpenError::Dir { path, .. } if *path == dir), "{e:?}");
+    assert!(
+        matches!(&e, OpenError::Dir { path, .. } if *path == dir),
+        "{e:?}"
+    );
     assert!(e.to_string().contains(dir.to_str().unwrap()), "{e}");
 
     // A directory without write permission (not a refusal for root, who is not tested).
@@ -709,7 +763,10 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
         let e = RecordingWriter::create(&ro, "x", &channels(), &meta(), WriterOptions::default())
             .err()
             .unwrap();
-        assert!(matches!(&e, OpenError::File { path, .. } if path.starts_with(&ro)), "{e:?}");
+        assert!(
+            matches!(&e, OpenError::File { path, .. } if path.starts_with(&ro)),
+            "{e:?}"
+        );
         assert!(e.to_string().contains(ro.to_str().unwrap()), "{e}");
     }
     std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o755)).unwrap();
@@ -720,7 +777,10 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
     let e = RecordingWriter::create_on(f, full, &channels(), &meta(), WriterOptions::default())
         .err()
         .unwrap();
-    assert!(matches!(&e, OpenError::File { path, .. } if path == full), "{e:?}");
+    assert!(
+        matches!(&e, OpenError::File { path, .. } if path == full),
+        "{e:?}"
+    );
     assert!(e.to_string().contains("/dev/full"), "{e}");
 }
 

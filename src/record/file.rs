@@ -217,6 +217,13 @@ pub enum WriteError {
     },
 }
 
+/// Why the next file of a recording is not there: finishing the current one failed (the
+/// error is final), or starting the next one failed (its path and the error).
+enum NextError {
+    Finish(WriteError),
+    Start(PathBuf, FileError),
+}
+
 /// One file of a finished recording.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FileReport {
@@ -259,7 +266,7 @@ pub fn file_name(stem: &str, unix_ns: u64, index: u32) -> String {
 
 /// Year, month (1–12) and day (1–31) of day `days` after 1970-01-01 (proleptic Gregorian).
 fn civil_date(mut days: u64) -> (u64, u64, u64) {
-    let leap = |y: u64| (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+    let leap = |y: u64| (y.is_multiple_of(4) && !y.is_multiple_of(100)) || y.is_multiple_of(400);
     let mut year = 1970;
     // Whole 400-year cycles (146 097 days each) first, then single years.
     year += days / 146_097 * 400;
@@ -418,10 +425,8 @@ impl RecordingWriter {
         };
         match w.open_next() {
             Ok(()) => Ok(w),
-            Err((path, source)) => {
-                w.failed = Some(path.clone());
-                Err(OpenError::File { path, source })
-            }
+            Err(NextError::Start(path, source)) => Err(OpenError::File { path, source }),
+            Err(NextError::Finish(_)) => unreachable!("no file to finish before the first"),
         }
     }
 
@@ -480,9 +485,12 @@ impl RecordingWriter {
     }
 
     /// Open the next file (finishing the current one first, if any).
-    fn open_next(&mut self) -> Result<(), (PathBuf, FileError)> {
+    fn open_next(&mut self) -> Result<(), NextError> {
         if let Some(f) = self.file.take() {
-            let report = finish_file(f, None)?;
+            let report = finish_file(f, None).map_err(|(path, source)| {
+                self.failed = Some(path.clone());
+                NextError::Finish(WriteError::File { path, source })
+            })?;
             self.done.push(report);
         }
         let start = unix_now_ns().max(self.last_start_ns);
@@ -494,10 +502,10 @@ impl RecordingWriter {
             .write(true)
             .create_new(true)
             .open(&path)
-            .map_err(|e| (path.clone(), FileError::Io(e)))?;
+            .map_err(|e| NextError::Start(path.clone(), FileError::Io(e)))?;
         let f = self
             .start_file(file, path.clone(), index == 0)
-            .map_err(|e| (path, e))?;
+            .map_err(|e| NextError::Start(path, e))?;
         self.file = Some(f);
         Ok(())
     }
@@ -622,9 +630,13 @@ impl RecordingWriter {
             }
         }
         if self.split_due(log_time_ns) {
-            if let Err((path, source)) = self.open_next() {
-                self.failed = Some(path.clone());
-                return Err(WriteError::Split { path, source });
+            match self.open_next() {
+                Ok(()) => {}
+                Err(NextError::Finish(e)) => return Err(e),
+                Err(NextError::Start(path, source)) => {
+                    self.failed = Some(path.clone());
+                    return Err(WriteError::Split { path, source });
+                }
             }
         }
         let seq = self.sequence[channel];
@@ -683,7 +695,8 @@ impl RecordingWriter {
             return Err(e);
         }
         let due = self.file.as_ref().and_then(|f| f.chunk).is_some_and(|c| {
-            now.saturating_duration_since(c.opened) >= Duration::from_nanos(self.opts.chunk_close_ns)
+            now.saturating_duration_since(c.opened)
+                >= Duration::from_nanos(self.opts.chunk_close_ns)
         });
         if due {
             self.close_chunk()?;
