@@ -791,8 +791,29 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
 fn throughput_of_400_byte_messages() {
     let dir = common::scratch("recording_file_throughput");
     let n = 200_000;
-    let pad = 400 - payload(n / 2, 0).len();
-    let data: Vec<Vec<u8>> = (0..1000).map(|i| payload(n / 2 + i, pad)).collect();
+    // A cycle-like frame: times and f64 fields that change every message, padded to 400 B.
+    let data: Vec<Vec<u8>> = (0..4096u64)
+        .map(|i| {
+            let x = i as f64;
+            let mut s = format!(
+                r#"{{"t_sample_ns":{},"t_send_ns":{}"#,
+                1_000_000 * i,
+                1_000_000 * i + 41_377
+            );
+            for k in 0..11 {
+                let v = ((x + 1.0) * (k as f64 + 0.37)).sin() * 10f64.powi(k % 6 - 2);
+                s.push_str(&format!(r#","f{k}":{v}"#));
+            }
+            s.push_str(r#","note":""#);
+            while s.len() < 398 {
+                s.push('x');
+            }
+            s.push_str(r#""}"#);
+            assert_eq!(s.len(), 400);
+            serde_json::from_str::<Value>(&s).unwrap();
+            s.into_bytes()
+        })
+        .collect();
     for (name, fsync) in [("no fsync", false), ("fsync per chunk", true)] {
         let opts = WriterOptions {
             fsync,
@@ -802,7 +823,7 @@ fn throughput_of_400_byte_messages() {
         let t0 = Instant::now();
         for i in 0..n {
             let t = log_time(i, 1_000);
-            w.write((i % 3) as usize, t, t, &data[(i % 1000) as usize])
+            w.write((i % 3) as usize, t, t, &data[(i % 4096) as usize])
                 .unwrap();
         }
         let r = w.finish(&[]).unwrap();
