@@ -602,6 +602,10 @@ fn child_writer() {
             say(format!("closed {last_closed}"));
             say(format!("error {err}"));
             say(format!("failed {}", failed.display()));
+            say(format!(
+                "size {}",
+                std::fs::metadata(&failed).unwrap().len()
+            ));
             // Every later call refuses at once; the caller goes on counting.
             let mut refused = 0;
             for k in 0..1000 {
@@ -727,7 +731,10 @@ fn a_full_disk_stops_the_writer_and_keeps_what_was_closed() {
     assert_eq!(field(&lines, "refused"), ["1000"]);
     let closed: u64 = field(&lines, "closed")[0].parse().unwrap();
     assert!(closed > 0);
-    assert!(std::fs::metadata(&path).unwrap().len() <= limit);
+    // Nothing reached the file after the failure, not even when the writer was dropped.
+    let size = std::fs::metadata(&path).unwrap().len();
+    assert!(size <= limit);
+    assert_eq!(field(&lines, "size"), [size.to_string()]);
 
     let rec = read_file(&path).unwrap();
     assert!(rec.truncated.is_some());

@@ -302,9 +302,32 @@ fn unix_now_ns() -> u64 {
 /// The byte stream under the MCAP writer: a buffered file that counts its position (the
 /// writer runs with seeking off, so only the position is ever asked for) and can `fsync`.
 struct Sink {
-    out: BufWriter<File>,
+    out: BufWriter<Guarded>,
     /// Bytes given to `out`, shared with the [`OpenFile`] (the MCAP writer owns the sink).
     pos: Arc<AtomicU64>,
+}
+
+/// The file under the buffer. After its first failed write it refuses every later one, so
+/// nothing (a retried buffer, the summary the MCAP writer attempts when dropped) lands after
+/// the point of failure.
+struct Guarded {
+    file: File,
+    dead: bool,
+}
+
+impl Write for Guarded {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if self.dead {
+            return Err(io::Error::other("an earlier write to this file failed"));
+        }
+        let r = self.file.write(buf);
+        self.dead = r.is_err();
+        r
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
 }
 
 impl Write for Sink {
@@ -503,6 +526,12 @@ impl RecordingWriter {
             .create_new(true)
             .open(&path)
             .map_err(|e| NextError::Start(path.clone(), FileError::Io(e)))?;
+        if self.opts.fsync {
+            // The new name itself survives a power loss.
+            File::open(&self.dir)
+                .and_then(|d| d.sync_all())
+                .map_err(|e| NextError::Start(path.clone(), FileError::Io(e)))?;
+        }
         let f = self
             .start_file(file, path.clone(), index == 0)
             .map_err(|e| NextError::Start(path, e))?;
@@ -528,7 +557,13 @@ impl RecordingWriter {
         }
         let pos = Arc::new(AtomicU64::new(0));
         let sink = Sink {
-            out: BufWriter::with_capacity(BUFFER_BYTES, file.try_clone()?),
+            out: BufWriter::with_capacity(
+                BUFFER_BYTES,
+                Guarded {
+                    file: file.try_clone()?,
+                    dead: false,
+                },
+            ),
             pos: pos.clone(),
         };
         let mut mcap = wo.create(sink)?;
