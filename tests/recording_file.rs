@@ -390,6 +390,23 @@ fn chunks_close_by_log_time_and_by_tick() {
 }
 
 #[test]
+fn a_dropped_writer_still_ends_its_file() {
+    let dir = common::scratch("recording_file_dropped");
+    let mut w =
+        RecordingWriter::create(&dir, "drop", &channels(), &meta(), WriterOptions::default())
+            .unwrap();
+    for i in 0..30 {
+        put(&mut w, i, 1_000, 5).unwrap();
+    }
+    let path = w.current_path().unwrap().to_owned();
+    drop(w);
+    let rec = read_file(&path).unwrap();
+    assert_eq!(rec.truncated, None);
+    assert_prefix(&rec, 30, 1_000, 5);
+    assert!(rec.metadata_named(SUMMARY_METADATA).is_none());
+}
+
+#[test]
 fn bad_options_are_open_errors() {
     let dir = common::scratch("recording_file_bad_options");
     let bad = |opts: WriterOptions, ch: &[ChannelDef], stem: &str| {

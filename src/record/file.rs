@@ -13,7 +13,18 @@
 //! is closed when it is older than [`WriterOptions::chunk_close_ns`] (by message log time or
 //! by the wall clock, whichever says so first) or when it holds about
 //! [`CHUNK_TARGET_BYTES`] of messages; closing it hands its bytes to the OS (and `fsync`s them
-//! if asked).
+//! if asked). The age is checked at every [`RecordingWriter::write`] and, when no message
+//! comes, at [`RecordingWriter::tick`]. Message sequence numbers count per channel over the
+//! whole recording. A writer dropped without [`RecordingWriter::finish`] still ends its file
+//! with the MCAP summary and footer, only without `ehactl.summary`; after a write error the
+//! file gets no further byte.
+//!
+//! The reader walks a file from its start and stops at the first record that is cut, fails
+//! its CRC or does not parse; everything before it comes back, with a note of what and where
+//! ([`Recording::truncated`], [`Recording::damage_offset`]). A chunk counts only whole.
+//!
+//! This is the recorder's side, not a real-time path: writing allocates (chunk buffers,
+//! indexes) and does file I/O.
 
 mod read;
 
