@@ -763,6 +763,53 @@ fn a_full_disk_stops_the_writer_and_keeps_what_was_closed() {
 }
 
 #[test]
+fn a_directory_gone_at_a_split_stops_the_writer_and_keeps_the_files() {
+    let base = common::scratch("recording_file_dir_gone");
+    let dir = base.join("rec");
+    let (step, pad) = (1_000, 40);
+    let opts = WriterOptions {
+        split: Split {
+            max_duration_ns: None,
+            max_bytes: Some(16 << 10),
+        },
+        compression: Compression::None,
+        ..WriterOptions::default()
+    };
+    let mut w = RecordingWriter::create(&dir, "gone", &channels(), &meta(), opts).unwrap();
+    let mut i = 0;
+    while w.finished_files().len() < 2 {
+        put(&mut w, i, step, pad).unwrap();
+        i += 1;
+    }
+    // The directory moves away (works for root too, unlike a permission change): the open
+    // file moves with it, the next file of the split cannot be created.
+    let moved = base.join("moved");
+    std::fs::rename(&dir, &moved).unwrap();
+    let err = loop {
+        match put(&mut w, i, step, pad) {
+            Ok(()) => i += 1,
+            Err(e) => break e,
+        }
+        assert!(i < 100_000, "no split");
+    };
+    let WriteError::Split { path, .. } = &err else {
+        panic!("{err:?}")
+    };
+    assert!(path.starts_with(&dir), "{err}");
+    assert!(err.to_string().contains(path.to_str().unwrap()), "{err}");
+    assert_eq!(w.failed(), Some(path.as_path()));
+    assert!(matches!(
+        put(&mut w, i, step, pad),
+        Err(WriteError::Failed { .. })
+    ));
+    // Every message written before the error is in the files, which are whole.
+    let rec = read_dir(&moved).unwrap();
+    assert_eq!(rec.truncated, None);
+    assert_eq!(rec.files.len(), 3);
+    assert_prefix(&rec, i, step, pad);
+}
+
+#[test]
 fn an_unwritable_directory_is_an_open_error_naming_it() {
     let base = common::scratch("recording_file_unwritable");
     let file = base.join("a-file");
