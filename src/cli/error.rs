@@ -6,7 +6,7 @@ use crate::config::{EXIT_BAD_CONFIG, LoadError};
 
 /// The exit statuses of `ehactl`, each with what it means (the `--help` text is made from
 /// this table).
-pub const EXIT_STATUSES: [(u8, &str); 10] = [
+pub const EXIT_STATUSES: [(u8, &str); 11] = [
     (
         exit::SUCCESS,
         "success (check-rt: fit for `rt.strict = true`)",
@@ -28,6 +28,10 @@ pub const EXIT_STATUSES: [(u8, &str); 10] = [
         "the run ended but its verdict is bad; outputs written, summary.json says why",
     ),
     (exit::USAGE, "usage error: bad arguments (EX_USAGE)"),
+    (
+        exit::BAD_DATA,
+        "the input data is unusable: which rows and why are printed (EX_DATAERR)",
+    ),
     (
         exit::BAD_CONFIG,
         "bad configuration: every error with file, line and key (EX_CONFIG)",
@@ -60,6 +64,8 @@ pub mod exit {
     pub const BAD_VERDICT: u8 = 5;
     /// Bad arguments (`EX_USAGE` of sysexits.h).
     pub const USAGE: u8 = 64;
+    /// Unusable input data, e.g. a replayed log's rows (`EX_DATAERR` of sysexits.h).
+    pub const BAD_DATA: u8 = 65;
     /// A bad configuration (`EX_CONFIG` of sysexits.h).
     pub const BAD_CONFIG: u8 = super::EXIT_BAD_CONFIG as u8;
     /// An orchestrating command stopped by SIGHUP (128 + 1).
@@ -84,6 +90,10 @@ pub enum CliError {
     /// Arguments that parse but do not fit together: exit [`exit::USAGE`].
     #[error("{0}")]
     Usage(String),
+    /// Input data that cannot be used (the message names the rows and why): exit
+    /// [`exit::BAD_DATA`].
+    #[error("{0}")]
+    BadData(String),
     /// `check-rt` found a bad check (its report says which): exit [`exit::UNFIT`].
     #[error("not fit for `rt.strict = true`: {bad} check(s) bad")]
     Unfit {
@@ -127,6 +137,7 @@ impl CliError {
         match self {
             CliError::BadConfig(_) => exit::BAD_CONFIG,
             CliError::Usage(_) => exit::USAGE,
+            CliError::BadData(_) => exit::BAD_DATA,
             CliError::Unfit { .. } => exit::UNFIT,
             CliError::InputTimeout(_) => exit::INPUT_TIMEOUT,
             CliError::BadVerdict(_) => exit::BAD_VERDICT,
@@ -238,7 +249,8 @@ mod tests {
             "error: bad configuration\ncannot read x.toml: disk full"
         );
         let codes: Vec<u8> = EXIT_STATUSES.iter().map(|(c, _)| *c).collect();
-        assert_eq!(codes, [0, 1, 3, 4, 5, 64, 78, 129, 130, 143]);
+        assert_eq!(codes, [0, 1, 3, 4, 5, 64, 65, 78, 129, 130, 143]);
+        assert_eq!(CliError::BadData("x".into()).exit_code(), 65);
         assert_eq!(CliError::BadVerdict("x".into()).exit_code(), 5);
         for (sig, code) in crate::rt::STOP_SIGNALS.into_iter().zip([130, 143, 129]) {
             let e = CliError::Interrupted {

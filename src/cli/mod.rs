@@ -14,6 +14,7 @@ pub mod nodes;
 pub mod operator;
 pub mod orchestrate;
 pub mod plan;
+pub mod replay;
 pub mod sim;
 
 pub use error::{CliError, Context, EXIT_STATUSES, exit};
@@ -128,6 +129,9 @@ pub enum Command {
     /// iceoryx2 type name, the constants, and the services' names and QoS (for third-party
     /// mirrors such as the Python client).
     WireLayout(check::WireLayoutArgs),
+    /// The controller's pipeline over a logged run: a foreign CSV log (`--csv`, its columns
+    /// and units by `--columns`), our command against the recorded one (docs/replay.md).
+    Replay(replay::ReplayArgs),
 }
 
 /// Run `ehactl` on this process's arguments and return its exit status: clap's own for
@@ -190,6 +194,7 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::CheckConfig(a) => check::check_config(&a),
         Command::CheckRt(a) => check::check_rt(&a),
         Command::WireLayout(a) => check::wire_layout(&a),
+        Command::Replay(a) => replay::run(&a),
     }
 }
 

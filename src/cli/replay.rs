@@ -1,0 +1,95 @@
+//! `ehactl replay`: the controller's pipeline over a logged run (`docs/replay.md`).
+
+use std::path::PathBuf;
+
+use super::{CliError, RIG, config_refusal, load_closed_loop};
+use crate::config::controller::{ControllerSettings, ControllerSettingsError};
+use crate::config::realtime::Mode;
+use crate::replay::csv::ColumnSpec;
+use crate::replay::{self, BadRowPolicy, CsvReplay};
+
+/// `--on-bad-row`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BadRowArg {
+    /// A row with an empty or non-finite field, or missing periods, refuses the file.
+    Refuse,
+    /// The last good sample is repeated for each such row and missing period; summary.json
+    /// lists them (`held_rows`).
+    Hold,
+}
+
+/// `ehactl replay`.
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// A CSV log written by another system (a header line, then one row per sample).
+    #[arg(long)]
+    pub csv: PathBuf,
+    /// Which header holds which quantity, in which unit:
+    /// `time=t_ms:ms,position=x:mm,pressure=pl:bar,spool=ve:V,command=u:V` (time s|ms|us|ns,
+    /// position m|mm|um, pressure Pa|kPa|bar|MPa|psi, spool and command V|mV; optional
+    /// `reference=r:mm`).
+    #[arg(long, value_parser = |s: &str| ColumnSpec::parse(s).map_err(|e| e.to_string()))]
+    pub columns: ColumnSpec,
+    /// The controller's config (model, observer, controller, reference, sample period);
+    /// without it the embedded config/rig.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/replay")]
+    pub out: PathBuf,
+    /// Rows with an empty or non-finite field, and missing periods.
+    #[arg(long, value_enum, default_value_t = BadRowArg::Refuse)]
+    pub on_bad_row: BadRowArg,
+}
+
+/// Run `ehactl replay`.
+pub fn run(a: &ReplayArgs) -> Result<(), CliError> {
+    let (cfg, base) = load_closed_loop(a.config.as_deref())?;
+    let settings = ControllerSettings::from_config(&cfg, &base, Mode::Timer).map_err(|e| {
+        let key = match e {
+            ControllerSettingsError::Reference(_) => "reference",
+            _ => "plant.kind",
+        };
+        config_refusal(a.config.as_deref(), RIG, key, e.to_string())
+    })?;
+    let policy = match a.on_bad_row {
+        BadRowArg::Refuse => BadRowPolicy::Refuse,
+        BadRowArg::Hold => BadRowPolicy::Hold,
+    };
+    let job = CsvReplay {
+        csv: &a.csv,
+        columns: &a.columns,
+        settings: &settings.core,
+        transient_s: cfg.run.transient_s,
+        policy,
+        out: &a.out,
+    };
+    let s =
+        replay::replay_csv(&job, &mut |rows| eprintln!("replay: {rows} rows")).map_err(|e| {
+            if e.is_data() {
+                CliError::BadData(e.to_string())
+            } else {
+                CliError::Runtime(Box::new(e))
+            }
+        })?;
+    let sc = &s.score;
+    println!(
+        "replayed {} rows ({} sample periods, {} held) of {}",
+        s.rows, sc.samples, sc.held_samples, s.source
+    );
+    println!(
+        "u_new - u_recorded: RMS {:.3e} V, peak {:.3e} V (|u_recorded| up to {:.3} V)",
+        sc.rms_command_difference_v, sc.peak_command_difference_v, sc.peak_abs_recorded_command_v
+    );
+    println!(
+        "tracking error (log): RMS {:.4} mm, after the transient {:.4} mm; RMS y_hat - y {:.3e} m",
+        sc.rms_tracking_error_m * 1e3,
+        sc.rms_tracking_error_after_transient_m * 1e3,
+        sc.rms_position_estimate_error_m
+    );
+    println!(
+        "wrote {}/{{summary.json, trace.csv, replay.png}}",
+        a.out.display()
+    );
+    Ok(())
+}
