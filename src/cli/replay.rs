@@ -28,8 +28,8 @@ pub struct ReplayArgs {
     /// `time=t_ms:ms,position=x:mm,pressure=pl:bar,spool=ve:V,command=u:V` (time s|ms|us|ns,
     /// position m|mm|um, pressure Pa|kPa|bar|MPa|psi, spool and command V|mV; optional
     /// `reference=r:mm`).
-    #[arg(long, value_parser = |s: &str| ColumnSpec::parse(s).map_err(|e| e.to_string()))]
-    pub columns: ColumnSpec,
+    #[arg(long, value_parser = parse_columns)]
+    pub columns: Box<ColumnSpec>,
     /// The controller's config (model, observer, controller, reference, sample period);
     /// without it the embedded config/rig.toml.
     #[arg(long)]
@@ -40,6 +40,13 @@ pub struct ReplayArgs {
     /// Rows with an empty or non-finite field, and missing periods.
     #[arg(long, value_enum, default_value_t = BadRowArg::Refuse)]
     pub on_bad_row: BadRowArg,
+}
+
+/// A `--columns` argument (boxed: the spec is larger than the other commands' arguments).
+fn parse_columns(s: &str) -> Result<Box<ColumnSpec>, String> {
+    ColumnSpec::parse(s)
+        .map(Box::new)
+        .map_err(|e| e.to_string())
 }
 
 /// Run `ehactl replay`.
@@ -82,9 +89,12 @@ pub fn run(a: &ReplayArgs) -> Result<(), CliError> {
         sc.rms_command_difference_v, sc.peak_command_difference_v, sc.peak_abs_recorded_command_v
     );
     println!(
-        "tracking error (log): RMS {:.4} mm, after the transient {:.4} mm; RMS y_hat - y {:.3e} m",
+        "tracking error (log): RMS {:.4} mm, after the transient {}; RMS y_hat - y {:.3e} m",
         sc.rms_tracking_error_m * 1e3,
-        sc.rms_tracking_error_after_transient_m * 1e3,
+        sc.rms_tracking_error_after_transient_m.map_or(
+            "- (the log is shorter)".to_string(),
+            |e| format!("{:.4} mm", e * 1e3)
+        ),
         sc.rms_position_estimate_error_m
     );
     println!(

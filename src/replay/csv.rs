@@ -141,7 +141,7 @@ impl fmt::Display for Problem {
             ),
             ProblemKind::OffGrid { step_s, periods } => write!(
                 f,
-                "time step {step_s} s is {periods:.3} sample periods, not a whole number \
+                "time step {step_s:.9} s is {periods:.3} sample periods, not a whole number \
                  (±{STEP_TOLERANCE})"
             ),
             ProblemKind::Crowded { rows, periods } => write!(
@@ -150,7 +150,7 @@ impl fmt::Display for Problem {
             ),
             ProblemKind::Gap { missing, step_s } => write!(
                 f,
-                "gap: {missing} sample period(s) missing before this row (time step {step_s} s)"
+                "gap: {missing} sample period(s) missing before this row (time step {step_s:.9} s)"
             ),
             ProblemKind::NotFinite { text } if text.is_empty() => f.write_str("empty"),
             ProblemKind::NotFinite { text } => write!(f, "`{text}` is not a finite number"),
@@ -650,7 +650,7 @@ mod tests {
         assert_eq!(
             k[2],
             "gap row 4, column `t_ms`: gap: 3 sample period(s) missing before this row \
-             (time step 0.004 s)"
+             (time step 0.004000000 s)"
         );
         assert_eq!(k[3], "4 ok");
         let k = kinds(&format!("{h}0,1,1,1,1\n1.5,1,1,1,1\n"));

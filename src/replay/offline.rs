@@ -76,8 +76,9 @@ pub struct ReplayScore {
     pub peak_abs_recorded_command_v: f64,
     /// RMS of the logged tracking error `y − y_d` \[m\].
     pub rms_tracking_error_m: f64,
-    /// RMS of `y − y_d` from `transient_s` after the first sample on \[m\].
-    pub rms_tracking_error_after_transient_m: f64,
+    /// RMS of `y − y_d` from `transient_s` after the first sample on \[m\] (`None` for a
+    /// log shorter than that).
+    pub rms_tracking_error_after_transient_m: Option<f64>,
     /// Largest `|y − y_d|` \[m\].
     pub peak_tracking_error_m: f64,
     /// RMS of `ŷ − y`, the position estimate against the logged position \[m\].
@@ -198,9 +199,64 @@ impl<'a> OfflineRunner<'a> {
         ReplayScore {
             rms_command_difference_v: (su.du2 / n).sqrt(),
             rms_tracking_error_m: (su.e2 / n).sqrt(),
-            rms_tracking_error_after_transient_m: (su.e2_after / su.n_after.max(1) as f64).sqrt(),
+            rms_tracking_error_after_transient_m: (su.n_after > 0)
+                .then(|| (su.e2_after / su.n_after as f64).sqrt()),
             rms_position_estimate_error_m: (su.ey2 / n).sqrt(),
             ..self.score
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+    use crate::config::controller::ControllerSettings;
+    use crate::config::realtime::Mode;
+    use crate::model::p1::P1Rig;
+
+    /// Fed a `sim closed-loop` run's own samples and commands in SI (no unit conversion),
+    /// the runner gives back that run's commands bit for bit.
+    #[test]
+    fn the_closed_loop_samples_give_back_its_commands_bit_for_bit() {
+        let mut cfg: ClosedLoopConfig = crate::config::from_str(
+            Path::new("config/rig.toml"),
+            include_str!("../../config/rig.toml"),
+        )
+        .unwrap();
+        cfg.run.duration_s = 2.0;
+        let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+        let sim = crate::sim::closed_loop::run(&cfg, &base).unwrap();
+        let u = sim.trace.col("default_u_v").unwrap();
+        let s = ControllerSettings::from_config(&cfg, &base, Mode::Timer)
+            .unwrap()
+            .core;
+        let PlantConfig::P1(p) = cfg.plant else {
+            panic!("rig.toml is the P1 rig")
+        };
+        let mut rig = P1Rig::new(p, cfg.run.sample_period_s, cfg.run.seed);
+        let mut runner = OfflineRunner::new(&s, cfg.run.transient_s);
+        for (k, &u_k) in u.iter().enumerate() {
+            let z = rig.measure();
+            let st = runner.step(
+                &ReplayInput {
+                    y_m: z.y_m,
+                    p_l_pa: z.p_l_pa,
+                    v_e_v: z.v_e_v,
+                    u_recorded_v: u_k,
+                    reference_m: None,
+                },
+                false,
+            );
+            assert_eq!(st.u_new_v.to_bits(), u_k.to_bits(), "sample {k}");
+            assert_eq!(st.k, k as u64);
+            rig.step(u_k);
+        }
+        let sc = runner.score();
+        assert_eq!(sc.samples, u.len() as u64);
+        assert_eq!(sc.peak_command_difference_v, 0.0);
+        assert!(sc.rms_position_estimate_error_m < 1e-4, "{sc:?}");
     }
 }

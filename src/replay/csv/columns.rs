@@ -241,7 +241,7 @@ mod tests {
         assert_eq!(with_ref.get(Quantity::Reference).unwrap().header, "r 1");
         let psi = ColumnSpec::parse(&SPEC.replace(":bar", ":psi")).unwrap();
         let pa = psi.get(Quantity::Pressure).unwrap().scale.to_si(1.0);
-        assert!((pa - 6894.757_293_168).abs() < 1e-6, "{pa}");
+        assert!((pa - 6_894.757_293_168).abs() < 1e-6, "{pa}");
     }
 
     #[test]
