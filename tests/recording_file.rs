@@ -12,9 +12,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use ehactl::record::file::{
-    ChannelDef, Compression, Message, OpenError, RUN_METADATA, Recording, RecordingWriter,
-    RunMeta, SUMMARY_METADATA, Split, WriteError, WriterOptions, file_name, read_dir, read_file,
-    read_files,
+    ChannelDef, Compression, Message, OpenError, RUN_METADATA, Recording, RecordingWriter, RunMeta,
+    SUMMARY_METADATA, Split, WriteError, WriterOptions, file_name, read_dir, read_file, read_files,
 };
 use ehactl::record::repair::{REPAIR_METADATA, RepairError, repair};
 use serde_json::Value;
@@ -119,12 +118,19 @@ fn python(files: &[PathBuf], messages: bool) -> Vec<Value> {
 fn assert_python_agrees(py: &Value, rec: &Recording) {
     let mut counts = serde_json::Map::new();
     for m in &rec.messages {
-        let n = counts.entry(m.topic.to_string()).or_insert(Value::from(0u64));
+        let n = counts
+            .entry(m.topic.to_string())
+            .or_insert(Value::from(0u64));
         *n = Value::from(n.as_u64().unwrap() + 1);
     }
     assert_eq!(py["counts"], Value::Object(counts), "{py:#}");
     assert_eq!(py["footer"].as_bool(), Some(rec.truncated.is_none()));
-    assert_eq!(py["error"].is_null(), rec.truncated.is_none(), "{}", py["error"]);
+    assert_eq!(
+        py["error"].is_null(),
+        rec.truncated.is_none(),
+        "{}",
+        py["error"]
+    );
     if let Some(ms) = py.get("messages") {
         let ms = ms.as_array().unwrap();
         assert_eq!(ms.len(), rec.messages.len());
@@ -141,10 +147,7 @@ fn assert_python_agrees(py: &Value, rec: &Recording) {
 }
 
 fn summary() -> Vec<(String, String)> {
-    vec![
-        ("gaps".into(), "0".into()),
-        ("dropped".into(), "0".into()),
-    ]
+    vec![("gaps".into(), "0".into()), ("dropped".into(), "0".into())]
 }
 
 #[test]
@@ -174,9 +177,8 @@ fn three_channels_and_100k_messages_come_back_bit_for_bit() {
     let dir = common::scratch("recording_file_round_trip");
     let n = 100_000;
     let (step, pad) = (1_000, 20);
-    let mut w =
-        RecordingWriter::create(&dir, "rt", &channels(), &meta(), WriterOptions::default())
-            .unwrap();
+    let mut w = RecordingWriter::create(&dir, "rt", &channels(), &meta(), WriterOptions::default())
+        .unwrap();
     for i in 0..n {
         put(&mut w, i, step, pad).unwrap();
     }
@@ -239,7 +241,10 @@ fn three_channels_and_100k_messages_come_back_bit_for_bit() {
         .map(|m| m["name"].as_str().unwrap())
         .collect();
     assert_eq!(names, [RUN_METADATA, SUMMARY_METADATA]);
-    assert_eq!(py[0]["attachments"], serde_json::json!(["config.toml", "machine.json"]));
+    assert_eq!(
+        py[0]["attachments"],
+        serde_json::json!(["config.toml", "machine.json"])
+    );
 }
 
 /// Every file of a split recording opens alone and is whole; the names sort by start; the
@@ -276,7 +281,11 @@ fn assert_split(dir: &Path, report_files: &[PathBuf], n: u64, step: u64, pad: us
         .iter()
         .flat_map(|f| {
             assert!(f["error"].is_null(), "{f}");
-            f["counts"].as_object().unwrap().values().map(|v| v.as_u64().unwrap())
+            f["counts"]
+                .as_object()
+                .unwrap()
+                .values()
+                .map(|v| v.as_u64().unwrap())
         })
         .sum();
     assert_eq!(total, n);
@@ -373,13 +382,18 @@ fn chunks_close_by_log_time_and_by_tick() {
 fn bad_options_are_open_errors() {
     let dir = common::scratch("recording_file_bad_options");
     let bad = |opts: WriterOptions, ch: &[ChannelDef], stem: &str| {
-        RecordingWriter::create(&dir, stem, ch, &meta(), opts).err().unwrap()
+        RecordingWriter::create(&dir, stem, ch, &meta(), opts)
+            .err()
+            .unwrap()
     };
     let close = |ns| WriterOptions {
         chunk_close_ns: ns,
         ..WriterOptions::default()
     };
-    assert!(matches!(bad(close(0), &channels(), "s"), OpenError::ChunkClose(0)));
+    assert!(matches!(
+        bad(close(0), &channels(), "s"),
+        OpenError::ChunkClose(0)
+    ));
     assert!(matches!(
         bad(close(1_000_000_001), &channels(), "s"),
         OpenError::ChunkClose(_)
@@ -387,7 +401,10 @@ fn bad_options_are_open_errors() {
     assert!(matches!(bad(close(1), &[], "s"), OpenError::Channels(_)));
     let twice = [channels()[0].clone(), channels()[0].clone()];
     assert!(matches!(bad(close(1), &twice, "s"), OpenError::Channels(_)));
-    assert!(matches!(bad(close(1), &channels(), "a/b"), OpenError::Stem(_)));
+    assert!(matches!(
+        bad(close(1), &channels(), "a/b"),
+        OpenError::Stem(_)
+    ));
     assert!(matches!(bad(close(1), &channels(), ""), OpenError::Stem(_)));
     // A writer refuses a channel it does not have, and keeps working.
     let mut w = RecordingWriter::create(&dir, "ok", &channels(), &meta(), close(1)).unwrap();
@@ -434,11 +451,17 @@ fn a_file_cut_at_any_offset_gives_every_closed_chunk() {
         };
         assert!(rec.truncated.is_some(), "cut at {at}");
         // Every chunk closed before the cut is there; at most the one being cut is not.
-        let k = closed.iter().rposition(|&(size, _)| size <= at).unwrap_or(0);
+        let k = closed
+            .iter()
+            .rposition(|&(size, _)| size <= at)
+            .unwrap_or(0);
         let lo = if at >= closed[0].0 { closed[k].1 } else { 0 };
         let hi = closed.get(k + 1).map_or(n, |c| c.1);
         let got = rec.messages.len() as u64;
-        assert!(lo <= got && got <= hi, "cut at {at}: {got} not in {lo}..={hi}");
+        assert!(
+            lo <= got && got <= hi,
+            "cut at {at}: {got} not in {lo}..={hi}"
+        );
         assert_prefix(&rec, got, step, pad);
         if at >= closed.last().unwrap().0 {
             assert_eq!(got, n, "cut in the summary at {at}");
@@ -560,12 +583,18 @@ fn child_writer() {
             // Every later call refuses at once; the caller goes on counting.
             let mut refused = 0;
             for k in 0..1000 {
-                if matches!(put(&mut w, i + k, step, pad), Err(WriteError::Failed { .. })) {
+                if matches!(
+                    put(&mut w, i + k, step, pad),
+                    Err(WriteError::Failed { .. })
+                ) {
                     refused += 1;
                 }
             }
             assert!(matches!(w.close_chunk(), Err(WriteError::Failed { .. })));
-            assert!(matches!(w.tick(Instant::now()), Err(WriteError::Failed { .. })));
+            assert!(matches!(
+                w.tick(Instant::now()),
+                Err(WriteError::Failed { .. })
+            ));
             say(format!("refused {refused}"));
             assert!(matches!(w.finish(&[]), Err(WriteError::Failed { .. })));
             say("done".into());
@@ -696,7 +725,10 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
     let e = RecordingWriter::create(&dir, "x", &channels(), &meta(), WriterOptions::default())
         .err()
         .unwrap();
-    assert!(matches!(&e, OpenError::Dir { path, .. } if *path == dir), "{e:?}");
+    assert!(
+        matches!(&e, OpenError::Dir { path, .. } if *path == dir),
+        "{e:?}"
+    );
     assert!(e.to_string().contains(dir.to_str().unwrap()), "{e}");
 
     // A directory without write permission (not a refusal for root, who is not tested).
@@ -709,7 +741,10 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
         let e = RecordingWriter::create(&ro, "x", &channels(), &meta(), WriterOptions::default())
             .err()
             .unwrap();
-        assert!(matches!(&e, OpenError::File { path, .. } if path.starts_with(&ro)), "{e:?}");
+        assert!(
+            matches!(&e, OpenError::File { path, .. } if path.starts_with(&ro)),
+            "{e:?}"
+        );
         assert!(e.to_string().contains(ro.to_str().unwrap()), "{e}");
     }
     std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o755)).unwrap();
@@ -720,7 +755,10 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
     let e = RecordingWriter::create_on(f, full, &channels(), &meta(), WriterOptions::default())
         .err()
         .unwrap();
-    assert!(matches!(&e, OpenError::File { path, .. } if path == full), "{e:?}");
+    assert!(
+        matches!(&e, OpenError::File { path, .. } if path == full),
+        "{e:?}"
+    );
     assert!(e.to_string().contains("/dev/full"), "{e}");
 }
 

@@ -683,7 +683,8 @@ impl RecordingWriter {
             return Err(e);
         }
         let due = self.file.as_ref().and_then(|f| f.chunk).is_some_and(|c| {
-            now.saturating_duration_since(c.opened) >= Duration::from_nanos(self.opts.chunk_close_ns)
+            now.saturating_duration_since(c.opened)
+                >= Duration::from_nanos(self.opts.chunk_close_ns)
         });
         if due {
             self.close_chunk()?;

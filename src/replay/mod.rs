@@ -480,3 +480,74 @@ pub fn replay_csv(
     plot(&rows, a.out)?;
     Ok(summary)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::closed_loop::ClosedLoopConfig;
+    use crate::config::controller::ControllerSettings;
+    use crate::config::realtime::Mode;
+
+    fn settings() -> CoreSettings {
+        let cfg: ClosedLoopConfig = crate::config::from_str(
+            Path::new("config/rig.toml"),
+            include_str!("../../config/rig.toml"),
+        )
+        .unwrap();
+        let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+        ControllerSettings::from_config(&cfg, &base, Mode::Timer)
+            .unwrap()
+            .core
+    }
+
+    fn run_on(
+        name: &str,
+        text: &str,
+        policy: BadRowPolicy,
+    ) -> Result<CsvReplaySummary, ReplayError> {
+        let dir = std::env::temp_dir().join(format!("ehactl-replay-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let csv = dir.join("log.csv");
+        std::fs::write(&csv, text).unwrap();
+        let columns =
+            ColumnSpec::parse("time=t:s,position=y:m,pressure=p:Pa,spool=v:V,command=u:V").unwrap();
+        let s = settings();
+        let out = dir.join("out");
+        let r = replay_csv(
+            &CsvReplay {
+                csv: &csv,
+                columns: &columns,
+                settings: &s,
+                transient_s: 0.0,
+                policy,
+                out: &out,
+            },
+            &mut |_| {},
+        );
+        assert_eq!(out.join("summary.json").is_file(), r.is_ok(), "{name}");
+        if r.is_err() {
+            assert!(!out.exists(), "{name}: a refused replay leaves no folder");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        r
+    }
+
+    /// Under `hold`, bad rows before the first good one are skipped and listed; a file
+    /// without a good row is refused under either policy.
+    #[test]
+    fn leading_bad_rows_are_skipped_and_a_file_without_good_rows_is_refused() {
+        let text = "t,y,p,v,u\n0,,0,0,0\n0.001,0,0,0,0\n0.002,0,0,0,0.1\n";
+        let s = run_on("lead", text, BadRowPolicy::Hold).unwrap();
+        assert_eq!(s.skipped_rows, [2]);
+        assert!(s.held_rows.is_empty());
+        assert_eq!((s.rows, s.score.samples), (3, 2));
+        let e = run_on("lead-refuse", text, BadRowPolicy::Refuse).unwrap_err();
+        assert!(e.is_data());
+        assert!(e.to_string().contains("row 2, column `y`: empty"), "{e}");
+        for policy in [BadRowPolicy::Hold, BadRowPolicy::Refuse] {
+            let e = run_on("none", "t,y,p,v,u\n", policy).unwrap_err();
+            assert!(matches!(e, ReplayError::NoSamples { .. }), "{e}");
+        }
+    }
+}

@@ -200,7 +200,13 @@ fn read_into(path: &Path, rec: &mut Recording, name_file: bool) -> Result<(), Re
                 path: path.to_owned(),
             });
         }
-        Some((0, format!("the file ends after {} bytes, inside the magic", bytes.len())))
+        Some((
+            0,
+            format!(
+                "the file ends after {} bytes, inside the magic",
+                bytes.len()
+            ),
+        ))
     } else if &bytes[..MAGIC.len()] != MAGIC {
         return Err(ReadError::NotMcap {
             path: path.to_owned(),
@@ -235,7 +241,10 @@ fn walk(bytes: &[u8], rec: &mut Recording) -> Option<(u64, String)> {
     loop {
         let rest = &bytes[at..];
         if rest.is_empty() {
-            return Some((at as u64, format!("the file ends at byte {at} without a footer")));
+            return Some((
+                at as u64,
+                format!("the file ends at byte {at} without a footer"),
+            ));
         }
         if rest.len() < 9 {
             return Some((
@@ -257,7 +266,10 @@ fn walk(bytes: &[u8], rec: &mut Recording) -> Option<(u64, String)> {
         let body = &rest[9..9 + len as usize];
         // An attachment ends in a CRC; the parser expects one to be there.
         if op == mcap::records::op::ATTACHMENT && len < 4 {
-            return Some((at as u64, format!("the attachment at byte {at} is too short")));
+            return Some((
+                at as u64,
+                format!("the attachment at byte {at} is too short"),
+            ));
         }
         let record = match mcap::parse_record(op, body) {
             Ok(r) => r,
@@ -326,17 +338,18 @@ fn chunk_damage(at: usize, e: &mcap::McapError) -> String {
 fn take(r: Record<'_>, st: &mut FileState, rec: &mut Recording) -> Result<(), String> {
     match r {
         Record::Schema { header, data } => {
-            st.schemas
-                .insert(header.id, (header.name.into(), header.encoding, data.into_owned()));
+            st.schemas.insert(
+                header.id,
+                (header.name.into(), header.encoding, data.into_owned()),
+            );
         }
         Record::Channel(c) => {
             let (schema_name, schema_encoding, schema) = if c.schema_id == 0 {
                 (Arc::from(""), String::new(), Vec::new())
             } else {
-                st.schemas
-                    .get(&c.schema_id)
-                    .cloned()
-                    .ok_or_else(|| format!("channel {} names unknown schema {}", c.id, c.schema_id))?
+                st.schemas.get(&c.schema_id).cloned().ok_or_else(|| {
+                    format!("channel {} names unknown schema {}", c.id, c.schema_id)
+                })?
             };
             let info = ChannelInfo {
                 topic: c.topic.into(),
