@@ -301,3 +301,44 @@ fn a_bad_columns_argument_is_a_usage_error() {
         assert!(stderr(&o).contains(want), "{spec}: {}", stderr(&o));
     }
 }
+
+/// A log of more than 10⁶ rows streams through (one sample per row, none held) with its
+/// progress on stderr at 10⁶ rows. The folder is removed afterwards (the trace is large).
+#[test]
+fn a_long_log_streams_and_reports_progress_on_stderr() {
+    let dir = common::scratch("replay_csv_long");
+    let rows: u64 = 1_000_100;
+    let log = dir.join("long.csv");
+    {
+        use std::io::Write;
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&log).unwrap());
+        writeln!(w, "t_us,y,p,v,u").unwrap();
+        for k in 0..rows {
+            writeln!(w, "{},0.001,1.5e5,0.01,0.02", k * 1000).unwrap();
+        }
+    }
+    let out = dir.join("out");
+    let o = common::ehactl(
+        &[
+            "replay",
+            "--csv",
+            log.to_str().unwrap(),
+            "--columns",
+            "time=t_us:us,position=y:m,pressure=p:Pa,spool=v:V,command=u:V",
+            "--config",
+            "config/rig.toml",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &common::root(),
+    );
+    common::ok(&o);
+    let err = stderr(&o);
+    assert!(err.contains("replay: 1000000 rows\n"), "{err}");
+    assert!(!err.contains("replay: 2000000 rows"), "{err}");
+    let s = summary(&out);
+    assert_eq!(s["rows"], rows);
+    assert_eq!(s["samples"], rows);
+    assert_eq!(s["held_samples"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
