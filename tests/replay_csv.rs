@@ -342,3 +342,70 @@ fn a_long_log_streams_and_reports_progress_on_stderr() {
     assert_eq!(s["held_samples"], 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A log of another simulator (the forge's own valve, piston and spring under a proportional
+/// controller, with its reference in a column): it replays, the observer rejects nothing and
+/// its estimates sit on the logged measurements — position to 1 µm RMS, load pressure to 1 %
+/// of its peak — and our command stays finite within its limit. (It does not follow the
+/// recorded command: another controller made it, and our NDO integrates our own command.)
+#[test]
+fn a_log_of_another_simulator_replays_with_the_estimates_on_its_measurements() {
+    let dir = common::scratch("replay_csv_foreign_sim");
+    let out_csv = dir.join("sim.csv");
+    let o =
+        std::process::Command::new(std::env::var("PYTHON").unwrap_or_else(|_| "python3".into()))
+            .arg(common::root().join("tests/forge/foreign_log.py"))
+            .args(["--simulate", "3", "--out"])
+            .arg(&out_csv)
+            .output()
+            .expect("python3 runs");
+    common::ok(&o);
+    let out = dir.join("out");
+    let columns = format!("{COLUMNS},reference=ref_mm:mm");
+    let o = common::ehactl(
+        &[
+            "replay",
+            "--csv",
+            out_csv.to_str().unwrap(),
+            "--columns",
+            &columns,
+            "--config",
+            "config/rig.toml",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &common::root(),
+    );
+    common::ok(&o);
+    let s = summary(&out);
+    assert_eq!(s["samples"], ROWS);
+    assert_eq!(s["reference_from_log"], true);
+    assert_eq!(s["observer_rejected_samples"], 0);
+    let ey = s["rms_position_estimate_error_m"].as_f64().unwrap();
+    assert!(ey < 1e-6, "RMS ŷ − y = {ey} m");
+    let (names, rows) = read_csv(&out.join("trace.csv")).unwrap();
+    let col = |n: &str| names.iter().position(|c| c == n).unwrap();
+    let (ip, iph, iu, ir) = (
+        col("p_l_pa"),
+        col("p_l_hat_pa"),
+        col("u_new_v"),
+        col("ref_y_m"),
+    );
+    let peak_p = rows.iter().fold(0.0f64, |m, r| m.max(r[ip].abs()));
+    let late = &rows[500..];
+    let ep =
+        (late.iter().map(|r| (r[iph] - r[ip]).powi(2)).sum::<f64>() / late.len() as f64).sqrt();
+    assert!(
+        peak_p > 1e5 && ep < 0.01 * peak_p,
+        "RMS P̂ − P = {ep} Pa of {peak_p} Pa"
+    );
+    assert!(
+        rows.iter()
+            .all(|r| r[iu].is_finite() && r[iu].abs() <= 10.0)
+    );
+    assert_eq!(
+        rows.last().unwrap()[ir],
+        0.02,
+        "the log's reference is used"
+    );
+}
