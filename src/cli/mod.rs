@@ -15,6 +15,7 @@ pub mod operator;
 pub mod orchestrate;
 pub mod plan;
 pub mod record;
+pub mod replay;
 pub mod sim;
 
 pub use error::{CliError, Context, EXIT_STATUSES, exit};
@@ -132,6 +133,9 @@ pub enum Command {
     /// iceoryx2 type name, the constants, and the services' names and QoS (for third-party
     /// mirrors such as the Python client).
     WireLayout(check::WireLayoutArgs),
+    /// The controller's pipeline over a logged run: a foreign CSV log (`--csv`, its columns
+    /// and units by `--columns`), our command against the recorded one (docs/replay.md).
+    Replay(replay::ReplayArgs),
 }
 
 /// Run `ehactl` on this process's arguments and return its exit status: clap's own for
@@ -195,6 +199,7 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::CheckRt(a) => check::check_rt(&a),
         Command::WireLayout(a) => check::wire_layout(&a),
         Command::Record(a) => record::record(&a),
+        Command::Replay(a) => replay::run(&a),
     }
 }
 
