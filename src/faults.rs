@@ -125,6 +125,16 @@ pub enum FaultParseError {
 }
 
 impl FaultSpec {
+    /// The `kind@at_s:frames:magnitude` text [`FaultSpec::parse`] reads back (the command
+    /// line's form: axis 0).
+    pub fn to_text(&self) -> String {
+        let name = FaultKind::NAMES
+            .iter()
+            .find(|(_, k)| *k == self.kind)
+            .map_or("?", |(n, _)| n);
+        format!("{name}@{}:{}:{}", self.at_s, self.frames, self.magnitude)
+    }
+
     /// Parse `kind@at[:frames[:magnitude]]`; `at` is read by `parse_time` (e.g. `2s`).
     pub fn parse(
         s: &str,

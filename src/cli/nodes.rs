@@ -6,7 +6,7 @@ use std::path::PathBuf;
 pub use super::plan::MAX_TRACE_ROWS;
 pub use super::plan::TRACE_ROWS_LIMIT;
 use super::plan::{self, Overrides};
-use super::{CliError, load_closed_loop, parse_duration, parse_fault, stop_flag};
+use super::{CliError, Context, load_closed_loop, parse_duration, parse_fault, stop_flag};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::faults::FaultSpec;
@@ -98,6 +98,36 @@ pub struct ControllerArgs {
     /// Output directory.
     #[arg(long, default_value = "out/controller")]
     pub out: PathBuf,
+    /// Record the run: start `ehactl record` beside the controller, into `{out}/record` (or
+    /// `--record-dir`), before the loop starts; it ends with the run.
+    #[arg(long)]
+    pub record: bool,
+    /// The recording's folder (implies `--record`).
+    #[arg(long, value_name = "DIR")]
+    pub record_dir: Option<PathBuf>,
+}
+
+impl ProcessArgs {
+    /// These flags again, for a child of the same run (the recorder).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let mut v: Vec<std::ffi::OsString> = Vec::new();
+        if let Some(c) = &self.config {
+            v.extend(["--config".into(), c.clone().into_os_string()]);
+        }
+        if let Some(m) = self.mode {
+            v.extend(["--mode".into(), format!("{m:?}").to_lowercase().into()]);
+        }
+        if let Some(p) = &self.prefix {
+            v.extend(["--prefix".into(), p.into()]);
+        }
+        if let Some(d) = self.duration {
+            v.extend(["--duration".into(), format!("{d}").into()]);
+        }
+        for f in &self.faults {
+            v.extend(["--fault".into(), f.to_text().into()]);
+        }
+        v
+    }
 }
 
 /// `ehactl plant`.
@@ -115,12 +145,35 @@ pub struct PlantArgs {
 pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
     let (cfg, base) = a.process.load()?;
     let stop = stop_flag()?;
+    let record_dir = match (&a.record_dir, a.record) {
+        (Some(d), _) => Some(d.clone()),
+        (None, true) => Some(a.out.join("record")),
+        (None, false) => None,
+    };
+    let mut recorder = match record_dir {
+        Some(dir) => {
+            let exe = super::current_exe()?;
+            Some(
+                crate::orchestrate::children::start_recorder(&exe, &a.process.to_args(), &dir)
+                    .context("starting the recorder")?,
+            )
+        }
+        None => None,
+    };
     let mut c = plan::controller(&cfg, &base, a.process.trace_rows)?;
     for w in c.setup_rt()? {
         eprintln!("warning: {w}");
     }
     let summary = c.run(&cfg.run_ipc(), &stop, u64::MAX)?;
     c.write_outputs(&summary, &a.out)?;
+    if let Some(k) = recorder.as_mut() {
+        k.wait_or_stop(crate::orchestrate::children::RECORDER_PATIENCE);
+        eprintln!(
+            "controller: recording in {} (recorder {})",
+            k.summary.parent().map_or(String::new(), |p| p.display().to_string()),
+            summary.recording.recorder
+        );
+    }
     eprintln!(
         "controller: {} cycles, {} stale, {} rejected, {} lost; compute p99 {:.1} µs",
         summary.counters.cycles,

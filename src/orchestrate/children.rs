@@ -211,6 +211,39 @@ pub(crate) fn await_ready(kid: &mut Kid, ready: &Path) -> bool {
     false
 }
 
+/// Start `ehactl record {args} --out {dir}` (output in `{dir}/record.log`) as a child of this
+/// process and wait until it is ready ([`await_ready`]); a recorder that does not get ready
+/// is left running and the caller goes on.
+pub(crate) fn start_recorder(
+    exe: &Path,
+    args: &[std::ffi::OsString],
+    dir: &Path,
+) -> std::io::Result<Kid> {
+    std::fs::create_dir_all(dir)?;
+    let ready = dir.join(crate::record::recorder::READY_FILE);
+    let _ = std::fs::remove_file(&ready);
+    let _ = std::fs::remove_file(dir.join("record_summary.json"));
+    let log = std::fs::File::create(dir.join("record.log"))?;
+    let log2 = log.try_clone()?;
+    let mut cmd = Command::new(exe);
+    as_child(&mut cmd)
+        .arg("record")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .stdin(std::process::Stdio::null())
+        .stdout(log)
+        .stderr(log2);
+    let mut kid = Kid::new(cmd.spawn()?, "record", dir, "record_summary.json");
+    if !await_ready(&mut kid, &ready) {
+        eprintln!(
+            "warning: the recorder is not ready; going on without waiting (see {})",
+            kid.log.display()
+        );
+    }
+    Ok(kid)
+}
+
 /// Stop every child still running, in the order of `kids` (the controller first).
 pub(crate) fn stop_all(kids: &mut [Kid]) {
     for k in kids {

@@ -261,8 +261,10 @@ pub fn run(
     kids.push(spawn(exe, "plant", &demo, &pdir, "plant_summary.json")?);
     let (cpid, ppid) = (kids[0].child.id(), kids[1].child.id());
     // Memory: about 200 samples per run, at least every 5 s, at most every 100 ms.
+    // Lockstep runs as fast as the processes go: about 50x real time on two cores, about 20x
+    // with the recorder as a third busy process beside them.
     let expect_wall_s = if opts.mode == Mode::Lockstep {
-        opts.duration_s / 100.0
+        opts.duration_s / if opts.record { 10.0 } else { 25.0 }
     } else {
         opts.duration_s
     };

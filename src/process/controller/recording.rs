@@ -21,6 +21,11 @@
 
 use crate::wire::{NO_JOURNAL, RecorderAck, RecorderState};
 
+/// Queue slots a lockstep controller keeps free: the plant's truth frame of a sample can be
+/// published before the recorder has seen the journal frame of the same sample, so the
+/// plant's queue runs up to two frames ahead of the journal's.
+pub const SPARE_SLOTS: u64 = 4;
+
 /// The controller's view of the recorder.
 #[derive(Clone, Copy, Debug)]
 pub struct RecorderLink {
@@ -113,13 +118,13 @@ impl RecorderLink {
         }
     }
 
-    /// Lockstep: whether publishing `seq` now would overwrite a frame the recorder has not
-    /// taken (one slot is kept spare). Real-time path.
+    /// Lockstep: whether publishing `seq` now would leave fewer than [`SPARE_SLOTS`] free in
+    /// the recorder's queues. Real-time path.
     pub fn must_wait(&self, seq: u64) -> bool {
         matches!(
             self.state,
             RecorderState::Recording | RecorderState::Behind | RecorderState::Failed
-        ) && self.unread_after(Some(seq)) >= self.queue
+        ) && self.unread_after(Some(seq)) + SPARE_SLOTS > self.queue
     }
 
     /// Lockstep: the wait for the recorder ran out; it is lost until it acknowledges
@@ -179,20 +184,22 @@ mod tests {
     #[test]
     fn lockstep_waits_a_queue_ahead_and_gives_up_once() {
         let mut l = RecorderLink::new(u64::MAX);
-        l.on_ack(&ack(NO_JOURNAL, 0, 4), 0);
+        l.on_ack(&ack(NO_JOURNAL, 0, 8), 0);
         assert_eq!(l.state(), RecorderState::Recording);
-        for s in 0..3 {
+        for s in 0..4 {
             assert!(!l.must_wait(s), "{s}");
             l.on_publish(s, 0);
         }
-        assert!(l.must_wait(3), "the 4th frame would fill the last slot");
-        l.on_ack(&ack(1, 1, 4), 10);
-        assert!(!l.must_wait(3) && !l.must_wait(4) && l.must_wait(5));
+        assert!(l.must_wait(4), "the 5th frame would leave fewer than SPARE_SLOTS free");
+        l.on_ack(&ack(1, 1, 8), 10);
+        assert!(!l.must_wait(4) && !l.must_wait(5) && l.must_wait(6));
         l.give_up();
-        assert!(!l.must_wait(5), "lost: the run goes on");
-        l.on_publish(5, 20);
-        assert_eq!((l.dropped(), l.waits_given_up()), (1, 1));
-        l.on_ack(&ack(5, 2, 4), 30);
+        assert!(!l.must_wait(6), "lost: the run goes on");
+        for s in 4..=10 {
+            l.on_publish(s, 20);
+        }
+        assert_eq!((l.dropped(), l.waits_given_up()), (7, 1));
+        l.on_ack(&ack(10, 2, 8), 30);
         assert_eq!(l.state(), RecorderState::Recording, "progress: found again");
     }
 
