@@ -1,0 +1,459 @@
+//! The live view's WebSocket server against a tungstenite client, both in this test: what the
+//! client receives is decoded by the published Foxglove WebSocket protocol (subprotocol
+//! `foxglove.websocket.v1`) here, independently of the server's own encoder.
+//!
+//! Nothing here measures wall-clock time: the client learns that the server has handled its
+//! requests from the server's reply to a request it does not support (replies come in order),
+//! and a burst's end from a last message far in message time. The sockets' read timeout only
+//! turns a hang into a failure.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::time::Duration;
+
+use ehactl::view::{Channel, LiveServer, Options};
+use serde_json::{Value, json};
+use tungstenite::client::IntoClientRequest;
+use tungstenite::protocol::frame::coding::CloseCode;
+use tungstenite::{Message, WebSocket};
+
+/// A wait longer than any this test needs: when it passes, the test fails.
+const HANG: Duration = Duration::from_secs(30);
+
+fn channels(n: usize) -> Vec<Channel> {
+    (0..n)
+        .map(|i| Channel {
+            topic: format!("/test/ch{i}"),
+            schema_name: format!("test.Ch{i}"),
+            schema: json!({"type": "object", "properties": {"k": {"type": "integer"}}}).to_string(),
+        })
+        .collect()
+}
+
+fn server(n: usize, options: Options) -> LiveServer {
+    LiveServer::bind_with("127.0.0.1:0".parse().unwrap(), channels(n), options).unwrap()
+}
+
+type Ws = WebSocket<TcpStream>;
+
+/// The client's handshake with the given `Sec-WebSocket-Protocol` header (none: `None`).
+fn handshake(addr: SocketAddr, protocol: Option<&str>) -> Result<Ws, tungstenite::Error> {
+    let stream = TcpStream::connect(addr).unwrap();
+    stream.set_read_timeout(Some(HANG)).unwrap();
+    let mut req = format!("ws://{addr}/").into_client_request().unwrap();
+    if let Some(p) = protocol {
+        req.headers_mut()
+            .insert("Sec-WebSocket-Protocol", p.parse().unwrap());
+    }
+    match tungstenite::client(req, stream) {
+        Ok((ws, resp)) => {
+            assert_eq!(
+                resp.headers()["Sec-WebSocket-Protocol"],
+                "foxglove.websocket.v1"
+            );
+            Ok(ws)
+        }
+        Err(tungstenite::HandshakeError::Failure(e)) => Err(e),
+        Err(tungstenite::HandshakeError::Interrupted(_)) => panic!("a blocking handshake"),
+    }
+}
+
+/// A client that offers the subprotocol, past `serverInfo` and `advertise` (both checked).
+fn client(addr: SocketAddr, n: usize) -> Ws {
+    let mut ws = handshake(addr, Some("foxglove.websocket.v1")).expect("the handshake");
+    let info = json_of(&mut ws);
+    assert_eq!(info["op"], "serverInfo", "{info}");
+    assert!(info["name"].is_string(), "{info}");
+    assert_eq!(info["capabilities"], json!([]), "{info}");
+    assert!(info["metadata"].is_object(), "{info}");
+    assert!(info["sessionId"].is_string(), "{info}");
+    let adv = json_of(&mut ws);
+    assert_eq!(adv["op"], "advertise", "{adv}");
+    let chans = adv["channels"].as_array().expect("channels");
+    assert_eq!(chans.len(), n);
+    for (i, c) in chans.iter().enumerate() {
+        assert_eq!(c["id"], i, "{c}");
+        assert_eq!(c["topic"], format!("/test/ch{i}"), "{c}");
+        assert_eq!(c["encoding"], "json", "{c}");
+        assert_eq!(c["schemaName"], format!("test.Ch{i}"), "{c}");
+        assert_eq!(c["schemaEncoding"], "jsonschema", "{c}");
+        let schema: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
+        assert_eq!(schema["type"], "object");
+    }
+    ws
+}
+
+/// What the server sent next.
+#[derive(Debug)]
+enum In {
+    Json(Value),
+    /// A `messageData`: subscription id, receive time \[ns\], payload.
+    Data(u32, u64, Vec<u8>),
+    Closed(Option<CloseCode>),
+}
+
+fn next(ws: &mut Ws) -> In {
+    loop {
+        match ws.read() {
+            Ok(Message::Text(t)) => return In::Json(serde_json::from_str(t.as_str()).unwrap()),
+            Ok(Message::Binary(b)) => {
+                // The spec: opcode 0x01, u32 LE subscription id, u64 LE timestamp, payload.
+                assert!(b.len() >= 13, "a short messageData: {b:?}");
+                assert_eq!(b[0], 0x01, "opcode");
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                return In::Data(sub, t, b[13..].to_vec());
+            }
+            Ok(Message::Close(f)) => return In::Closed(f.map(|f| f.code)),
+            Ok(_) => {}
+            Err(tungstenite::Error::ConnectionClosed | tungstenite::Error::AlreadyClosed) => {
+                return In::Closed(None);
+            }
+            Err(tungstenite::Error::Io(e)) => {
+                assert!(
+                    !matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ),
+                    "nothing came from the server within {HANG:?}"
+                );
+                return In::Closed(None);
+            }
+            Err(e) => panic!("reading: {e}"),
+        }
+    }
+}
+
+fn json_of(ws: &mut Ws) -> Value {
+    match next(ws) {
+        In::Json(v) => v,
+        other => panic!("expected a JSON message, got {other:?}"),
+    }
+}
+
+fn data_of(ws: &mut Ws) -> (u32, u64, Vec<u8>) {
+    match next(ws) {
+        In::Data(s, t, p) => (s, t, p),
+        other => panic!("expected messageData, got {other:?}"),
+    }
+}
+
+fn send(ws: &mut Ws, v: Value) {
+    ws.send(Message::text(v.to_string())).unwrap();
+}
+
+/// Waits until the server has handled everything sent before: it answers an op it does not
+/// know with a warning, in order.
+fn sync(ws: &mut Ws) {
+    send(ws, json!({"op": "ehactlTestSync"}));
+    let v = json_of(ws);
+    assert_eq!(v["op"], "status", "{v}");
+    assert_eq!(v["level"], 1, "{v}");
+    assert!(
+        v["message"].as_str().unwrap().contains("ehactlTestSync"),
+        "{v}"
+    );
+}
+
+fn payload(ch: usize, k: u64) -> Vec<u8> {
+    json!({"ch": ch, "k": k, "x": k as f64 * 0.125 - 1.0})
+        .to_string()
+        .into_bytes()
+}
+
+const MS: u64 = 1_000_000;
+
+#[test]
+fn subscriptions_get_their_channels_messages_decoded_by_the_spec() {
+    let srv = server(3, Options::new(1000.0));
+    let mut ws = client(srv.local_addr(), 3);
+    send(
+        &mut ws,
+        json!({"op": "subscribe", "subscriptions": [
+            {"id": 10, "channelId": 0}, {"id": 11, "channelId": 2}]}),
+    );
+    sync(&mut ws);
+    // One message per 1 ms window: the decimation at 1 kHz keeps every one.
+    let n = 50;
+    for k in 0..n {
+        for ch in 0..3 {
+            srv.publish(ch, (k + 1) * MS, &payload(ch, k)).unwrap();
+        }
+    }
+    let mut got = [Vec::new(), Vec::new()];
+    for _ in 0..2 * n {
+        let (sub, t, p) = data_of(&mut ws);
+        let i = match sub {
+            10 => 0,
+            11 => 1,
+            _ => panic!("subscription id {sub}: channel 1 is not subscribed"),
+        };
+        got[i].push((t, p));
+    }
+    for (i, ch) in [(0, 0), (1, 2)] {
+        assert_eq!(got[i].len() as u64, n);
+        for (k, (t, p)) in got[i].iter().enumerate() {
+            let k = k as u64;
+            assert_eq!(*t, (k + 1) * MS, "channel {ch}");
+            assert_eq!(*p, payload(ch, k), "channel {ch}, k {k}");
+            let v: Value = serde_json::from_slice(p).unwrap();
+            assert_eq!(v["k"], k);
+        }
+    }
+
+    // Unsubscribed: channel 0's messages stop, channel 2's go on.
+    send(
+        &mut ws,
+        json!({"op": "unsubscribe", "subscriptionIds": [10]}),
+    );
+    sync(&mut ws);
+    for k in n..2 * n {
+        for ch in 0..3 {
+            srv.publish(ch, (k + 1) * MS, &payload(ch, k)).unwrap();
+        }
+    }
+    // Last messages far later: channel 0's leaves no later than channel 2's.
+    srv.publish(0, 1_000_000 * MS, b"{\"end\":0}").unwrap();
+    srv.publish(2, 1_000_000 * MS, b"{\"end\":2}").unwrap();
+    let mut ks = Vec::new();
+    loop {
+        let (sub, t, p) = data_of(&mut ws);
+        assert_eq!(sub, 11, "only subscription 11 is left");
+        if p == b"{\"end\":2}" {
+            break;
+        }
+        ks.push(t / MS - 1);
+        assert_eq!(p, payload(2, t / MS - 1));
+    }
+    assert_eq!(ks, (n..2 * n).collect::<Vec<_>>());
+    let s = srv.stats();
+    assert_eq!(s.clients, 1);
+    assert_eq!(s.dropped, 0);
+    assert!(s.sent >= 3 * n, "{s:?}");
+}
+
+#[test]
+fn decimation_keeps_one_message_per_window_of_message_time() {
+    // 20 Hz: windows of 50 ms of message time.
+    let srv = server(1, Options::new(20.0));
+    let mut ws = client(srv.local_addr(), 1);
+    send(
+        &mut ws,
+        json!({"op": "subscribe", "subscriptions": [{"id": 3, "channelId": 0}]}),
+    );
+    sync(&mut ws);
+    // A burst of 1000 messages 1 ms apart, from 1 s on: they touch windows 20 to 39.
+    let t0 = 1000 * MS;
+    for k in 0..1000 {
+        srv.publish(0, t0 + k * MS, &payload(0, k)).unwrap();
+    }
+    srv.publish(0, 1_000_000 * MS, b"{\"end\":true}").unwrap();
+    let mut windows = Vec::new();
+    loop {
+        let (sub, t, p) = data_of(&mut ws);
+        assert_eq!(sub, 3);
+        if p == b"{\"end\":true}" {
+            break;
+        }
+        assert_eq!(
+            p,
+            payload(0, (t - t0) / MS),
+            "the message published at {t} ns"
+        );
+        windows.push(t / (50 * MS));
+    }
+    assert_eq!(
+        windows,
+        (20..40).collect::<Vec<_>>(),
+        "one message per window, in order"
+    );
+    let s = srv.stats();
+    assert_eq!(s.decimated, 1000 - 20, "{s:?}");
+}
+
+#[test]
+fn a_slow_client_loses_messages_without_blocking_the_publisher_or_others() {
+    let mut o = Options::new(1000.0);
+    o.queue_len = 128;
+    let srv = server(2, o);
+    let mut slow = client(srv.local_addr(), 2);
+    send(
+        &mut slow,
+        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 0}]}),
+    );
+    sync(&mut slow);
+    let mut other = client(srv.local_addr(), 2);
+    send(
+        &mut other,
+        json!({"op": "subscribe", "subscriptions": [{"id": 2, "channelId": 1}]}),
+    );
+    sync(&mut other);
+    // 128 MiB for a client that reads nothing: more than its queue and the socket buffers
+    // hold, so its thread blocks on the socket, its queue fills and the rest is dropped. The
+    // publisher returns all the same.
+    let big = vec![b' '; 16 * 1024];
+    for k in 0..8192u64 {
+        srv.publish(0, (k + 1) * MS, &big).unwrap();
+    }
+    let s = srv.stats();
+    assert!(s.dropped > 0, "{s:?}");
+    // Fewer messages than a queue holds, for the other client.
+    for k in 0..64u64 {
+        srv.publish(1, (k + 1) * 64 * MS, &payload(1, k * 64))
+            .unwrap();
+    }
+    srv.publish(1, 1_000_000 * MS, b"{\"end\":1}").unwrap();
+    // The other client gets every one of its messages.
+    let mut got = 0;
+    loop {
+        let (sub, _, p) = data_of(&mut other);
+        assert_eq!(sub, 2);
+        if p == b"{\"end\":1}" {
+            break;
+        }
+        assert_eq!(p, payload(1, got * 64));
+        got += 1;
+    }
+    assert_eq!(got, 64);
+    // The slow client is still served what was queued.
+    let (sub, t, p) = data_of(&mut slow);
+    assert_eq!((sub, p.len()), (1, big.len()));
+    assert!(t >= MS);
+}
+
+#[test]
+fn a_client_without_the_subprotocol_is_refused_with_a_reason() {
+    let srv = server(1, Options::new(30.0));
+    for offered in [
+        None,
+        Some("other.protocol.v2"),
+        Some("foxglove.websocket.v2"),
+    ] {
+        match handshake(srv.local_addr(), offered) {
+            Err(tungstenite::Error::Http(resp)) => {
+                assert_eq!(resp.status(), 400, "{offered:?}");
+                if let Some(body) = resp.body() {
+                    let body = String::from_utf8_lossy(body);
+                    assert!(
+                        body.is_empty() || body.contains("foxglove.websocket.v1"),
+                        "{body}"
+                    );
+                }
+            }
+            Err(e) => panic!("{offered:?}: refused with {e} instead of an HTTP error"),
+            Ok(_) => panic!("{offered:?}: accepted"),
+        }
+    }
+    // Offered among others, it is chosen.
+    let mut ws = handshake(srv.local_addr(), Some("x.v1, foxglove.websocket.v1")).unwrap();
+    assert_eq!(json_of(&mut ws)["op"], "serverInfo");
+    assert!(srv.stats().refused >= 3);
+}
+
+#[test]
+fn clients_beyond_the_limit_are_refused() {
+    let mut o = Options::new(30.0);
+    o.max_clients = 2;
+    let srv = server(1, o);
+    let a = client(srv.local_addr(), 1);
+    let _b = client(srv.local_addr(), 1);
+    match handshake(srv.local_addr(), Some("foxglove.websocket.v1")) {
+        Err(tungstenite::Error::Http(resp)) => assert_eq!(resp.status(), 503),
+        Err(e) => panic!("refused with {e} instead of HTTP 503"),
+        Ok(_) => panic!("a third client was accepted"),
+    }
+    // When one leaves, its place is free again (once the server has seen it go).
+    drop(a);
+    let mut admitted = false;
+    for _ in 0..1000 {
+        match handshake(srv.local_addr(), Some("foxglove.websocket.v1")) {
+            Ok(_) => {
+                admitted = true;
+                break;
+            }
+            Err(tungstenite::Error::Http(resp)) if resp.status() == 503 => {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert!(admitted, "the place of a client that left stays taken");
+}
+
+#[test]
+fn garbage_from_a_client_closes_only_that_client() {
+    let mut o = Options::new(1000.0);
+    o.max_client_message_bytes = 1024;
+    let srv = server(1, o);
+    let addr = srv.local_addr();
+    let mut good = client(addr, 1);
+    send(
+        &mut good,
+        json!({"op": "subscribe", "subscriptions": [{"id": 0, "channelId": 0}]}),
+    );
+    sync(&mut good);
+
+    // Requests the server does not offer are answered with warnings; the client stays.
+    let mut b = client(addr, 1);
+    send(
+        &mut b,
+        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 99}]}),
+    );
+    let v = json_of(&mut b);
+    assert_eq!(
+        (v["op"].as_str(), v["level"].as_u64()),
+        (Some("status"), Some(1))
+    );
+    assert!(v["message"].as_str().unwrap().contains("99"), "{v}");
+    send(
+        &mut b,
+        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 0}, {"id": 1, "channelId": 0}]}),
+    );
+    let v = json_of(&mut b);
+    assert!(v["message"].as_str().unwrap().contains("already"), "{v}");
+    send(&mut b, json!({"op": "unsubscribe", "subscriptionIds": [5]}));
+    assert_eq!(json_of(&mut b)["level"], 1);
+    b.send(Message::binary(vec![0x01, 0xff, 0x00, 0x13, 0x37]))
+        .unwrap();
+    let v = json_of(&mut b);
+    assert_eq!(v["level"], 1, "{v}");
+    assert!(v["message"].as_str().unwrap().contains("0x01"), "{v}");
+    sync(&mut b);
+    // Not JSON: an error status, then the server closes this client.
+    b.send(Message::text("{\"op\": \"subscribe\", nope"))
+        .unwrap();
+    let v = json_of(&mut b);
+    assert_eq!(v["level"], 2, "{v}");
+    assert!(matches!(next(&mut b), In::Closed(Some(CloseCode::Invalid))));
+
+    // Too large a message: closed too.
+    let mut c = client(addr, 1);
+    c.send(Message::text(format!(
+        "{{\"op\":\"x\",\"pad\":\"{}\"}}",
+        "a".repeat(4096)
+    )))
+    .unwrap();
+    let v = json_of(&mut c);
+    assert_eq!(v["level"], 2, "{v}");
+    assert!(matches!(next(&mut c), In::Closed(Some(CloseCode::Size))));
+
+    // Not even HTTP.
+    let mut raw = TcpStream::connect(addr).unwrap();
+    raw.set_read_timeout(Some(HANG)).unwrap();
+    raw.write_all(b"\x00\x01garbage\r\n\r\n").unwrap();
+    let mut sink = Vec::new();
+    let _ = raw.read_to_end(&mut sink);
+
+    // The well-behaved client is still served, and new clients are welcome.
+    srv.publish(0, MS, &payload(0, 1)).unwrap();
+    srv.publish(0, 1_000_000 * MS, b"{}").unwrap();
+    let (sub, t, p) = data_of(&mut good);
+    assert_eq!((sub, t, p), (0, MS, payload(0, 1)));
+    assert_eq!(data_of(&mut good).2, b"{}");
+    let mut d = client(addr, 1);
+    sync(&mut d);
+    sync(&mut good);
+    let s = srv.stats();
+    assert_eq!(s.closed_for_errors, 2, "{s:?}");
+    assert!(s.refused >= 1, "{s:?}");
+}
