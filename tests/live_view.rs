@@ -6,9 +6,18 @@
 //! requests from the server's reply to a request it does not support (replies come in order),
 //! and a burst's end from a last message far in message time. The sockets' read timeout only
 //! turns a hang into a failure.
+//!
+//! The last test views a real run: `ehactl demo` (plant and controller over iceoryx2) and
+//! `ehactl view` on its services, the client checking what it receives against the run's own
+//! trace.
 
-use std::io::{Read, Write};
+mod common;
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use ehactl::view::{Channel, LiveServer, Options};
@@ -456,4 +465,267 @@ fn garbage_from_a_client_closes_only_that_client() {
     let s = srv.stats();
     assert_eq!(s.closed_for_errors, 2, "{s:?}");
     assert!(s.refused >= 1, "{s:?}");
+}
+
+/// A child process that gets SIGTERM and is waited for if the test ends without that.
+struct Reap(Option<Child>);
+
+impl Reap {
+    fn child(&mut self) -> &mut Child {
+        self.0.as_mut().unwrap()
+    }
+
+    fn take(&mut self) -> Child {
+        self.0.take().unwrap()
+    }
+}
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            term(&c);
+            let _ = c.wait();
+        }
+    }
+}
+
+fn term(c: &Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &c.id().to_string()])
+        .status();
+}
+
+/// The prefix of the run whose controller created `{prefix}/status` in the iceoryx2 root
+/// `root` (its service files name their services).
+fn run_prefix(root: &Path) -> Option<String> {
+    for e in std::fs::read_dir(root.join("services")).ok()?.flatten() {
+        let text = std::fs::read_to_string(e.path()).unwrap_or_default();
+        for line in text.lines() {
+            if let Some(name) = line
+                .strip_prefix("service_name = \"")
+                .and_then(|n| n.strip_suffix("/status\""))
+            {
+                return Some(name.to_owned());
+            }
+        }
+    }
+    None
+}
+
+/// The rows of a CSV with a `seq` column, by seq: column name → value.
+fn trace_by_seq(path: &Path) -> BTreeMap<u64, BTreeMap<String, f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let mut out = BTreeMap::new();
+    for line in lines {
+        let row: BTreeMap<String, f64> = header
+            .iter()
+            .zip(line.split(','))
+            .map(|(h, v)| ((*h).to_owned(), v.parse::<f64>().unwrap()))
+            .collect();
+        out.insert(row["seq"] as u64, row);
+    }
+    out
+}
+
+fn num(v: &Value) -> f64 {
+    v.as_f64()
+        .unwrap_or_else(|| panic!("a finite number expected, got {v}"))
+}
+
+#[test]
+fn a_demo_run_is_viewed_live_with_its_own_values() {
+    let dir = common::scratch("live_view_demo");
+    let root = dir.join("iox");
+    std::fs::create_dir_all(dir.join("config")).unwrap();
+    std::fs::copy(
+        common::root().join("config/iceoryx2.toml"),
+        dir.join("config/iceoryx2.toml"),
+    )
+    .unwrap();
+    let base = ehactl::orchestrate::unique_prefix("lv", "t");
+    let mut text = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
+    text.push_str(&format!(
+        "\n[ipc]\nroot_path = \"{}/\"\nprefix = \"{base}\"\n",
+        root.display()
+    ));
+    std::fs::write(dir.join("rig.toml"), text).unwrap();
+    let cfg = common::closed_loop("rig.toml");
+    let exe = env!("CARGO_BIN_EXE_ehactl");
+    let log = |name: &str| std::fs::File::create(dir.join(name)).unwrap();
+    let mut demo = Reap(Some(
+        Command::new(exe)
+            .args(["demo", "--mode", "timer", "--duration", "4s"])
+            .args(["--config", "rig.toml", "--out", "run"])
+            .current_dir(&dir)
+            .stdout(log("demo.out"))
+            .stderr(log("demo.err"))
+            .spawn()
+            .unwrap(),
+    ));
+    // The demo adds a unique suffix to the prefix: its services in the root tell it.
+    let mut prefix = None;
+    for _ in 0..2000 {
+        prefix = run_prefix(&root);
+        if prefix.is_some() || demo.child().try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let prefix = prefix.expect("the demo's controller created its status service");
+    assert!(prefix.starts_with(&base), "{prefix}");
+
+    let mut view = Reap(Some(
+        Command::new(exe)
+            .args(["view", "--prefix", &prefix, "--ipc-root"])
+            .arg(&root)
+            .args(["--listen", "127.0.0.1:0", "--rate-hz", "50"])
+            .args(["--config", "rig.toml"])
+            .current_dir(&dir)
+            .stdout(Stdio::piped())
+            .stderr(log("view.err"))
+            .spawn()
+            .unwrap(),
+    ));
+    let mut out = BufReader::new(view.child().stdout.take().unwrap());
+    let mut first = String::new();
+    out.read_line(&mut first).unwrap();
+    let addr: SocketAddr = first
+        .strip_prefix("listening on ws://")
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap_or_else(|| panic!("the view's first line: {first:?}"))
+        .parse()
+        .unwrap();
+
+    let mut ws = handshake(addr, Some("foxglove.websocket.v1")).unwrap();
+    let info = json_of(&mut ws);
+    assert_eq!(info["op"], "serverInfo");
+    assert_eq!(info["metadata"]["prefix"], prefix.as_str());
+    let adv = json_of(&mut ws);
+    let ids: BTreeMap<String, u64> = adv["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            assert_eq!(c["encoding"], "json");
+            assert_eq!(c["schemaEncoding"], "jsonschema");
+            (
+                c["topic"].as_str().unwrap().to_owned(),
+                c["id"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    for t in [
+        "/ehactl/cycle",
+        "/ehactl/telemetry",
+        "/ehactl/status",
+        "/ehactl/plant",
+        "/ehactl/events",
+    ] {
+        assert!(ids.contains_key(t), "{t} not advertised: {adv}");
+    }
+    send(
+        &mut ws,
+        json!({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": ids["/ehactl/telemetry"]},
+            {"id": 2, "channelId": ids["/ehactl/cycle"]}]}),
+    );
+    let (mut tel, mut cyc) = (Vec::new(), Vec::new());
+    while tel.len() < 40 || cyc.len() < 40 {
+        match next(&mut ws) {
+            In::Data(sub, t, p) => {
+                let v: Value = serde_json::from_slice(&p).unwrap();
+                match sub {
+                    1 => tel.push((t, v)),
+                    2 => cyc.push((t, v)),
+                    _ => panic!("subscription {sub}"),
+                }
+            }
+            In::Json(v) => assert_ne!(v["level"], 2, "{v}"),
+            In::Closed(c) => panic!(
+                "the view closed ({c:?}) after {} telemetry and {} cycle messages",
+                tel.len(),
+                cyc.len()
+            ),
+        }
+    }
+    drop(ws);
+
+    let status = demo.take().wait().unwrap();
+    assert!(status.success(), "demo: {status:?}");
+    let mut v = view.take();
+    term(&v);
+    let status = v.wait().unwrap();
+    let mut rest = String::new();
+    out.read_to_string(&mut rest).unwrap();
+    assert_eq!(status.code(), Some(0), "view: {status:?}\n{rest}");
+    assert!(rest.contains("view stopped"), "{rest}");
+
+    // Every telemetry message is a sample of the run, with the values of its trace.
+    let trace = trace_by_seq(&dir.join("run/controller/controller_trace.csv"));
+    let ehactl::config::closed_loop::PlantConfig::P1(rig) = &cfg.plant else {
+        panic!("config/rig.toml is the P1 rig");
+    };
+    let (lo, hi) = (rig.stroke_min_m, rig.stroke_max_m);
+    let u_max = cfg.controller.u_max_v;
+    let mut offsets = Vec::new();
+    let mut last_seq = None;
+    for (t, m) in &tel {
+        let seq = m["sample_seq"].as_u64().unwrap();
+        assert!(last_seq < Some(seq), "sample_seq {seq} after {last_seq:?}");
+        last_seq = Some(seq);
+        let row = trace
+            .get(&seq)
+            .unwrap_or_else(|| panic!("sample_seq {seq} is not in the run's trace"));
+        let a = &m["axes"][0];
+        for (field, column) in [
+            ("ref_y_m", "ref_y_m"),
+            ("y_hat_m", "y_hat_m"),
+            ("u_v", "u_v"),
+        ] {
+            assert_eq!(num(&a[field]), row[column], "seq {seq}: {field}");
+        }
+        for field in ["ref_y_m", "y_hat_m"] {
+            let y = num(&a[field]);
+            assert!(
+                (lo..=hi).contains(&y),
+                "seq {seq}: {field} {y} outside [{lo}, {hi}]"
+            );
+        }
+        assert!(num(&a["u_v"]).abs() <= u_max, "seq {seq}: u_v");
+        offsets.push(i128::from(*t) - i128::from(m["t_sample_ns"].as_u64().unwrap()));
+    }
+    // The cycle messages carry the same commands.
+    let commands: BTreeMap<u64, f64> = cyc
+        .iter()
+        .filter_map(|(t, m)| {
+            let c = m.get("command").filter(|c| !c.is_null())?;
+            offsets.push(i128::from(*t) - i128::from(c["t_sample_ns"].as_u64().unwrap()));
+            Some((c["sample_seq"].as_u64().unwrap(), num(&c["u_v"][0])))
+        })
+        .collect();
+    let mut matched = 0;
+    for (_, m) in &tel {
+        if let Some(u) = commands.get(&m["sample_seq"].as_u64().unwrap()) {
+            assert_eq!(*u, num(&m["axes"][0]["u_v"]), "{m}");
+            matched += 1;
+        }
+    }
+    assert!(
+        matched * 2 >= tel.len(),
+        "{matched} of {} telemetry messages have their cycle message",
+        tel.len()
+    );
+    // Timestamps: the sample instants moved to the Unix epoch by one offset.
+    assert!(offsets.windows(2).all(|w| w[0] == w[1]), "{offsets:?}");
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i128;
+    let t = i128::from(tel[0].0);
+    assert!(
+        (now - t).abs() < 86_400 * 1_000_000_000,
+        "{t} is not a Unix-epoch time of today"
+    );
 }

@@ -15,6 +15,7 @@ pub mod operator;
 pub mod orchestrate;
 pub mod plan;
 pub mod sim;
+pub mod view;
 
 pub use error::{CliError, Context, EXIT_STATUSES, exit};
 
@@ -128,6 +129,9 @@ pub enum Command {
     /// iceoryx2 type name, the constants, and the services' names and QoS (for third-party
     /// mirrors such as the Python client).
     WireLayout(check::WireLayoutArgs),
+    /// A run's channels live over the Foxglove WebSocket protocol (docs/live-view.md), until
+    /// SIGINT or SIGTERM.
+    View(view::ViewArgs),
 }
 
 /// Run `ehactl` on this process's arguments and return its exit status: clap's own for
@@ -190,6 +194,7 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::CheckConfig(a) => check::check_config(&a),
         Command::CheckRt(a) => check::check_rt(&a),
         Command::WireLayout(a) => check::wire_layout(&a),
+        Command::View(a) => view::view(&a),
     }
 }
 

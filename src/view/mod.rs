@@ -6,6 +6,7 @@
 //! describes it for users.
 
 pub mod decimate;
+pub mod live;
 pub mod protocol;
 pub mod server;
 
