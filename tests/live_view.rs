@@ -729,3 +729,29 @@ fn a_demo_run_is_viewed_live_with_its_own_values() {
         "{t} is not a Unix-epoch time of today"
     );
 }
+
+#[test]
+fn the_view_refuses_bad_arguments_and_a_taken_port() {
+    let dir = common::scratch("live_view_args");
+    for bad in [
+        vec!["--rate-hz", "0"],
+        vec!["--rate-hz", "1e9"],
+        vec!["--rate-hz", "NaN"],
+        vec!["--max-clients", "0"],
+        vec!["--max-clients", "65"],
+        vec!["--listen", "localhost"],
+        vec!["--prefix", "/bad/"],
+    ] {
+        let mut args = vec!["view"];
+        args.extend(&bad);
+        let o = common::ehactl(&args, &dir);
+        assert_eq!(o.status.code(), Some(64), "{bad:?}: {o:?}");
+    }
+    // The server binds before anything else: a taken port is a runtime error that says so.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let o = common::ehactl(&["view", "--prefix", "lv-taken", "--listen", &addr], &dir);
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(&format!("cannot listen on {addr}")), "{err}");
+}
