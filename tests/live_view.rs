@@ -712,6 +712,10 @@ fn a_demo_run_is_viewed_live_with_its_own_values() {
             matched += 1;
         }
     }
+    eprintln!(
+        "{matched} of {} telemetry messages have their cycle message",
+        tel.len()
+    );
     assert!(
         matched * 2 >= tel.len(),
         "{matched} of {} telemetry messages have their cycle message",
