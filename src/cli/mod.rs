@@ -17,6 +17,7 @@ pub mod plan;
 pub mod record;
 pub mod replay;
 pub mod sim;
+pub mod view;
 
 pub use error::{CliError, Context, EXIT_STATUSES, exit};
 
@@ -136,6 +137,9 @@ pub enum Command {
     /// The controller's pipeline over a logged run: a foreign CSV log (`--csv`, its columns
     /// and units by `--columns`), our command against the recorded one (docs/replay.md).
     Replay(replay::ReplayArgs),
+    /// A run's channels live over the Foxglove WebSocket protocol (docs/live-view.md), until
+    /// SIGINT or SIGTERM.
+    View(view::ViewArgs),
 }
 
 /// Run `ehactl` on this process's arguments and return its exit status: clap's own for
@@ -200,6 +204,7 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::WireLayout(a) => check::wire_layout(&a),
         Command::Record(a) => record::record(&a),
         Command::Replay(a) => replay::run(&a),
+        Command::View(a) => view::view(&a),
     }
 }
 
