@@ -170,7 +170,9 @@ pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
         k.wait_or_stop(crate::orchestrate::children::RECORDER_PATIENCE);
         eprintln!(
             "controller: recording in {} (recorder {})",
-            k.summary.parent().map_or(String::new(), |p| p.display().to_string()),
+            k.summary
+                .parent()
+                .map_or(String::new(), |p| p.display().to_string()),
             summary.recording.recorder
         );
     }

@@ -140,7 +140,12 @@ impl ControllerSettings {
                 },
                 limits: sc.limits,
                 status_every_cycles: u64::from(sc.status_every_cycles.max(1)),
-                recorder_lost_after_ns: (cfg.record.lost_after_s * 1e9) as u64,
+                // Lockstep has no clock to miss: a recorder is called lost only when a wait
+                // for it runs out (`record.wait_s`), never for being slow.
+                recorder_lost_after_ns: match mode {
+                    Mode::Lockstep => u64::MAX,
+                    _ => (cfg.record.lost_after_s * 1e9) as u64,
+                },
             },
             timing: LoopTiming {
                 mode,

@@ -24,7 +24,7 @@ pub const IPC_PARAMS: &[Param] = &[
         Any,
         "1 to 64 of `A–Z a–z 0–9 _ - .`, names joined by single `/`",
         false,
-        "service names are `{prefix}/sensor`, `{prefix}/command`, `{prefix}/telemetry`, `{prefix}/status`, `{prefix}/control`, `{prefix}/sensor_ready`, `{prefix}/command_ready` (design.md §3); `ehactl demo` adds a unique suffix per run",
+        "service names are `{prefix}/sensor`, `{prefix}/command`, `{prefix}/telemetry`, `{prefix}/status`, `{prefix}/control`, `{prefix}/sensor_ready`, `{prefix}/command_ready`, `{prefix}/journal`, `{prefix}/plant`, `{prefix}/record_ack` (design.md §3); `ehactl demo` adds a unique suffix per run",
     ),
     p(
         "root_path",
@@ -42,7 +42,7 @@ pub const IPC_PARAMS: &[Param] = &[
         Ints(1, MAX_TELEMETRY_BUFFER),
         "",
         false,
-        "subscriber buffer of the telemetry service",
+        "the smallest queue of the telemetry, journal and plant services; a run uses the larger of this and `record.stall_s / run.sample_period_s`",
     ),
     p(
         "root_check",

@@ -190,7 +190,10 @@ mod tests {
             assert!(!l.must_wait(s), "{s}");
             l.on_publish(s, 0);
         }
-        assert!(l.must_wait(4), "the 5th frame would leave fewer than SPARE_SLOTS free");
+        assert!(
+            l.must_wait(4),
+            "the 5th frame would leave fewer than SPARE_SLOTS free"
+        );
         l.on_ack(&ack(1, 1, 8), 10);
         assert!(!l.must_wait(4) && !l.must_wait(5) && l.must_wait(6));
         l.give_up();
