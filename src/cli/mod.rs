@@ -10,6 +10,7 @@ pub mod bench;
 pub mod bridge;
 pub mod check;
 pub mod error;
+pub mod export;
 pub mod nodes;
 pub mod operator;
 pub mod orchestrate;
@@ -115,6 +116,9 @@ pub enum Command {
     FakeDriver(bridge::FakeDriverArgs),
     /// The whole chain: controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ fake driver, three processes.
     UdpDemo(bridge::UdpDemoArgs),
+    /// A recorded run's merged trace (the rows and columns of `demo`'s trace.csv), from the
+    /// recording alone.
+    Export(export::ExportArgs),
     /// Benchmarks against the operating system's own baseline.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -186,6 +190,7 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::Bridge(a) => bridge::bridge(&a),
         Command::FakeDriver(a) => bridge::fake_driver(&a),
         Command::UdpDemo(a) => bridge::udp_demo(&a),
+        Command::Export(a) => export::export(&a),
         Command::Bench(c) => bench::run(c),
         Command::CheckConfig(a) => check::check_config(&a),
         Command::CheckRt(a) => check::check_rt(&a),

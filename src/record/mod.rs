@@ -2,3 +2,4 @@
 //! (topics, JSON schemas, messages) those files hold, and reading them back.
 
 pub mod channels;
+pub mod export;
