@@ -18,7 +18,8 @@
 //! a few thousand rows, whatever the recording's length. With plots the whole trace is kept
 //! for them (14 columns × 8 B per row: ~400 MB per hour at 1 kHz).
 //!
-//! Pure apart from the [`std::io::Write`] it is given; no clock.
+//! No clock, no file of its own: it writes to the [`std::io::Write`] it is given, and the
+//! plots into the folder [`Exporter::finish`] is given.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::io::{self, Write};

@@ -5,7 +5,7 @@
 //! Two ways in: [`stream_recording`] hands every record to a closure as it is read (memory:
 //! one decompressed chunk, about 1 MiB, whatever the length of the recording), and
 //! [`read_recording`] collects everything into a [`Recording`] (memory: every message's JSON,
-//! about 1.5 kB per cycle, so ~5 GB for an hour at 1 kHz — replay holds it, export streams).
+//! about 1.7 kB per cycle, so ~6 GB for an hour at 1 kHz — replay holds it, export streams).
 //! A file that ends early (a killed recorder) is read up to the damage, which is reported in
 //! [`Recording::truncated`] / [`StreamEnd::truncated`], not as an error.
 
