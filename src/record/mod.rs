@@ -5,3 +5,4 @@ pub mod channels;
 pub mod file;
 pub mod recorder;
 pub mod repair;
+pub mod export;

@@ -551,3 +551,6 @@ mod tests {
         }
     }
 }
+
+pub mod recording;
+pub mod source;
