@@ -6,8 +6,8 @@
 use std::path::PathBuf;
 
 use super::CliError;
-use crate::record::export::{ExportError, Exporter};
-use crate::replay::source::{self, Item};
+use crate::record::export::ExportError;
+use crate::replay::export::ExportRunError;
 
 /// `ehactl export`.
 #[derive(clap::Args, Debug)]
@@ -22,9 +22,6 @@ pub struct ExportArgs {
     pub plots: Option<PathBuf>,
 }
 
-/// Messages between two progress lines on stderr.
-const PROGRESS_EVERY: u64 = 1_000_000;
-
 impl From<ExportError> for CliError {
     fn from(e: ExportError) -> Self {
         match e {
@@ -36,68 +33,26 @@ impl From<ExportError> for CliError {
 
 /// Run `ehactl export`.
 pub fn export(a: &ExportArgs) -> Result<(), CliError> {
-    let files =
-        source::recording_files(&a.recording).map_err(|e| CliError::Runtime(Box::new(e)))?;
-    if let Some(parent) = a.csv.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
-    }
-    if let Some(dir) = &a.plots {
-        std::fs::create_dir_all(dir)?;
-    }
-    let out = std::fs::File::create(&a.csv)?;
-    let mut ex = Exporter::new(out, a.plots.is_some());
-    let mut failed: Option<ExportError> = None;
-    let mut seen = 0u64;
-    let end = source::stream_recording(&files, |item| {
-        if failed.is_some() {
-            return;
-        }
-        let r = match item {
-            Item::Message {
-                channel,
-                log_time_ns,
-                data,
-            } => {
-                seen += 1;
-                if seen.is_multiple_of(PROGRESS_EVERY) {
-                    eprintln!("export: {seen} messages read, {} rows written", ex.rows());
-                }
-                ex.push(channel, log_time_ns, data)
-            }
-            Item::Metadata { name, entries } if name == source::RUN_METADATA => {
-                match source::CONFIG_KEYS.iter().find_map(|k| entries.get(*k)) {
-                    Some(toml) => ex.set_config(toml),
-                    None => Ok(()),
-                }
-            }
-            Item::Attachment { name, data } if name == source::CONFIG_ATTACHMENT => {
-                match std::str::from_utf8(data) {
-                    Ok(toml) => ex.set_config(toml),
-                    Err(_) => Ok(()),
-                }
-            }
-            _ => Ok(()),
-        };
-        if let Err(e) = r {
-            failed = Some(e);
-        }
-    })
-    .map_err(|e| CliError::Runtime(Box::new(e)))?;
-    if let Some(e) = failed {
-        return Err(e.into());
-    }
-    let summary = ex.finish(a.plots.as_deref())?;
-    if let Some(t) = &end.truncated {
+    let done = crate::replay::export::export_recording(
+        &a.recording,
+        &a.csv,
+        a.plots.as_deref(),
+        |messages, rows| eprintln!("export: {messages} messages read, {rows} rows written"),
+    )
+    .map_err(|e| match e {
+        ExportRunError::Export(ExportError::Config(e)) => CliError::BadConfig(e),
+        e => CliError::Runtime(Box::new(e)),
+    })?;
+    if let Some(t) = &done.truncated {
         eprintln!("export: the recording ends early ({t}); exported what was before it");
     }
     eprintln!(
-        "export: {} rows from {} frames ({} messages, {} B read) -> {}",
-        summary.rows,
-        summary.frames,
-        end.messages,
-        end.bytes,
+        "export: {} rows from {} frames ({} messages) -> {}",
+        done.summary.rows,
+        done.summary.frames,
+        done.messages,
         a.csv.display()
     );
-    println!("{}", serde_json::to_string_pretty(&summary)?);
+    println!("{}", serde_json::to_string_pretty(&done.summary)?);
     Ok(())
 }

@@ -20,20 +20,29 @@ pub enum BadRowArg {
 
 /// `ehactl replay`.
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["recording", "csv"])))]
 pub struct ReplayArgs {
+    /// A recording (`.mcap` file, or the folder of a split recording): the controller's core
+    /// is driven by its journal; with the recording's own config every command comes back bit
+    /// for bit.
+    pub recording: Option<PathBuf>,
     /// A CSV log written by another system (a header line, then one row per sample).
-    #[arg(long)]
-    pub csv: PathBuf,
+    #[arg(long, conflicts_with = "recording", requires = "columns")]
+    pub csv: Option<PathBuf>,
     /// Which header holds which quantity, in which unit:
     /// `time=t_ms:ms,position=x:mm,pressure=pl:bar,spool=ve:V,command=u:V` (time s|ms|us|ns,
     /// position m|mm|um, pressure Pa|kPa|bar|MPa|psi, spool and command V|mV; optional
     /// `reference=r:mm`).
-    #[arg(long, value_parser = parse_columns)]
-    pub columns: Box<ColumnSpec>,
+    #[arg(long, value_parser = parse_columns, requires = "csv")]
+    pub columns: Option<Box<ColumnSpec>>,
     /// The controller's config (model, observer, controller, reference, sample period);
-    /// without it the embedded config/rig.toml.
+    /// without it the recording's own, or for `--csv` the embedded config/rig.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// A recording's embedded config names files (a reference table) relative to this folder
+    /// (default: the recording's folder).
+    #[arg(long, requires = "recording")]
+    pub base_dir: Option<PathBuf>,
     /// Output directory.
     #[arg(long, default_value = "out/replay")]
     pub out: PathBuf,
@@ -51,6 +60,9 @@ fn parse_columns(s: &str) -> Result<Box<ColumnSpec>, String> {
 
 /// Run `ehactl replay`.
 pub fn run(a: &ReplayArgs) -> Result<(), CliError> {
+    let (Some(csv), Some(columns)) = (&a.csv, &a.columns) else {
+        return run_recording(a);
+    };
     let (cfg, base) = load_closed_loop(a.config.as_deref())?;
     let settings = ControllerSettings::from_config(&cfg, &base, Mode::Timer).map_err(|e| {
         let key = match e {
@@ -64,8 +76,8 @@ pub fn run(a: &ReplayArgs) -> Result<(), CliError> {
         BadRowArg::Hold => BadRowPolicy::Hold,
     };
     let job = CsvReplay {
-        csv: &a.csv,
-        columns: &a.columns,
+        csv,
+        columns,
         settings: &settings.core,
         transient_s: cfg.run.transient_s,
         policy,
@@ -99,6 +111,57 @@ pub fn run(a: &ReplayArgs) -> Result<(), CliError> {
     );
     println!(
         "wrote {}/{{summary.json, trace.csv, replay.png}}",
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// `ehactl replay REC`: the recording's journal through a fresh controller core.
+fn run_recording(a: &ReplayArgs) -> Result<(), CliError> {
+    use crate::replay::recording::{self, RecordingReplayArgs, RecordingReplayError};
+    let Some(input) = &a.recording else {
+        return Err(CliError::Usage(
+            "give a recording (REC.mcap or its folder) or --csv LOG --columns SPEC".into(),
+        ));
+    };
+    let s = recording::run_recording(&RecordingReplayArgs {
+        input: input.clone(),
+        config: a.config.clone(),
+        base_dir: a.base_dir.clone(),
+        out: a.out.clone(),
+    })
+    .map_err(|e| match e {
+        RecordingReplayError::Config(l) => CliError::BadConfig(l),
+        RecordingReplayError::NoConfig => CliError::Usage(e.to_string()),
+        RecordingReplayError::Source(_) => CliError::BadData(e.to_string()),
+        other => CliError::Runtime(Box::new(other)),
+    })?;
+    println!(
+        "replayed {} frames of {} ({} journal frames{}) with {}",
+        s.frames,
+        input.display(),
+        s.journal_frames,
+        if s.gaps.is_empty() {
+            String::new()
+        } else {
+            format!(", {} gap(s)", s.gaps.len())
+        },
+        s.config
+    );
+    println!(
+        "commands: {} identical, {} different; max |du| {:.3e} V, RMS {:.3e} V{}",
+        s.commands_identical,
+        s.commands_different,
+        s.max_abs_du_v,
+        s.rms_du_v,
+        match s.bit_identical {
+            Some(true) => "; bit for bit",
+            Some(false) => "; NOT bit for bit",
+            None => "",
+        }
+    );
+    println!(
+        "wrote {}/{{summary.json, trace.csv, plots}}",
         a.out.display()
     );
     Ok(())

@@ -2,7 +2,7 @@
 //! (topics, JSON schemas, messages) those files hold, and reading them back.
 
 pub mod channels;
+pub mod export;
 pub mod file;
 pub mod recorder;
 pub mod repair;
-pub mod export;

@@ -36,6 +36,10 @@ use crate::wire::{JournalFrame, PlantFrame, StatusFrame, TelemetryFrame};
 const ACK_EVERY: Duration = Duration::from_millis(100);
 /// The pause between polls when the queues are empty.
 const IDLE_PAUSE: Duration = Duration::from_millis(1);
+/// After the controller's last journal frame, how long the queues must stay empty before the
+/// recorder ends: the plant publishes its truth for the last sample only after it got the
+/// last answer, which can be after the controller's last journal frame.
+const FINISH_QUIET: Duration = Duration::from_millis(200);
 /// The name of the file that says the recorder is ready (its ports exist).
 pub const READY_FILE: &str = "record.ready";
 
@@ -212,6 +216,7 @@ pub fn run(
     let (mut last_ack, mut last_drain) = (Instant::now(), Instant::now());
     let (mut max_backlog, mut max_stall) = (0u64, Duration::ZERO);
     let mut cycles = 0u64;
+    let mut last_receipt = Instant::now();
     let ended = loop {
         let stopping = stop.load(Ordering::Relaxed);
         let now = Instant::now();
@@ -270,7 +275,10 @@ pub fn run(
             fail(&mut core, &mut write_failed, e.to_string());
         }
         let idle = taken == 0 && others == 0;
-        if idle && core.finished() {
+        if !idle {
+            last_receipt = Instant::now();
+        }
+        if idle && core.finished() && last_receipt.elapsed() >= FINISH_QUIET {
             break RecordEnd::Finished;
         }
         if idle && stopping {
@@ -317,7 +325,21 @@ pub fn run(
             ("cycles".to_owned(), cycles.to_string()),
             ("ended".to_owned(), format!("{ended:?}").to_lowercase()),
         ];
-        let done = w.finished_files().to_vec();
+        let mut done = w.finished_files().to_vec();
+        if let Some(p) = w.current_path() {
+            // The file being written when a write failed: its closed chunks are readable.
+            done.push(crate::record::file::FileReport {
+                path: p.to_path_buf(),
+                bytes: std::fs::metadata(p).map_or(0, |m| m.len()),
+                messages: 0,
+                chunks: 0,
+            });
+        }
+        let counts: Vec<(String, u64)> = CHANNELS
+            .iter()
+            .zip(w.counts())
+            .map(|(c, n)| (c.topic.to_owned(), *n))
+            .collect();
         match w.finish(&kv) {
             Ok(r) => {
                 summary.files = r
@@ -345,6 +367,8 @@ pub fn run(
                     })
                     .collect();
                 summary.bytes = done.iter().map(|f| f.bytes).sum();
+                // Messages handed to the writer, per topic (those after the failure were not).
+                summary.messages = counts.into_iter().collect();
             }
         }
     }

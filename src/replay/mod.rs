@@ -552,5 +552,6 @@ mod tests {
     }
 }
 
+pub mod export;
 pub mod recording;
 pub mod source;
