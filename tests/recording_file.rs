@@ -65,31 +65,42 @@ fn put(w: &mut RecordingWriter, i: u64, step_ns: u64, pad: usize) -> Result<(), 
     w.write((i % 3) as usize, t, t - 7, &payload(i, pad))
 }
 
-/// Message `i` as it must read back.
-fn expected(i: u64, step_ns: u64, pad: usize) -> (String, u32, u64, u64, Vec<u8>) {
-    let t = log_time(i, step_ns);
-    let ch = &channels()[(i % 3) as usize];
-    (ch.topic.clone(), (i / 3) as u32, t, t - 7, payload(i, pad))
+/// Topic and schema name of channel `k`.
+fn channel_names(k: usize) -> (&'static str, &'static str) {
+    [
+        ("/ehactl/cycle", "ehactl.cycle"),
+        ("/ehactl/telemetry", "ehactl.telemetry"),
+        ("/ehactl/status", "ehactl.status"),
+    ][k]
 }
 
-fn as_tuple(m: &Message) -> (String, u32, u64, u64, Vec<u8>) {
-    (
-        m.topic.to_string(),
-        m.sequence,
-        m.log_time_ns,
-        m.publish_time_ns,
-        m.data.clone(),
-    )
+/// Assert message `i` of `m` is as written.
+fn assert_message(m: &Message, i: u64, step_ns: u64, pad: usize) {
+    let t = log_time(i, step_ns);
+    let (topic, schema) = channel_names((i % 3) as usize);
+    assert_eq!(&*m.topic, topic, "message {i}");
+    assert_eq!(&*m.schema_name, schema, "message {i}");
+    assert_eq!(m.sequence, (i / 3) as u32, "message {i}");
+    assert_eq!(
+        (m.log_time_ns, m.publish_time_ns),
+        (t, t - 7),
+        "message {i}"
+    );
+    assert!(m.data == payload(i, pad), "message {i}: data");
 }
 
 /// Assert the messages of `rec` are messages `0..n` as written.
 fn assert_prefix(rec: &Recording, n: u64, step_ns: u64, pad: usize) {
     assert_eq!(rec.messages.len() as u64, n, "{:?}", rec.truncated);
     for (i, m) in rec.messages.iter().enumerate() {
-        assert_eq!(as_tuple(m), expected(i as u64, step_ns, pad), "message {i}");
-        let ch = &channels()[i % 3];
-        assert_eq!(&*m.schema_name, ch.schema_name);
+        assert_message(m, i as u64, step_ns, pad);
     }
+}
+
+/// Assert `rec`'s messages are the first ones of `all` (checked once with [`assert_prefix`]).
+fn assert_prefix_of(rec: &Recording, all: &Recording) {
+    assert!(rec.messages.len() <= all.messages.len());
+    assert!(rec.messages[..] == all.messages[..rec.messages.len()]);
 }
 
 /// The Python reader on `files`: one JSON object per file.
@@ -379,6 +390,23 @@ fn chunks_close_by_log_time_and_by_tick() {
 }
 
 #[test]
+fn a_dropped_writer_still_ends_its_file() {
+    let dir = common::scratch("recording_file_dropped");
+    let mut w =
+        RecordingWriter::create(&dir, "drop", &channels(), &meta(), WriterOptions::default())
+            .unwrap();
+    for i in 0..30 {
+        put(&mut w, i, 1_000, 5).unwrap();
+    }
+    let path = w.current_path().unwrap().to_owned();
+    drop(w);
+    let rec = read_file(&path).unwrap();
+    assert_eq!(rec.truncated, None);
+    assert_prefix(&rec, 30, 1_000, 5);
+    assert!(rec.metadata_named(SUMMARY_METADATA).is_none());
+}
+
+#[test]
 fn bad_options_are_open_errors() {
     let dir = common::scratch("recording_file_bad_options");
     let bad = |opts: WriterOptions, ch: &[ChannelDef], stem: &str| {
@@ -439,11 +467,23 @@ fn a_file_cut_at_any_offset_gives_every_closed_chunk() {
     let n = i;
     w.finish(&summary()).unwrap();
     let whole = std::fs::read(&path).unwrap();
+    let all = read_file(&path).unwrap();
+    assert_eq!(all.truncated, None);
+    assert_prefix(&all, n, step, pad);
     let cut_path = dir.join("cut.mcap");
     let mut python_cuts = Vec::new();
     let len = whole.len() as u64;
-    let mut at = 0;
-    while at < len {
+    // Every byte of the file's start and of its summary, every byte around each chunk's end,
+    // and a stride through the chunks.
+    let mut cuts: Vec<u64> = (0..closed[0].0 + 16).collect();
+    for &(size, _) in &closed {
+        cuts.extend(size.saturating_sub(24)..(size + 24).min(len));
+    }
+    cuts.extend(closed.last().unwrap().0..len);
+    cuts.extend((0..len).step_by(97));
+    cuts.sort();
+    cuts.dedup();
+    for at in cuts {
         std::fs::write(&cut_path, &whole[..at as usize]).unwrap();
         let rec = match read_file(&cut_path) {
             Ok(r) => r,
@@ -462,16 +502,15 @@ fn a_file_cut_at_any_offset_gives_every_closed_chunk() {
             lo <= got && got <= hi,
             "cut at {at}: {got} not in {lo}..={hi}"
         );
-        assert_prefix(&rec, got, step, pad);
+        assert_prefix_of(&rec, &all);
         if at >= closed.last().unwrap().0 {
             assert_eq!(got, n, "cut in the summary at {at}");
         }
-        if python_cuts.len() < 40 && at % 211 == 0 {
+        if python_cuts.len() < 40 && at % 211 < 2 {
             let p = dir.join(format!("cut-{at}.mcap"));
             std::fs::write(&p, &whole[..at as usize]).unwrap();
             python_cuts.push((p, rec));
         }
-        at += 1 + at % 5;
     }
     // The Python package reads the same messages up to the damage.
     let paths: Vec<PathBuf> = python_cuts.iter().map(|(p, _)| p.clone()).collect();
@@ -501,7 +540,7 @@ fn a_file_cut_at_any_offset_gives_every_closed_chunk() {
     assert_eq!(note.entries["messages"], closed[4].1.to_string());
     assert_eq!(note.entries["damage_offset"], off.to_string());
     assert_eq!(rec.attachments.len(), 2);
-    assert_python_agrees(&python(&[fixed.clone()], true)[0], &rec);
+    assert_python_agrees(&python(std::slice::from_ref(&fixed), true)[0], &rec);
     // Repair never overwrites.
     assert!(matches!(
         repair(&cut_path, &fixed),
@@ -580,6 +619,10 @@ fn child_writer() {
             say(format!("closed {last_closed}"));
             say(format!("error {err}"));
             say(format!("failed {}", failed.display()));
+            say(format!(
+                "size {}",
+                std::fs::metadata(&failed).unwrap().len()
+            ));
             // Every later call refuses at once; the caller goes on counting.
             let mut refused = 0;
             for k in 0..1000 {
@@ -662,7 +705,7 @@ fn a_sigkilled_writer_loses_at_most_the_open_chunk() {
     assert!(rec.truncated.is_some());
     assert_prefix(&rec, closed, step, pad);
     assert_eq!(rec.chunks, 6);
-    assert_python_agrees(&python(&[path.clone()], true)[0], &rec);
+    assert_python_agrees(&python(std::slice::from_ref(&path), true)[0], &rec);
 
     let fixed = dir.join("repaired.mcap");
     let report = repair(&path, &fixed).unwrap();
@@ -705,7 +748,10 @@ fn a_full_disk_stops_the_writer_and_keeps_what_was_closed() {
     assert_eq!(field(&lines, "refused"), ["1000"]);
     let closed: u64 = field(&lines, "closed")[0].parse().unwrap();
     assert!(closed > 0);
-    assert!(std::fs::metadata(&path).unwrap().len() <= limit);
+    // Nothing reached the file after the failure, not even when the writer was dropped.
+    let size = std::fs::metadata(&path).unwrap().len();
+    assert!(size <= limit);
+    assert_eq!(field(&lines, "size"), [size.to_string()]);
 
     let rec = read_file(&path).unwrap();
     assert!(rec.truncated.is_some());
@@ -714,6 +760,53 @@ fn a_full_disk_stops_the_writer_and_keeps_what_was_closed() {
     assert!(got >= closed && got <= closed + 100, "{got} vs {closed}");
     assert_prefix(&rec, got, 1_000, 30);
     assert_python_agrees(&python(&[path], true)[0], &rec);
+}
+
+#[test]
+fn a_directory_gone_at_a_split_stops_the_writer_and_keeps_the_files() {
+    let base = common::scratch("recording_file_dir_gone");
+    let dir = base.join("rec");
+    let (step, pad) = (1_000, 40);
+    let opts = WriterOptions {
+        split: Split {
+            max_duration_ns: None,
+            max_bytes: Some(16 << 10),
+        },
+        compression: Compression::None,
+        ..WriterOptions::default()
+    };
+    let mut w = RecordingWriter::create(&dir, "gone", &channels(), &meta(), opts).unwrap();
+    let mut i = 0;
+    while w.finished_files().len() < 2 {
+        put(&mut w, i, step, pad).unwrap();
+        i += 1;
+    }
+    // The directory moves away (works for root too, unlike a permission change): the open
+    // file moves with it, the next file of the split cannot be created.
+    let moved = base.join("moved");
+    std::fs::rename(&dir, &moved).unwrap();
+    let err = loop {
+        match put(&mut w, i, step, pad) {
+            Ok(()) => i += 1,
+            Err(e) => break e,
+        }
+        assert!(i < 100_000, "no split");
+    };
+    let WriteError::Split { path, .. } = &err else {
+        panic!("{err:?}")
+    };
+    assert!(path.starts_with(&dir), "{err}");
+    assert!(err.to_string().contains(path.to_str().unwrap()), "{err}");
+    assert_eq!(w.failed(), Some(path.as_path()));
+    assert!(matches!(
+        put(&mut w, i, step, pad),
+        Err(WriteError::Failed { .. })
+    ));
+    // Every message written before the error is in the files, which are whole.
+    let rec = read_dir(&moved).unwrap();
+    assert_eq!(rec.truncated, None);
+    assert_eq!(rec.files.len(), 3);
+    assert_prefix(&rec, i, step, pad);
 }
 
 #[test]
@@ -769,8 +862,29 @@ fn an_unwritable_directory_is_an_open_error_naming_it() {
 fn throughput_of_400_byte_messages() {
     let dir = common::scratch("recording_file_throughput");
     let n = 200_000;
-    let pad = 400 - payload(n / 2, 0).len();
-    let data: Vec<Vec<u8>> = (0..1000).map(|i| payload(n / 2 + i, pad)).collect();
+    // A cycle-like frame: times and f64 fields that change every message, padded to 400 B.
+    let data: Vec<Vec<u8>> = (0..4096u64)
+        .map(|i| {
+            let x = i as f64;
+            let mut s = format!(
+                r#"{{"t_sample_ns":{},"t_send_ns":{}"#,
+                1_000_000 * i,
+                1_000_000 * i + 41_377
+            );
+            for k in 0..11 {
+                let v = ((x + 1.0) * (k as f64 + 0.37)).sin() * 10f64.powi(k % 6 - 2);
+                s.push_str(&format!(r#","f{k}":{v}"#));
+            }
+            s.push_str(r#","note":""#);
+            while s.len() < 398 {
+                s.push('x');
+            }
+            s.push_str(r#""}"#);
+            assert_eq!(s.len(), 400);
+            serde_json::from_str::<Value>(&s).unwrap();
+            s.into_bytes()
+        })
+        .collect();
     for (name, fsync) in [("no fsync", false), ("fsync per chunk", true)] {
         let opts = WriterOptions {
             fsync,
@@ -780,7 +894,7 @@ fn throughput_of_400_byte_messages() {
         let t0 = Instant::now();
         for i in 0..n {
             let t = log_time(i, 1_000);
-            w.write((i % 3) as usize, t, t, &data[(i % 1000) as usize])
+            w.write((i % 3) as usize, t, t, &data[(i % 4096) as usize])
                 .unwrap();
         }
         let r = w.finish(&[]).unwrap();

@@ -13,7 +13,18 @@
 //! is closed when it is older than [`WriterOptions::chunk_close_ns`] (by message log time or
 //! by the wall clock, whichever says so first) or when it holds about
 //! [`CHUNK_TARGET_BYTES`] of messages; closing it hands its bytes to the OS (and `fsync`s them
-//! if asked).
+//! if asked). The age is checked at every [`RecordingWriter::write`] and, when no message
+//! comes, at [`RecordingWriter::tick`]. Message sequence numbers count per channel over the
+//! whole recording. A writer dropped without [`RecordingWriter::finish`] still ends its file
+//! with the MCAP summary and footer, only without `ehactl.summary`; after a write error the
+//! file gets no further byte.
+//!
+//! The reader walks a file from its start and stops at the first record that is cut, fails
+//! its CRC or does not parse; everything before it comes back, with a note of what and where
+//! ([`Recording::truncated`], [`Recording::damage_offset`]). A chunk counts only whole.
+//!
+//! This is the recorder's side, not a real-time path: writing allocates (chunk buffers,
+//! indexes) and does file I/O.
 
 mod read;
 
@@ -217,6 +228,13 @@ pub enum WriteError {
     },
 }
 
+/// Why the next file of a recording is not there: finishing the current one failed (the
+/// error is final), or starting the next one failed (its path and the error).
+enum NextError {
+    Finish(WriteError),
+    Start(PathBuf, FileError),
+}
+
 /// One file of a finished recording.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FileReport {
@@ -259,7 +277,7 @@ pub fn file_name(stem: &str, unix_ns: u64, index: u32) -> String {
 
 /// Year, month (1–12) and day (1–31) of day `days` after 1970-01-01 (proleptic Gregorian).
 fn civil_date(mut days: u64) -> (u64, u64, u64) {
-    let leap = |y: u64| (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+    let leap = |y: u64| (y.is_multiple_of(4) && !y.is_multiple_of(100)) || y.is_multiple_of(400);
     let mut year = 1970;
     // Whole 400-year cycles (146 097 days each) first, then single years.
     year += days / 146_097 * 400;
@@ -295,9 +313,32 @@ fn unix_now_ns() -> u64 {
 /// The byte stream under the MCAP writer: a buffered file that counts its position (the
 /// writer runs with seeking off, so only the position is ever asked for) and can `fsync`.
 struct Sink {
-    out: BufWriter<File>,
+    out: BufWriter<Guarded>,
     /// Bytes given to `out`, shared with the [`OpenFile`] (the MCAP writer owns the sink).
     pos: Arc<AtomicU64>,
+}
+
+/// The file under the buffer. After its first failed write it refuses every later one, so
+/// nothing (a retried buffer, the summary the MCAP writer attempts when dropped) lands after
+/// the point of failure.
+struct Guarded {
+    file: File,
+    dead: bool,
+}
+
+impl Write for Guarded {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if self.dead {
+            return Err(io::Error::other("an earlier write to this file failed"));
+        }
+        let r = self.file.write(buf);
+        self.dead = r.is_err();
+        r
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
 }
 
 impl Write for Sink {
@@ -418,10 +459,8 @@ impl RecordingWriter {
         };
         match w.open_next() {
             Ok(()) => Ok(w),
-            Err((path, source)) => {
-                w.failed = Some(path.clone());
-                Err(OpenError::File { path, source })
-            }
+            Err(NextError::Start(path, source)) => Err(OpenError::File { path, source }),
+            Err(NextError::Finish(_)) => unreachable!("no file to finish before the first"),
         }
     }
 
@@ -480,9 +519,12 @@ impl RecordingWriter {
     }
 
     /// Open the next file (finishing the current one first, if any).
-    fn open_next(&mut self) -> Result<(), (PathBuf, FileError)> {
+    fn open_next(&mut self) -> Result<(), NextError> {
         if let Some(f) = self.file.take() {
-            let report = finish_file(f, None)?;
+            let report = finish_file(f, None).map_err(|(path, source)| {
+                self.failed = Some(path.clone());
+                NextError::Finish(WriteError::File { path, source })
+            })?;
             self.done.push(report);
         }
         let start = unix_now_ns().max(self.last_start_ns);
@@ -494,10 +536,16 @@ impl RecordingWriter {
             .write(true)
             .create_new(true)
             .open(&path)
-            .map_err(|e| (path.clone(), FileError::Io(e)))?;
+            .map_err(|e| NextError::Start(path.clone(), FileError::Io(e)))?;
+        if self.opts.fsync {
+            // The new name itself survives a power loss.
+            File::open(&self.dir)
+                .and_then(|d| d.sync_all())
+                .map_err(|e| NextError::Start(path.clone(), FileError::Io(e)))?;
+        }
         let f = self
             .start_file(file, path.clone(), index == 0)
-            .map_err(|e| (path, e))?;
+            .map_err(|e| NextError::Start(path, e))?;
         self.file = Some(f);
         Ok(())
     }
@@ -520,7 +568,13 @@ impl RecordingWriter {
         }
         let pos = Arc::new(AtomicU64::new(0));
         let sink = Sink {
-            out: BufWriter::with_capacity(BUFFER_BYTES, file.try_clone()?),
+            out: BufWriter::with_capacity(
+                BUFFER_BYTES,
+                Guarded {
+                    file: file.try_clone()?,
+                    dead: false,
+                },
+            ),
             pos: pos.clone(),
         };
         let mut mcap = wo.create(sink)?;
@@ -622,9 +676,13 @@ impl RecordingWriter {
             }
         }
         if self.split_due(log_time_ns) {
-            if let Err((path, source)) = self.open_next() {
-                self.failed = Some(path.clone());
-                return Err(WriteError::Split { path, source });
+            match self.open_next() {
+                Ok(()) => {}
+                Err(NextError::Finish(e)) => return Err(e),
+                Err(NextError::Start(path, source)) => {
+                    self.failed = Some(path.clone());
+                    return Err(WriteError::Split { path, source });
+                }
             }
         }
         let seq = self.sequence[channel];
