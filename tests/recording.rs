@@ -219,6 +219,7 @@ fn a_lockstep_run_is_recorded_whole_and_its_commands_bit_for_bit() {
         &json!({
             "complete": true,
             "undecodable": 0,
+            "malformed": 0,
             "finished": true,
             "cycles": cycles,
             "counts./ehactl/cycle": cs["recording"]["journal_sent"],
@@ -231,6 +232,7 @@ fn a_lockstep_run_is_recorded_whole_and_its_commands_bit_for_bit() {
             "summary.gaps": "0",
             "summary.cycles": cycles.to_string(),
             "run.mode": "lockstep",
+            "run.layout_version": ehactl::wire::LAYOUT_VERSION.to_string(),
         }),
     );
     for (topic, schema) in [
@@ -315,6 +317,7 @@ fn a_recorder_killed_mid_run_costs_the_run_nothing_and_repair_makes_its_file_who
 
     let cs = json_file(&dir.join("ctl/controller_summary.json"));
     assert_eq!(cs["ended"], "end_of_run", "{cs}");
+    assert_eq!(cs["state"], "running", "it kept controlling: {cs}");
     assert_eq!(cs["recording"]["recorder"], "lost", "{cs}");
     let ps = json_file(&dir.join("plant/plant_summary.json"));
     assert_eq!(ps["ended"], "done", "{ps}");
@@ -322,7 +325,7 @@ fn a_recorder_killed_mid_run_costs_the_run_nothing_and_repair_makes_its_file_who
     // The Python mcap package reads every message up to the damage …
     let cut = check(
         &file,
-        &json!({"complete": false, "undecodable": 0, "summary": null}),
+        &json!({"complete": false, "undecodable": 0, "malformed": 0, "summary": null}),
     );
     assert!(cut["files"][0]["error"].is_string(), "{}", cut["files"]);
     let read = total(&cut);
@@ -398,8 +401,10 @@ fn a_controller_killed_mid_run_leaves_the_recorder_running_and_its_file_complete
         &json!({
             "complete": true,
             "undecodable": 0,
+            "malformed": 0,
             "finished": false,
             "cycles": rs["cycles"],
+            "seq./ehactl/cycle.gaps": rs["journal"]["gaps"],
             "seq./ehactl/cycle.first": 0,
             "summary.ended": "stopped",
         }),
@@ -436,6 +441,7 @@ fn an_unwritable_folder_fails_the_recorder_not_the_run() {
     let cs = json_file(&dir.join("ctl/controller_summary.json"));
     assert_eq!(cs["recording"]["recorder"], "failed", "{cs}");
     assert_eq!(cs["ended"], "end_of_run", "{cs}");
+    assert_eq!(cs["state"], "running", "{cs}");
 }
 
 /// Unmounts on drop.
@@ -486,6 +492,7 @@ fn a_full_disk_fails_the_recorder_mid_run_and_what_came_before_reads_back() {
     let cs = json_file(&dir.join("ctl/controller_summary.json"));
     assert_eq!(cs["recording"]["recorder"], "failed", "{cs}");
     assert_eq!(cs["ended"], "end_of_run", "{cs}");
+    assert_eq!(cs["state"], "running", "{cs}");
     let cycles = cs["counters"]["cycles"].as_u64().unwrap();
 
     let facts = check(
@@ -493,6 +500,7 @@ fn a_full_disk_fails_the_recorder_mid_run_and_what_came_before_reads_back() {
         &json!({
             "complete": false,
             "undecodable": 0,
+            "malformed": 0,
             "seq./ehactl/cycle.first": 0,
             "seq./ehactl/cycle.gaps": 0,
             "seq./ehactl/plant.gaps": 0,

@@ -11,6 +11,7 @@ channel is decoded with json.loads. Prints one JSON object:
   complete: every file ended with its footer
   counts: {topic: messages}
   undecodable: messages json.loads refused (0 expected)
+  malformed: decoded messages without the fields read below (0 expected)
   channels: {topic: {schema, schema_encoding, message_encoding}}
   seq: {topic: {first, last, n, gaps, restarts}}     (cycle, telemetry, plant: +1 per frame)
   cycles: /ehactl/cycle messages that were loop cycles (events.frame or events.stale)
@@ -58,6 +59,7 @@ def facts(path):
         "files": [],
         "counts": {},
         "undecodable": 0,
+        "malformed": 0,
         "channels": {},
         "seq": {},
         "cycles": 0,
@@ -98,7 +100,10 @@ def facts(path):
                         except ValueError:
                             out["undecodable"] += 1
                             continue
-                        on_message(out, last_seq, topic, d)
+                        try:
+                            on_message(out, last_seq, topic, d)
+                        except (KeyError, TypeError, IndexError, ValueError):
+                            out["malformed"] += 1
                     elif isinstance(rec, Metadata):
                         m = dict(rec.metadata)
                         out["metadata"].setdefault(rec.name, sorted(m))
