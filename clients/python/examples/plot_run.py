@@ -6,15 +6,16 @@ valve command of axis 0 against time.
 
 REC is a recording folder (``ehactl record --out``) or one ``.mcap`` file. With matplotlib
 installed it writes ``--out`` (default ``plot.png``); without it, or with ``--csv``, it prints
-CSV to stdout instead: ``t_s,y_m,ref_y_m,y_hat_m,u_v`` (``t_s`` from the first telemetry
-sample, ``y_m`` empty when the recording has no plant truth for that sample). Needs
-``pip install mcap==1.6.0``.
+CSV to stdout instead: ``t_s,y_m,ref_y_m,y_hat_m,u_v`` (``t_s`` the run's time: sample seq ×
+``sample_period_s`` from the recording's metadata; ``y_m`` empty when the recording has no
+plant truth for that sample). Needs ``pip install mcap==1.6.0``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 import sys
 
@@ -30,6 +31,9 @@ def rows(path: str, axis: int = 0):
     for p in rec.plant():
         if axis < len(p["axes"]):
             truth[p["seq"]] = p["axes"][axis]["y_true_m"]
+    # Run time: sample seq × period (a lockstep run is faster than the wall clock, so its
+    # time stamps would squeeze it); the time stamps only if the period is not recorded.
+    period = float(rec.metadata().get("sample_period_s", "nan"))
     out, t0 = [], None
     for t in rec.telemetry():
         if axis >= len(t["axes"]):
@@ -38,7 +42,9 @@ def rows(path: str, axis: int = 0):
         t0 = t["t_sample_ns"] if t0 is None else t0
         out.append(
             (
-                (t["t_sample_ns"] - t0) * 1e-9,
+                t["sample_seq"] * period
+                if math.isfinite(period)
+                else (t["t_sample_ns"] - t0) * 1e-9,
                 truth.get(t["sample_seq"]),
                 a["ref_y_m"],
                 a["y_hat_m"],
@@ -66,7 +72,8 @@ def plot(data, out: str, title: str) -> bool:
     t = [d[0] for d in data]
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
     if any(d[1] is not None for d in data):
-        ax1.plot(t, [d[1] for d in data], label="y (plant truth) [m]")
+        truth = [math.nan if d[1] is None else d[1] for d in data]
+        ax1.plot(t, truth, label="y (plant truth) [m]")
     ax1.plot(t, [d[2] for d in data], label="reference [m]")
     ax1.plot(t, [d[3] for d in data], "--", label="estimate ŷ [m]")
     ax1.set_ylabel("position [m]")

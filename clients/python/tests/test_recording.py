@@ -7,9 +7,12 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import unittest
 
@@ -28,7 +31,13 @@ TOPICS = {
     "/ehactl/events": "ehactl.Event",
 }
 
-RUN = {"config.toml": "[run]\nduration_s = 1.0\n", "mode": "lockstep", "ehactl_version": "0.1.0"}
+RUN = {
+    "config.toml": "[run]\nduration_s = 1.0\n",
+    "mode": "lockstep",
+    "ehactl_version": "0.1.0",
+    "sample_period_s": "0.001",
+}
+EXAMPLES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples")
 
 
 def cycle(seq: int, u: object) -> dict:
@@ -45,7 +54,13 @@ def cycle(seq: int, u: object) -> dict:
 
 
 def telemetry(seq: int, y: object) -> dict:
-    return {"seq": seq, "axis_count": 1, "axes": [{"ref_y_m": 0.05, "y_hat_m": y, "u_v": 0.25}]}
+    return {
+        "seq": seq,
+        "sample_seq": seq,
+        "t_sample_ns": 5000 + seq,
+        "axis_count": 1,
+        "axes": [{"ref_y_m": 0.05, "y_hat_m": y, "u_v": 0.25}],
+    }
 
 
 def write(path: str, n: int, summary: bool = True, chunk_size: int = 1 << 20) -> None:
@@ -140,6 +155,24 @@ class Offline(unittest.TestCase):
         self.assertEqual(rec.summary(), {"gaps": "0", "cycles": "7"})
         with self.assertRaises(FileNotFoundError):
             open_recording(os.path.join(self.dir, "nothing-here"))
+
+
+class PlotRun(unittest.TestCase):
+    def test_csv_has_the_run_time_the_truth_and_the_reference(self) -> None:
+        with tempfile.TemporaryDirectory() as d:
+            p = os.path.join(d, "rec-0000.mcap")
+            write(p, 20)
+            out = subprocess.run(
+                [sys.executable, os.path.join(EXAMPLES, "plot_run.py"), p, "--csv"],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout
+        rows = list(csv.DictReader(io.StringIO(out)))
+        self.assertEqual(len(rows), 20)
+        self.assertEqual([float(r["t_s"]) for r in rows], [k * 0.001 for k in range(20)])
+        self.assertEqual([float(r["y_m"]) for r in rows], [k * 1e-3 for k in range(20)])
+        self.assertEqual({r["ref_y_m"] for r in rows}, {"0.05"})
 
 
 class RealRecording(unittest.TestCase):
