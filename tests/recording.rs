@@ -184,11 +184,6 @@ fn trace_u_v(p: &Path) -> Vec<(u64, f64)> {
         .collect()
 }
 
-/// How many whole chunks our reader finds in the live file (0 before it has a header).
-fn chunks_now(file: &Path) -> u64 {
-    ehactl::record::file::read_file(file).map_or(0, |r| r.chunks)
-}
-
 fn signal(child: &Child, sig: &str) {
     let s = Command::new("kill")
         .args([sig, &child.id().to_string()])
@@ -224,7 +219,6 @@ fn a_lockstep_run_is_recorded_whole_and_its_commands_bit_for_bit() {
             "cycles": cycles,
             "counts./ehactl/cycle": cs["recording"]["journal_sent"],
             "counts./ehactl/telemetry": cs["telemetry_sent"],
-            "counts./ehactl/plant": ps["truth_sent"],
             "seq./ehactl/cycle.gaps": 0,
             "seq./ehactl/telemetry.gaps": 0,
             "seq./ehactl/plant.gaps": 0,
@@ -248,6 +242,18 @@ fn a_lockstep_run_is_recorded_whole_and_its_commands_bit_for_bit() {
         assert_eq!(c["message_encoding"], "json", "{topic}");
         assert!(count(&facts, topic) > 0, "{topic} has messages");
     }
+    // The plant publishes sample k's truth after command k came, so its last one can come
+    // after the controller's `finished` journal frame, when the recorder may have ended: the
+    // one frame tolerated missing is that last one (every other plant frame is there).
+    let truth_sent = ps["truth_sent"].as_u64().unwrap();
+    let plant = count(&facts, "/ehactl/plant");
+    if plant + 1 == truth_sent {
+        eprintln!("the recorder ended before the plant's last truth frame (seq {plant})");
+    } else {
+        assert_eq!(plant, truth_sent, "plant truth frames recorded vs sent");
+    }
+    assert_eq!(facts["seq"]["/ehactl/plant"]["first"], 0);
+    assert_eq!(facts["seq"]["/ehactl/plant"]["last"], plant - 1);
     assert!(
         facts["config_toml"].as_u64().unwrap() > 100,
         "config embedded"
@@ -304,8 +310,27 @@ fn a_recorder_killed_mid_run_costs_the_run_nothing_and_repair_makes_its_file_who
     let file = first_file(&dir, "rec");
     let mut ctl = spawn(&dir, "controller", &cfg, "timer", "6s", "ctl", &[]);
     let mut plant = spawn(&dir, "plant", &cfg, "timer", "6s", "plant", &[]);
-    // Two chunks closed: they are in the file, whatever happens next.
-    wait_until("two closed chunks", || chunks_now(&file) >= 2);
+    // Two chunks closed, with the run's frames in them: they are in the file, whatever
+    // happens next.
+    wait_until("two closed chunks with cycles and plant truth", || {
+        for (child, role) in [
+            (&mut rec, "record"),
+            (&mut ctl, "controller"),
+            (&mut plant, "plant"),
+        ] {
+            if let Some(s) = child.try_wait().unwrap() {
+                panic!(
+                    "{role} exited {s:?} before the recorder was killed:\n{}",
+                    said(&dir, role)
+                );
+            }
+        }
+        ehactl::record::file::read_file(&file).is_ok_and(|r| {
+            r.chunks >= 2
+                && r.topic("/ehactl/cycle").next().is_some()
+                && r.topic("/ehactl/plant").next().is_some()
+        })
+    });
     let before = ehactl::record::file::read_file(&file)
         .unwrap()
         .messages
