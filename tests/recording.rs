@@ -242,16 +242,12 @@ fn a_lockstep_run_is_recorded_whole_and_its_commands_bit_for_bit() {
         assert_eq!(c["message_encoding"], "json", "{topic}");
         assert!(count(&facts, topic) > 0, "{topic} has messages");
     }
-    // The plant publishes sample k's truth after command k came, so its last one can come
-    // after the controller's `finished` journal frame, when the recorder may have ended: the
-    // one frame tolerated missing is that last one (every other plant frame is there).
+    // The plant publishes sample k's truth after command k came, so its last one comes after
+    // the controller's last journal frame; the recorder waits for the queues to be quiet
+    // before it ends, so that one is recorded too.
     let truth_sent = ps["truth_sent"].as_u64().unwrap();
     let plant = count(&facts, "/ehactl/plant");
-    if plant + 1 == truth_sent {
-        eprintln!("the recorder ended before the plant's last truth frame (seq {plant})");
-    } else {
-        assert_eq!(plant, truth_sent, "plant truth frames recorded vs sent");
-    }
+    assert_eq!(plant, truth_sent, "plant truth frames recorded vs sent");
     assert_eq!(facts["seq"]["/ehactl/plant"]["first"], 0);
     assert_eq!(facts["seq"]["/ehactl/plant"]["last"], plant - 1);
     assert!(

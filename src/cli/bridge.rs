@@ -86,6 +86,9 @@ pub struct UdpDemoArgs {
     /// Run the controller and the bridge in this network namespace (`ip netns exec`; root).
     #[arg(long)]
     pub bridge_netns: Option<String>,
+    /// Do not record the run (no `ehactl record` beside it, no `record/` folder).
+    #[arg(long)]
+    pub no_record: bool,
 }
 
 /// A closed-loop config that must have a `[bridge]` section (a bad config otherwise), with
@@ -265,6 +268,7 @@ pub fn udp_demo(a: &UdpDemoArgs) -> Result<(), CliError> {
         prefix: cfg.ipc.prefix.clone(),
         driver_netns: a.driver_netns.clone(),
         bridge_netns: a.bridge_netns.clone(),
+        record: !a.no_record,
     };
     let exe = current_exe()?;
     println!(

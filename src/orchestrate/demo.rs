@@ -1,11 +1,14 @@
 //! `ehactl demo`: the plant and the controller as two real processes over iceoryx2, and the
 //! run folder.
 //!
-//! The two children are this same executable (`ehactl plant …`, `ehactl controller …`) on an
-//! iceoryx2 service prefix of their own, so parallel runs never meet. After both have ended,
-//! their records are merged by `seq` into `trace.csv` with exactly the columns of
-//! `ehactl sim closed-loop` (variant name `default`), so a lockstep run can be compared with
-//! the in-process simulation byte for byte.
+//! The children are this same executable (`ehactl record …`, `ehactl controller …`,
+//! `ehactl plant …`) on an iceoryx2 service prefix of their own, so parallel runs never meet.
+//! The recorder starts first and writes the run into `record/` (MCAP); after the run,
+//! `trace.csv` and its plot are made from that recording alone ([`from_recording`]), with
+//! exactly the columns of `ehactl sim closed-loop` (variant name `default`), so a lockstep run
+//! can be compared with the in-process simulation byte for byte. Without a recording
+//! (`--no-record`, or a recorder that failed) the children's own traces are merged by `seq`
+//! instead ([`write_merged`]; they hold at most 10⁶ rows each).
 //!
 //! SIGINT, SIGTERM and SIGHUP stop the children in the safe order (the controller first), and
 //! the run folder is written with what there is; every run is judged
@@ -69,6 +72,9 @@ pub enum DemoError {
     /// The stop signals could not be caught.
     #[error("installing the signal handlers: {0}")]
     Signals(std::io::Error),
+    /// The trace could not be made from the recording.
+    #[error("the trace from the recording: {0}")]
+    Export(#[from] crate::replay::export::ExportRunError),
 }
 
 /// The demo's settings.
@@ -362,6 +368,28 @@ pub(crate) fn write_merged(
     Ok((Some(trace.len()), tr))
 }
 
+/// `out/trace.csv` and its plot from the recording in `rec` alone ([`crate::replay::export`]):
+/// the rows and columns [`write_merged`] gives, with no cap on the run's length.
+pub(crate) fn from_recording(
+    rec: &Path,
+    out: &Path,
+) -> Result<(Option<usize>, DemoTracking), DemoError> {
+    let done =
+        crate::replay::export::export_recording(rec, &out.join("trace.csv"), Some(out), |_, _| {})?;
+    let t = done.summary.tracking;
+    Ok((
+        Some(done.summary.rows as usize),
+        DemoTracking {
+            samples: t.samples,
+            rms_error_m: t.rms_error_m,
+            peak_error_m: t.peak_error_m,
+            observer_rms_y_m: t.observer_rms_y_m,
+            peak_abs_u_v: t.peak_abs_u_v,
+            chattering_v_per_s: t.chattering_v_per_s,
+        },
+    ))
+}
+
 /// Run both processes, merge their records and write the run folder. SIGINT, SIGTERM and
 /// SIGHUP stop the children (the controller first) and the run folder is written with what
 /// there is, `interrupted` naming the signal.
@@ -397,7 +425,14 @@ pub fn run(exe: &Path, opts: &DemoOptions, transient_s: f64) -> Result<DemoSumma
         pdir.join("plant_trace.csv"),
         cdir.join("controller_trace.csv"),
     );
-    let (trace_rows, tr) = write_merged(&ptrace, &ctrace, transient_s, opts.duration_s, &opts.out)?;
+    let recorded = recording
+        .as_ref()
+        .is_some_and(|r| r["files"].as_array().is_some_and(|f| !f.is_empty()));
+    let (trace_rows, tr) = if recorded {
+        from_recording(&opts.out.join("record"), &opts.out)?
+    } else {
+        write_merged(&ptrace, &ctrace, transient_s, opts.duration_s, &opts.out)?
+    };
     let controller = read_json(&cdir.join("controller_summary.json"));
     let plant = read_json(&pdir.join("plant_summary.json"));
     let verdict = judge(&RunFacts {

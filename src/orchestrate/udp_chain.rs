@@ -87,6 +87,8 @@ pub struct ChainOptions {
     pub driver_netns: Option<String>,
     /// Run the controller and the bridge in this network namespace.
     pub bridge_netns: Option<String>,
+    /// Record the run (`ehactl record` into `{out}/record`, beside the controller).
+    pub record: bool,
 }
 
 /// `summary.json` of the run folder.
@@ -111,6 +113,8 @@ pub struct ChainSummary {
     /// The fake driver's summary (its `round_trip` is the figure to set beside the plant's
     /// `end_to_end` of `ehactl demo`).
     pub driver: serde_json::Value,
+    /// The recorder's summary (`record/record_summary.json`), if the run was recorded.
+    pub recording: Option<serde_json::Value>,
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ChainError + use<> {
@@ -262,6 +266,21 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
     };
     let started = Instant::now();
     let bns = opts.bridge_netns.as_deref();
+    // The recorder first, so the controller's first journal frame reaches it. (The trace
+    // below still merges the fake driver's own record: a rig has no truth on iceoryx2, and
+    // the fake driver stands for one.)
+    let mut recorder = match opts.record {
+        true => {
+            let args: Vec<std::ffi::OsString> =
+                common(true, true).into_iter().map(Into::into).collect();
+            let dir = opts.out.join("record");
+            Some(
+                crate::orchestrate::children::start_recorder(exe, &args, &dir)
+                    .map_err(io_err(&dir))?,
+            )
+        }
+        false => None,
+    };
     // In stop order: the controller, the bridge, the fake driver (a dropped Kid is stopped,
     // so every early return below stops the ones started so far, the controller first).
     let mut kids = vec![spawn(
@@ -305,6 +324,7 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         kids[0].wait_or_stop(crate::orchestrate::demo::CONTROLLER_PATIENCE);
     }
     stop_all(&mut kids);
+    let recording = crate::orchestrate::demo::finish_recorder(recorder.as_mut());
     let (interrupted, failures) = crate::orchestrate::demo::outcome(how, &kids, 2)?;
     let interrupted = interrupted.or(signals.caught());
     let wall_s = started.elapsed().as_secs_f64();
@@ -329,7 +349,7 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         trace_rows,
         failures,
         interrupted,
-        recording: None,
+        recording: recording.as_ref(),
     });
     let summary = ChainSummary {
         verdict,
@@ -341,6 +361,7 @@ pub fn run(exe: &Path, opts: &ChainOptions, transient_s: f64) -> Result<ChainSum
         controller,
         bridge: read_json(&bdir.join("bridge_summary.json")),
         driver,
+        recording,
     };
     let p = opts.out.join("summary.json");
     crate::telemetry::write_json(&p, &summary).map_err(io_err(&p))?;
