@@ -53,10 +53,13 @@ fn tree(root: &Path) -> Vec<String> {
 }
 
 /// A lockstep demo on `cfg`, 0.2 s; its stdout, stderr and both children's logs.
+/// A short lockstep demo without a recorder: these cases are about what the controller's and
+/// the plant's starts and kills leave in the root (the recorder's are `tests/recording.rs`'s).
 fn demo(dir: &Path, cfg: &Path, out: &str) -> (std::process::Output, String) {
     let o = ehactl(
         &[
             "demo",
+            "--no-record",
             "--mode",
             "lockstep",
             "--duration",

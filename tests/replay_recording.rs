@@ -554,3 +554,110 @@ fn a_recording_without_a_config_is_refused_without_config_flag() {
     .unwrap_err();
     assert!(e.to_string().contains("no config"), "{e}");
 }
+
+// ------------------------------------------------------------------------------------------
+// End to end: real runs recorded by the real recorder, replayed by the binary
+// ------------------------------------------------------------------------------------------
+
+/// The `(u_recorded_v, u_v)` pairs of a replay's `trace.csv`, as bits.
+fn command_columns(trace: &Path) -> Vec<(u64, u64)> {
+    let text = std::fs::read_to_string(trace).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (rec, new) = (at("u_recorded_v"), at("default_u_v"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let p = |s: &str| s.parse::<f64>().unwrap().to_bits();
+            (p(f[rec]), p(f[new]))
+        })
+        .collect()
+}
+
+fn summary(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// Record a real run with `demo` (the recorder beside it), then replay the recording with its
+/// embedded config: every command is the recorded one, bit for bit — for a lockstep run and
+/// for a timer-mode run with an injected `stop` (stale cycles, SafeHold). With a changed gain
+/// the replay's commands differ from the recorded ones.
+#[test]
+fn real_recordings_of_lockstep_and_timer_runs_replay_bit_for_bit_and_a_new_gain_shows() {
+    let dir = common::scratch("replay-real");
+    let runs: [(&str, &[&str]); 2] = [
+        ("L", &["--mode", "lockstep", "--duration", "2s"]),
+        (
+            "T",
+            &[
+                "--mode",
+                "timer",
+                "--duration",
+                "3s",
+                "--fault",
+                "stop@1s:400",
+            ],
+        ),
+    ];
+    for (name, args) in runs {
+        let mut a = vec!["demo", "--out", name];
+        a.extend_from_slice(args);
+        let o = common::ehactl(&a, &dir);
+        // The timer run ends in SafeHold (the plant stopped): a bad verdict, outputs written.
+        assert!(
+            matches!(o.status.code(), Some(0) | Some(5)),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let rec = dir.join(name).join("record");
+        let out = format!("{name}-replay");
+        let o = common::ehactl(&["replay", rec.to_str().unwrap(), "--out", &out], &dir);
+        common::ok(&o);
+        let s = summary(&dir.join(&out).join("summary.json"));
+        assert_eq!(s["bit_identical"], true, "{name}: {s}");
+        assert_eq!(s["commands_different"], 0, "{name}");
+        let pairs = command_columns(&dir.join(&out).join("trace.csv"));
+        assert!(pairs.len() > 500, "{name}: {} rows", pairs.len());
+        assert!(
+            pairs.iter().all(|(r, n)| r == n),
+            "{name}: a command differs"
+        );
+        if name == "T" {
+            let d = summary(&dir.join("T/summary.json"));
+            assert!(
+                d["controller"]["counters"]["stale_cycles"]
+                    .as_u64()
+                    .unwrap()
+                    > 0,
+                "the stop fault made stale cycles"
+            );
+        }
+    }
+    // The lockstep run again with twice the switching gain.
+    let cfg = std::fs::read_to_string(dir.join("L/rig.toml")).unwrap();
+    assert!(cfg.contains("eta_m_s3 = 300.0"));
+    std::fs::write(
+        dir.join("gain.toml"),
+        cfg.replace("eta_m_s3 = 300.0", "eta_m_s3 = 600.0"),
+    )
+    .unwrap();
+    let rec = dir.join("L/record");
+    let o = common::ehactl(
+        &[
+            "replay",
+            rec.to_str().unwrap(),
+            "--config",
+            "gain.toml",
+            "--out",
+            "G",
+        ],
+        &dir,
+    );
+    common::ok(&o);
+    let s = summary(&dir.join("G/summary.json"));
+    assert!(s["commands_different"].as_u64().unwrap() > 1000, "{s}");
+    assert!(s["max_abs_du_v"].as_f64().unwrap() > 1e-3, "{s}");
+    let pairs = command_columns(&dir.join("G/trace.csv"));
+    assert!(pairs.iter().filter(|(r, n)| r != n).count() > 1000);
+}
