@@ -121,8 +121,8 @@ pub fn demo(a: &DemoArgs) -> Result<(), CliError> {
     };
     let exe = current_exe()?;
     println!(
-        "demo: plant and controller over iceoryx2, {:?} mode, {} s of rig time …",
-        a.mode, a.duration
+        "demo: plant and controller over iceoryx2, {:?} mode, {} s of rig time, prefix {} …",
+        a.mode, a.duration, opts.prefix
     );
     let s = run_demo::run(&exe, &opts, cfg.run.transient_s.min(0.5 * a.duration))?;
     print_verdict(&s.verdict, s.interrupted.as_deref());

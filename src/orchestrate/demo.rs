@@ -4,11 +4,11 @@
 //! The children are this same executable (`ehactl record …`, `ehactl controller …`,
 //! `ehactl plant …`) on an iceoryx2 service prefix of their own, so parallel runs never meet.
 //! The recorder starts first and writes the run into `record/` (MCAP); after the run,
-//! `trace.csv` and its plot are made from that recording alone ([`from_recording`]), with
+//! `trace.csv` and its plot are made from that recording alone (`from_recording`), with
 //! exactly the columns of `ehactl sim closed-loop` (variant name `default`), so a lockstep run
 //! can be compared with the in-process simulation byte for byte. Without a recording
 //! (`--no-record`, or a recorder that failed) the children's own traces are merged by `seq`
-//! instead ([`write_merged`]; they hold at most 10⁶ rows each).
+//! instead (`write_merged`; they hold at most 10⁶ rows each).
 //!
 //! SIGINT, SIGTERM and SIGHUP stop the children in the safe order (the controller first), and
 //! the run folder is written with what there is; every run is judged

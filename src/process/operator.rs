@@ -48,9 +48,14 @@ pub fn describe(s: &StatusFrame) -> String {
     let state = ControllerState::from_u32(s.state)
         .map_or_else(|| format!("unknown({})", s.state), |x| format!("{x:?}"));
     let fault = FaultCode::from_u32(s.fault_code).map_or("unknown", |f| f.name());
+    let recorder = crate::wire::RecorderState::from_u32(s.recorder).map_or_else(
+        || format!("unknown({})", s.recorder),
+        |r| r.name().to_owned(),
+    );
     format!(
         "state {state}, fault {fault}, sample {}, cycles {}, stale {}, rejected {}, lost {}, \
-         overruns {}, safe holds {}, re-arms {}, compute max {:.1} µs",
+         overruns {}, safe holds {}, re-arms {}, compute max {:.1} µs, recorder {recorder} \
+         (journal frames it may lack {})",
         s.last_sample_seq,
         s.cycles,
         s.stale_cycles,
@@ -59,7 +64,8 @@ pub fn describe(s: &StatusFrame) -> String {
         s.overruns,
         s.safe_holds,
         s.rearms,
-        s.compute_max_ns as f64 / 1e3
+        s.compute_max_ns as f64 / 1e3,
+        s.journal_dropped
     )
 }
 
