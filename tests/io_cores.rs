@@ -458,3 +458,24 @@ fn settings_refuse_a_config_the_process_cannot_run() {
     assert_eq!(b.command_wait_ns(), 10_000_000_000);
     assert_eq!(b.rt.fifo_priority, None, "lockstep runs SCHED_OTHER");
 }
+
+/// The controller's last frame (`Stopped`, `sample_seq` = none) may overwrite the answer to
+/// the bridge's last sample in the latest-value command buffer: the bridge takes it as the
+/// answer (the safe command, not fresh), as the plant does, instead of waiting out the
+/// lockstep timeout.
+#[test]
+fn the_bridge_takes_the_controllers_last_frame_as_the_answer() {
+    let mut core = bridge(Mode::Lockstep);
+    let mut d = sensor(3, 0.01, STATUS_END_OF_RUN);
+    core.datagram(d.seal(), true, 1_000).unwrap();
+    assert!(!core.offer(&command(NO_SAMPLE, ControllerState::Armed, 9.0)));
+    assert!(core.offer(&command(NO_SAMPLE, ControllerState::Stopped, 9.0)));
+    let (bytes, _) = core.answer(2_000);
+    let a = udp_wire::decode_command(bytes).unwrap();
+    assert_eq!(a.controller_state.get(), ControllerState::Stopped as u32);
+    assert_ne!(
+        a.u_v[0].get(),
+        9.0,
+        "a Stopped controller's command is not applied"
+    );
+}

@@ -26,6 +26,7 @@ use crate::orchestrate::children::{
     Kid, RECORDER_PATIENCE, RunFacts, Verdict, Watch, as_child, await_ready, expected_samples,
     judge, stop_all, watch,
 };
+use crate::record::export::{Scorer, merged_row};
 use crate::rt::{self, StopSignals};
 use crate::sim::closed_loop::{column_names, plot};
 use crate::sim::trace::Trace;
@@ -98,22 +99,9 @@ pub struct DemoOptions {
     pub record: bool,
 }
 
-/// Tracking and observer figures of the merged trace.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct DemoTracking {
-    /// Samples in the merged trace.
-    pub samples: usize,
-    /// RMS of `y − y_d` after `transient_s` \[m\].
-    pub rms_error_m: f64,
-    /// Largest `|y − y_d|` after `transient_s` \[m\].
-    pub peak_error_m: f64,
-    /// RMS of `ŷ − y` over the run \[m\].
-    pub observer_rms_y_m: f64,
-    /// Largest `|u|` \[V\].
-    pub peak_abs_u_v: f64,
-    /// Total variation of `u` per second [V/s].
-    pub chattering_v_per_s: f64,
-}
+/// Tracking and observer figures of the merged trace (the same figures an export of the
+/// recording gives).
+pub use crate::record::export::Tracking as DemoTracking;
 
 /// `summary.json` of the run folder.
 #[derive(Clone, Debug, Serialize)]
@@ -256,50 +244,21 @@ pub fn merge(
     for r in &crows {
         by_seq.insert(r[0] as u64, r);
     }
-    let mut tr = DemoTracking::default();
-    let (mut sq_after, mut n_after, mut sq_obs, mut tv, mut u_prev) =
-        (0.0, 0usize, 0.0, 0.0, None::<f64>);
-    let running_state = f64::from(crate::wire::ControllerState::Running as u32);
+    let mut scorer = Scorer::new(transient_s);
     for p in &prows {
         let (seq, t, y) = (p[0] as u64, p[1], p[2]);
         let Some(c) = by_seq.get(&seq) else { continue };
-        let (r, y_hat, u) = (c[1], c[2], c[3]);
-        let e = y - r;
-        trace.push(&[
-            t,
-            r,
-            y,
-            y_hat,
-            e,
-            u,
-            c[4],
-            c[5],
-            c[6],
-            c[7],
-            c[8],
-            c[9],
-            c[10],
-            f64::NAN,
-        ]);
-        if c.get(11).is_some_and(|&s| s != running_state) {
-            continue;
+        let mut row13 = [f64::NAN; 13];
+        for (d, v) in row13.iter_mut().zip(c.iter()) {
+            *d = *v;
         }
-        if t >= transient_s {
-            sq_after += e * e;
-            n_after += 1;
-            tr.peak_error_m = tr.peak_error_m.max(e.abs());
-        }
-        sq_obs += (y_hat - y) * (y_hat - y);
-        tr.peak_abs_u_v = tr.peak_abs_u_v.max(u.abs());
-        if let Some(up) = u_prev {
-            tv += (u - up).abs();
-        }
-        u_prev = Some(u);
+        let row = merged_row(t, y, &row13);
+        trace.push(&row);
+        // Rows where the controller was not Running (held or safe) are in the trace, not the
+        // figures.
+        scorer.push(&row, c.get(11).copied().unwrap_or(f64::NAN));
     }
-    tr.samples = trace.len();
-    tr.rms_error_m = (sq_after / n_after.max(1) as f64).sqrt();
-    tr.observer_rms_y_m = (sq_obs / tr.samples.max(1) as f64).sqrt();
-    tr.chattering_v_per_s = tv / duration_s;
+    let tr = scorer.finish(duration_s);
     Ok((trace, tr))
 }
 
@@ -376,18 +335,7 @@ pub(crate) fn from_recording(
 ) -> Result<(Option<usize>, DemoTracking), DemoError> {
     let done =
         crate::replay::export::export_recording(rec, &out.join("trace.csv"), Some(out), |_, _| {})?;
-    let t = done.summary.tracking;
-    Ok((
-        Some(done.summary.rows as usize),
-        DemoTracking {
-            samples: t.samples,
-            rms_error_m: t.rms_error_m,
-            peak_error_m: t.peak_error_m,
-            observer_rms_y_m: t.observer_rms_y_m,
-            peak_abs_u_v: t.peak_abs_u_v,
-            chattering_v_per_s: t.chattering_v_per_s,
-        },
-    ))
+    Ok((Some(done.summary.rows as usize), done.summary.tracking))
 }
 
 /// Run both processes, merge their records and write the run folder. SIGINT, SIGTERM and

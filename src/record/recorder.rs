@@ -84,6 +84,17 @@ pub struct FileSummary {
     pub chunks: u64,
 }
 
+impl From<&crate::record::file::FileReport> for FileSummary {
+    fn from(f: &crate::record::file::FileReport) -> Self {
+        Self {
+            path: f.path.clone(),
+            bytes: f.bytes,
+            messages: f.messages,
+            chunks: f.chunks,
+        }
+    }
+}
+
 /// `record_summary.json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct RecordSummary {
@@ -342,30 +353,13 @@ pub fn run(
             .collect();
         match w.finish(&kv) {
             Ok(r) => {
-                summary.files = r
-                    .files
-                    .iter()
-                    .map(|f| FileSummary {
-                        path: f.path.clone(),
-                        bytes: f.bytes,
-                        messages: f.messages,
-                        chunks: f.chunks,
-                    })
-                    .collect();
+                summary.files = r.files.iter().map(FileSummary::from).collect();
                 summary.bytes = r.bytes;
                 summary.messages = r.messages.into_iter().collect();
             }
             Err(e) => {
                 fail(&mut core, &mut write_failed, e.to_string());
-                summary.files = done
-                    .iter()
-                    .map(|f| FileSummary {
-                        path: f.path.clone(),
-                        bytes: f.bytes,
-                        messages: f.messages,
-                        chunks: f.chunks,
-                    })
-                    .collect();
+                summary.files = done.iter().map(FileSummary::from).collect();
                 summary.bytes = done.iter().map(|f| f.bytes).sum();
                 // Messages handed to the writer, per topic (those after the failure were not).
                 summary.messages = counts.into_iter().collect();

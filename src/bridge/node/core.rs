@@ -288,11 +288,15 @@ impl BridgeCore {
     }
 
     /// A command frame received while waiting for the answer to the forwarded sample: true if
-    /// it is the answer (its `sample_seq` is the published `seq`); then its state and fault
-    /// code are kept, and a Running controller's finite command becomes the command (fresh).
-    /// Real-time path.
+    /// it is the answer (its `sample_seq` is the published `seq`) or the controller's last
+    /// frame (`Stopped`, which may have overwritten the answer in the latest-value buffer, as
+    /// the plant also takes it); then its state and fault code are kept, and a Running
+    /// controller's finite command becomes the command (fresh). Real-time path.
     pub fn offer(&mut self, c: &CommandFrame) -> bool {
-        if c.sample_seq != self.frame.seq || c.layout_version != LAYOUT_VERSION {
+        if c.layout_version != LAYOUT_VERSION
+            || (c.sample_seq != self.frame.seq
+                && c.controller_state != ControllerState::Stopped as u32)
+        {
             return false;
         }
         self.state = c.controller_state;
