@@ -336,7 +336,7 @@ pub const MAX_AXES: usize = 4;
 
 /// Value of `layout_version` in every frame this build writes. Bumped with the `.vN` suffix of
 /// the type names whenever any wire type changes.
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 
 /// [`CommandFrame::sample_seq`] of a command that answers no sample (the controller's
 /// announcements of state changes and its last frame, `Stopped`).
@@ -627,6 +627,10 @@ pub struct TelemetryFrame {
     pub t_taken_ns: u64,
     /// The cycle's command frame's `t_command_ns` (the same instant) \[ns\].
     pub t_command_ns: u64,
+    /// The version of the parameter set this cycle was computed with (0: as started).
+    pub param_version: u32,
+    /// Parameter changes taken so far (live requests and scheduled changes).
+    pub param_changes: u32,
     /// Axis slots; only the first `axis_count` are meaningful.
     pub axes: [TelemetryAxis; MAX_AXES],
 }
@@ -643,6 +647,8 @@ impl TelemetryFrame {
             t_wake_ns: 0,
             t_taken_ns: 0,
             t_command_ns: 0,
+            param_version: 0,
+            param_changes: 0,
             axes: [TelemetryAxis::ZERO; MAX_AXES],
         }
     }
@@ -771,12 +777,16 @@ pub struct StatusFrame {
     pub rejections: [u64; 9],
     /// [`RecorderState`] as `u32`: what the controller knows of the recorder.
     pub recorder: u32,
-    /// Zero.
-    pub _reserved: u32,
+    /// The version of the active parameter set (0: as started; +1 per change taken).
+    pub param_version: u32,
     /// Journal frames published while the recorder's queue was full as far as the
     /// controller knew (its acknowledgements lagged a whole queue behind), or with no
     /// recorder acknowledging although one had been there: frames the recording may lack.
     pub journal_dropped: u64,
+    /// Parameter changes taken so far (live requests and scheduled changes).
+    pub param_changes: u64,
+    /// Samples left in the ramp (or reference blend) of the last change; 0 when settled.
+    pub param_ramp_left: u64,
 }
 
 impl StatusFrame {
@@ -805,8 +815,10 @@ impl StatusFrame {
             wake_late_max_ns: 0,
             rejections: [0; 9],
             recorder: 0,
-            _reserved: 0,
+            param_version: 0,
             journal_dropped: 0,
+            param_changes: 0,
+            param_ramp_left: 0,
         }
     }
 }
@@ -907,8 +919,12 @@ pub const JOURNAL_FINISHED: u32 = 1 << 6;
 /// [`JournalFrame::events`] bit: more operator requests came in this step than
 /// [`JOURNAL_REQUESTS`]; the later ones are missing from `requests`.
 pub const JOURNAL_REQUESTS_OVERFLOW: u32 = 1 << 7;
+/// [`JournalFrame::events`] bit: a parameter change was handed to the core at this step's
+/// cycle boundary, before its frame ([`JournalFrame::param_version`] names it; the change itself
+/// is on `{prefix}/param_log`).
+pub const JOURNAL_PARAMS: u32 = 1 << 8;
 /// All journal event bits.
-pub const JOURNAL_KNOWN_BITS: u32 = (1 << 8) - 1;
+pub const JOURNAL_KNOWN_BITS: u32 = (1 << 9) - 1;
 /// Operator requests one journal frame holds.
 pub const JOURNAL_REQUESTS: usize = 4;
 
@@ -938,8 +954,9 @@ pub struct JournalFrame {
     pub t_taken_ns: u64,
     /// Valid entries of `requests`.
     pub request_count: u32,
-    /// Zero.
-    pub _reserved: u32,
+    /// With `JOURNAL_PARAMS`: the version of the parameter change handed to the core (0
+    /// otherwise).
+    pub param_version: u32,
     /// The operator requests handed to the core in this step, in arrival order.
     pub requests: [ControlFrame; JOURNAL_REQUESTS],
     /// The sensor frame taken, as received (all zero without `JOURNAL_FRAME`).
@@ -973,7 +990,7 @@ impl JournalFrame {
             t_wake_ns: 0,
             t_taken_ns: 0,
             request_count: 0,
-            _reserved: 0,
+            param_version: 0,
             requests: [ControlFrame::ZERO; JOURNAL_REQUESTS],
             sensor,
             command,
@@ -1106,40 +1123,40 @@ pub trait WireType: Copy {
 }
 
 impl WireType for SensorAxis {
-    const TYPE_NAME: &'static str = "ehactl.SensorAxis.v2";
+    const TYPE_NAME: &'static str = "ehactl.SensorAxis.v3";
 }
 impl WireType for SensorFrame {
-    const TYPE_NAME: &'static str = "ehactl.SensorFrame.v2";
+    const TYPE_NAME: &'static str = "ehactl.SensorFrame.v3";
 }
 impl WireType for CommandAxis {
-    const TYPE_NAME: &'static str = "ehactl.CommandAxis.v2";
+    const TYPE_NAME: &'static str = "ehactl.CommandAxis.v3";
 }
 impl WireType for CommandFrame {
-    const TYPE_NAME: &'static str = "ehactl.CommandFrame.v2";
+    const TYPE_NAME: &'static str = "ehactl.CommandFrame.v3";
 }
 impl WireType for TelemetryAxis {
-    const TYPE_NAME: &'static str = "ehactl.TelemetryAxis.v2";
+    const TYPE_NAME: &'static str = "ehactl.TelemetryAxis.v3";
 }
 impl WireType for TelemetryFrame {
-    const TYPE_NAME: &'static str = "ehactl.TelemetryFrame.v2";
+    const TYPE_NAME: &'static str = "ehactl.TelemetryFrame.v3";
 }
 impl WireType for StatusFrame {
-    const TYPE_NAME: &'static str = "ehactl.StatusFrame.v2";
+    const TYPE_NAME: &'static str = "ehactl.StatusFrame.v3";
 }
 impl WireType for ControlFrame {
-    const TYPE_NAME: &'static str = "ehactl.ControlFrame.v2";
+    const TYPE_NAME: &'static str = "ehactl.ControlFrame.v3";
 }
 impl WireType for JournalFrame {
-    const TYPE_NAME: &'static str = "ehactl.JournalFrame.v2";
+    const TYPE_NAME: &'static str = "ehactl.JournalFrame.v3";
 }
 impl WireType for PlantAxis {
-    const TYPE_NAME: &'static str = "ehactl.PlantAxis.v2";
+    const TYPE_NAME: &'static str = "ehactl.PlantAxis.v3";
 }
 impl WireType for PlantFrame {
-    const TYPE_NAME: &'static str = "ehactl.PlantFrame.v2";
+    const TYPE_NAME: &'static str = "ehactl.PlantFrame.v3";
 }
 impl WireType for RecorderAck {
-    const TYPE_NAME: &'static str = "ehactl.RecorderAck.v2";
+    const TYPE_NAME: &'static str = "ehactl.RecorderAck.v3";
 }
 
 // No implicit padding: every type's size is the sum of its fields' sizes. A compile error
@@ -1151,8 +1168,10 @@ const _: () = {
     assert!(size_of::<CommandAxis>() == 8);
     assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 2 * 4 + MAX_AXES * 8);
     assert!(size_of::<TelemetryAxis>() == 21 * 8);
-    assert!(size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + MAX_AXES * size_of::<TelemetryAxis>());
-    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8 + 2 * 4 + 8);
+    assert!(
+        size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + 2 * 4 + MAX_AXES * size_of::<TelemetryAxis>()
+    );
+    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8 + 2 * 4 + 3 * 8);
     assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);
     assert!(
         size_of::<JournalFrame>()

@@ -121,7 +121,7 @@ fn telemetry_layout_is_pinned() {
 
     assert_eq!(
         (size_of::<TelemetryFrame>(), align_of::<TelemetryFrame>()),
-        (728, 8)
+        (736, 8)
     );
     let frame = [
         (
@@ -136,9 +136,11 @@ fn telemetry_layout_is_pinned() {
         ("t_wake_ns", offset_of!(TelemetryFrame, t_wake_ns), 8),
         ("t_taken_ns", offset_of!(TelemetryFrame, t_taken_ns), 8),
         ("t_command_ns", offset_of!(TelemetryFrame, t_command_ns), 8),
+        ("param_version", offset_of!(TelemetryFrame, param_version), 4),
+        ("param_changes", offset_of!(TelemetryFrame, param_changes), 4),
         ("axes", offset_of!(TelemetryFrame, axes), 4 * 168),
     ];
-    assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24, 32, 40, 48, 56]);
+    assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24, 32, 40, 48, 56, 60, 64]);
     assert_tiles::<TelemetryFrame>(&frame);
 }
 
@@ -203,7 +205,7 @@ fn controller_state_round_trips() {
 fn status_and_control_layouts_are_pinned() {
     assert_eq!(
         (size_of::<StatusFrame>(), align_of::<StatusFrame>()),
-        (232, 8)
+        (248, 8)
     );
     macro_rules! f {
         ($t:ty, $($name:ident: $size:expr),*) => {
@@ -215,12 +217,12 @@ fn status_and_control_layouts_are_pinned() {
         rejected_frames: 8, lost_frames: 8, overruns: 8, skipped_periods: 8,
         deadline_misses: 8, state_changes: 8, safe_holds: 8, rearms: 8,
         compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 72,
-        recorder: 4, _reserved: 4, journal_dropped: 8);
+        recorder: 4, param_version: 4, journal_dropped: 8, param_changes: 8, param_ramp_left: 8);
     assert_eq!(
         st.map(|x| x.1),
         [
             0, 4, 8, 12, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
-            216, 220, 224
+            216, 220, 224, 232, 240
         ]
     );
     assert_tiles::<StatusFrame>(&st);
@@ -257,7 +259,7 @@ fn journal_plant_and_ack_layouts_are_pinned() {
         (376, 8)
     );
     let j = f!(JournalFrame, layout_version: 4, events: 4, seq: 8, cycles: 8, t_wake_ns: 8,
-        t_taken_ns: 8, request_count: 4, _reserved: 4, requests: 96, sensor: 152, command: 80);
+        t_taken_ns: 8, request_count: 4, param_version: 4, requests: 96, sensor: 152, command: 80);
     assert_eq!(j.map(|x| x.1), [0, 4, 8, 16, 24, 32, 40, 44, 48, 144, 296]);
     assert_tiles::<JournalFrame>(&j);
     assert_eq!(

@@ -647,7 +647,7 @@ impl ControllerCore {
         s.wake_late_max_ns = inst.wake_max_ns;
         s.rejections = self.validator.counts().as_array();
         s.recorder = self.recorder.state() as u32;
-        s._reserved = 0;
+        s.param_version = 0;
         s.journal_dropped = self.recorder.dropped();
         self.status_seq += 1;
         &self.status
