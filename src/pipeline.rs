@@ -66,6 +66,132 @@ pub struct AxisTelemetry {
     pub rejected: Option<Rejected>,
 }
 
+/// How a change of parameters while running is applied (docs/parameters.md, "bumpless").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RampRule {
+    /// A change whose command at its first sample differs from the old parameters' command by
+    /// more than this is ramped \[V\].
+    pub max_step_v: f64,
+    /// The ramp's length when one is needed, at least \[samples\] (the changed parameters'
+    /// longest declared `ramp_s`).
+    pub min_samples: u64,
+    /// The longest ramp \[samples\].
+    pub max_samples: u64,
+}
+
+/// `a + λ(b − a)`, exactly `a` when `a == b` (so unchanged fields stay bit-identical).
+#[inline]
+fn lerp(a: f64, b: f64, lambda: f64) -> f64 {
+    if a == b { a } else { a + lambda * (b - a) }
+}
+
+/// `from`'s gains blended towards `to`'s by `λ ∈ [0, 1]`: every numeric field of the gain
+/// laws, thresholds, caps and divergence limits; the rest is `to`'s (equal in a live change).
+fn blend_observer(from: &ObserverParams, to: &ObserverParams, lambda: f64) -> ObserverParams {
+    use crate::observer::GainLaw;
+    let mut p = *to;
+    for (g, (a, b)) in p.gains.iter_mut().zip(from.gains.iter().zip(&to.gains)) {
+        g.m0 = lerp(a.m0, b.m0, lambda);
+        g.m_max = lerp(a.m_max, b.m_max, lambda);
+        g.delta = lerp(a.delta, b.delta, lambda);
+        g.law = match (a.law, b.law) {
+            (GainLaw::ConstantRate { rate_per_s: x }, GainLaw::ConstantRate { rate_per_s: y }) => {
+                GainLaw::ConstantRate {
+                    rate_per_s: lerp(x, y, lambda),
+                }
+            }
+            (
+                GainLaw::ErrorProportional { k_a_per_s: x },
+                GainLaw::ErrorProportional { k_a_per_s: y },
+            ) => GainLaw::ErrorProportional {
+                k_a_per_s: lerp(x, y, lambda),
+            },
+            (_, law) => law,
+        };
+    }
+    for (d, (a, b)) in p
+        .divergence_limit
+        .iter_mut()
+        .zip(from.divergence_limit.iter().zip(&to.divergence_limit))
+    {
+        *d = lerp(*a, *b, lambda);
+    }
+    p
+}
+
+/// `from`'s controller blended towards `to` by `λ ∈ [0, 1]`: `K`, `η`, `D̄`, `L` and the NDO's
+/// rates, the boundary layer's widths, thresholds and dwell; the rest is `to`'s.
+fn blend_smc(from: &SmcParams, to: &SmcParams, lambda: f64) -> SmcParams {
+    use crate::control::ndo::NdoGain;
+    use crate::control::smc::BoundaryLayer;
+    let mut p = *to;
+    p.k_per_s = lerp(from.k_per_s, to.k_per_s, lambda);
+    p.eta_m_s3 = lerp(from.eta_m_s3, to.eta_m_s3, lambda);
+    p.d_bar_m_s3 = lerp(from.d_bar_m_s3, to.d_bar_m_s3, lambda);
+    p.ndo_gain_per_s = lerp(from.ndo_gain_per_s, to.ndo_gain_per_s, lambda);
+    if let (
+        NdoGain::Adaptive {
+            eta_per_s: e0,
+            mu_per_s: m0,
+        },
+        NdoGain::Adaptive {
+            eta_per_s: e1,
+            mu_per_s: m1,
+        },
+    ) = (from.ndo, to.ndo)
+    {
+        p.ndo = NdoGain::Adaptive {
+            eta_per_s: lerp(e0, e1, lambda),
+            mu_per_s: lerp(m0, m1, lambda),
+        };
+    }
+    p.boundary_layer = match (from.boundary_layer, to.boundary_layer) {
+        (BoundaryLayer::Fixed { phi_m_s2: a }, BoundaryLayer::Fixed { phi_m_s2: b }) => {
+            BoundaryLayer::Fixed {
+                phi_m_s2: lerp(a, b, lambda),
+            }
+        }
+        (
+            BoundaryLayer::Varying {
+                phi_m_s2: pa,
+                eps_m_s3: ea,
+                dwell_s: da,
+            },
+            BoundaryLayer::Varying {
+                phi_m_s2: pb,
+                eps_m_s3: eb,
+                dwell_s: db,
+            },
+        ) => BoundaryLayer::Varying {
+            phi_m_s2: [0, 1, 2].map(|i| lerp(pa[i], pb[i], lambda)),
+            eps_m_s3: [0, 1].map(|i| lerp(ea[i], eb[i], lambda)),
+            dwell_s: lerp(da, db, lambda),
+        },
+        (_, b) => b,
+    };
+    p
+}
+
+/// A change of parameters in progress on one axis.
+#[derive(Clone, Copy, Debug)]
+enum Retune {
+    /// Nothing in progress.
+    Settled,
+    /// Taken, to be decided at the next step: step at once, or ramp.
+    Pending {
+        from: (ObserverParams, SmcParams),
+        to: (ObserverParams, SmcParams),
+        rule: RampRule,
+    },
+    /// Ramping: sample `k` of `n` runs with the parameters blended by `k/n`.
+    Ramping {
+        from: (ObserverParams, SmcParams),
+        to: (ObserverParams, SmcParams),
+        k: u64,
+        n: u64,
+    },
+}
+
 /// One axis: observer + controller.
 #[derive(Clone, Copy, Debug)]
 pub struct AxisPipeline {
@@ -77,6 +203,9 @@ pub struct AxisPipeline {
     friction_lp: f64,
     bias_lp: f64,
     tel: AxisTelemetry,
+    retune: Retune,
+    /// `|u_new − u_old|` at the first sample of the last change \[V\] (0 before any).
+    last_jump_v: f64,
 }
 
 impl AxisPipeline {
@@ -107,7 +236,50 @@ impl AxisPipeline {
                 control: ControlOutput::default(),
                 rejected: None,
             },
+            retune: Retune::Settled,
+            last_jump_v: 0.0,
         }
+    }
+
+    /// The parameters in force (the observer's and the controller's).
+    pub fn params(&self) -> (ObserverParams, SmcParams) {
+        (*self.observer.params(), *self.controller.params())
+    }
+
+    /// Take new parameters while running (docs/parameters.md). The next [`AxisPipeline::step`]
+    /// decides: it computes the command with the old and with the new parameters on copies;
+    /// if they differ by at most `rule.max_step_v` the new ones are taken at once, otherwise
+    /// they are ramped in over `n = max(rule.min_samples, ⌈|Δu|/max_step_v⌉)` samples (at most
+    /// `rule.max_samples`), every blended field moving by `1/n` of its change per sample, so
+    /// that the command's step from the change is about `|Δu|/n ≤ max_step_v`. A change taken
+    /// during a ramp starts from the blend in force. No allocation. Real-time path.
+    pub fn retune(&mut self, observer: &ObserverParams, smc: &SmcParams, rule: RampRule) {
+        self.retune = Retune::Pending {
+            from: self.params(),
+            to: (*observer, *smc),
+            rule,
+        };
+    }
+
+    /// Samples left in the change in progress (0: settled). Real-time path.
+    pub fn ramp_left(&self) -> u64 {
+        match self.retune {
+            Retune::Settled => 0,
+            Retune::Pending { rule, .. } => rule.min_samples.max(1),
+            Retune::Ramping { k, n, .. } => n - k,
+        }
+    }
+
+    /// `|u_new − u_old|` at the first sample of the last change \[V\] (0 before any).
+    pub fn last_jump_v(&self) -> f64 {
+        self.last_jump_v
+    }
+
+    /// Put `(observer, smc)` in force on the running state.
+    #[inline]
+    fn apply(&mut self, p: &(ObserverParams, SmcParams)) {
+        self.observer.retune(&p.0);
+        self.controller.retune(&p.1, self.tel.x[2]);
     }
 
     /// The observer.
@@ -131,8 +303,65 @@ impl AxisPipeline {
 
     /// One cycle. `u_applied_prev_v` is the command that was really applied during the last
     /// period (the one this pipeline returned, or the safe command if something overrode it).
+    /// A change taken by [`AxisPipeline::retune`] is decided and ramped here.
     #[inline]
     pub fn step(
+        &mut self,
+        z: &Measurement,
+        r: &RefSample,
+        u_applied_prev_v: f64,
+    ) -> &AxisTelemetry {
+        match self.retune {
+            Retune::Settled => {}
+            Retune::Pending { from, to, rule } => {
+                self.retune = Retune::Settled;
+                let mut with_new = *self;
+                with_new.apply(&to);
+                let u_new = with_new.step_settled(z, r, u_applied_prev_v).control.u_v;
+                let mut with_old = *self;
+                let u_old = with_old.step_settled(z, r, u_applied_prev_v).control.u_v;
+                let jump = (u_new - u_old).abs();
+                self.last_jump_v = jump;
+                // NaN (a refused sample) takes the new values at once, as a small step does.
+                if jump > rule.max_step_v {
+                    let by_step = (jump / rule.max_step_v).ceil();
+                    let n = rule
+                        .min_samples
+                        .max(if by_step < 1e18 { by_step as u64 } else { u64::MAX })
+                        .clamp(1, rule.max_samples.max(1));
+                    if n > 1 {
+                        self.retune = Retune::Ramping { from, to, k: 1, n };
+                        self.apply(&(
+                            blend_observer(&from.0, &to.0, 1.0 / n as f64),
+                            blend_smc(&from.1, &to.1, 1.0 / n as f64),
+                        ));
+                        return self.step_settled(z, r, u_applied_prev_v);
+                    }
+                }
+                *self = with_new;
+                return &self.tel;
+            }
+            Retune::Ramping { from, to, k, n } => {
+                let k = k + 1;
+                if k >= n {
+                    self.retune = Retune::Settled;
+                    self.apply(&to);
+                } else {
+                    self.retune = Retune::Ramping { from, to, k, n };
+                    let lambda = k as f64 / n as f64;
+                    self.apply(&(
+                        blend_observer(&from.0, &to.0, lambda),
+                        blend_smc(&from.1, &to.1, lambda),
+                    ));
+                }
+            }
+        }
+        self.step_settled(z, r, u_applied_prev_v)
+    }
+
+    /// One cycle with the parameters in force.
+    #[inline]
+    fn step_settled(
         &mut self,
         z: &Measurement,
         r: &RefSample,

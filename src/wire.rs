@@ -1187,5 +1187,11 @@ const _: () = {
     assert!(size_of::<RecorderAck>() == 2 * 4 + 5 * 8);
 };
 
+pub mod param;
+
+pub use param::{
+    ParamLog, ParamOp, ParamRefusal, ParamReply, ParamRequest, ParamResponse, ParamSource,
+};
+
 #[cfg(test)]
 mod tests;

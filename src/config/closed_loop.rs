@@ -147,6 +147,12 @@ pub struct ClosedLoopConfig {
     /// fake-driver`); absent in a config that runs the simulated plant only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bridge: Option<super::bridge::BridgeConfig>,
+    /// How changes while running are applied (docs/parameters.md).
+    #[serde(default)]
+    pub live: super::live::LiveSettings,
+    /// Changes at given times (`[[schedule]]`), applied as a live `set` would be.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub schedule: Vec<super::live::ScheduledChange>,
 }
 
 /// `[run]`'s keys (closed loop).
@@ -257,7 +263,8 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         "",
         true,
         "proportional reaching gain `K`",
-    ),
+    )
+    .ramped(0.2),
     p(
         "eta_m_s3",
         "m/s³",
@@ -266,7 +273,8 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         "",
         true,
         "reaching margin `η`; must dominate `sup|e_D|`",
-    ),
+    )
+    .ramped(0.2),
     p(
         "d_bar_m_s3",
         "m/s³",
@@ -275,7 +283,8 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         "",
         true,
         "the conventional gain's bound `D̄`",
-    ),
+    )
+    .ramped(0.2),
     p(
         "g_min_factor",
         "",
@@ -302,7 +311,8 @@ pub const CONTROLLER_PARAMS: &[Param] = &[
         "",
         true,
         "NDO gain `L`; with `ndo.gain = \"adaptive\"` its start `l(0)`",
-    ),
+    )
+    .ramped(0.2),
     p(
         "filter_tau_s",
         "s",
@@ -768,6 +778,28 @@ impl Validate for ClosedLoopConfig {
         }
         validate_ipc(&self.ipc, &mut v.scope("ipc"));
         super::record::validate_record(&self.record, &mut v.scope("record"));
+        self.live.validate(&mut v.scope("live"));
+        for (i, c) in self.schedule.iter().enumerate() {
+            let mut v = v.scope(&format!("schedule[{i}]"));
+            check_section(&mut v, super::live::SCHEDULE_PARAMS, c);
+            v.check(
+                "at_s",
+                c.at_s <= r.duration_s,
+                format!("must be <= run.duration_s = {} (got {})", r.duration_s, c.at_s),
+            );
+        }
+        if !self.schedule.is_empty() {
+            v.check(
+                "schedule",
+                self.variants.is_empty(),
+                "a [[schedule]] needs a config without [[variants]] (it changes the one controller)",
+            );
+            v.check(
+                "schedule",
+                matches!(self.plant, PlantConfig::P1(_)),
+                "a [[schedule]] needs the P1 rig (it changes the real-time pipeline)",
+            );
+        }
         let mut names = std::collections::BTreeSet::new();
         for (i, var) in self.variants.iter().enumerate() {
             let mut v = v.scope(&format!("variants[{i}]"));
@@ -801,6 +833,14 @@ impl Validate for ClosedLoopConfig {
         for (name, rc) in &self.references {
             let mut v = v.scope("references");
             super::reference::validate_reference_files(rc, base_dir, &mut v.scope(name));
+        }
+        // The schedule, checked as `ehactl param set` checks a change (the reference it may
+        // rebuild can name a file).
+        if !self.schedule.is_empty()
+            && let Ok(live) = super::live::LiveConfig::new(self, Path::new(""), base_dir)
+            && let Err((key, msg)) = live.schedule(&self.schedule)
+        {
+            v.check(&key, false, msg);
         }
         // The bridge's and the fake driver's MAC key file, by the rules they load it with.
         if let Some(f) = self.bridge.as_ref().and_then(|b| b.mac_key_file.as_ref()) {

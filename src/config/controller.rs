@@ -32,6 +32,10 @@ pub enum ControllerSettingsError {
     /// A fault needs the wall clock, which lockstep does not have.
     #[error("fault `{0:?}` needs timer or triggered mode (lockstep has no clock)")]
     FaultNeedsClock(FaultKind),
+    /// A `[[schedule]]` entry does not check (`load` refuses it first; this is a config
+    /// changed after loading).
+    #[error("{0}")]
+    Schedule(String),
 }
 
 /// What the controller's core needs: the pipelines' parameters, the reference, the input
@@ -61,6 +65,8 @@ pub struct CoreSettings {
     /// The recorder is lost after this long without an acknowledgement while journal frames
     /// are outstanding (`record.lost_after_s`) \[ns\].
     pub recorder_lost_after_ns: u64,
+    /// The config's `[[schedule]]`, prepared, in order of `at_seq`.
+    pub schedule: Vec<super::live::ParamChange>,
 }
 
 /// The loop's timing, in nanoseconds of `CLOCK_MONOTONIC`.
@@ -145,6 +151,13 @@ impl ControllerSettings {
                 recorder_lost_after_ns: match mode {
                     Mode::Lockstep => u64::MAX,
                     _ => (cfg.record.lost_after_s * 1e9) as u64,
+                },
+                schedule: match cfg.schedule.is_empty() {
+                    true => Vec::new(),
+                    false => super::live::LiveConfig::new(cfg, Path::new(""), base_dir)
+                        .map_err(|e| ControllerSettingsError::Schedule(e.to_string()))?
+                        .schedule(&cfg.schedule)
+                        .map_err(|(k, m)| ControllerSettingsError::Schedule(format!("{k}: {m}")))?,
                 },
             },
             timing: LoopTiming {

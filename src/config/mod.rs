@@ -17,6 +17,7 @@ pub mod controller;
 pub mod error;
 pub mod io_nodes;
 pub mod kind;
+pub mod live;
 pub mod mac_key;
 pub mod manipulator;
 pub mod models;

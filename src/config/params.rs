@@ -108,6 +108,9 @@ pub struct Param {
     pub live: bool,
     /// One line.
     pub doc: &'static str,
+    /// A live change that steps the command by more than `live.max_step_v` is ramped in over
+    /// at least this long \[s\] (0: over as few samples as keep each step within the bound).
+    pub ramp_s: f64,
 }
 
 /// A [`Param`] (short, so the tables stay one row per key).
@@ -128,6 +131,15 @@ pub const fn p(
         rule,
         live,
         doc,
+        ramp_s: 0.0,
+    }
+}
+
+impl Param {
+    /// The same declaration with its live ramp `ramp_s` \[s\] ([`Param::ramp_s`]).
+    pub const fn ramped(mut self, ramp_s: f64) -> Self {
+        self.ramp_s = ramp_s;
+        self
     }
 }
 
@@ -287,7 +299,13 @@ pub fn table(s: &Section) -> String {
             cell(p.unit),
             cell(&p.default_text()),
             cell(&p.range_text()),
-            if p.live { "yes" } else { "" },
+            &if !p.live {
+                String::new()
+            } else if p.ramp_s > 0.0 {
+                format!("yes, ramp {} s", p.ramp_s)
+            } else {
+                "yes".to_string()
+            },
             cell(p.doc)
         ));
     }

@@ -102,6 +102,29 @@ impl EhaNdo {
         }
     }
 
+    /// Take a new gain law while running (docs/parameters.md). Fixed law: `L ← l_per_s`,
+    /// with `z` shifted so that `D̂ = z + L·x₃` keeps its value at the last acceleration
+    /// estimate `x3` (no step in `D̂`, eq. 25). Adaptive law: the running `l` is kept, `η` and
+    /// `μ` (P3 eq. 22) are the new ones, and `l_per_s` is what a re-arm restarts from. A change
+    /// of law (fixed ↔ adaptive) is not live and is ignored here. No allocation. Real-time path.
+    #[inline]
+    pub fn retune(&mut self, l_per_s: f64, gain: NdoGain, x3: f64) {
+        match (self, gain) {
+            (EhaNdo::Fixed(n), NdoGain::Fixed) => n.set_gain(l_per_s, x3),
+            (
+                EhaNdo::Adaptive { ando, l0_per_s },
+                NdoGain::Adaptive {
+                    eta_per_s,
+                    mu_per_s,
+                },
+            ) => {
+                ando.set_rates(eta_per_s, mu_per_s);
+                *l0_per_s = l_per_s;
+            }
+            _ => {}
+        }
+    }
+
     /// Restart at `D̂ = d0` for the acceleration `x₃`; the adaptive gain restarts at `l(0)`.
     pub fn reset(&mut self, x3: f64, d0: f64) {
         match self {
@@ -161,6 +184,17 @@ impl Ndo {
             z: 0.0,
             started: false,
         }
+    }
+
+    /// A new gain `L` while running: `z` shifts by `(L_old − L)·x₃` so that `D̂ = z + L·x₃`
+    /// is unchanged at the acceleration `x3` (eq. 25). Before the first estimate only `L`
+    /// changes. Real-time path.
+    #[inline]
+    pub fn set_gain(&mut self, l_per_s: f64, x3: f64) {
+        if self.started {
+            self.z += (self.l_per_s - l_per_s) * x3;
+        }
+        self.l_per_s = l_per_s;
     }
 
     /// Restart at `D̂ = d0` for the acceleration `x₃` (e.g. after a re-arm).

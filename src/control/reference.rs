@@ -184,6 +184,49 @@ impl RefSample {
         self
     }
 
+    /// The septic crossfade from `old` to `new` (docs/parameters.md): `new + w·(old − new)`
+    /// with `w = 1 − s(τ)`, `s` the septic blend of the sine's fade-in and the re-arm's offset
+    /// ([`RefSample::with_fading_offset`]), `τ = t_s/fade_s` clamped to [0, 1], and its three
+    /// derivatives by the product rule. `w` is 1 with `w′ = w″ = w‴ = 0` at `τ = 0` and 0 with
+    /// the same at `τ = 1`, so the blended reference is C³ where both are. Pure.
+    #[inline]
+    pub fn crossfade(old: Self, new: Self, t_s: f64, fade_s: f64) -> Self {
+        if fade_s <= 0.0 || t_s >= fade_s {
+            return new;
+        }
+        let tau = (t_s / fade_s).clamp(0.0, 1.0);
+        let u = 1.0 - tau;
+        let p = Profile::Septic;
+        let s = if tau <= 0.5 {
+            p.s_lower_half(tau)
+        } else {
+            1.0 - p.s_lower_half(u)
+        };
+        let [d1, d2, d3] = p.derivatives(tau, u);
+        let w = 1.0 - s;
+        let (w1, w2, w3) = (
+            -d1 / fade_s,
+            -d2 / (fade_s * fade_s),
+            -d3 / (fade_s * fade_s * fade_s),
+        );
+        let d = [
+            old.y_m - new.y_m,
+            old.y_dot_m_s - new.y_dot_m_s,
+            old.y_ddot_m_s2 - new.y_ddot_m_s2,
+            old.y_dddot_m_s3 - new.y_dddot_m_s3,
+        ];
+        Self {
+            y_m: new.y_m + w * d[0],
+            y_dot_m_s: new.y_dot_m_s + w1 * d[0] + w * d[1],
+            y_ddot_m_s2: new.y_ddot_m_s2 + w2 * d[0] + 2.0 * w1 * d[1] + w * d[2],
+            y_dddot_m_s3: new.y_dddot_m_s3
+                + w3 * d[0]
+                + 3.0 * w2 * d[1]
+                + 3.0 * w1 * d[2]
+                + w * d[3],
+        }
+    }
+
     #[inline]
     fn accumulate(&mut self, o: Self) {
         self.y_m += o.y_m;
@@ -260,6 +303,76 @@ impl Reference {
             }
         }
         Some(end)
+    }
+}
+
+/// A reference that may change while running (docs/parameters.md): the programme in force
+/// and the one before it, crossfaded ([`RefSample::crossfade`]) over a whole number of samples
+/// after a change, so position, velocity, acceleration and jerk never step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LiveReference {
+    active: Reference,
+    previous: Reference,
+    /// The crossfade: from sample `seq0`, over `n` samples (`n = 0`: none).
+    seq0: u64,
+    n: u64,
+}
+
+impl LiveReference {
+    /// `r` in force, no crossfade. Allocates (a copy of `r`); not real-time.
+    pub fn new(r: Reference) -> Self {
+        Self {
+            previous: r.clone(),
+            active: r,
+            seq0: 0,
+            n: 0,
+        }
+    }
+
+    /// The programme in force.
+    pub fn active(&self) -> &Reference {
+        &self.active
+    }
+
+    /// The reference of sample `seq` at time `t_s` (the caller's clock: `seq·T_s`, or the
+    /// time since a re-arm); during a crossfade, blended from the previous programme by
+    /// `(seq − seq0)/n`, `T_s` = `sample_period_s`. No allocation. Real-time path.
+    #[inline]
+    pub fn at(&self, seq: u64, t_s: f64, sample_period_s: f64) -> RefSample {
+        let new = self.active.at(t_s);
+        if self.n == 0 || seq < self.seq0 || seq - self.seq0 >= self.n {
+            return new;
+        }
+        let k = (seq - self.seq0) as f64;
+        let fade = self.n as f64;
+        RefSample::crossfade(
+            self.previous.at(t_s),
+            new,
+            k * sample_period_s,
+            fade * sample_period_s,
+        )
+    }
+
+    /// The crossfade taken by [`LiveReference::switch`] starts at sample `seq0` (when the
+    /// sample is known only later than the switch). Real-time path.
+    pub fn begin(&mut self, seq0: u64) {
+        self.seq0 = seq0;
+    }
+
+    /// Samples of the crossfade left at sample `seq` (0: none). Real-time path.
+    pub fn blend_left(&self, seq: u64) -> u64 {
+        (self.seq0 + self.n).saturating_sub(seq.max(self.seq0)).min(self.n)
+    }
+
+    /// Take `incoming` as the programme from sample `seq0` on, crossfaded over `n` samples
+    /// from the one in force (a crossfade in progress is cut short: the programme in force
+    /// becomes the one faded from). `incoming` is left holding the programme no longer needed,
+    /// for the caller to drop off the real-time thread. No allocation, no free. Real-time path.
+    pub fn switch(&mut self, incoming: &mut Reference, seq0: u64, n: u64) {
+        std::mem::swap(&mut self.previous, incoming);
+        std::mem::swap(&mut self.active, &mut self.previous);
+        self.seq0 = seq0;
+        self.n = n;
     }
 }
 

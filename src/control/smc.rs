@@ -298,6 +298,18 @@ impl NdoSmc {
         &self.p
     }
 
+    /// Take new parameters while running (docs/parameters.md): `K`, `η`, `D̄`, the boundary
+    /// layer's widths, thresholds and dwell (eqs. 10, 17, 18, 39) and the NDO's gain (eq. 25,
+    /// kept continuous at the last acceleration estimate `x3_last`, see [`EhaNdo::retune`]).
+    /// The band selector keeps its band. The kinds (law, switching gain, surface, layer), `τ`
+    /// and the limits are not live and must be unchanged (the caller's validation guarantees
+    /// it). No allocation. Real-time path.
+    #[inline]
+    pub fn retune(&mut self, p: &SmcParams, x3_last: f64) {
+        self.ndo.retune(p.ndo_gain_per_s, p.ndo, x3_last);
+        self.p = *p;
+    }
+
     /// The NDO's current gain [1/s].
     pub fn ndo_gain_per_s(&self) -> f64 {
         self.ndo.gain_per_s()

@@ -37,6 +37,9 @@ zero_copy_send!(
     PlantAxis,
     PlantFrame,
     RecorderAck,
+    ParamRequest,
+    ParamResponse,
+    ParamLog,
 );
 
 /// One field of a wire type as the compiler laid it out ([`layout_table`]).

@@ -180,6 +180,14 @@ impl<const N: usize> Ando<N> {
         &self.params
     }
 
+    /// New `η` and `μ` (P3 eqs. 22, 30) while running; the gain `l(t)` and the state are
+    /// kept. Real-time path.
+    #[inline]
+    pub fn set_rates(&mut self, eta_per_s: f64, mu_per_s: f64) {
+        self.params.eta_per_s = eta_per_s;
+        self.params.mu_per_s = mu_per_s;
+    }
+
     /// The gain `l(t)`.
     pub fn gain(&self) -> &Matrix<N> {
         &self.l

@@ -168,6 +168,19 @@ impl EhaObserver {
         &self.p
     }
 
+    /// Take new parameters while running (docs/parameters.md): the gain laws, thresholds and
+    /// caps of every channel (P1 eqs. 14–15) and the divergence limits. The channels' states and
+    /// the gains `M` are kept (each capped at its new `M_max`); `ν`, the model, the form, the
+    /// discretisation and `T_s` are not live and must be unchanged (the caller's validation
+    /// guarantees it). No allocation. Real-time path.
+    #[inline]
+    pub fn retune(&mut self, p: &ObserverParams) {
+        self.p = *p;
+        for (m, s) in self.m.iter_mut().zip(p.gains) {
+            m.set_schedule(s);
+        }
+    }
+
     /// The latest estimate.
     pub fn estimate(&self) -> &HsmoEstimate {
         &self.est

@@ -91,6 +91,14 @@ impl AdaptiveGain {
         &self.schedule
     }
 
+    /// A new schedule while running (docs/parameters.md): `M` is kept, capped at the new
+    /// `M_max`; `M(0)` is what a re-arm restarts from. Real-time path.
+    #[inline]
+    pub fn set_schedule(&mut self, schedule: GainSchedule) {
+        self.schedule = schedule;
+        self.m = self.m.min(schedule.m_max);
+    }
+
     /// Back to `M(0)`.
     pub fn reset(&mut self) {
         self.m = self.schedule.m0;

@@ -14,7 +14,8 @@ use super::budget::{OverBudget, Plan, row_bytes, steps};
 use super::observers::WriteError;
 use super::trace::Trace;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
-use crate::control::reference::{RefSample, ReferenceError};
+use crate::config::live::LiveConfig;
+use crate::control::reference::{LiveReference, RefSample, ReferenceError};
 use crate::control::{ControlInput, ControlOutput, NdoSmc};
 use crate::math::sign;
 use crate::model::p1::P1Rig;
@@ -135,6 +136,9 @@ pub enum ClosedLoopError {
     /// The run would allocate more than the limit (checked before anything is allocated).
     #[error(transparent)]
     Memory(#[from] OverBudget),
+    /// A `[[schedule]]` entry does not check (`load` refuses it first).
+    #[error("{0}")]
+    Schedule(String),
 }
 
 const COLS: [&str; 13] = [
@@ -322,14 +326,43 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
         };
         match &cfg.plant {
             PlantConfig::P1(p) => {
-                let op = cfg.observer_params().ok_or(ClosedLoopError::NoObserver)?;
+                let mut op = cfg.observer_params().ok_or(ClosedLoopError::NoObserver)?;
+                let mut smc = cfg.controller_for(v);
+                let mut schedule = match cfg.schedule.is_empty() {
+                    true => Vec::new(),
+                    false => LiveConfig::new(cfg, Path::new(""), base_dir)
+                        .map_err(|e| ClosedLoopError::Schedule(e.to_string()))?
+                        .schedule(&cfg.schedule)
+                        .map_err(|(k, m)| ClosedLoopError::Schedule(format!("{k}: {m}")))?,
+                };
+                let mut next = 0;
+                let mut reference = LiveReference::new(reference.clone());
                 let mut rig = P1Rig::new(*p, ts, cfg.run.seed);
                 let mut z = rig.measure();
-                let mut pipe = AxisPipeline::new(op, cfg.controller_for(v), cfg.mapping, &z);
+                let mut pipe: Option<AxisPipeline> = None;
                 let mut u_prev = 0.0;
                 for k in 0..=n {
                     let t = k as f64 * ts;
-                    let r = reference.at(t);
+                    // `[[schedule]]`, as the controller's core applies it (docs/parameters.md):
+                    // before the sample; before the first, the pipeline starts with it.
+                    while let Some(c) = schedule.get_mut(next)
+                        && c.at_seq <= k
+                    {
+                        next += 1;
+                        if c.axes_changed & 1 != 0 {
+                            (op, smc) = (c.observer[0], c.smc[0]);
+                            if let Some(p) = pipe.as_mut() {
+                                p.retune(&op, &smc, c.rule);
+                            }
+                        }
+                        if let Some(r) = c.reference.as_mut() {
+                            reference.switch(r, k, c.blend_samples);
+                        }
+                    }
+                    let pipe = pipe.get_or_insert_with(|| {
+                        AxisPipeline::new(op, smc, cfg.mapping, &z)
+                    });
+                    let r = reference.at(k, t, ts);
                     let tel = *pipe.step(&z, &r, u_prev);
                     let c = tel.control;
                     let y = rig.state()[0];

@@ -24,7 +24,10 @@
 //! slots at and above `axis_count` are zero in every frame.
 
 use crate::config::controller::CoreSettings;
-use crate::control::reference::RefSample;
+use crate::config::live::ParamChange;
+use crate::control::SmcParams;
+use crate::control::reference::{LiveReference, RefSample};
+use crate::observer::ObserverParams;
 use crate::metrics::instruments::LoopInstruments;
 use crate::metrics::latency::LoopCounters;
 use crate::model::eha::Measurement;
@@ -35,7 +38,8 @@ use crate::telemetry::records::Recorder;
 use crate::wire::{
     CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
     JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME, JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN,
-    JOURNAL_OVERRUN_CHECKED, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW, JOURNAL_STALE,
+    JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW,
+    JOURNAL_STALE,
     JournalFrame, LAYOUT_VERSION, MAX_AXES, NO_SAMPLE, RecorderAck, STATUS_END_OF_RUN, SensorAxis,
     SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
 };
@@ -121,6 +125,85 @@ pub struct ControllerCore {
     journal_out: JournalFrame,
     journal_seq: u64,
     recorder: RecorderLink,
+    params: LiveParams,
+}
+
+/// The parameters in force and the changes taken (docs/parameters.md).
+struct LiveParams {
+    observer: [ObserverParams; MAX_AXES],
+    smc: [SmcParams; MAX_AXES],
+    reference: LiveReference,
+    version: u32,
+    changes: u64,
+    /// The next `[[schedule]]` entry.
+    next_scheduled: usize,
+    /// The crossfade of a reference change starts at the next frame.
+    blend_pending: bool,
+    /// The next frame is the first computed with the version in force.
+    first_pending: bool,
+    outcome: Option<ParamOutcome>,
+    /// `seq` of the last frame taken.
+    last_seq: u64,
+}
+
+/// A change taken, and the first frame computed with it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ParamOutcome {
+    /// The version it made active.
+    pub version: u32,
+    /// `seq` of the first sensor frame computed with it.
+    pub first_seq: u64,
+    /// When that frame was taken \[ns\].
+    pub t_first_ns: u64,
+}
+
+/// Why the core refused a change ([`ControllerCore::take_change`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ChangeRefused {
+    /// Not connected yet, or ending.
+    #[error("the controller is {0:?}: no change now")]
+    State(ControllerState),
+    /// Another change was taken since this one was checked.
+    #[error("the parameter set changed (version {now}) since this change was checked against version {checked}; send it again")]
+    Stale {
+        /// The version it was checked against.
+        checked: u32,
+        /// The version in force.
+        now: u32,
+    },
+    /// The last change is still ramping or blending.
+    #[error("the last change is still ramping ({0} samples left)")]
+    Ramping(u64),
+}
+
+/// Put `c` in force (see [`ControllerCore::take_change`]). Real-time path.
+///
+/// A running pipeline retunes (and may ramp); outside `Running` the pipelines are rebuilt with
+/// the new settings when the loop (re-)starts, so only the settings change.
+fn apply_change(
+    lp: &mut LiveParams,
+    pipes: &mut [Option<AxisPipeline>; MAX_AXES],
+    running: bool,
+    c: &mut ParamChange,
+) {
+    for i in 0..MAX_AXES {
+        if c.axes_changed & (1 << i) == 0 {
+            continue;
+        }
+        lp.observer[i] = c.observer[i];
+        lp.smc[i] = c.smc[i];
+        if let Some(pipe) = pipes[i].as_mut().filter(|_| running) {
+            pipe.retune(&c.observer[i], &c.smc[i], c.rule);
+        }
+    }
+    if let Some(r) = c.reference.as_mut() {
+        lp.reference.switch(r, u64::MAX, c.blend_samples);
+        lp.blend_pending = true;
+    }
+    lp.version += 1;
+    lp.changes += 1;
+    lp.first_pending = true;
+    lp.outcome = None;
 }
 
 /// The measurement of one axis of a sensor frame.
@@ -136,7 +219,20 @@ fn measurement(a: &SensorAxis) -> Measurement {
 impl ControllerCore {
     /// A core in `Starting`; `trace_rows` sizes the trace buffer. Allocates (not real-time).
     pub fn new(s: CoreSettings, trace_rows: usize) -> Self {
+        let params = LiveParams {
+            observer: [s.observer; MAX_AXES],
+            smc: [s.smc; MAX_AXES],
+            reference: LiveReference::new(s.reference.clone()),
+            version: 0,
+            changes: 0,
+            next_scheduled: 0,
+            blend_pending: false,
+            first_pending: false,
+            outcome: None,
+            last_seq: 0,
+        };
         Self {
+            params,
             recorder: RecorderLink::new(s.recorder_lost_after_ns),
             validator: Validator::new(s.safety),
             supervisor: Supervisor::new(s.supervisor),
@@ -195,12 +291,12 @@ impl ControllerCore {
     fn reference_at(&self, seq: u64, axis: usize) -> RefSample {
         let dt = self.s.sample_period_s;
         match self.origin {
-            RefOrigin::Absolute => self.s.reference.at(seq as f64 * dt),
+            RefOrigin::Absolute => self.params.reference.at(seq, seq as f64 * dt, dt),
             RefOrigin::Rearmed { seq0, offset_m } => {
                 let t = seq.saturating_sub(seq0) as f64 * dt;
-                self.s
+                self.params
                     .reference
-                    .at(t)
+                    .at(seq, t, dt)
                     .with_fading_offset(offset_m[axis], t, self.s.rearm_blend_s)
             }
         }
@@ -212,12 +308,12 @@ impl ControllerCore {
     fn start(&mut self, f: &SensorFrame, first: bool) {
         let n = f.axis_count as usize;
         let mut offset_m = [0.0; MAX_AXES];
-        let r0 = self.s.reference.at(0.0).y_m;
+        let r0 = self.params.reference.active().at(0.0).y_m;
         for (i, a) in f.axes[..n].iter().enumerate() {
             let z = measurement(a);
             self.pipes[i] = Some(AxisPipeline::new(
-                self.s.observer,
-                self.s.smc,
+                self.params.observer[i],
+                self.params.smc[i],
                 self.s.mapping,
                 &z,
             ));
@@ -250,7 +346,8 @@ impl ControllerCore {
         for i in 0..n {
             let z = measurement(&f.axes[i]);
             let r = self.reference_at(f.seq, i);
-            let (observer, smc, mapping) = (self.s.observer, self.s.smc, self.s.mapping);
+            let (observer, smc, mapping) =
+                (self.params.observer[i], self.params.smc[i], self.s.mapping);
             let pipe =
                 self.pipes[i].get_or_insert_with(|| AxisPipeline::new(observer, smc, mapping, &z));
             let tel = pipe.step(&z, &r, self.u_applied[i]);
@@ -304,6 +401,19 @@ impl ControllerCore {
         self.journal.events |= JOURNAL_FRAME;
         self.journal.sensor = *f;
         self.journal.t_taken_ns = t_taken_ns;
+        self.apply_schedule(f.seq);
+        let lp = &mut self.params;
+        lp.last_seq = f.seq;
+        if std::mem::take(&mut lp.blend_pending) {
+            lp.reference.begin(f.seq);
+        }
+        if std::mem::take(&mut lp.first_pending) {
+            lp.outcome = Some(ParamOutcome {
+                version: lp.version,
+                first_seq: f.seq,
+                t_first_ns: t_taken_ns,
+            });
+        }
         let cyc = self.cycles;
         let valid = self.validator.check(f).is_ok();
         let n = if valid {
@@ -432,6 +542,8 @@ impl ControllerCore {
         tm.t_wake_ns = t_wake_ns;
         tm.t_taken_ns = c.t_taken_ns;
         tm.t_command_ns = t_command_ns;
+        tm.param_version = self.params.version;
+        tm.param_changes = self.params.changes.min(u64::from(u32::MAX)) as u32;
         self.telemetry_seq += 1;
         for t in self.telemetry.axes[n..].iter_mut() {
             *t = TelemetryAxis::ZERO;
@@ -647,8 +759,12 @@ impl ControllerCore {
         s.wake_late_max_ns = inst.wake_max_ns;
         s.rejections = self.validator.counts().as_array();
         s.recorder = self.recorder.state() as u32;
-        s.param_version = 0;
         s.journal_dropped = self.recorder.dropped();
+        let ramp_left = self.ramp_left();
+        let s = &mut self.status;
+        s.param_version = self.params.version;
+        s.param_changes = self.params.changes;
+        s.param_ramp_left = ramp_left;
         self.status_seq += 1;
         &self.status
     }
@@ -736,6 +852,85 @@ impl ControllerCore {
     /// Journal frame `seq` was published at `now_ns`. Real-time path.
     pub fn journal_published(&mut self, seq: u64, now_ns: u64) {
         self.recorder.on_publish(seq, now_ns);
+    }
+
+    /// Hand the core a prepared parameter change at the cycle boundary (docs/parameters.md).
+    /// Refused while starting or stopped, while the last change is still ramping or blending,
+    /// and if another change was taken since it was checked (`base_version`). Taken: every
+    /// changed axis's settings (a running pipeline decides at its next step whether to ramp,
+    /// [`AxisPipeline::retune`]), the reference (crossfaded from the next frame on; the old
+    /// programme is left in `c.reference`, for the caller to drop off the real-time thread),
+    /// the version +1. The next frame's `seq` is the first computed with it
+    /// ([`ControllerCore::take_param_outcome`]). No allocation, no free. Real-time path.
+    pub fn take_change(&mut self, c: &mut ParamChange) -> Result<u32, ChangeRefused> {
+        let state = self.state();
+        if matches!(state, ControllerState::Starting | ControllerState::Stopped) {
+            return Err(ChangeRefused::State(state));
+        }
+        if c.base_version != self.params.version {
+            return Err(ChangeRefused::Stale {
+                checked: c.base_version,
+                now: self.params.version,
+            });
+        }
+        let left = self.ramp_left();
+        if left > 0 {
+            return Err(ChangeRefused::Ramping(left));
+        }
+        let running = state == ControllerState::Running;
+        apply_change(&mut self.params, &mut self.pipes, running, c);
+        self.journal.events |= JOURNAL_PARAMS;
+        self.journal.param_version = self.params.version;
+        Ok(self.params.version)
+    }
+
+    /// The `[[schedule]]` entries due at frame `seq`, in order (each once). Real-time path.
+    #[inline]
+    fn apply_schedule(&mut self, seq: u64) {
+        while let Some(c) = self.s.schedule.get(self.params.next_scheduled)
+            && c.at_seq <= seq
+        {
+            let i = self.params.next_scheduled;
+            self.params.next_scheduled += 1;
+            let running = self.supervisor.state() == ControllerState::Running;
+            apply_change(
+                &mut self.params,
+                &mut self.pipes,
+                running,
+                &mut self.s.schedule[i],
+            );
+        }
+    }
+
+    /// The version of the parameter set in force (0: as started). Real-time path.
+    pub fn param_version(&self) -> u32 {
+        self.params.version
+    }
+
+    /// Scheduled changes still to come. Real-time path.
+    pub fn schedule_left(&self) -> usize {
+        self.s.schedule.len() - self.params.next_scheduled
+    }
+
+    /// Once per change taken, after the first frame computed with it. Real-time path.
+    pub fn take_param_outcome(&mut self) -> Option<ParamOutcome> {
+        self.params.outcome.take()
+    }
+
+    /// Samples left in the ramps and the reference crossfade of the last change. Real-time
+    /// path.
+    pub fn ramp_left(&self) -> u64 {
+        let lp = &self.params;
+        let blend = if lp.blend_pending {
+            u64::MAX
+        } else {
+            lp.reference.blend_left(lp.last_seq + 1)
+        };
+        self.pipes
+            .iter()
+            .flatten()
+            .map(AxisPipeline::ramp_left)
+            .fold(blend, u64::max)
     }
 
     /// Replay with other settings: the command the rig applied over the last period, per axis,
