@@ -62,6 +62,8 @@ pub mod exit {
     pub const INPUT_TIMEOUT: u8 = crate::process::controller::EXIT_LOCKSTEP_TIMEOUT;
     /// `demo`, `soak`, `udp-demo`: the run ended, but its verdict is bad (outputs written).
     pub const BAD_VERDICT: u8 = 5;
+    /// `param set` / `param get`: the controller refused the request (the reason printed).
+    pub const REFUSED: u8 = 6;
     /// Bad arguments (`EX_USAGE` of sysexits.h).
     pub const USAGE: u8 = 64;
     /// Unusable input data, e.g. a replayed log's rows (`EX_DATAERR` of sysexits.h).
@@ -108,6 +110,9 @@ pub enum CliError {
     /// [`exit::BAD_VERDICT`].
     #[error("{0}")]
     BadVerdict(String),
+    /// The controller refused a parameter request: exit [`exit::REFUSED`].
+    #[error("{0}")]
+    Refused(String),
     /// An orchestrating command a stop signal ended after stopping its children and writing
     /// what there was: exit 128 + the signal's number ([`interrupted_status`]).
     #[error("{what}")]
@@ -141,6 +146,7 @@ impl CliError {
             CliError::Unfit { .. } => exit::UNFIT,
             CliError::InputTimeout(_) => exit::INPUT_TIMEOUT,
             CliError::BadVerdict(_) => exit::BAD_VERDICT,
+            CliError::Refused(_) => exit::REFUSED,
             CliError::Interrupted { signal, .. } => interrupted_status(*signal),
             CliError::Context { .. } | CliError::Runtime(_) => exit::RUNTIME,
         }
@@ -181,6 +187,7 @@ runtime_errors!(
     crate::orchestrate::soak::SoakError,
     crate::process::controller::ControllerError,
     crate::process::operator::OperatorError,
+    crate::process::param_client::ParamClientError,
     crate::process::plant::PlantError,
     crate::rt::check::CheckRtError,
 );

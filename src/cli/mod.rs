@@ -13,6 +13,7 @@ pub mod error;
 pub mod export;
 pub mod nodes;
 pub mod operator;
+pub mod param;
 pub mod orchestrate;
 pub mod plan;
 pub mod record;
@@ -113,6 +114,10 @@ pub enum Command {
     Stop(operator::OperatorArgs),
     /// Print a running controller's state and counters.
     Status(operator::OperatorArgs),
+    /// A running controller's parameters: list, get, and change them while it runs
+    /// (docs/parameters.md).
+    #[command(subcommand)]
+    Param(param::ParamCommand),
     /// The UDP bridge to a rig's driver, in the plant's place on iceoryx2 (docs/wire-udp.md).
     Bridge(bridge::BridgeArgs),
     /// The driver end of the UDP protocol around the simulated P1 rig (for the bridge).
@@ -199,6 +204,7 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::Rearm(a) => operator::run(&a, Some(crate::ipc::wire::ControlRequest::Rearm)),
         Command::Stop(a) => operator::run(&a, Some(crate::ipc::wire::ControlRequest::Stop)),
         Command::Status(a) => operator::run(&a, None),
+        Command::Param(c) => param::run(&c),
         Command::Bridge(a) => bridge::bridge(&a),
         Command::FakeDriver(a) => bridge::fake_driver(&a),
         Command::UdpDemo(a) => bridge::udp_demo(&a),

@@ -7,6 +7,7 @@ pub use super::plan::MAX_TRACE_ROWS;
 pub use super::plan::TRACE_ROWS_LIMIT;
 use super::plan::{self, Overrides};
 use super::{CliError, Context, load_closed_loop, parse_duration, parse_fault, stop_flag};
+use crate::process::controller::params::{self, ParamShared, ParamStart};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::faults::FaultSpec;
@@ -161,10 +162,31 @@ pub fn controller(a: &ControllerArgs) -> Result<(), CliError> {
         None => None,
     };
     let mut c = plan::controller(&cfg, &base, a.process.trace_rows)?;
+    // The parameter thread starts before the loop's thread is pinned, so it is not pinned.
+    let file = a
+        .process
+        .config
+        .clone()
+        .unwrap_or_else(|| std::path::PathBuf::from("config/rig.toml (embedded)"));
+    let params = match ParamStart::for_config(&cfg, &file, &base) {
+        Ok(start) => {
+            let shared = std::sync::Arc::new(ParamShared::default());
+            c.with_params(std::sync::Arc::clone(&shared));
+            Some(params::spawn(cfg.run_ipc(), start, shared))
+        }
+        Err(e) => {
+            eprintln!("warning: no live parameters: {e}");
+            None
+        }
+    };
     for w in c.setup_rt()? {
         eprintln!("warning: {w}");
     }
-    let summary = c.run(&cfg.run_ipc(), &stop, u64::MAX)?;
+    let ran = c.run(&cfg.run_ipc(), &stop, u64::MAX);
+    if let Some(p) = params {
+        p.stop();
+    }
+    let summary = ran?;
     c.write_outputs(&summary, &a.out)?;
     if let Some(k) = recorder.as_mut() {
         k.wait_or_stop(crate::orchestrate::children::RECORDER_PATIENCE);

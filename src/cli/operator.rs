@@ -33,7 +33,7 @@ pub struct OperatorArgs {
 
 impl OperatorArgs {
     /// The controller's `ipc` settings.
-    fn ipc(&self) -> Result<IpcConfig, CliError> {
+    pub(super) fn ipc(&self) -> Result<IpcConfig, CliError> {
         let (cfg, _) = load_closed_loop(self.config.as_deref())?;
         let mut ipc = cfg.ipc;
         if let Some(p) = &self.prefix {

@@ -676,6 +676,14 @@ impl LiveConfig {
         &self,
         schedule: &[ScheduledChange],
     ) -> Result<Vec<ParamChange>, (String, String)> {
+        self.after_schedule(schedule).map(|(c, _)| c)
+    }
+
+    /// [`LiveConfig::schedule`] and the set in force once every entry is taken.
+    pub fn after_schedule(
+        &self,
+        schedule: &[ScheduledChange],
+    ) -> Result<(Vec<ParamChange>, LiveConfig), (String, String)> {
         let mut set = self.clone();
         let mut out = Vec::new();
         for (i, s) in schedule.iter().enumerate() {
@@ -711,7 +719,7 @@ impl LiveConfig {
             change.base_version = v - 1;
             out.push(change);
         }
-        Ok(out)
+        Ok((out, set))
     }
 }
 

@@ -14,6 +14,7 @@
 //! Python) and use the same service prefix and root path ([`IpcConfig`]).
 
 pub mod answer;
+pub mod param;
 pub mod qos;
 pub mod root;
 pub mod service_table;

@@ -94,6 +94,45 @@ pub const CONTROL: PubSubQos = PubSubQos {
     publisher_max_loans: 1,
 };
 
+/// QoS of the parameter change log (`{prefix}/param_log`, controller → recorders): one
+/// publisher (the controller's parameter thread), a queue of 64 changes per recorder and a
+/// history of 8 for a recorder that attaches late; oldest dropped (never blocks).
+pub const PARAM_LOG: PubSubQos = PubSubQos {
+    history_size: 8,
+    subscriber_buffer: 64,
+    safe_overflow: true,
+    max_publishers: 1,
+    max_subscribers: 4,
+    max_nodes: 20,
+    publisher_max_loans: 1,
+};
+
+/// Limits of the parameter service (`{prefix}/param`, request-response), requested identically
+/// by both sides: one server (the controller), up to 8 clients with 2 requests in flight each,
+/// and room for the 32 responses of a `list`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RequestResponseQos {
+    /// Servers the service admits.
+    pub max_servers: usize,
+    /// Clients the service admits.
+    pub max_clients: usize,
+    /// Nodes that may open the service at once.
+    pub max_nodes: usize,
+    /// Requests one client may have in flight.
+    pub max_active_requests_per_client: usize,
+    /// Responses one pending request buffers.
+    pub max_response_buffer_size: usize,
+}
+
+/// [`RequestResponseQos`] of the parameter service.
+pub const PARAM: RequestResponseQos = RequestResponseQos {
+    max_servers: 1,
+    max_clients: 8,
+    max_nodes: 20,
+    max_active_requests_per_client: 2,
+    max_response_buffer_size: 32,
+};
+
 /// Limits of the two event services, requested identically by both sides.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct EventQos {

@@ -4,7 +4,8 @@
 use serde::Serialize;
 
 use super::qos::{
-    CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, RECORD_ACK, STATUS, telemetry_qos,
+    CONTROL, EVENT, EventQos, LATEST_VALUE, PARAM, PARAM_LOG, PubSubQos, RECORD_ACK,
+    RequestResponseQos, STATUS, telemetry_qos,
 };
 use super::services::{Endpoint, IpcConfig};
 
@@ -37,9 +38,9 @@ pub struct UserHeader {
 pub struct ServiceEntry {
     /// `{prefix}/` + this.
     pub suffix: &'static str,
-    /// `publish_subscribe` or `event`.
+    /// `publish_subscribe`, `request_response` or `event`.
     pub kind: &'static str,
-    /// The payload's wire type (empty for an event).
+    /// The payload's wire type (empty for an event; `Request/Response` for request-response).
     pub payload: &'static str,
     /// What both sides request.
     pub qos: ServiceQos,
@@ -66,6 +67,19 @@ pub enum ServiceQos {
         /// [`PubSubQos::publisher_max_loans`].
         publisher_max_loaned_samples: usize,
     },
+    /// A request-response service.
+    RequestResponse {
+        /// [`RequestResponseQos::max_servers`].
+        max_servers: usize,
+        /// [`RequestResponseQos::max_clients`].
+        max_clients: usize,
+        /// [`RequestResponseQos::max_nodes`].
+        max_nodes: usize,
+        /// [`RequestResponseQos::max_active_requests_per_client`].
+        max_active_requests_per_client: usize,
+        /// [`RequestResponseQos::max_response_buffer_size`].
+        max_response_buffer_size: usize,
+    },
     /// An event service.
     Event {
         /// [`EventQos::max_notifiers`].
@@ -87,6 +101,18 @@ impl From<PubSubQos> for ServiceQos {
             max_subscribers: q.max_subscribers,
             max_nodes: q.max_nodes,
             publisher_max_loaned_samples: q.publisher_max_loans,
+        }
+    }
+}
+
+impl From<RequestResponseQos> for ServiceQos {
+    fn from(q: RequestResponseQos) -> Self {
+        ServiceQos::RequestResponse {
+            max_servers: q.max_servers,
+            max_clients: q.max_clients,
+            max_nodes: q.max_nodes,
+            max_active_requests_per_client: q.max_active_requests_per_client,
+            max_response_buffer_size: q.max_response_buffer_size,
         }
     }
 }
@@ -123,6 +149,12 @@ pub fn service_table() -> ServiceTable {
                 }
                 Endpoint::Plant => pubsub("PlantFrame", telemetry_qos(defaults.telemetry_buffer)),
                 Endpoint::RecordAck => pubsub("RecorderAck", RECORD_ACK),
+                Endpoint::Param => (
+                    "request_response",
+                    "ParamRequest/ParamResponse",
+                    PARAM.into(),
+                ),
+                Endpoint::ParamLog => pubsub("ParamLog", PARAM_LOG),
                 Endpoint::SensorReady | Endpoint::CommandReady => ("event", "", EVENT.into()),
             };
             ServiceEntry {

@@ -98,9 +98,10 @@ use super::qos::{
 pub use super::root::RootCheck;
 use super::root::{self, RootError};
 use super::sys::Readable;
+use super::qos::PARAM_LOG;
 use super::wire::{
-    CommandFrame, ControlFrame, JournalFrame, PlantFrame, RecorderAck, SensorFrame, StatusFrame,
-    TelemetryFrame,
+    CommandFrame, ControlFrame, JournalFrame, ParamLog, PlantFrame, RecorderAck, SensorFrame,
+    StatusFrame, TelemetryFrame,
 };
 
 /// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
@@ -159,7 +160,7 @@ pub enum IpcConfigError {
     ZeroTelemetryBuffer,
 }
 
-/// The seven services of one ehactl run.
+/// The services of one ehactl run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Endpoint {
     /// Sensor frames, plant/bridge → controller.
@@ -182,11 +183,15 @@ pub enum Endpoint {
     Plant,
     /// The recorder's acknowledgements, recorder → controller.
     RecordAck,
+    /// The parameter service (request-response), tools → controller → tools.
+    Param,
+    /// Parameter changes as taken, controller → recorders.
+    ParamLog,
 }
 
 impl Endpoint {
     /// All endpoints.
-    pub const ALL: [Endpoint; 10] = [
+    pub const ALL: [Endpoint; 12] = [
         Endpoint::Sensor,
         Endpoint::Command,
         Endpoint::Telemetry,
@@ -197,6 +202,8 @@ impl Endpoint {
         Endpoint::Journal,
         Endpoint::Plant,
         Endpoint::RecordAck,
+        Endpoint::Param,
+        Endpoint::ParamLog,
     ];
 
     /// The part of the service name after `{prefix}/`.
@@ -212,6 +219,8 @@ impl Endpoint {
             Endpoint::Journal => "journal",
             Endpoint::Plant => "plant",
             Endpoint::RecordAck => "record_ack",
+            Endpoint::Param => "param",
+            Endpoint::ParamLog => "param_log",
         }
     }
 }
@@ -530,7 +539,7 @@ pub enum ListenerOpenError {
 }
 
 /// A service name that [`IpcConfig::validate`] has accepted.
-fn checked_name(
+pub(super) fn checked_name(
     cfg: &IpcConfig,
     endpoint: Endpoint,
 ) -> Result<(String, ServiceName), IpcConfigError> {
@@ -640,6 +649,22 @@ fn listener<S: Service>(
         .listener_builder()
         .create()
         .map_err(|source| ListenerOpenError::Port { service, source })
+}
+
+/// The parameter change log's publisher (the controller's parameter thread), [`PARAM_LOG`] QoS.
+pub fn param_log_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, ParamLog, ()>, PublisherOpenError> {
+    publisher(node, cfg, Endpoint::ParamLog, &PARAM_LOG, None)
+}
+
+/// A parameter change log subscriber (recorder side), [`PARAM_LOG`] QoS.
+pub fn param_log_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, ParamLog, ()>, SubscriberOpenError> {
+    subscriber(node, cfg, Endpoint::ParamLog, &PARAM_LOG, None)
 }
 
 /// The sensor publisher (plant/bridge side), [`LATEST_VALUE`] QoS.

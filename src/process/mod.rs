@@ -15,4 +15,5 @@
 
 pub mod controller;
 pub mod operator;
+pub mod param_client;
 pub mod plant;

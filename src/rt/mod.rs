@@ -20,8 +20,12 @@
 //! threads (`sched_rt_runtime_us`), and a `SCHED_FIFO` thread that keeps spinning is stopped
 //! for ~50 ms every second.
 //!
-//! Only this module and `ipc` touch the OS; every `unsafe` block of this module is in one
-//! file, each with a `// SAFETY:` note.
+//! * [`handoff::Handoff`] hands a boxed value (a prepared parameter change) to the real-time
+//!   thread and back without a lock, an allocation or a free on that thread.
+//!
+//! Only this module and `ipc` touch the OS; every `unsafe` block of this module is in `sys`
+//! (the system calls) or `handoff` (the boxes moved by atomic swaps), each with a `// SAFETY:`
+//! note.
 
 // `setup`: the thread and process setup, its configuration and report; `clock`: the clock
 // and the ticker; `procfs`: the `/proc` and `/sys` readers; `sys`: the system calls (every
@@ -29,6 +33,7 @@
 // orchestrating process catches; `check`: `ehactl check-rt`.
 pub mod check;
 mod clock;
+pub mod handoff;
 mod procfs;
 mod setup;
 mod signals;

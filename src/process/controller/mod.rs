@@ -65,6 +65,7 @@
 //! [`ControllerSummary::loans`] counts.
 
 pub mod core;
+pub mod params;
 pub mod recording;
 
 use std::path::Path;
@@ -300,6 +301,8 @@ pub struct Controller {
     journal_sent: u64,
     /// Lockstep: time spent waiting for the recorder \[ns\].
     recording_waited_ns: u64,
+    /// The parameter thread's handoff, if live parameters are served.
+    params: Option<std::sync::Arc<params::ParamShared>>,
 }
 
 impl Controller {
@@ -332,7 +335,14 @@ impl Controller {
             state_at_finish: None,
             journal_sent: 0,
             recording_waited_ns: 0,
+            params: None,
         }
+    }
+
+    /// Serve live parameters through `shared` (the parameter thread's other end,
+    /// [`params::spawn`]). Before the loop.
+    pub fn with_params(&mut self, shared: std::sync::Arc<params::ParamShared>) {
+        self.params = Some(shared);
     }
 
     /// Pin and prioritise the calling thread (`[realtime.controller]`); returns the warnings.
@@ -439,18 +449,25 @@ impl Controller {
         Ok(())
     }
 
-    /// Act on every operator request queued in the control service. Real-time path.
+    /// Act on every operator request queued in the control service, and take a prepared
+    /// parameter change if the parameter thread offers one. Real-time path.
     #[inline]
     fn poll_requests(&mut self, ports: &Ports) {
         let core = &mut self.core;
         let _ = services::receive_each(&ports.control, |r: &ControlFrame| {
             core.on_request(r);
         });
+        if let Some(p) = &self.params {
+            p.take(&mut self.core);
+        }
     }
 
     /// The cycle is over: count it, and publish a status frame if one is due. Real-time path.
     #[inline]
     fn end_cycle(&mut self, ports: &Ports) {
+        if let Some(p) = &self.params {
+            p.after_cycle(&mut self.core);
+        }
         if self.core.end_cycle() {
             self.publish_status(ports);
         }
