@@ -201,9 +201,9 @@ fn wire_type_names_sizes_and_alignments_reach_the_service() {
         assert_eq!(details.type_name().to_string(), name);
         assert_eq!((details.size(), details.alignment()), (size, 8));
     };
-    check(Endpoint::Sensor, "ehactl.SensorFrame.v2", 152);
-    check(Endpoint::Command, "ehactl.CommandFrame.v2", 80);
-    check(Endpoint::Telemetry, "ehactl.TelemetryFrame.v2", 728);
+    check(Endpoint::Sensor, "ehactl.SensorFrame.v3", 152);
+    check(Endpoint::Command, "ehactl.CommandFrame.v3", 80);
+    check(Endpoint::Telemetry, "ehactl.TelemetryFrame.v3", 736);
 }
 
 #[test]
