@@ -149,10 +149,10 @@ pub struct ClosedLoopConfig {
     pub bridge: Option<super::bridge::BridgeConfig>,
     /// How changes while running are applied (docs/parameters.md).
     #[serde(default)]
-    pub live: super::live::LiveSettings,
+    pub live: super::schedule::LiveSettings,
     /// Changes at given times (`[[schedule]]`), applied as a live `set` would be.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub schedule: Vec<super::live::ScheduledChange>,
+    pub schedule: Vec<super::schedule::ScheduledChange>,
 }
 
 /// `[run]`'s keys (closed loop).
@@ -781,7 +781,7 @@ impl Validate for ClosedLoopConfig {
         self.live.validate(&mut v.scope("live"));
         for (i, c) in self.schedule.iter().enumerate() {
             let mut v = v.scope(&format!("schedule[{i}]"));
-            check_section(&mut v, super::live::SCHEDULE_PARAMS, c);
+            check_section(&mut v, super::schedule::SCHEDULE_PARAMS, c);
             v.check(
                 "at_s",
                 c.at_s <= r.duration_s,
@@ -836,12 +836,7 @@ impl Validate for ClosedLoopConfig {
         }
         // The schedule, checked as `ehactl param set` checks a change (the reference it may
         // rebuild can name a file).
-        if !self.schedule.is_empty()
-            && let Ok(live) = super::live::LiveConfig::new(self, Path::new(""), base_dir)
-            && let Err((key, msg)) = live.schedule(&self.schedule)
-        {
-            v.check(&key, false, msg);
-        }
+        super::check_schedule(self, base_dir, v);
         // The bridge's and the fake driver's MAC key file, by the rules they load it with.
         if let Some(f) = self.bridge.as_ref().and_then(|b| b.mac_key_file.as_ref()) {
             let key = super::mac_key::read_key(&base_dir.join(f));

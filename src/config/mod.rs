@@ -27,6 +27,7 @@ pub mod realtime;
 pub mod record;
 pub mod reference;
 pub mod runtime;
+pub mod schedule;
 pub mod sections;
 
 pub use error::{ConfigError, ConfigErrors, LoadError, Scoped, Validator};
@@ -50,6 +51,20 @@ pub trait Validate {
     /// Record every rule that needs the files the config names (read relative to `base_dir`,
     /// the config file's folder), e.g. a reference table. Only [`load`] runs it.
     fn validate_files(&self, _base_dir: &Path, _v: &mut Scoped<'_>) {}
+}
+
+/// The `[[schedule]]` of `cfg`, checked as `ehactl param set` checks a change (the reference it
+/// may rebuild can name a file relative to `base_dir`); from
+/// [`ClosedLoopConfig`]'s `validate_files`.
+pub fn check_schedule(cfg: &ClosedLoopConfig, base_dir: &Path, v: &mut Scoped<'_>) {
+    if cfg.schedule.is_empty() {
+        return;
+    }
+    if let Ok(live) = live::LiveConfig::new(cfg, Path::new(""), base_dir)
+        && let Err((key, msg)) = live.schedule(&cfg.schedule)
+    {
+        v.check(&key, false, msg);
+    }
 }
 
 /// Parse and validate a config of type `T` from its source text.

@@ -51,7 +51,7 @@ pub fn sections() -> Vec<Section> {
     all.extend_from_slice(super::realtime::SECTIONS);
     all.extend_from_slice(super::runtime::SECTIONS);
     all.extend_from_slice(super::record::SECTIONS);
-    all.extend_from_slice(super::live::SECTIONS);
+    all.extend_from_slice(super::schedule::SECTIONS);
     all.extend_from_slice(super::bridge::SECTIONS);
     all.extend_from_slice(super::manipulator::SECTIONS);
     all
