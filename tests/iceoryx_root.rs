@@ -428,12 +428,17 @@ fn a_segment_left_empty_and_a_tag_left_unfinished_by_killed_starts_do_not_stop_t
     // What a start killed between creating a service's dynamic config and sizing it leaves:
     // the segment, 0 bytes long, still in its creation mode (write-only). iceoryx2 0.10 waits
     // for it to get a size without end, so the clean-up of the dead controller hung.
+    // One of the loop's own services (the controller process has a second node, its
+    // parameter thread's, with services of its own).
     let service = std::fs::read_dir(root.join("services"))
         .unwrap()
         .flatten()
         .map(|e| e.path())
-        .find(|p| p.extension().is_some_and(|x| x == "service"))
-        .expect("the dead controller's services");
+        .find(|p| {
+            p.extension().is_some_and(|x| x == "service")
+                && std::fs::read_to_string(p).is_ok_and(|t| t.contains("/sensor\""))
+        })
+        .expect("the dead controller's sensor service");
     let id = service_id(&std::fs::read_to_string(&service).unwrap());
     let segment = std::fs::read_dir("/dev/shm")
         .unwrap()

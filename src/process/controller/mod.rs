@@ -395,6 +395,9 @@ impl Controller {
         max_cycles: u64,
     ) -> Result<ControllerSummary, ControllerError> {
         let ports = Self::connect(ipc)?;
+        if let Some(p) = &self.params {
+            p.set_ready();
+        }
         let ran = self.run_with(&ports, stop, max_cycles);
         self.finish(&ports);
         ran.map(|_| self.summary())

@@ -45,6 +45,9 @@ pub struct ParamShared {
     handoff: Handoff<ParamOffer>,
     version: AtomicU32,
     schedule_left: AtomicU32,
+    /// The loop's node and ports are up: the thread creates its own node only then, so the
+    /// two never clean the iceoryx2 root of dead processes' leftovers at the same time.
+    ready: AtomicBool,
 }
 
 impl Default for ParamShared {
@@ -53,11 +56,17 @@ impl Default for ParamShared {
             handoff: Handoff::new(),
             version: AtomicU32::new(0),
             schedule_left: AtomicU32::new(0),
+            ready: AtomicBool::new(false),
         }
     }
 }
 
 impl ParamShared {
+    /// The loop's ports are open (after `Controller::connect`); not real-time.
+    pub fn set_ready(&self) {
+        self.ready.store(true, Ordering::Release);
+    }
+
     /// At the cycle boundary: give the core an offered change, if any, and hand the box back
     /// (no allocation, no free). Real-time path.
     #[inline]
@@ -147,6 +156,12 @@ fn serve(
     shared: &ParamShared,
     done: &AtomicBool,
 ) -> Result<(), String> {
+    while !shared.ready.load(Ordering::Acquire) {
+        if done.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let node = services::create_node(ipc, "controller-params").map_err(|e| e.to_string())?;
     let server = param::param_server(&node, ipc).map_err(|e| e.to_string())?;
     let log = services::param_log_publisher(&node, ipc).map_err(|e| e.to_string())?;
