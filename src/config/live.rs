@@ -447,6 +447,9 @@ impl LiveConfig {
         let mut observer = self.observer;
         let mut smc = self.smc;
         let mut new_reference = None;
+        // A view equal to one already read back (every axis's, until one is changed alone)
+        // is read back once.
+        let mut read: Vec<(usize, ClosedLoopConfig)> = Vec::new();
         for (i, view) in views.iter().enumerate() {
             let is_axis = i > 0;
             if is_axis && axes_changed & (1 << (i - 1)) == 0 && !reference {
@@ -456,7 +459,14 @@ impl LiveConfig {
                 // The shared view is checked through the axes it feeds.
                 continue;
             }
-            let cfg = read_back(view)?;
+            let cfg = match read.iter().find(|(j, _)| views[*j] == *view) {
+                Some((_, c)) => c.clone(),
+                None => {
+                    let c = read_back(view)?;
+                    read.push((i, c.clone()));
+                    c
+                }
+            };
             if is_axis {
                 observer[i - 1] = cfg.observer_params().ok_or_else(|| {
                     Refused::new(ParamRefusal::CrossField, "the [observer] section is gone")
