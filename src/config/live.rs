@@ -818,3 +818,6 @@ fn push_entry(out: &mut Vec<Entry>, axis: Option<usize>, key: &str, v: &toml::Va
     out.push(e);
 }
 
+
+#[cfg(test)]
+mod tests;
