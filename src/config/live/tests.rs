@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 
 use super::*;
-use crate::config::closed_loop::ClosedLoopConfig;
 use crate::control::smc::BoundaryLayer;
 
 /// `config/rig.toml`, the config the controller embeds.
@@ -15,7 +14,7 @@ fn config_dir() -> PathBuf {
 }
 
 fn rig() -> ClosedLoopConfig {
-    crate::config::from_str(Path::new("rig.toml"), RIG).expect("config/rig.toml loads")
+    super::super::from_str(Path::new("rig.toml"), RIG).expect("config/rig.toml loads")
 }
 
 fn live() -> LiveConfig {
