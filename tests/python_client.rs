@@ -2,7 +2,8 @@
 //! QoS against `ehactl wire-layout --json`, and its driver closing the loop with the real
 //! `ehactl controller --mode lockstep` over iceoryx2, with Python creating the services in
 //! one test and Rust in the other. Needs `python3` with `pip install iceoryx2==0.10.0`; fails
-//! (never skips) without it. No timing is asserted; the time limits only catch hangs.
+//! (never skips) without it. The parameter client runs against a real `ehactl demo`. No timing
+//! is asserted; the time limits only catch hangs.
 
 mod common;
 
@@ -374,5 +375,91 @@ fn the_controller_opens_services_that_python_peers_created() {
             .iter()
             .any(|r| r["command"]["state"] == "Running" && r["telemetry"]["compute_us"].is_object()),
         "no report with a Running state and latency figures: {reports:?}"
+    );
+}
+
+/// The Python parameter client (`ehactl_client.params`, iceoryx2 request-response) against a
+/// real `ehactl demo` (timer mode, its controller serving `{prefix}/param`): `list` finds K
+/// live with its unit and range, `get` reads it, `set` changes it (accepted, version 1, the
+/// first sample computed with it named), an out-of-range value and a key that may not change
+/// while running are refused with their classes; then the status frame Python reads shows
+/// version 1 and one change, and every telemetry frame from the first sample on carries
+/// version 1 (every earlier one 0).
+#[test]
+fn the_python_param_client_lists_gets_and_sets_on_a_running_controller() {
+    require_iceoryx2();
+    let dir = common::scratch("py-params");
+    let mut demo = Proc::spawn(
+        "demo",
+        Command::new(env!("CARGO_BIN_EXE_ehactl")).args([
+            "demo",
+            "--duration",
+            "10s",
+            "--no-record",
+            "--out",
+            "demo",
+        ]),
+        &dir,
+    );
+    let line = demo.wait_for(" prefix ");
+    let p = line
+        .split(" prefix ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no prefix in {line:?}"))
+        .to_owned();
+    let script = client_dir().join("tests/live_param_session.py");
+    let session = Proc::spawn(
+        "param-session",
+        Command::new(python())
+            .arg(script)
+            .args(["--prefix", &p, "--timeout", "60"]),
+        &dir,
+    );
+    let (status, lines, err) = session.finish();
+    ok(status, "the Python parameter session", &err);
+    let s = json_line(&lines, "param session");
+
+    let k = &s["list"]["k"];
+    assert_eq!(s["list"]["kind"], "done", "{s}");
+    assert_eq!(k["live"], true, "{s}");
+    assert_eq!(k["unit"], "1/s", "{s}");
+    assert_eq!(k["range"], "[0, 1e7]", "{s}");
+    assert_eq!(s["list"]["law"]["live"], false, "{s}");
+    assert_eq!(s["get"]["k"]["value"], k["value"], "{s}");
+
+    let set = &s["set"];
+    assert_eq!(set["kind"], "accepted", "{s}");
+    assert_eq!(set["version"], 1, "{s}");
+    assert!(set["first_seq"].as_u64().is_some(), "no first_seq: {s}");
+    assert_eq!(set["changes"][0]["key"], "controller.k_per_s", "{s}");
+    assert_eq!(set["changes"][0]["new"], "15.0", "{s}");
+    assert_eq!(s["get_after"]["value"], "15.0", "{s}");
+
+    for (case, class) in [("out_of_range", "out_of_range"), ("not_live", "not_live")] {
+        assert_eq!(s[case]["kind"], "refused", "{case}: {s}");
+        assert_eq!(s[case]["refusal"], class, "{case}: {s}");
+        assert_eq!(
+            s[case]["version"], 1,
+            "{case}: a refusal changes nothing: {s}"
+        );
+        assert!(
+            s[case]["reason"].as_str().is_some_and(|r| !r.is_empty()),
+            "{s}"
+        );
+    }
+
+    assert_eq!(s["status"]["param_version"], 1, "{s}");
+    assert_eq!(s["status"]["param_changes"], 1, "{s}");
+    let t = &s["telemetry"];
+    assert!(t["with_v1"].as_u64().unwrap() > 0, "{s}");
+    assert_eq!(t["wrong"], serde_json::json!([]), "{s}");
+
+    // The demo ends on its own: 0, or 5 if its tracking verdict failed on a loaded machine
+    // (a verdict about the run, not about the parameter service).
+    let (status, _, err) = demo.finish();
+    assert!(
+        matches!(status.code(), Some(0 | 5)),
+        "demo exited {status:?}\nstderr:\n{err}"
     );
 }

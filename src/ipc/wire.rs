@@ -5,6 +5,8 @@
 
 pub use crate::wire::*;
 
+use crate::wire::param::{PARAM_REQUEST_TEXT, PARAM_TEXT, PARAM_WHO};
+
 use iceoryx2::prelude::ZeroCopySend;
 
 /// `ZeroCopySend` for a wire type, with its [`WireType::TYPE_NAME`].
@@ -101,6 +103,16 @@ pub struct WireLayout {
     pub fault_codes: std::collections::BTreeMap<&'static str, u32>,
     /// The [`ControlRequest`] wire values by name.
     pub control_requests: std::collections::BTreeMap<&'static str, u32>,
+    /// The [`ParamOp`] wire values by name.
+    pub param_ops: std::collections::BTreeMap<&'static str, u32>,
+    /// The [`ParamReply`] wire values by name.
+    pub param_replies: std::collections::BTreeMap<&'static str, u32>,
+    /// The [`ParamRefusal`] wire values by [`ParamRefusal::name`].
+    pub param_refusals: std::collections::BTreeMap<&'static str, u32>,
+    /// The [`ParamSource`] wire values by name.
+    pub param_sources: std::collections::BTreeMap<&'static str, u32>,
+    /// The `JOURNAL_*` event bits by name.
+    pub journal_events: std::collections::BTreeMap<&'static str, u32>,
     /// Every wire type, axis types before the frames that hold them.
     pub types: Vec<TypeLayout>,
 }
@@ -320,6 +332,51 @@ pub fn layout_table() -> WireLayout {
                 field!(RecorderAck, t_ack_ns, u64),
             ],
         ),
+        type_layout::<ParamRequest>(
+            "ParamRequest",
+            vec![
+                field!(ParamRequest, layout_version, u32),
+                field!(ParamRequest, op, u32),
+                field!(ParamRequest, request_id, u64),
+                field!(ParamRequest, t_request_ns, u64),
+                field!(ParamRequest, who_len, u32),
+                field!(ParamRequest, text_len, u32),
+                field!(ParamRequest, who, [u8; PARAM_WHO]),
+                field!(ParamRequest, text, [u8; PARAM_REQUEST_TEXT]),
+            ],
+        ),
+        type_layout::<ParamResponse>(
+            "ParamResponse",
+            vec![
+                field!(ParamResponse, layout_version, u32),
+                field!(ParamResponse, kind, u32),
+                field!(ParamResponse, request_id, u64),
+                field!(ParamResponse, refusal, u32),
+                field!(ParamResponse, version, u32),
+                field!(ParamResponse, first_seq, u64),
+                field!(ParamResponse, t_first_ns, u64),
+                field!(ParamResponse, part, u32),
+                field!(ParamResponse, text_len, u32),
+                field!(ParamResponse, text, [u8; PARAM_TEXT]),
+            ],
+        ),
+        type_layout::<ParamLog>(
+            "ParamLog",
+            vec![
+                field!(ParamLog, layout_version, u32),
+                field!(ParamLog, source, u32),
+                field!(ParamLog, version, u32),
+                field!(ParamLog, who_len, u32),
+                field!(ParamLog, first_seq, u64),
+                field!(ParamLog, t_request_ns, u64),
+                field!(ParamLog, t_first_ns, u64),
+                field!(ParamLog, request_id, u64),
+                field!(ParamLog, who, [u8; PARAM_WHO]),
+                field!(ParamLog, text_len, u32),
+                field!(ParamLog, _reserved, u32),
+                field!(ParamLog, text, [u8; PARAM_TEXT]),
+            ],
+        ),
     ];
     WireLayout {
         layout_version: LAYOUT_VERSION,
@@ -337,6 +394,47 @@ pub fn layout_table() -> WireLayout {
         ]
         .into_iter()
         .map(|(n, r)| (n, r as u32))
+        .collect(),
+        param_ops: [
+            ("List", ParamOp::List),
+            ("Get", ParamOp::Get),
+            ("Set", ParamOp::Set),
+        ]
+        .into_iter()
+        .map(|(n, o)| (n, o as u32))
+        .collect(),
+        param_replies: [
+            ("Entries", ParamReply::Entries),
+            ("Accepted", ParamReply::Accepted),
+            ("Refused", ParamReply::Refused),
+            ("Done", ParamReply::Done),
+        ]
+        .into_iter()
+        .map(|(n, r)| (n, r as u32))
+        .collect(),
+        param_refusals: ParamRefusal::ALL
+            .iter()
+            .map(|r| (r.name(), *r as u32))
+            .collect(),
+        param_sources: [
+            ("Request", ParamSource::Request),
+            ("Schedule", ParamSource::Schedule),
+        ]
+        .into_iter()
+        .map(|(n, s)| (n, s as u32))
+        .collect(),
+        journal_events: [
+            ("JOURNAL_CONNECTED", JOURNAL_CONNECTED),
+            ("JOURNAL_FRAME", JOURNAL_FRAME),
+            ("JOURNAL_STALE", JOURNAL_STALE),
+            ("JOURNAL_OVERRUN_CHECKED", JOURNAL_OVERRUN_CHECKED),
+            ("JOURNAL_OVERRAN", JOURNAL_OVERRAN),
+            ("JOURNAL_INPUT_TIMEOUT", JOURNAL_INPUT_TIMEOUT),
+            ("JOURNAL_FINISHED", JOURNAL_FINISHED),
+            ("JOURNAL_REQUESTS_OVERFLOW", JOURNAL_REQUESTS_OVERFLOW),
+            ("JOURNAL_PARAMS", JOURNAL_PARAMS),
+        ]
+        .into_iter()
         .collect(),
         types,
     }
@@ -365,7 +463,10 @@ mod tests {
                 "JournalFrame",
                 "PlantAxis",
                 "PlantFrame",
-                "RecorderAck"
+                "RecorderAck",
+                "ParamRequest",
+                "ParamResponse",
+                "ParamLog"
             ]
         );
         let sizes: Vec<(usize, usize)> = t.types.iter().map(|ty| (ty.size, ty.align)).collect();
@@ -377,13 +478,16 @@ mod tests {
                 (8, 8),
                 (80, 8),
                 (168, 8),
-                (728, 8),
-                (232, 8),
+                (736, 8),
+                (248, 8),
                 (24, 8),
                 (376, 8),
                 (24, 8),
                 (120, 8),
-                (48, 8)
+                (48, 8),
+                (2144, 8),
+                (4144, 8),
+                (4216, 8)
             ]
         );
         for ty in &t.types {

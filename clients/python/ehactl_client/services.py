@@ -12,6 +12,9 @@ service                    payload / kind  QoS (requested identically by every p
 ``{prefix}/journal``       JournalFrame    as telemetry; what the controller's core was given
 ``{prefix}/plant``         PlantFrame      as telemetry; the simulated plant's truth
 ``{prefix}/record_ack``    RecorderAck     history 1, buffer 1, safe overflow, 1 publisher
+``{prefix}/param``         request-        ParamRequest -> ParamResponse; 1 server, 8 clients,
+                           response        2 requests in flight each, 32 responses buffered
+``{prefix}/param_log``     ParamLog        history 8, buffer 64, safe overflow, 1 publisher
 =========================  ==============  ==================================================
 
 Why every setting is spelled out: iceoryx2 refuses an open whose requested limits exceed the
@@ -58,6 +61,8 @@ CONTROL = "control"
 JOURNAL = "journal"
 PLANT = "plant"
 RECORD_ACK = "record_ack"
+PARAM = "param"
+PARAM_LOG = "param_log"
 
 
 class Iceoryx2Unavailable(ImportError):
@@ -153,6 +158,40 @@ CONTROL_QOS = PubSubQos(
 #: ``sensor_ready`` and ``command_ready``.
 EVENT = EventQos(max_notifiers=2, max_listeners=8, max_nodes=20)
 
+
+@dataclasses.dataclass(frozen=True)
+class RequestResponseQos:
+    """Limits of a request-response service, named as in the iceoryx2 builder."""
+
+    max_servers: int
+    max_clients: int
+    max_nodes: int
+    max_active_requests_per_client: int
+    max_response_buffer_size: int
+
+
+#: The parameter service: one server (the controller), up to 8 clients with 2 requests in
+#: flight each, room for the 32 responses of a ``list``.
+PARAM_QOS = RequestResponseQos(
+    max_servers=1,
+    max_clients=8,
+    max_nodes=20,
+    max_active_requests_per_client=2,
+    max_response_buffer_size=32,
+)
+
+#: The parameter change log: one publisher, 64 changes queued per reader, the last 8 for a
+#: reader that attaches late.
+PARAM_LOG_QOS = PubSubQos(
+    history_size=8,
+    subscriber_max_buffer_size=64,
+    enable_safe_overflow=True,
+    max_publishers=1,
+    max_subscribers=4,
+    max_nodes=20,
+    publisher_max_loaned_samples=1,
+)
+
 #: Every service: suffix -> (kind, payload type, QoS). ``tests/test_services.py`` compares
 #: this with the Rust build.
 SERVICES = {
@@ -166,6 +205,8 @@ SERVICES = {
     JOURNAL: ("publish_subscribe", wire.JournalFrame, telemetry_qos()),
     PLANT: ("publish_subscribe", wire.PlantFrame, telemetry_qos()),
     RECORD_ACK: ("publish_subscribe", wire.RecorderAck, LATEST_VALUE),
+    PARAM: ("request_response", (wire.ParamRequest, wire.ParamResponse), PARAM_QOS),
+    PARAM_LOG: ("publish_subscribe", wire.ParamLog, PARAM_LOG_QOS),
 }
 
 T = TypeVar("T", bound=ctypes.Structure)
@@ -269,6 +310,24 @@ class Client:
 
         return self._open(suffix, build)
 
+    def request_response_service(self, suffix: str, request: type, response: type, qos: RequestResponseQos) -> Any:
+        """The request-response service ``{prefix}/{suffix}`` with ``qos``."""
+        iox2 = self.iox2
+        name = iox2.ServiceName.new(service_name(self.prefix, suffix))
+
+        def build() -> Any:
+            return (
+                self.node.service_builder(name)
+                .request_response(request, response)
+                .max_servers(qos.max_servers)
+                .max_clients(qos.max_clients)
+                .max_nodes(qos.max_nodes)
+                .max_active_requests_per_client(qos.max_active_requests_per_client)
+                .max_response_buffer_size(qos.max_response_buffer_size)
+            )
+
+        return self._open(suffix, build)
+
     # -- ports ----------------------------------------------------------------------------
 
     def _publisher(self, suffix: str, payload: Type[T], qos: PubSubQos) -> Any:
@@ -304,6 +363,15 @@ class Client:
     def control_publisher(self) -> Any:
         """A control publisher: send ``wire.ControlFrame`` requests (re-arm, stop)."""
         return self._publisher(CONTROL, wire.ControlFrame, CONTROL_QOS)
+
+    def param_client(self) -> Any:
+        """A client of the parameter service (see :mod:`ehactl_client.params`)."""
+        service = self.request_response_service(PARAM, wire.ParamRequest, wire.ParamResponse, PARAM_QOS)
+        return service.client_builder().create()
+
+    def param_log_subscriber(self) -> Any:
+        """A subscriber of the parameter change log (one ``wire.ParamLog`` per change taken)."""
+        return self._subscriber(PARAM_LOG, wire.ParamLog, PARAM_LOG_QOS)
 
     def sensor_ready_notifier(self) -> Any:
         """The ``sensor_ready`` notifier: notify after each sensor frame (the controller's

@@ -18,7 +18,7 @@ import ctypes
 import enum
 
 #: Value of ``layout_version`` in every frame of this layout.
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 
 #: Axis slots in every frame; ``axis_count`` says how many are used.
 MAX_AXES = 4
@@ -31,7 +31,7 @@ STATUS_SIMULATED = 1 << 1
 STATUS_SENSOR_FAULT = 1 << 2
 #: Sensor status bit: the last sample of a finite run (the controller ends after answering it).
 STATUS_END_OF_RUN = 1 << 3
-#: Every status bit defined (layout versions 1 and 2); the others must be zero.
+#: Every status bit defined (layout versions 1 to 3); the others must be zero.
 STATUS_KNOWN_BITS = (
     STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED | STATUS_SENSOR_FAULT | STATUS_END_OF_RUN
 )
@@ -177,6 +177,8 @@ class TelemetryFrame(ctypes.Structure):
         ("t_wake_ns", ctypes.c_uint64),  # controller wake-up [ns]
         ("t_taken_ns", ctypes.c_uint64),  # sensor frame taken from the service [ns]
         ("t_command_ns", ctypes.c_uint64),  # command published [ns]
+        ("param_version", ctypes.c_uint32),  # parameter set in force for this cycle (0 = start)
+        ("param_changes", ctypes.c_uint32),  # parameter changes taken so far
         ("axes", TelemetryAxis * MAX_AXES),
     ]
 
@@ -257,8 +259,10 @@ class StatusFrame(ctypes.Structure):
         ("wake_late_max_ns", ctypes.c_uint64),
         ("rejections", ctypes.c_uint64 * 9),  # REJECTION_CLASSES
         ("recorder", ctypes.c_uint32),  # RECORDER_STATES
-        ("_reserved", ctypes.c_uint32),
+        ("param_version", ctypes.c_uint32),  # parameter set in force (0 = the start-up one)
         ("journal_dropped", ctypes.c_uint64),
+        ("param_changes", ctypes.c_uint64),  # parameter changes taken so far
+        ("param_ramp_left", ctypes.c_uint64),  # samples the bumpless ramp still blends
     ]
 
     @staticmethod
@@ -293,6 +297,9 @@ JOURNAL_OVERRAN = 1 << 4
 JOURNAL_INPUT_TIMEOUT = 1 << 5
 JOURNAL_FINISHED = 1 << 6
 JOURNAL_REQUESTS_OVERFLOW = 1 << 7
+#: A live parameter change was handed to the core at this step's cycle boundary (before its
+#: frame); ``JournalFrame.param_version`` is its version.
+JOURNAL_PARAMS = 1 << 8
 
 
 class JournalFrame(ctypes.Structure):
@@ -306,7 +313,7 @@ class JournalFrame(ctypes.Structure):
         ("t_wake_ns", ctypes.c_uint64),
         ("t_taken_ns", ctypes.c_uint64),
         ("request_count", ctypes.c_uint32),
-        ("_reserved", ctypes.c_uint32),
+        ("param_version", ctypes.c_uint32),  # the parameter set in force after this step
         ("requests", ControlFrame * 4),
         ("sensor", SensorFrame),
         ("command", CommandFrame),
@@ -366,6 +373,165 @@ class RecorderAck(ctypes.Structure):
         return _type_name("RecorderAck")
 
 
+#: Bytes of a ``ParamRequest``'s text.
+PARAM_REQUEST_TEXT = 2048
+#: Bytes of a ``ParamResponse``'s or a ``ParamLog``'s text.
+PARAM_TEXT = 4096
+#: Bytes of the requester's name.
+PARAM_WHO = 64
+
+
+class ParamOp(enum.IntEnum):
+    """``ParamRequest.op``."""
+
+    LIST = 1
+    GET = 2
+    SET = 3
+
+
+class ParamReply(enum.IntEnum):
+    """``ParamResponse.kind``: ``ENTRIES`` (more follow), then ``DONE``; or one ``ACCEPTED``
+    or ``REFUSED``."""
+
+    ENTRIES = 1
+    ACCEPTED = 2
+    REFUSED = 3
+    DONE = 4
+
+
+class ParamRefusal(enum.IntEnum):
+    """``ParamResponse.refusal``: why a request was refused."""
+
+    NONE = 0
+    MALFORMED = 1
+    UNKNOWN_KEY = 2
+    OUT_OF_RANGE = 3
+    NOT_LIVE = 4
+    CROSS_FIELD = 5
+    STATE_FORBIDS = 6
+
+    @classmethod
+    def describe(cls, value: int) -> str:
+        """The class's name as the Rust side prints it (``out_of_range``), or ``unknown(<v>)``."""
+        try:
+            return cls(value).name.lower()
+        except ValueError:
+            return f"unknown({value})"
+
+
+class ParamSource(enum.IntEnum):
+    """``ParamLog.source``."""
+
+    REQUEST = 1
+    SCHEDULE = 2
+
+
+def _put_text(buf: ctypes.Array, text: str) -> int:
+    """Write ``text`` as UTF-8 into the byte array ``buf`` (cut at a character boundary if
+    too long); returns the length written."""
+    data = text.encode("utf-8")
+    n = min(len(data), len(buf))
+    while n > 0 and n < len(data) and (data[n] & 0xC0) == 0x80:
+        n -= 1
+    ctypes.memset(ctypes.addressof(buf), 0, len(buf))
+    ctypes.memmove(ctypes.addressof(buf), data, n)
+    return n
+
+
+def _text(buf: ctypes.Array, length: int) -> str:
+    """``buf[:length]`` as UTF-8 (invalid bytes replaced); a too-long length is cut."""
+    return bytes(buf)[: min(length, len(buf))].decode("utf-8", errors="replace")
+
+
+class ParamRequest(ctypes.Structure):
+    """A request to the parameter service (``{prefix}/param``, request-response)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("op", ctypes.c_uint32),  # ParamOp
+        ("request_id", ctypes.c_uint64),  # echoed in every response
+        ("t_request_ns", ctypes.c_uint64),  # send instant, CLOCK_MONOTONIC [ns]
+        ("who_len", ctypes.c_uint32),
+        ("text_len", ctypes.c_uint32),
+        ("who", ctypes.c_uint8 * PARAM_WHO),  # who asks (recorded with the change)
+        ("text", ctypes.c_uint8 * PARAM_REQUEST_TEXT),  # [axis.]key=value (set) or key lines
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("ParamRequest")
+
+    @classmethod
+    def new(cls, op: ParamOp, request_id: int, t_request_ns: int, who: str, text: str) -> "ParamRequest":
+        r = cls()
+        r.layout_version = LAYOUT_VERSION
+        r.op = int(op)
+        r.request_id = request_id
+        r.t_request_ns = t_request_ns
+        r.who_len = _put_text(r.who, who)
+        r.text_len = _put_text(r.text, text)
+        return r
+
+    def text_str(self) -> str:
+        return _text(self.text, self.text_len)
+
+    def who_str(self) -> str:
+        return _text(self.who, self.who_len)
+
+
+class ParamResponse(ctypes.Structure):
+    """A response of the parameter service, controller -> client."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("kind", ctypes.c_uint32),  # ParamReply
+        ("request_id", ctypes.c_uint64),  # the request's request_id
+        ("refusal", ctypes.c_uint32),  # ParamRefusal (0 unless REFUSED)
+        ("version", ctypes.c_uint32),  # the active parameter set's version after the request
+        ("first_seq", ctypes.c_uint64),  # ACCEPTED: seq of the first sample computed with it
+        ("t_first_ns", ctypes.c_uint64),  # ACCEPTED: when that sample was taken [ns]
+        ("part", ctypes.c_uint32),  # +1 per response of one request, from 0
+        ("text_len", ctypes.c_uint32),
+        ("text", ctypes.c_uint8 * PARAM_TEXT),  # JSON
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("ParamResponse")
+
+    def text_str(self) -> str:
+        return _text(self.text, self.text_len)
+
+
+class ParamLog(ctypes.Structure):
+    """One parameter change as taken (service ``{prefix}/param_log``, controller -> recorders)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("source", ctypes.c_uint32),  # ParamSource
+        ("version", ctypes.c_uint32),  # the version the change made active
+        ("who_len", ctypes.c_uint32),
+        ("first_seq", ctypes.c_uint64),  # seq of the first sample computed with it
+        ("t_request_ns", ctypes.c_uint64),  # the request's send instant (0: scheduled) [ns]
+        ("t_first_ns", ctypes.c_uint64),  # when that first sample was taken (0: none) [ns]
+        ("request_id", ctypes.c_uint64),  # the request's id (0: scheduled)
+        ("who", ctypes.c_uint8 * PARAM_WHO),
+        ("text_len", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        ("text", ctypes.c_uint8 * PARAM_TEXT),  # JSON {"version","first_seq","changes":[...]}
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("ParamLog")
+
+    def text_str(self) -> str:
+        return _text(self.text, self.text_len)
+
+    def who_str(self) -> str:
+        return _text(self.who, self.who_len)
+
+
 #: Every mirrored wire type, by its Rust name.
 WIRE_TYPES = {
     cls.__name__: cls
@@ -382,6 +548,9 @@ WIRE_TYPES = {
         PlantAxis,
         PlantFrame,
         RecorderAck,
+        ParamRequest,
+        ParamResponse,
+        ParamLog,
     )
 }
 
@@ -393,13 +562,16 @@ PINNED_SIZES = {
     "CommandAxis": 8,
     "CommandFrame": 80,
     "TelemetryAxis": 168,
-    "TelemetryFrame": 728,
-    "StatusFrame": 232,
+    "TelemetryFrame": 736,
+    "StatusFrame": 248,
     "ControlFrame": 24,
     "JournalFrame": 376,
     "PlantAxis": 24,
     "PlantFrame": 120,
     "RecorderAck": 48,
+    "ParamRequest": 2144,
+    "ParamResponse": 4144,
+    "ParamLog": 4216,
 }
 
 for _name, _size in PINNED_SIZES.items():

@@ -69,6 +69,22 @@ class LayoutMatchesRust(unittest.TestCase):
         self.assertEqual(python_faults, self.wire["fault_codes"])
         python_requests = {r.name.capitalize(): int(r) for r in wire.ControlRequest}
         self.assertEqual(python_requests, self.wire["control_requests"])
+        self.assertEqual(
+            {o.name.capitalize(): int(o) for o in wire.ParamOp}, self.wire["param_ops"]
+        )
+        self.assertEqual(
+            {r.name.capitalize(): int(r) for r in wire.ParamReply}, self.wire["param_replies"]
+        )
+        self.assertEqual(
+            {wire.ParamRefusal.describe(r): int(r) for r in wire.ParamRefusal},
+            self.wire["param_refusals"],
+        )
+        self.assertEqual(
+            {s.name.capitalize(): int(s) for s in wire.ParamSource}, self.wire["param_sources"]
+        )
+        for name, value in self.wire["journal_events"].items():
+            with self.subTest(bit=name):
+                self.assertEqual(getattr(wire, name), value)
 
     def test_iceoryx2_sees_the_same_type_names(self) -> None:
         try:
@@ -99,6 +115,19 @@ class Helpers(unittest.TestCase):
             wire.new_sensor_frame(wire.MAX_AXES + 1)
         f = wire.CommandFrame()
         self.assertFalse(wire.is_well_formed(f), "layout_version 0")
+
+    def test_param_text_round_trips_and_is_cut_at_a_character_boundary(self) -> None:
+        r = wire.ParamRequest.new(wire.ParamOp.SET, 7, 9, "me", "controller.k_per_s=15")
+        self.assertEqual(r.text_str(), "controller.k_per_s=15")
+        self.assertEqual(r.who_str(), "me")
+        raw = bytes(r)
+        self.assertEqual(int.from_bytes(raw[0:4], "little"), wire.LAYOUT_VERSION)
+        self.assertEqual(int.from_bytes(raw[4:8], "little"), 3)
+        self.assertEqual(raw[96 : 96 + r.text_len], b"controller.k_per_s=15")
+        # 63 ASCII bytes then a 3-byte character: only the ASCII part fits in 64 bytes.
+        r = wire.ParamRequest.new(wire.ParamOp.GET, 1, 0, "a" * 63 + "\u20ac", "")
+        self.assertEqual(r.who_len, 63)
+        self.assertEqual(r.who_str(), "a" * 63)
 
     def test_state_names(self) -> None:
         self.assertEqual(wire.ControllerState.describe(3), "SafeHold")

@@ -22,7 +22,11 @@ class ServicesMatchRust(unittest.TestCase):
         for suffix, (kind, payload, qos) in services.SERVICES.items():
             with self.subTest(service=suffix):
                 self.assertEqual(rust[suffix]["kind"], kind)
-                self.assertEqual(rust[suffix]["payload"], payload.__name__ if payload else "")
+                if isinstance(payload, tuple):
+                    name = "/".join(t.__name__ for t in payload)
+                else:
+                    name = payload.__name__ if payload else ""
+                self.assertEqual(rust[suffix]["payload"], name)
                 self.assertEqual(rust[suffix]["qos"], dataclasses.asdict(qos))
 
     def test_defaults(self) -> None:
