@@ -1,7 +1,8 @@
 //! The wire types exchanged over iceoryx2: one sensor frame per sample from the
 //! plant or bridge, one command frame per cycle from the controller, one telemetry frame per
-//! cycle for recorders, the controller's status frames for monitors, and operator requests
-//! (control frames) to the controller.
+//! cycle for recorders, the controller's status frames for monitors, operator requests
+//! (control frames) to the controller, and the live-parameter service's requests, responses
+//! and change records ([`param`]).
 //!
 //! Every type is `#[repr(C)]`, made of fixed-width fields only, has **no implicit padding**
 //! (checked at compile time below and by the layout test), and carries an explicit iceoryx2
@@ -45,6 +46,12 @@
 //!   by default) or on an iceoryx2 failure.
 //! * **Operator requests.** [`ControlFrame`]s, read at the cycle boundary (lockstep: at every
 //!   poll, also while idle); see the `ControlFrame` section.
+//! * **Live parameters.** A client sends a [`ParamRequest`] on `{prefix}/param`; the
+//!   controller's parameter thread checks it off the real-time thread and answers with
+//!   [`ParamResponse`]s. An accepted change is taken by the loop at a cycle boundary: the
+//!   answer names the first sensor frame computed with it (`first_seq`), and from that frame on
+//!   telemetry and status carry the new `param_version`; each change taken is published once
+//!   as a [`ParamLog`] on `{prefix}/param_log` and marked in the journal (`JOURNAL_PARAMS`).
 //! * **`sensor_ready`.** Only a controller in `triggered` mode waits on this event (at most
 //!   1 ms, then it looks anyway); a timer-mode controller follows its own clock and a lockstep
 //!   one polls the sensor service, so a lockstep or timer-mode peer need not notify it. A
@@ -117,7 +124,7 @@
 //! are explicit padding, written as zero and ignored on reading. Times are
 //! `CLOCK_MONOTONIC` nanoseconds of the machine both processes run on.
 //!
-//! ## `SensorAxis` — type name `ehactl.SensorAxis.v2`, size 32, align 8
+//! ## `SensorAxis` — type name `ehactl.SensorAxis.v3`, size 32, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
@@ -133,27 +140,27 @@
 //! this axis's reading as invalid), bit 3 [`STATUS_END_OF_RUN`] (the last sample of a finite
 //! run). Other bits are reserved, zero.
 //!
-//! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v2`, size 152, align 8
+//! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v3`, size 152, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per frame |
 //! | 16 | u64 | `t_sample_ns` | sample instant, `CLOCK_MONOTONIC` \[ns\] |
 //! | 24 | `SensorAxis[4]` | `axes` | 4 × 32 bytes (axis `i` at `24 + 32·i`) |
 //!
-//! ## `CommandAxis` — type name `ehactl.CommandAxis.v2`, size 8, align 8
+//! ## `CommandAxis` — type name `ehactl.CommandAxis.v3`, size 8, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
 //! | 0 | f64 | `u_v` | valve command \[V\], saturated |
 //!
-//! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v2`, size 80, align 8
+//! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v3`, size 80, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per command frame published (answers, announcements, `Stopped`) |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers; `u64::MAX` ([`NO_SAMPLE`]) answers none |
@@ -163,7 +170,7 @@
 //! | 44 | u32 | `fault_code` | [`FaultCode`]: 0 in `Running`; otherwise the latched SafeHold reason, or the last one (0 if none) |
 //! | 48 | `CommandAxis[4]` | `axes` | 4 × 8 bytes (axis `i` at `48 + 8·i`) |
 //!
-//! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v2`, size 168, align 8
+//! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v3`, size 168, align 8
 //!
 //! 21 × f64, in this order (offset = 8 × index). Gains `m_*` are in the units of reading A
 //! of the observer (`docs/maths.md`): m/s³, Pa/s², V/s³.
@@ -192,11 +199,11 @@
 //! | 152 | `bias_filtered_v` | low-passed spool-bias estimate `v̂_e0ᶠ` \[V\] |
 //! | 160 | `u_v` | command sent \[V\] |
 //!
-//! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v2`, size 728, align 8
+//! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v3`, size 736, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | +1 per telemetry frame (its own count, not the command's); a reader detects lost frames by gaps |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame used |
@@ -204,9 +211,11 @@
 //! | 32 | u64 | `t_wake_ns` | controller wake-up instant \[ns\] |
 //! | 40 | u64 | `t_taken_ns` | instant the sensor frame was taken from the service \[ns\] |
 //! | 48 | u64 | `t_command_ns` | the cycle's command frame's `t_command_ns` (the same instant) \[ns\] |
-//! | 56 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `56 + 168·i`) |
+//! | 56 | u32 | `param_version` | version of the parameter set this cycle's command was computed with (0 = the start-up set; +1 per live change taken) |
+//! | 60 | u32 | `param_changes` | live parameter changes taken so far (requests and `[[schedule]]` entries) |
+//! | 64 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `64 + 168·i`) |
 //!
-//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v2`, size 232, align 8
+//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v3`, size 248, align 8
 //!
 //! The controller's state and counters, published every `safety.status_every_cycles` cycles,
 //! on every state change, and while idle every status period (latest value: a reader sees
@@ -214,7 +223,7 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
 //! | 4 | u32 | `state` | [`ControllerState`] |
 //! | 8 | u32 | `fault_code` | [`FaultCode`] of the latched SafeHold (or of the last one, once re-armed), 0 = none |
 //! | 12 | u32 | `axis_count` | axes of the last accepted frame |
@@ -236,10 +245,12 @@
 //! | 136 | u64 | `wake_late_max_ns` | largest wake-up lateness (timer mode) \[ns\] |
 //! | 144 | u64\[9\] | `rejections` | refusals per class: layout, non-finite, out of range, duplicate, out of order, jump, time backwards, frozen, flagged by the driver |
 //! | 216 | u32 | `recorder` | [`RecorderState`]: 0 none, 1 recording, 2 behind (dropping), 3 failed (cannot write), 4 lost (no acknowledgement) |
-//! | 220 | u32 | `_reserved` | zero |
+//! | 220 | u32 | `param_version` | version of the parameter set in force (0 = the start-up set) |
 //! | 224 | u64 | `journal_dropped` | journal frames the recorder may lack (published while its queue was full or it was lost) |
+//! | 232 | u64 | `param_changes` | live parameter changes taken so far |
+//! | 240 | u64 | `param_ramp_left` | samples the bumpless ramp of the last change still blends over (0 = the new set alone is in force) |
 //!
-//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v2`, size 24, align 8
+//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v3`, size 24, align 8
 //!
 //! Operator requests to the controller (`ehactl rearm`, `ehactl stop`), read at the cycle
 //! boundary (in lockstep at every poll, idle or not). The controller's queue holds 4 frames
@@ -254,12 +265,12 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
 //! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop (SafeHold, operator stop) |
 //! | 8 | u64 | `request_id` | chosen by the sender; an id among the last 8 acted on is ignored |
 //! | 16 | u64 | `t_request_ns` | send instant \[ns\] |
 //!
-//! ## `JournalFrame` — service `{prefix}/journal`, type name `ehactl.JournalFrame.v2`, size 376, align 8
+//! ## `JournalFrame` — service `{prefix}/journal`, type name `ehactl.JournalFrame.v3`, size 376, align 8
 //!
 //! Everything the controller's core was given in one step of its loop, for recorders: with
 //! these frames in order `ehactl replay` reproduces every command exactly. One frame per step
@@ -271,19 +282,19 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
-//! | 4 | u32 | `events` | bits: 0 connected (Starting → Armed), 1 frame taken, 2 stale cycle, 3 overrun checked, 4 overran, 5 lockstep input timeout, 6 finished (last frame), 7 more requests than fit |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 4 | u32 | `events` | bits: 0 connected (Starting → Armed), 1 frame taken, 2 stale cycle, 3 overrun checked, 4 overran, 5 lockstep input timeout, 6 finished (last frame), 7 more requests than fit, 8 a live parameter change handed to the core at this step's cycle boundary, before its frame ([`JOURNAL_PARAMS`]) |
 //! | 8 | u64 | `seq` | +1 per journal frame, from 0 |
 //! | 16 | u64 | `cycles` | the core's loop cycles after this step |
 //! | 24 | u64 | `t_wake_ns` | wake-up of the step \[ns\] |
 //! | 32 | u64 | `t_taken_ns` | when the sensor frame was taken (or the step ran) \[ns\] |
 //! | 40 | u32 | `request_count` | valid entries of `requests`, 0..=4 |
-//! | 44 | u32 | `_reserved` | zero |
+//! | 44 | u32 | `param_version` | the parameter set's version after this step (with bit 8: the version of the change handed over) |
 //! | 48 | `ControlFrame[4]` | `requests` | operator requests handed to the core in this step, in order (before the frame) |
 //! | 144 | `SensorFrame` | `sensor` | the sensor frame taken, as received (zero without bit 1) |
 //! | 296 | `CommandFrame` | `command` | its answer, as sent (zero without bit 1) |
 //!
-//! ## `PlantFrame` — service `{prefix}/plant`, type name `ehactl.PlantFrame.v2`, size 120, align 8
+//! ## `PlantFrame` — service `{prefix}/plant`, type name `ehactl.PlantFrame.v3`, size 120, align 8
 //!
 //! The simulated plant's truth per period, for recorders (a rig has no such frame). Axis
 //! `PlantAxis` (size 24): `y_true_m` f64 (true position before sensor noise \[m\]),
@@ -292,25 +303,79 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
 //! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
 //! | 8 | u64 | `seq` | the sample's `seq` |
 //! | 16 | u64 | `t_sample_ns` | the sample's `t_sample_ns` \[ns\] |
 //! | 24 | `PlantAxis[4]` | `axes` | 4 × 24 bytes |
 //!
-//! ## `RecorderAck` — service `{prefix}/record_ack`, type name `ehactl.RecorderAck.v2`, size 48, align 8
+//! ## `RecorderAck` — service `{prefix}/record_ack`, type name `ehactl.RecorderAck.v3`, size 48, align 8
 //!
 //! The recorder's acknowledgement (latest value), recorder → controller.
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 2 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
 //! | 4 | u32 | `state` | [`RecorderState`]: 1 recording, 3 failed (cannot write) |
 //! | 8 | u64 | `seq` | newest journal `seq` taken from the queue; `u64::MAX` ([`NO_JOURNAL`]) before the first |
 //! | 16 | u64 | `queue_frames` | the recorder's journal queue \[frames\] |
 //! | 24 | u64 | `gaps` | journal frames found missing |
 //! | 32 | u64 | `ack_seq` | +1 per acknowledgement |
 //! | 40 | u64 | `t_ack_ns` | publish instant \[ns\] |
+//!
+//! ## The parameter service's types
+//!
+//! `{prefix}/param` is an iceoryx2 **request-response** service (request `ParamRequest`,
+//! response `ParamResponse`, no user headers; one server, the controller's parameter thread;
+//! up to 8 clients, 2 requests in flight each, 32 responses buffered per request: both sides
+//! request exactly these limits). `{prefix}/param_log` is publish-subscribe (`ParamLog`,
+//! history 8, buffer 64, one publisher). Text fields are UTF-8 with an explicit length, the
+//! rest of the array zero; see [`param`] and `docs/parameters.md`.
+//!
+//! ### `ParamRequest` — type name `ehactl.ParamRequest.v3`, size 2144, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 (another version is refused `malformed`) |
+//! | 4 | u32 | `op` | [`ParamOp`]: 1 list, 2 get, 3 set |
+//! | 8 | u64 | `request_id` | chosen by the client; echoed in every response |
+//! | 16 | u64 | `t_request_ns` | send instant, `CLOCK_MONOTONIC` \[ns\] |
+//! | 24 | u32 | `who_len` | valid bytes of `who` |
+//! | 28 | u32 | `text_len` | valid bytes of `text` |
+//! | 32 | u8\[64\] | `who` | who asks (`user@host pid N`), recorded with the change |
+//! | 96 | u8\[2048\] | `text` | set: one `[axis.]key=value` per line (TOML values); get: one key per line; list: key prefixes per line, or nothing |
+//!
+//! ### `ParamResponse` — type name `ehactl.ParamResponse.v3`, size 4144, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 4 | u32 | `kind` | [`ParamReply`]: 1 entries (more follow), 2 accepted, 3 refused, 4 done (the last of a list/get) |
+//! | 8 | u64 | `request_id` | the request's `request_id` |
+//! | 16 | u32 | `refusal` | [`ParamRefusal`]: 0 none, 1 malformed, 2 unknown_key, 3 out_of_range, 4 not_live, 5 cross_field, 6 state_forbids |
+//! | 20 | u32 | `version` | the parameter set's version in force after the request |
+//! | 24 | u64 | `first_seq` | accepted: `seq` of the first sensor frame computed with the change ([`NO_SAMPLE`] if none came within 2 s) |
+//! | 32 | u64 | `t_first_ns` | accepted: when that frame was taken \[ns\] (0 if none) |
+//! | 40 | u32 | `part` | +1 per response of one request, from 0 |
+//! | 44 | u32 | `text_len` | valid bytes of `text` |
+//! | 48 | u8\[4096\] | `text` | entries: JSON lines `{"key","unit","range","value","live","ramp_s","doc"}`; done: `{"entries","version"}`; accepted: `{"version","first_seq","changes":[{"key","axis","old","new"}]}`; refused: `{"refusal","reason"}` |
+//!
+//! ### `ParamLog` — service `{prefix}/param_log`, type name `ehactl.ParamLog.v3`, size 4216, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 4 | u32 | `source` | [`ParamSource`]: 1 a `set` request, 2 the config's `[[schedule]]` |
+//! | 8 | u32 | `version` | the version the change made active |
+//! | 12 | u32 | `who_len` | valid bytes of `who` |
+//! | 16 | u64 | `first_seq` | `seq` of the first sensor frame computed with it ([`NO_SAMPLE`] if none) |
+//! | 24 | u64 | `t_request_ns` | the request's send instant (0 for a scheduled change) \[ns\] |
+//! | 32 | u64 | `t_first_ns` | when that first frame was taken (0 if none) \[ns\] |
+//! | 40 | u64 | `request_id` | the request's `request_id` (0 for a scheduled change) |
+//! | 48 | u8\[64\] | `who` | who asked, as the request said |
+//! | 112 | u32 | `text_len` | valid bytes of `text` |
+//! | 116 | u32 | `_reserved` | zero |
+//! | 120 | u8\[4096\] | `text` | JSON `{"version","first_seq","changes":[{"key","axis","old","new"}]}`, values as TOML text |
 //!
 //! ## Python mirror (sketch)
 //!
@@ -326,7 +391,7 @@
 //!                 ("axes", SensorAxis * 4)]
 //!     @staticmethod
 //!     def type_name() -> str:
-//!         return "ehactl.SensorFrame.v2"
+//!         return "ehactl.SensorFrame.v3"
 //! ```
 //!
 //! and check `ctypes.sizeof(SensorFrame) == 152` before opening the service.

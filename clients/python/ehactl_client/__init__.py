@@ -4,6 +4,8 @@
   iceoryx2 needed).
 * :mod:`ehactl_client.services` — service names, QoS, and a :class:`Client` that opens the
   ports the way the Rust processes do (needs ``pip install iceoryx2==0.10.0``).
+* :mod:`ehactl_client.params` — a running controller's live parameters: ``list``, ``get``,
+  ``set`` over the request-response service ``{prefix}/param`` (needs iceoryx2).
 """
 
 from .wire import (
