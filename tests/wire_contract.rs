@@ -361,3 +361,108 @@ fn a_lockstep_controller_without_frames_ends_in_sensor_stale_and_writes_its_outp
     // Announced: Armed, SafeHold, then Stopped.
     assert_eq!(s["commands_sent"], 3, "{s}");
 }
+
+/// The parameter service's contract (the module docs of `ehactl::wire`, "Live parameters"):
+/// a `set` is answered `Accepted` with version 1 and the `seq` of the first sensor frame
+/// computed with it; telemetry frames before that frame carry `param_version` 0, from it on 1;
+/// the status frame shows version 1 and one change; the change log has one record of it; a
+/// request of another layout version is refused `malformed` and changes nothing.
+#[test]
+fn a_live_parameter_change_is_answered_with_its_first_sample_and_marked_in_every_frame() {
+    use ehactl::ipc::param;
+    use ehactl::process::param_client;
+    use ehactl::wire::{ParamOp, ParamRefusal, ParamReply, ParamRequest, ParamSource};
+
+    let _s = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = common::scratch("wire-contract-params");
+    let cfg = config(&dir, "[realtime]\nlockstep_timeout_s = 60\n");
+    let prefix = format!("ehactl-wire-params-{}", std::process::id());
+    let mut c = controller(&dir, &cfg, &prefix);
+    let ipc = ipc(&prefix);
+    let mut p = Peer::new(&ipc);
+    p.await_status("armed", |s| s.state == ControllerState::Armed as u32);
+    let log_node = services::create_node(&ipc, "wire-contract-log").unwrap();
+    let log = services::param_log_subscriber(&log_node, &ipc).unwrap();
+    p.run(20, 1);
+
+    // The controller answers only once a frame was computed with the change: keep the
+    // lockstep loop fed while the request is out.
+    let ipc2 = ipc.clone();
+    let asker = std::thread::spawn(move || {
+        param_client::call(&ipc2, ParamOp::Set, "controller.k_per_s=15", PATIENCE)
+    });
+    while !asker.is_finished() {
+        p.run(1, 1);
+    }
+    let ans = asker.join().unwrap().unwrap();
+    assert_eq!(ans.kind, ParamReply::Accepted, "{ans:?}");
+    assert_eq!(ans.version, 1, "{ans:?}");
+    let first = ans.first_seq;
+    assert!(
+        first >= 20 && first < p.k,
+        "first_seq {first} of {} frames",
+        p.k
+    );
+    assert!(ans.t_first_ns >= ans.t_request_ns, "{ans:?}");
+    p.run(5, 1);
+
+    let tel = p.telemetry();
+    assert!(
+        tel.iter().any(|t| t.sample_seq >= first),
+        "no telemetry after the change"
+    );
+    for t in &tel {
+        let want = u32::from(t.sample_seq >= first);
+        assert_eq!(
+            t.param_version, want,
+            "telemetry of sample {}",
+            t.sample_seq
+        );
+        assert_eq!(
+            t.param_changes, want,
+            "telemetry of sample {}",
+            t.sample_seq
+        );
+    }
+    let s = p.await_status("version 1", |s| s.param_version == 1);
+    assert_eq!(s.param_changes, 1);
+
+    let mut records = Vec::new();
+    let start = Instant::now();
+    while records.is_empty() {
+        let _ = services::receive_each(&log, |r: &ehactl::wire::ParamLog| records.push(*r));
+        assert!(start.elapsed() < PATIENCE, "no change record");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let r = &records[0];
+    assert_eq!(records.len(), 1);
+    assert_eq!(
+        (r.layout_version, r.source, r.version, r.first_seq),
+        (LAYOUT_VERSION, ParamSource::Request as u32, 1, first)
+    );
+    let text: Value = serde_json::from_str(r.text().unwrap()).unwrap();
+    assert_eq!(text["changes"][0]["key"], "controller.k_per_s", "{text}");
+    assert_eq!(text["changes"][0]["new"], "15", "{text}");
+
+    // Another layout version: refused as malformed, the version in force unchanged.
+    let node = services::create_node(&ipc, "wire-contract-param").unwrap();
+    let client = param::param_client(&node, &ipc).unwrap();
+    let mut req = ParamRequest::new(ParamOp::Set, 77, 0, "test", "controller.k_per_s=20");
+    req.layout_version = LAYOUT_VERSION + 1;
+    let rs = param::call(&client, &req, PATIENCE).unwrap();
+    let last = rs.last().unwrap();
+    assert_eq!(
+        (last.kind, last.refusal, last.version, last.request_id),
+        (
+            ParamReply::Refused as u32,
+            ParamRefusal::Malformed as u32,
+            1,
+            77
+        )
+    );
+
+    let _ = Command::new("kill")
+        .args(["-TERM", &c.id().to_string()])
+        .status();
+    assert!(wait_exit(&mut c).success());
+}
