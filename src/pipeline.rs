@@ -327,7 +327,11 @@ impl AxisPipeline {
                     let by_step = (jump / rule.max_step_v).ceil();
                     let n = rule
                         .min_samples
-                        .max(if by_step < 1e18 { by_step as u64 } else { u64::MAX })
+                        .max(if by_step < 1e18 {
+                            by_step as u64
+                        } else {
+                            u64::MAX
+                        })
                         .clamp(1, rule.max_samples.max(1));
                     if n > 1 {
                         self.retune = Retune::Ramping { from, to, k: 1, n };

@@ -1234,7 +1234,8 @@ const _: () = {
     assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 2 * 4 + MAX_AXES * 8);
     assert!(size_of::<TelemetryAxis>() == 21 * 8);
     assert!(
-        size_of::<TelemetryFrame>() == 2 * 4 + 6 * 8 + 2 * 4 + MAX_AXES * size_of::<TelemetryAxis>()
+        size_of::<TelemetryFrame>()
+            == 2 * 4 + 6 * 8 + 2 * 4 + MAX_AXES * size_of::<TelemetryAxis>()
     );
     assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8 + 2 * 4 + 3 * 8);
     assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);

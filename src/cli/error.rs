@@ -6,7 +6,7 @@ use crate::config::{EXIT_BAD_CONFIG, LoadError};
 
 /// The exit statuses of `ehactl`, each with what it means (the `--help` text is made from
 /// this table).
-pub const EXIT_STATUSES: [(u8, &str); 11] = [
+pub const EXIT_STATUSES: [(u8, &str); 12] = [
     (
         exit::SUCCESS,
         "success (check-rt: fit for `rt.strict = true`)",
@@ -26,6 +26,10 @@ pub const EXIT_STATUSES: [(u8, &str); 11] = [
     (
         exit::BAD_VERDICT,
         "the run ended but its verdict is bad; outputs written, summary.json says why",
+    ),
+    (
+        exit::REFUSED,
+        "param: the controller refused the request; the class and reason are printed",
     ),
     (exit::USAGE, "usage error: bad arguments (EX_USAGE)"),
     (
@@ -256,7 +260,7 @@ mod tests {
             "error: bad configuration\ncannot read x.toml: disk full"
         );
         let codes: Vec<u8> = EXIT_STATUSES.iter().map(|(c, _)| *c).collect();
-        assert_eq!(codes, [0, 1, 3, 4, 5, 64, 65, 78, 129, 130, 143]);
+        assert_eq!(codes, [0, 1, 3, 4, 5, 6, 64, 65, 78, 129, 130, 143]);
         assert_eq!(CliError::BadData("x".into()).exit_code(), 65);
         assert_eq!(CliError::BadVerdict("x".into()).exit_code(), 5);
         for (sig, code) in crate::rt::STOP_SIGNALS.into_iter().zip([130, 143, 129]) {

@@ -7,11 +7,11 @@ pub use super::plan::MAX_TRACE_ROWS;
 pub use super::plan::TRACE_ROWS_LIMIT;
 use super::plan::{self, Overrides};
 use super::{CliError, Context, load_closed_loop, parse_duration, parse_fault, stop_flag};
-use crate::process::controller::params::{self, ParamShared, ParamStart};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::realtime::Mode;
 use crate::faults::FaultSpec;
 use crate::process::controller::CONTROLLER_COLS;
+use crate::process::controller::params::{self, ParamShared, ParamStart};
 use crate::telemetry::records::{MAX_TRACE_BYTES, trace_bytes};
 
 fn trace_rows_help() -> String {

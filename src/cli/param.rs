@@ -82,18 +82,13 @@ pub fn run(c: &ParamCommand) -> Result<(), CliError> {
     match c {
         ParamCommand::List(a) => {
             let ipc = a.op.ipc()?;
-            let ans = param_client::call(
-                &ipc,
-                ParamOp::List,
-                &a.prefixes.join("\n"),
-                timeout(&a.op)?,
-            )?;
+            let ans =
+                param_client::call(&ipc, ParamOp::List, &a.prefixes.join("\n"), timeout(&a.op)?)?;
             print_entries(&ans, a.json, a.live)
         }
         ParamCommand::Get(a) => {
             let ipc = a.op.ipc()?;
-            let ans =
-                param_client::call(&ipc, ParamOp::Get, &a.keys.join("\n"), timeout(&a.op)?)?;
+            let ans = param_client::call(&ipc, ParamOp::Get, &a.keys.join("\n"), timeout(&a.op)?)?;
             print_entries(&ans, a.json, false)
         }
         ParamCommand::Set(a) => {

@@ -785,7 +785,10 @@ impl Validate for ClosedLoopConfig {
             v.check(
                 "at_s",
                 c.at_s <= r.duration_s,
-                format!("must be <= run.duration_s = {} (got {})", r.duration_s, c.at_s),
+                format!(
+                    "must be <= run.duration_s = {} (got {})",
+                    r.duration_s, c.at_s
+                ),
             );
         }
         if !self.schedule.is_empty() {

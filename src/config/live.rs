@@ -77,9 +77,9 @@ pub fn split_axis(name: &str) -> Result<(Option<usize>, String), Refused> {
         && !first.is_empty()
         && first.bytes().all(|b| b.is_ascii_digit())
     {
-        let axis: usize = first
-            .parse()
-            .map_err(|_| Refused::new(ParamRefusal::UnknownKey, format!("`{name}`: no such axis")))?;
+        let axis: usize = first.parse().map_err(|_| {
+            Refused::new(ParamRefusal::UnknownKey, format!("`{name}`: no such axis"))
+        })?;
         if axis >= MAX_AXES {
             return Err(Refused::new(
                 ParamRefusal::UnknownKey,
@@ -155,7 +155,9 @@ fn components(key: &str) -> Result<Vec<(String, Vec<usize>)>, String> {
             }
             let mut idx = Vec::new();
             while let Some(r) = rest.strip_prefix('[') {
-                let end = r.find(']').ok_or_else(|| format!("`{key}`: unclosed `[`"))?;
+                let end = r
+                    .find(']')
+                    .ok_or_else(|| format!("`{key}`: unclosed `[`"))?;
                 idx.push(
                     r[..end]
                         .parse()
@@ -219,7 +221,9 @@ fn lookup<'a>(root: &'a toml::Value, key: &str) -> Option<&'a toml::Value> {
 /// Write `value` at `key` in `root` (the last table must exist; the key may be new).
 fn assign(root: &mut toml::Value, key: &str, value: toml::Value) -> Result<(), String> {
     let comps = components(key)?;
-    let (last, table) = comps.split_last().ok_or_else(|| format!("`{key}`: empty"))?;
+    let (last, table) = comps
+        .split_last()
+        .ok_or_else(|| format!("`{key}`: empty"))?;
     let mut v = root;
     for (name, idx) in table {
         v = v
@@ -710,7 +714,6 @@ fn push_entry(out: &mut Vec<Entry>, axis: Option<usize>, key: &str, v: &toml::Va
     e.key = qualified(axis, key);
     out.push(e);
 }
-
 
 #[cfg(test)]
 mod tests;

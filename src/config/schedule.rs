@@ -124,4 +124,3 @@ impl LiveSettings {
         check_section(v, LIVE_PARAMS, self);
     }
 }
-

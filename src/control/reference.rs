@@ -361,7 +361,9 @@ impl LiveReference {
 
     /// Samples of the crossfade left at sample `seq` (0: none). Real-time path.
     pub fn blend_left(&self, seq: u64) -> u64 {
-        (self.seq0 + self.n).saturating_sub(seq.max(self.seq0)).min(self.n)
+        (self.seq0 + self.n)
+            .saturating_sub(seq.max(self.seq0))
+            .min(self.n)
     }
 
     /// Take `incoming` as the programme from sample `seq0` on, crossfaded over `n` samples

@@ -29,6 +29,14 @@ pub type ParamServerPort<S> = Server<S, ParamRequest, (), ParamResponse, ()>;
 pub type ParamClientPort<S> = Client<S, ParamRequest, (), ParamResponse, ()>;
 /// A request being answered.
 pub type ParamActive<S> = ActiveRequest<S, ParamRequest, (), ParamResponse, ()>;
+/// The service's port factory.
+type ParamFactory<S> = iceoryx2::service::port_factory::request_response::PortFactory<
+    S,
+    ParamRequest,
+    (),
+    ParamResponse,
+    (),
+>;
 
 /// Why the parameter service's port could not be opened.
 #[derive(Debug, thiserror::Error)]
@@ -60,19 +68,7 @@ pub enum ParamOpenError {
 fn open<S: Service>(
     node: &Node<S>,
     cfg: &IpcConfig,
-) -> Result<
-    (
-        String,
-        iceoryx2::service::port_factory::request_response::PortFactory<
-            S,
-            ParamRequest,
-            (),
-            ParamResponse,
-            (),
-        >,
-    ),
-    ParamOpenError,
-> {
+) -> Result<(String, ParamFactory<S>), ParamOpenError> {
     let (service, name) = checked_name(cfg, Endpoint::Param)?;
     let q = PARAM;
     let f = node

@@ -88,6 +88,7 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::service_name::ServiceNameError;
 use serde::{Deserialize, Serialize};
 
+use super::qos::PARAM_LOG;
 pub use super::qos::{
     CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, QosMismatch, RECORD_ACK, STATUS,
     telemetry_qos,
@@ -98,7 +99,6 @@ use super::qos::{
 pub use super::root::RootCheck;
 use super::root::{self, RootError};
 use super::sys::Readable;
-use super::qos::PARAM_LOG;
 use super::wire::{
     CommandFrame, ControlFrame, JournalFrame, ParamLog, PlantFrame, RecorderAck, SensorFrame,
     StatusFrame, TelemetryFrame,

@@ -359,9 +359,8 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                             reference.switch(r, k, c.blend_samples);
                         }
                     }
-                    let pipe = pipe.get_or_insert_with(|| {
-                        AxisPipeline::new(op, smc, cfg.mapping, &z)
-                    });
+                    let pipe =
+                        pipe.get_or_insert_with(|| AxisPipeline::new(op, smc, cfg.mapping, &z));
                     let r = reference.at(k, t, ts);
                     let tel = *pipe.step(&z, &r, u_prev);
                     let c = tel.control;

@@ -136,11 +136,22 @@ fn telemetry_layout_is_pinned() {
         ("t_wake_ns", offset_of!(TelemetryFrame, t_wake_ns), 8),
         ("t_taken_ns", offset_of!(TelemetryFrame, t_taken_ns), 8),
         ("t_command_ns", offset_of!(TelemetryFrame, t_command_ns), 8),
-        ("param_version", offset_of!(TelemetryFrame, param_version), 4),
-        ("param_changes", offset_of!(TelemetryFrame, param_changes), 4),
+        (
+            "param_version",
+            offset_of!(TelemetryFrame, param_version),
+            4,
+        ),
+        (
+            "param_changes",
+            offset_of!(TelemetryFrame, param_changes),
+            4,
+        ),
         ("axes", offset_of!(TelemetryFrame, axes), 4 * 168),
     ];
-    assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24, 32, 40, 48, 56, 60, 64]);
+    assert_eq!(
+        frame.map(|f| f.1),
+        [0, 4, 8, 16, 24, 32, 40, 48, 56, 60, 64]
+    );
     assert_tiles::<TelemetryFrame>(&frame);
 }
 

@@ -27,10 +27,10 @@ use crate::config::controller::CoreSettings;
 use crate::config::live::ParamChange;
 use crate::control::SmcParams;
 use crate::control::reference::{LiveReference, RefSample};
-use crate::observer::ObserverParams;
 use crate::metrics::instruments::LoopInstruments;
 use crate::metrics::latency::LoopCounters;
 use crate::model::eha::Measurement;
+use crate::observer::ObserverParams;
 use crate::pipeline::AxisPipeline;
 use crate::safety::state::SupervisorCounters;
 use crate::safety::{Action, RejectionCounts, Supervisor, Validator};
@@ -39,9 +39,8 @@ use crate::wire::{
     CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
     JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME, JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN,
     JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW,
-    JOURNAL_STALE,
-    JournalFrame, LAYOUT_VERSION, MAX_AXES, NO_SAMPLE, RecorderAck, STATUS_END_OF_RUN, SensorAxis,
-    SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
+    JOURNAL_STALE, JournalFrame, LAYOUT_VERSION, MAX_AXES, NO_SAMPLE, RecorderAck,
+    STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
 };
 
 use super::CONTROLLER_COLS;
@@ -164,7 +163,9 @@ pub enum ChangeRefused {
     #[error("the controller is {0:?}: no change now")]
     State(ControllerState),
     /// Another change was taken since this one was checked.
-    #[error("the parameter set changed (version {now}) since this change was checked against version {checked}; send it again")]
+    #[error(
+        "the parameter set changed (version {now}) since this change was checked against version {checked}; send it again"
+    )]
     Stale {
         /// The version it was checked against.
         checked: u32,
@@ -186,13 +187,13 @@ fn apply_change(
     running: bool,
     c: &mut ParamChange,
 ) {
-    for i in 0..MAX_AXES {
+    for (i, pipe) in pipes.iter_mut().enumerate() {
         if c.axes_changed & (1 << i) == 0 {
             continue;
         }
         lp.observer[i] = c.observer[i];
         lp.smc[i] = c.smc[i];
-        if let Some(pipe) = pipes[i].as_mut().filter(|_| running) {
+        if let Some(pipe) = pipe.as_mut().filter(|_| running) {
             pipe.retune(&c.observer[i], &c.smc[i], c.rule);
         }
     }
@@ -294,10 +295,11 @@ impl ControllerCore {
             RefOrigin::Absolute => self.params.reference.at(seq, seq as f64 * dt, dt),
             RefOrigin::Rearmed { seq0, offset_m } => {
                 let t = seq.saturating_sub(seq0) as f64 * dt;
-                self.params
-                    .reference
-                    .at(seq, t, dt)
-                    .with_fading_offset(offset_m[axis], t, self.s.rearm_blend_s)
+                self.params.reference.at(seq, t, dt).with_fading_offset(
+                    offset_m[axis],
+                    t,
+                    self.s.rearm_blend_s,
+                )
             }
         }
     }

@@ -182,11 +182,8 @@ fn serve(
     Ok(())
 }
 
-type LogPublisher = iceoryx2::port::publisher::Publisher<
-    iceoryx2::service::ipc::Service,
-    ParamLog,
-    (),
->;
+type LogPublisher =
+    iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, ParamLog, ()>;
 
 fn refused(id: u64, version: u32, r: &Refused) -> ParamResponse {
     let text = serde_json::json!({ "refusal": r.class.name(), "reason": r.reason }).to_string();
@@ -327,12 +324,10 @@ fn set(
         if let Some(b) = shared.handoff.reclaim() {
             break b;
         }
-        if t0.elapsed() > TAKE_TIMEOUT {
-            if shared.handoff.withdraw().is_some() {
-                return Err(state_forbids(format!(
-                    "the loop did not take the change within {TAKE_TIMEOUT:?} (is it running?)"
-                )));
-            }
+        if t0.elapsed() > TAKE_TIMEOUT && shared.handoff.withdraw().is_some() {
+            return Err(state_forbids(format!(
+                "the loop did not take the change within {TAKE_TIMEOUT:?} (is it running?)"
+            )));
         }
         std::thread::sleep(Duration::from_micros(50));
     };
