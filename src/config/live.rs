@@ -581,8 +581,26 @@ impl LiveConfig {
         &self,
         schedule: &[ScheduledChange],
     ) -> Result<(Vec<ParamChange>, LiveConfig), (String, String)> {
+        self.walk_schedule(schedule).map(|(c, _, l)| (c, l))
+    }
+
+    /// What each `[[schedule]]` entry changes (old and new values), in order, for the change
+    /// log.
+    pub fn schedule_entries(
+        &self,
+        schedule: &[ScheduledChange],
+    ) -> Result<Vec<Vec<ChangeEntry>>, (String, String)> {
+        self.walk_schedule(schedule).map(|(_, e, _)| e)
+    }
+
+    #[allow(clippy::type_complexity)] // three results of one walk, each used alone
+    fn walk_schedule(
+        &self,
+        schedule: &[ScheduledChange],
+    ) -> Result<(Vec<ParamChange>, Vec<Vec<ChangeEntry>>, LiveConfig), (String, String)> {
         let mut set = self.clone();
         let mut out = Vec::new();
+        let mut entries = Vec::new();
         for (i, s) in schedule.iter().enumerate() {
             let at = format!("schedule[{i}]");
             let mut asg = Vec::new();
@@ -612,11 +630,12 @@ impl LiveConfig {
                 ));
             }
             let v = set.version + 1;
+            entries.push(p.entries.clone());
             set.commit(p, v);
             change.base_version = v - 1;
             out.push(change);
         }
-        Ok((out, set))
+        Ok((out, entries, set))
     }
 }
 

@@ -114,6 +114,10 @@ pub struct ParamStart {
     pub live: LiveConfig,
     /// Scheduled changes (taken by the loop itself).
     pub scheduled: u32,
+    /// Each scheduled change's first sample and what it changes, for the change log.
+    pub schedule_log: Vec<(u64, Vec<crate::config::live::ChangeEntry>)>,
+    /// Scheduled changes logged so far.
+    logged: u32,
 }
 
 impl ParamStart {
@@ -124,12 +128,17 @@ impl ParamStart {
         base_dir: &std::path::Path,
     ) -> Result<Self, String> {
         let live = LiveConfig::new(cfg, file, base_dir).map_err(|e| e.to_string())?;
+        let entries = live
+            .schedule_entries(&cfg.schedule)
+            .map_err(|(k, m)| format!("{k}: {m}"))?;
         let (changes, live) = live
             .after_schedule(&cfg.schedule)
             .map_err(|(k, m)| format!("{k}: {m}"))?;
         Ok(Self {
             live,
             scheduled: changes.len() as u32,
+            schedule_log: changes.iter().map(|c| c.at_seq).zip(entries).collect(),
+            logged: 0,
         })
     }
 }
@@ -167,6 +176,7 @@ fn serve(
     let log = services::param_log_publisher(&node, ipc).map_err(|e| e.to_string())?;
     while !done.load(Ordering::Relaxed) {
         drop(shared.handoff.reclaim());
+        log_scheduled(&mut start, shared, &log);
         match server.receive() {
             Ok(Some(active)) => {
                 let responses = answer(&active, &mut start, shared, &log);
@@ -184,6 +194,35 @@ fn serve(
 
 type LogPublisher =
     iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, ParamLog, ()>;
+
+/// Log the scheduled changes the loop has taken (versions `1..=scheduled`, taken before any
+/// live change: those are refused until the schedule is done).
+fn log_scheduled(start: &mut ParamStart, shared: &ParamShared, log: &LogPublisher) {
+    let version = shared.version.load(Ordering::Relaxed);
+    while start.logged < start.scheduled && start.logged < version {
+        let (at_seq, entries) = &start.schedule_log[start.logged as usize];
+        start.logged += 1;
+        let v = start.logged;
+        let (tag, seq, t) = shared.handoff.reported();
+        let (first_seq, t_first_ns) = if tag == u64::from(v) {
+            (seq, t)
+        } else {
+            (*at_seq, 0)
+        };
+        let text = serde_json::json!({
+            "version": v,
+            "first_seq": first_seq,
+            "changes": entries,
+        })
+        .to_string();
+        let mut rec = ParamLog::new(ParamSource::Schedule, v, "config [[schedule]]", &text);
+        rec.first_seq = first_seq;
+        rec.t_first_ns = t_first_ns;
+        if let Err(e) = services::send_copy(log, &rec) {
+            eprintln!("controller: parameter log: {e}");
+        }
+    }
+}
 
 fn refused(id: u64, version: u32, r: &Refused) -> ParamResponse {
     let text = serde_json::json!({ "refusal": r.class.name(), "reason": r.reason }).to_string();
