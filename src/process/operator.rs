@@ -66,7 +66,43 @@ pub fn describe(s: &StatusFrame) -> String {
         s.rearms,
         s.compute_max_ns as f64 / 1e3,
         s.journal_dropped
+    ) + &params(s)
+}
+
+/// The parameter part of [`describe`]: version and changes, and the ramp while one runs.
+fn params(s: &StatusFrame) -> String {
+    let ramp = if s.param_ramp_left > 0 {
+        format!(", ramp left {} samples", s.param_ramp_left)
+    } else {
+        String::new()
+    };
+    format!(
+        ", parameters version {} ({} change(s) taken{ramp})",
+        s.param_version, s.param_changes
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_status_line_shows_the_parameter_version_and_a_running_ramp() {
+        let mut s = StatusFrame::zeroed();
+        s.param_version = 3;
+        s.param_changes = 2;
+        let line = describe(&s);
+        assert!(
+            line.ends_with(", parameters version 3 (2 change(s) taken)"),
+            "{line}"
+        );
+        s.param_ramp_left = 120;
+        assert!(
+            describe(&s).ends_with(", parameters version 3 (2 change(s) taken, ramp left 120 samples)"),
+            "{}",
+            describe(&s)
+        );
+    }
 }
 
 fn ipc_err(e: impl std::fmt::Display) -> OperatorError {

@@ -18,6 +18,7 @@
 //! | `/ehactl/status` | `ehactl.Status` | status frame (every `safety.status_every_cycles` cycles and on every change) | `{prefix}/status` |
 //! | `/ehactl/plant` | `ehactl.PlantTruth` | simulated plant period: true position, applied command, latch | `{prefix}/plant` |
 //! | `/ehactl/events` | `ehactl.Event` | state change, operator request, recorder note (start, gap, write failure, end) | the recorder |
+//! | `/ehactl/params` | `ehactl.ParamChange` | parameter change taken (version, who, first sample, every key's old and new value) | `{prefix}/param_log` |
 //!
 //! Pure: no I/O, no clock.
 
@@ -29,9 +30,10 @@ use serde_json::{Value, json};
 use crate::wire::{
     CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
     JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME, JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN,
-    JOURNAL_OVERRUN_CHECKED, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW, JOURNAL_STALE,
-    JournalFrame, MAX_AXES, PlantAxis, PlantFrame, RecorderState, SensorAxis, SensorFrame,
-    StatusFrame, TelemetryAxis, TelemetryFrame,
+    JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW,
+    JOURNAL_STALE, JournalFrame, MAX_AXES, NO_SAMPLE, ParamLog, ParamSource, PlantAxis,
+    PlantFrame, RecorderState, SensorAxis, SensorFrame, StatusFrame, TelemetryAxis,
+    TelemetryFrame,
 };
 
 /// MCAP message encoding of every channel.
@@ -60,9 +62,11 @@ pub const STATUS: usize = 2;
 pub const PLANT: usize = 3;
 /// Index of `/ehactl/events` in [`CHANNELS`].
 pub const EVENTS: usize = 4;
+/// Index of `/ehactl/params` in [`CHANNELS`].
+pub const PARAMS: usize = 5;
 
 /// Every channel, in the order of the index constants.
-pub const CHANNELS: [ChannelSpec; 5] = [
+pub const CHANNELS: [ChannelSpec; 6] = [
     ChannelSpec {
         topic: "/ehactl/cycle",
         schema_name: "ehactl.Cycle",
@@ -87,6 +91,11 @@ pub const CHANNELS: [ChannelSpec; 5] = [
         topic: "/ehactl/events",
         schema_name: "ehactl.Event",
         schema: event_schema,
+    },
+    ChannelSpec {
+        topic: "/ehactl/params",
+        schema_name: "ehactl.ParamChange",
+        schema: params_schema,
     },
 ];
 
@@ -172,6 +181,11 @@ pub struct CycleMsg {
     pub sensor: Option<SensorMsg>,
     /// Its answer (`events.frame`).
     pub command: Option<CommandMsg>,
+    /// With `events.params`: the version of the parameter change handed to the core in this
+    /// step (its `/ehactl/params` record has the same `version`); 0 otherwise. Absent in
+    /// recordings made before live parameters: 0.
+    #[serde(default)]
+    pub param_version: u32,
 }
 
 /// The `JOURNAL_*` bits of a [`CycleMsg`].
@@ -193,6 +207,10 @@ pub struct EventsMsg {
     pub finished: bool,
     /// More requests came in this step than a journal frame holds.
     pub requests_overflow: bool,
+    /// A parameter change was handed to the core at this step's cycle boundary, after the
+    /// requests and before the frame (`param_version` names it).
+    #[serde(default)]
+    pub params: bool,
 }
 
 /// An operator request ([`ControlFrame`]).
@@ -280,6 +298,12 @@ pub struct TelemetryMsg {
     pub t_command_ns: u64,
     /// Axes in use.
     pub axis_count: u32,
+    /// The version of the parameter set this cycle was computed with (0: as started).
+    #[serde(default)]
+    pub param_version: u32,
+    /// Parameter changes taken so far.
+    #[serde(default)]
+    pub param_changes: u32,
     /// Per axis in use.
     pub axes: Vec<TelemetryAxisMsg>,
 }
@@ -366,6 +390,15 @@ pub struct StatusMsg {
     pub recorder: u32,
     pub recorder_name: String,
     pub journal_dropped: u64,
+    /// The version of the active parameter set (0: as started).
+    #[serde(default)]
+    pub param_version: u32,
+    /// Parameter changes taken so far.
+    #[serde(default)]
+    pub param_changes: u64,
+    /// Samples left in the ramp (or reference blend) of the last change.
+    #[serde(default)]
+    pub param_ramp_left: u64,
 }
 
 /// The refusal classes of [`StatusMsg::rejections`], in order.
@@ -422,6 +455,87 @@ pub struct EventMsg {
     pub fault_name: Option<String>,
 }
 
+/// `/ehactl/params`: one parameter change as taken ([`ParamLog`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ParamsMsg {
+    /// The version the change made active (the journal step that took it carries it).
+    pub version: u32,
+    /// `request` (a `set` on the parameter service) or `schedule` (the config's
+    /// `[[schedule]]`).
+    pub source: String,
+    /// Who asked, as the request said.
+    pub who: String,
+    /// `seq` of the first sensor frame computed with it (`null`: none came).
+    pub first_seq: Option<u64>,
+    /// The request's send instant (0 for a scheduled change) \[ns\].
+    pub t_request_ns: u64,
+    /// When the first frame computed with it was taken (0 if none) \[ns\].
+    pub t_first_ns: u64,
+    /// The request's id (0 for a scheduled change).
+    pub request_id: u64,
+    /// What changed, in the order given.
+    pub changes: Vec<ParamChangeMsg>,
+}
+
+/// One key of a [`ParamsMsg`].
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ParamChangeMsg {
+    /// The dotted key (`controller.k_per_s`).
+    pub key: String,
+    /// The axis, or `null` for every axis.
+    pub axis: Option<usize>,
+    /// The value before, as TOML text (`absent` if the key was not set).
+    pub old: String,
+    /// The value after, as TOML text.
+    pub new: String,
+}
+
+/// Why a [`ParamLog`] could not become a [`ParamsMsg`].
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsMsgError {
+    /// Its text is not UTF-8 (or its length is wrong).
+    #[error("parameter change version {0}: the text is not UTF-8")]
+    Text(u32),
+    /// Its text is not the JSON object of changes.
+    #[error("parameter change version {version}: {source}")]
+    Json {
+        /// The change's version.
+        version: u32,
+        /// The cause.
+        source: serde_json::Error,
+    },
+}
+
+impl ParamsMsg {
+    /// The record of `p`, its JSON text parsed into `changes`.
+    pub fn from_log(p: &ParamLog) -> Result<Self, ParamsMsgError> {
+        #[derive(Deserialize)]
+        struct Text {
+            changes: Vec<ParamChangeMsg>,
+        }
+        let text = p.text().ok_or(ParamsMsgError::Text(p.version))?;
+        let t: Text = serde_json::from_str(text).map_err(|source| ParamsMsgError::Json {
+            version: p.version,
+            source,
+        })?;
+        let source = match p.source {
+            s if s == ParamSource::Request as u32 => "request".to_owned(),
+            s if s == ParamSource::Schedule as u32 => "schedule".to_owned(),
+            s => format!("unknown({s})"),
+        };
+        Ok(Self {
+            version: p.version,
+            source,
+            who: p.who(),
+            first_seq: (p.first_seq != NO_SAMPLE).then_some(p.first_seq),
+            t_request_ns: p.t_request_ns,
+            t_first_ns: p.t_first_ns,
+            request_id: p.request_id,
+            changes: t.changes,
+        })
+    }
+}
+
 // ------------------------------------------------------------------------------------------
 // Frames ⇄ messages
 // ------------------------------------------------------------------------------------------
@@ -474,6 +588,7 @@ impl From<&JournalFrame> for CycleMsg {
                 input_timeout: j.has(JOURNAL_INPUT_TIMEOUT),
                 finished: j.has(JOURNAL_FINISHED),
                 requests_overflow: j.has(JOURNAL_REQUESTS_OVERFLOW),
+                params: j.has(JOURNAL_PARAMS),
             },
             requests: j
                 .requests()
@@ -488,6 +603,7 @@ impl From<&JournalFrame> for CycleMsg {
                 .collect(),
             sensor: frame.then(|| SensorMsg::from(&j.sensor)),
             command: frame.then(|| CommandMsg::from(&j.command)),
+            param_version: j.param_version,
         }
     }
 }
@@ -507,6 +623,7 @@ impl CycleMsg {
             (JOURNAL_INPUT_TIMEOUT, e.input_timeout),
             (JOURNAL_FINISHED, e.finished),
             (JOURNAL_REQUESTS_OVERFLOW, e.requests_overflow),
+            (JOURNAL_PARAMS, e.params),
         ] {
             if on {
                 j.events |= bit;
@@ -516,6 +633,7 @@ impl CycleMsg {
         j.cycles = self.cycles;
         j.t_wake_ns = self.t_wake_ns;
         j.t_taken_ns = self.t_taken_ns;
+        j.param_version = self.param_version;
         for (slot, r) in j.requests.iter_mut().zip(&self.requests) {
             *slot = ControlFrame {
                 layout_version: r.layout_version,
@@ -653,6 +771,8 @@ impl From<&TelemetryFrame> for TelemetryMsg {
             t_taken_ns: t.t_taken_ns,
             t_command_ns: t.t_command_ns,
             axis_count: t.axis_count,
+            param_version: t.param_version,
+            param_changes: t.param_changes,
             axes: t.active_axes().iter().map(TelemetryAxisMsg::from).collect(),
         }
     }
@@ -687,6 +807,9 @@ impl From<&StatusFrame> for StatusMsg {
             recorder_name: RecorderState::from_u32(s.recorder)
                 .map_or_else(|| format!("unknown({})", s.recorder), |r| r.name().into()),
             journal_dropped: s.journal_dropped,
+            param_version: s.param_version,
+            param_changes: s.param_changes,
+            param_ramp_left: s.param_ramp_left,
         }
     }
 }
@@ -879,12 +1002,20 @@ fn cycle_schema() -> Value {
                         ),
                         ("finished", ev("the controller's last journal frame")),
                         ("requests_overflow", ev("more requests than a frame holds")),
+                        (
+                            "params",
+                            ev("a parameter change was handed to the core before the frame"),
+                        ),
                     ],
                 ),
             ),
             ("requests", array(request, "operator requests, in order")),
             ("sensor", sensor),
             ("command", command),
+            (
+                "param_version",
+                integer("with events.params: the version of the change taken (its /ehactl/params record); 0 otherwise"),
+            ),
         ],
     )
 }
@@ -934,6 +1065,11 @@ fn telemetry_schema() -> Value {
             ("t_taken_ns", integer("sensor frame taken [ns]")),
             ("t_command_ns", integer("command sent [ns]")),
             ("axis_count", integer("axes in use")),
+            (
+                "param_version",
+                integer("version of the parameter set this cycle was computed with (0: as started)"),
+            ),
+            ("param_changes", integer("parameter changes taken so far")),
             ("axes", array(axis, "per axis in use")),
         ],
     )
@@ -994,6 +1130,15 @@ fn status_schema() -> Value {
                 "journal_dropped",
                 c("journal frames the recording may lack, as the controller saw it"),
             ),
+            (
+                "param_version",
+                c("version of the active parameter set (0: as started)"),
+            ),
+            ("param_changes", c("parameter changes taken so far")),
+            (
+                "param_ramp_left",
+                c("samples left in the ramp or reference blend of the last change"),
+            ),
         ],
     )
 }
@@ -1038,6 +1183,53 @@ fn event_schema() -> Value {
     );
     s["required"] = json!(["t_ns", "kind", "message"]);
     s
+}
+
+fn params_schema() -> Value {
+    let nullable = |mut v: Value| {
+        v["type"] = json!([v["type"].clone(), "null"]);
+        v
+    };
+    let mut change = object(
+        "ehactl.ParamChangeEntry",
+        "one changed key",
+        &[
+            ("key", string("the dotted key, e.g. controller.k_per_s")),
+            (
+                "axis",
+                nullable(integer("the axis it changed alone; null: every axis")),
+            ),
+            (
+                "old",
+                string("the value before, as TOML text (absent: it was not set)"),
+            ),
+            ("new", string("the value after, as TOML text")),
+        ],
+    );
+    change.as_object_mut().map(|o| o.remove("$schema"));
+    object(
+        "ehactl.ParamChange",
+        "one parameter change as the controller took it; ehactl replay applies it again at the journal step whose param_version is its version",
+        &[
+            ("version", integer("the version the change made active")),
+            ("source", string("request (a set on the parameter service) or schedule")),
+            ("who", string("who asked, as the request said")),
+            (
+                "first_seq",
+                nullable(integer("seq of the first sensor frame computed with it (null: none came)")),
+            ),
+            (
+                "t_request_ns",
+                integer("the request's send instant, CLOCK_MONOTONIC (0: scheduled) [ns]"),
+            ),
+            (
+                "t_first_ns",
+                integer("when the first frame computed with it was taken (0: none) [ns]"),
+            ),
+            ("request_id", integer("the request's id (0: scheduled)")),
+            ("changes", array(change, "what changed, in the order given")),
+        ],
+    )
 }
 
 #[cfg(test)]
@@ -1101,6 +1293,53 @@ mod tests {
         assert!(text.contains("\"state_name\":\"running\""), "{text}");
     }
 
+    fn param_log() -> ParamLog {
+        let text = r#"{"version":3,"first_seq":120,"changes":[{"key":"controller.k_per_s","axis":null,"old":"10.0","new":"15"},{"key":"controller.eta_m_s3","axis":1,"old":"300.0","new":"350.0"}]}"#;
+        let mut p = ParamLog::new(ParamSource::Request, 3, "ada@rig pid 7", text);
+        p.first_seq = 120;
+        p.t_request_ns = 5;
+        p.t_first_ns = 9;
+        p.request_id = 11;
+        p
+    }
+
+    #[test]
+    fn a_change_record_becomes_its_message_with_the_changes_parsed() {
+        let m = ParamsMsg::from_log(&param_log()).unwrap();
+        assert_eq!(
+            (m.version, m.source.as_str(), m.who.as_str()),
+            (3, "request", "ada@rig pid 7")
+        );
+        assert_eq!((m.first_seq, m.t_request_ns, m.t_first_ns, m.request_id), (Some(120), 5, 9, 11));
+        assert_eq!(m.changes.len(), 2);
+        assert_eq!(m.changes[0].key, "controller.k_per_s");
+        assert_eq!((m.changes[0].old.as_str(), m.changes[0].new.as_str()), ("10.0", "15"));
+        assert_eq!(m.changes[1].axis, Some(1));
+        let mut none = param_log();
+        none.first_seq = NO_SAMPLE;
+        assert_eq!(ParamsMsg::from_log(&none).unwrap().first_seq, None);
+        let bad = ParamLog::new(ParamSource::Request, 4, "x", "not json");
+        assert!(ParamsMsg::from_log(&bad).unwrap_err().to_string().contains("version 4"));
+    }
+
+    #[test]
+    fn the_params_bit_and_version_of_a_journal_frame_survive_json() {
+        let mut j = journal();
+        j.events |= JOURNAL_PARAMS;
+        j.param_version = 7;
+        let m = CycleMsg::from(&j);
+        assert!(m.events.params);
+        let text = serde_json::to_string(&m).unwrap();
+        let k = serde_json::from_str::<CycleMsg>(&text).unwrap().to_frame();
+        assert_eq!((k.events, k.param_version), (j.events, 7));
+        // A recording made before live parameters: no bit, version 0.
+        let mut v: Value = serde_json::from_str(&text).unwrap();
+        v.as_object_mut().unwrap().remove("param_version");
+        v["events"].as_object_mut().unwrap().remove("params");
+        let old: CycleMsg = serde_json::from_value(v).unwrap();
+        assert_eq!((old.param_version, old.events.params), (0, false));
+    }
+
     #[test]
     fn every_schema_names_every_field_its_messages_have() {
         let j = journal();
@@ -1127,6 +1366,10 @@ mod tests {
                     p
                 }))
                 .unwrap(),
+            ),
+            (
+                PARAMS,
+                serde_json::to_value(ParamsMsg::from_log(&param_log()).unwrap()).unwrap(),
             ),
         ];
         for (i, m) in msgs {

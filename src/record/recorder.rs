@@ -1,5 +1,6 @@
 //! `ehactl record`: the recorder, an ordinary (not real-time) process beside a run. It
-//! subscribes to the run's journal, telemetry, plant truth and status services, writes every
+//! subscribes to the run's journal, telemetry, plant truth, status and parameter change log
+//! services, writes every
 //! frame as a JSON message into MCAP files ([`crate::record::file`]), and acknowledges how far
 //! it has taken the journal on `{prefix}/record_ack` — which a lockstep controller waits for
 //! (so nothing is lost and the run stays deterministic) and a timer-mode controller only
@@ -30,7 +31,7 @@ use crate::ipc::services::{self, IpcConfig};
 use crate::record::channels::{CHANNELS, ChannelSpec};
 use crate::record::file::{ChannelDef, RecordingWriter, RunMeta, WriterOptions};
 use crate::rt;
-use crate::wire::{JournalFrame, PlantFrame, StatusFrame, TelemetryFrame};
+use crate::wire::{JournalFrame, ParamLog, PlantFrame, StatusFrame, TelemetryFrame};
 
 /// An acknowledgement goes out at least this often, also while nothing comes.
 const ACK_EVERY: Duration = Duration::from_millis(100);
@@ -121,6 +122,8 @@ pub struct RecordSummary {
     pub cycles: u64,
     /// Events written.
     pub events: u64,
+    /// Parameter change records written (`/ehactl/params`).
+    pub params: u64,
     /// The first write error, if writing failed (everything before it is readable).
     pub write_failed: Option<String>,
     /// The queue of each recorded service \[frames\].
@@ -190,6 +193,7 @@ pub fn run(
     let telemetry = services::telemetry_subscriber(&node, ipc).map_err(ipc_err)?;
     let plant = services::plant_subscriber(&node, ipc).map_err(ipc_err)?;
     let status = services::status_subscriber(&node, ipc).map_err(ipc_err)?;
+    let param_log = services::param_log_subscriber(&node, ipc).map_err(ipc_err)?;
     let ack = services::record_ack_publisher(&node, ipc).map_err(ipc_err)?;
     let queue = ipc.telemetry_buffer as u64;
     let mut core = RecorderCore::new(queue);
@@ -269,6 +273,10 @@ pub fn run(
                 break;
             }
         }
+        others += services::receive_each(&param_log, |p: &ParamLog| {
+            outs.push(core.on_params(p, rt::now_ns()));
+        })
+        .map_err(ipc_err)?;
         if let Some(s) = services::receive_latest::<_, StatusFrame>(&status).map_err(ipc_err)?
             && let Some(o) = core.on_status(&s)
         {
@@ -316,6 +324,7 @@ pub fn run(
         gaps,
         cycles,
         events: core.events(),
+        params: core.params(),
         write_failed: None,
         queue_frames: queue,
         max_backlog_frames: max_backlog,

@@ -4,8 +4,10 @@
 //! telemetry frame is compared with the recorded one, bit for bit.
 //!
 //! The order within one journal frame is the shell's (`process::controller`): `connected`
-//! (and its announcement) → the operator requests → at the cycle boundary a pending
-//! announcement (only with a frame or a stale cycle: a lockstep controller holds it back
+//! (and its announcement) → the operator requests → a parameter change (`events.params`: the
+//! `/ehactl/params` record of the step's `param_version`, checked on the replay's config and
+//! handed to [`ControllerCore::take_change`], as the controller's parameter thread and loop
+//! do) → at the cycle boundary a pending announcement (only with a frame or a stale cycle: a lockstep controller holds it back
 //! while idle) → the frame (`on_frame`, `stamp_command` with the recorded `t_command_ns`,
 //! `fill_telemetry`, `on_overrun` if the check ran, `end_cycle`) or the stale cycle (and its
 //! announcement, `end_cycle`) or the input timeout (and its announcement) → at `finished`,
@@ -16,6 +18,11 @@
 //! (`bit_identical`). With another config (`changed`) the new core's observers are given what
 //! the rig applied — the recorded previous command ([`ControllerCore::set_applied`]) — rather
 //! than their own, so the differences are those of one step, not of a diverging loop.
+//!
+//! The config's own `[[schedule]]` is applied by the core itself, as in the run. With
+//! `--config` the recorded changes go onto the new config; one that no longer checks there (or
+//! that the core refuses), and a step whose change has no record, end the replay
+//! ([`ParamReplayError`]).
 //!
 //! A gap in the journal's `seq` (frames the recorder lost) is reported; the replay goes on,
 //! and what follows it is counted apart (`*_after_gap`): the core missed what the frames held.
@@ -28,10 +35,11 @@ use serde::Serialize;
 use crate::config::LoadError;
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::controller::{ControllerSettings, ControllerSettingsError};
+use crate::config::live::{Assignment, LiveConfig, parse_value, split_axis};
 use crate::config::realtime::Mode;
 use crate::process::controller::ControllerCore;
 use crate::record::channels::{
-    self, CycleMsg, PlantMsg, TELEMETRY_FIELDS, TelemetryAxisMsg, TelemetryMsg,
+    self, CycleMsg, ParamsMsg, PlantMsg, TELEMETRY_FIELDS, TelemetryAxisMsg, TelemetryMsg,
 };
 use crate::replay::source::{self, Recording, SourceError};
 use crate::safety::state::StateName;
@@ -39,8 +47,8 @@ use crate::sim::closed_loop::{column_names, plot};
 use crate::sim::trace::Trace;
 use crate::wire::{
     CommandFrame, ControllerState, JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME,
-    JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN, JOURNAL_OVERRUN_CHECKED, JOURNAL_STALE, JournalFrame,
-    MAX_AXES, TelemetryFrame,
+    JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN, JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_STALE,
+    JournalFrame, MAX_AXES, TelemetryFrame,
 };
 
 /// Columns `trace.csv` has beyond those of `ehactl sim closed-loop` (variant `default`).
@@ -65,6 +73,76 @@ pub enum ReplayError {
     /// The recording holds no journal (`/ehactl/cycle`).
     #[error("the recording has no /ehactl/cycle messages: nothing to replay")]
     NoJournal,
+    /// A recorded parameter change cannot be applied again.
+    #[error(transparent)]
+    Params(#[from] ParamReplayError),
+}
+
+/// Why a recorded parameter change could not be applied again (bad data: the recording, or
+/// the recording with the `--config` given).
+#[derive(Debug, thiserror::Error)]
+pub enum ParamReplayError {
+    /// A journal step took a change the recording has no `/ehactl/params` record of.
+    #[error("journal frame {journal_seq} took parameter change version {version}, but the recording has no /ehactl/params record of it")]
+    Missing {
+        /// The journal frame's `seq`.
+        journal_seq: u64,
+        /// The version it names.
+        version: u32,
+    },
+    /// The replay's config cannot take live changes (it has no observer).
+    #[error("journal frame {journal_seq} took parameter change version {version}: {reason}")]
+    NoLiveSet {
+        /// The journal frame's `seq`.
+        journal_seq: u64,
+        /// The version.
+        version: u32,
+        /// Why.
+        reason: String,
+    },
+    /// The change no longer checks on the replay's config.
+    #[error("parameter change version {version} ({change}, journal frame {journal_seq}) does not check on this config: {reason}")]
+    Refused {
+        /// The journal frame's `seq`.
+        journal_seq: u64,
+        /// The version.
+        version: u32,
+        /// The change, `[axis.]key=value` joined by `, `.
+        change: String,
+        /// What the check said.
+        reason: String,
+    },
+    /// The core refused the change (its state, or a ramp still running).
+    #[error("parameter change version {version} ({change}, journal frame {journal_seq}): the controller core refused it: {reason}")]
+    CoreRefused {
+        /// The journal frame's `seq`.
+        journal_seq: u64,
+        /// The version.
+        version: u32,
+        /// The change.
+        change: String,
+        /// What the core said.
+        reason: String,
+    },
+}
+
+/// One recorded parameter change as the replay applied it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ReplayedChange {
+    /// Its version in the recording.
+    pub version: u32,
+    /// The version the replay's core made active (the same with the run's own config).
+    pub replay_version: u32,
+    /// The journal frame that took it.
+    pub journal_seq: u64,
+    /// Who asked.
+    pub who: String,
+    /// `[axis.]key=value` of every change, in order.
+    pub set: Vec<String>,
+    /// `seq` of the first sensor frame the replay computed with it.
+    pub first_seq: Option<u64>,
+    /// The recorded `first_seq`.
+    pub first_seq_recorded: Option<u64>,
 }
 
 /// Why `ehactl replay REC.mcap|DIR` failed.
@@ -84,6 +162,9 @@ pub enum RecordingReplayError {
     /// The replay could not run.
     #[error(transparent)]
     Replay(#[from] ReplayError),
+    /// A recorded parameter change cannot be applied again (bad data).
+    #[error(transparent)]
+    Params(ParamReplayError),
     /// Writing the outputs failed.
     #[error("cannot write {}: {source}", path.display())]
     Io {
@@ -195,6 +276,8 @@ pub struct ReplaySummary {
     pub trace_rows: usize,
     /// What ended a recording file early, if one did.
     pub truncated: Option<String>,
+    /// The recorded parameter changes applied again, in order.
+    pub param_changes: Vec<ReplayedChange>,
 }
 
 /// A replay's result: the summary and the rows of `trace.csv`.
@@ -304,6 +387,8 @@ pub fn replay(
     }
     let telemetry: Vec<TelemetryMsg> = decode(rec, channels::TELEMETRY)?;
     let plant: Vec<PlantMsg> = decode(rec, channels::PLANT)?;
+    let recorded_params: Vec<ParamsMsg> = decode(rec, channels::PARAMS)?;
+    let mut params = Params::new(&recorded_params, cfg, base_dir);
     let settings = ControllerSettings::from_config(cfg, base_dir, mode_of(&cycles))?;
     let mut core = ControllerCore::new(settings.core, 0);
     let ts = cfg.run.sample_period_s;
@@ -368,6 +453,10 @@ pub fn replay(
         for r in j.requests() {
             core.on_request(r);
         }
+        if has(JOURNAL_PARAMS) {
+            s.param_changes
+                .push(params.apply(&mut core, j.seq, j.param_version)?);
+        }
         if has(JOURNAL_FRAME) || has(JOURNAL_STALE) {
             core.announce(t);
         }
@@ -377,6 +466,15 @@ pub fn replay(
                 core.set_applied(&u[..n]);
             }
             core.on_frame(&j.sensor, j.t_taken_ns);
+            if let Some(o) = core.take_param_outcome()
+                && let Some(c) = s
+                    .param_changes
+                    .iter_mut()
+                    .rev()
+                    .find(|c| c.replay_version == o.version)
+            {
+                c.first_seq.get_or_insert(o.first_seq);
+            }
             let cmd: CommandFrame = *core.stamp_command(j.command.t_command_ns);
             let ours_tel = core
                 .fill_telemetry(j.t_wake_ns, j.command.t_command_ns)
@@ -543,6 +641,111 @@ pub fn replay(
     Ok(ReplayOutcome { summary: s, trace })
 }
 
+/// The recorded parameter changes and the live set the replay checks them on (built at the
+/// first change: a recording without any replays on any config).
+struct Params<'a> {
+    by_version: HashMap<u32, &'a ParamsMsg>,
+    cfg: &'a ClosedLoopConfig,
+    base_dir: &'a Path,
+    live: Option<LiveConfig>,
+}
+
+impl<'a> Params<'a> {
+    fn new(recorded: &'a [ParamsMsg], cfg: &'a ClosedLoopConfig, base_dir: &'a Path) -> Self {
+        Self {
+            // A version recorded twice (a restarted controller): the first is the one taken.
+            by_version: recorded.iter().rev().map(|m| (m.version, m)).collect(),
+            cfg,
+            base_dir,
+            live: None,
+        }
+    }
+
+    /// The set in force once the config's `[[schedule]]` is taken (as the parameter thread
+    /// starts from).
+    fn live(&mut self, journal_seq: u64, version: u32) -> Result<&mut LiveConfig, ParamReplayError> {
+        if self.live.is_none() {
+            let no = |reason: String| ParamReplayError::NoLiveSet {
+                journal_seq,
+                version,
+                reason,
+            };
+            let file = self.base_dir.join("config.toml");
+            let live = LiveConfig::new(self.cfg, &file, self.base_dir).map_err(|e| no(e.to_string()))?;
+            let (_, live) = live
+                .after_schedule(&self.cfg.schedule)
+                .map_err(|(k, m)| no(format!("{k}: {m}")))?;
+            self.live = Some(live);
+        }
+        Ok(self.live.as_mut().expect("set above"))
+    }
+
+    /// Check the change recorded as `version` on the replay's set and hand it to `core`.
+    fn apply(
+        &mut self,
+        core: &mut ControllerCore,
+        journal_seq: u64,
+        version: u32,
+    ) -> Result<ReplayedChange, ParamReplayError> {
+        let m = *self
+            .by_version
+            .get(&version)
+            .ok_or(ParamReplayError::Missing {
+                journal_seq,
+                version,
+            })?;
+        let set: Vec<String> = m
+            .changes
+            .iter()
+            .map(|c| match c.axis {
+                Some(a) => format!("{a}.{}={}", c.key, c.new),
+                None => format!("{}={}", c.key, c.new),
+            })
+            .collect();
+        let change = set.join(", ");
+        let refused = |reason: String| ParamReplayError::Refused {
+            journal_seq,
+            version,
+            change: change.clone(),
+            reason,
+        };
+        let mut asg = Vec::with_capacity(m.changes.len());
+        for c in &m.changes {
+            let name = match c.axis {
+                Some(a) => format!("{a}.{}", c.key),
+                None => c.key.clone(),
+            };
+            let (axis, key) = split_axis(&name).map_err(|e| refused(e.to_string()))?;
+            let value = parse_value(&name, &c.new).map_err(|e| refused(e.to_string()))?;
+            asg.push(Assignment { axis, key, value });
+        }
+        if asg.is_empty() {
+            return Err(refused("the record changes nothing".into()));
+        }
+        let live = self.live(journal_seq, version)?;
+        let prepared = live.prepare(&asg).map_err(|e| refused(e.to_string()))?;
+        let mut taken = (*prepared.change).clone();
+        let replay_version =
+            core.take_change(&mut taken)
+                .map_err(|e| ParamReplayError::CoreRefused {
+                    journal_seq,
+                    version,
+                    change: change.clone(),
+                    reason: e.to_string(),
+                })?;
+        live.commit(prepared, replay_version);
+        Ok(ReplayedChange {
+            version,
+            replay_version,
+            journal_seq,
+            who: m.who.clone(),
+            set,
+            first_seq: None,
+            first_seq_recorded: m.first_seq,
+        })
+    }
+}
+
 /// The arguments of `ehactl replay REC.mcap|DIR`.
 #[derive(Clone, Debug, Default)]
 pub struct RecordingReplayArgs {
@@ -587,7 +790,10 @@ pub fn run_recording(args: &RecordingReplayArgs) -> Result<ReplaySummary, Record
             (cfg, base, false, "embedded".to_string())
         }
     };
-    let mut out = replay(&rec, &cfg, &base, changed)?;
+    let mut out = replay(&rec, &cfg, &base, changed).map_err(|e| match e {
+        ReplayError::Params(p) => RecordingReplayError::Params(p),
+        e => RecordingReplayError::Replay(e),
+    })?;
     out.summary.config = name;
     let io = |path: &Path| {
         let path = path.to_path_buf();

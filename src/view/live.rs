@@ -8,6 +8,12 @@
 //! services only then, as a viewer (a small queue of its own, the service as the run created
 //! it): a view started before the run never creates those services with its small buffers.
 //!
+//! The telemetry channel's JSON carries `param_version` and `param_changes` beside `axes` (so
+//! a panel plots the parameter version with the signals), the status channel's carries
+//! `param_version`, `param_changes` and `param_ramp_left`, and `/ehactl/params` gets every
+//! change taken from `{prefix}/param_log` (opened with the run's QoS; its history gives a late
+//! view the last changes).
+//!
 //! Log times (the `messageData` timestamps) are Unix-epoch \[ns\], like a recording's: the
 //! frames' `CLOCK_MONOTONIC` instants plus the offset between the two clocks taken at start.
 //! Each message's instant is its sample's when it has one (telemetry, plant, a cycle that
@@ -24,8 +30,8 @@ use super::protocol::{Channel, ServerInfo};
 use super::server::{BindError, LiveServer, Options, Stats};
 use crate::ipc::services::{self, IpcConfig};
 use crate::record::channels::{
-    CHANNELS, CYCLE, CycleMsg, EVENTS, EventMsg, PLANT, PlantMsg, STATUS, StatusMsg, TELEMETRY,
-    TelemetryMsg,
+    CHANNELS, CYCLE, CycleMsg, EVENTS, EventMsg, PARAMS, PLANT, ParamsMsg, PlantMsg, STATUS,
+    StatusMsg, TELEMETRY, TelemetryMsg,
 };
 use crate::rt;
 use crate::wire::{JOURNAL_FRAME, StatusFrame};
@@ -153,9 +159,11 @@ pub fn serve(
                     .map_err(open("opening the telemetry service"))?,
                 services::plant_viewer(&node, ipc, VIEWER_FRAMES)
                     .map_err(open("opening the plant service"))?,
+                services::param_log_subscriber(&node, ipc)
+                    .map_err(open("opening the parameter change log"))?,
             ));
         }
-        if let Some((journal, telemetry, plant)) = &viewers {
+        if let Some((journal, telemetry, plant, param_log)) = &viewers {
             let read = |e: services::ReceiveError| ipc_err("reading frames")(e.to_string());
             got += services::receive_each(journal, |j| {
                 let t = if j.has(JOURNAL_FRAME) {
@@ -172,6 +180,17 @@ pub fn serve(
             .map_err(read)?;
             got += services::receive_each(plant, |p| {
                 out.publish(PLANT, p.t_sample_ns, &PlantMsg::from(p));
+            })
+            .map_err(read)?;
+            got += services::receive_each(param_log, |p| {
+                if let Ok(m) = ParamsMsg::from_log(p) {
+                    let t = if p.t_first_ns != 0 {
+                        p.t_first_ns
+                    } else {
+                        rt::now_ns()
+                    };
+                    out.publish(PARAMS, t, &m);
+                }
             })
             .map_err(read)?;
         }

@@ -8,12 +8,12 @@
 use serde::Serialize;
 
 use crate::record::channels::{
-    CYCLE, CycleMsg, EVENTS, EventMsg, PLANT, PlantMsg, STATUS, StatusMsg, TELEMETRY, TelemetryMsg,
-    state_text,
+    CYCLE, CycleMsg, EVENTS, EventMsg, PARAMS, PLANT, ParamsMsg, PlantMsg, STATUS, StatusMsg,
+    TELEMETRY, TelemetryMsg, state_text,
 };
 use crate::wire::{
-    ControllerState, FaultCode, JournalFrame, LAYOUT_VERSION, NO_JOURNAL, PlantFrame, RecorderAck,
-    RecorderState, StatusFrame, TelemetryFrame,
+    ControllerState, FaultCode, JournalFrame, LAYOUT_VERSION, NO_JOURNAL, ParamLog, PlantFrame,
+    RecorderAck, RecorderState, StatusFrame, TelemetryFrame,
 };
 
 /// Per-channel counts of one recording.
@@ -71,6 +71,7 @@ pub struct RecorderCore {
     queue_frames: u64,
     ack_seq: u64,
     events: u64,
+    params: u64,
 }
 
 fn json<T: Serialize>(v: &T) -> Vec<u8> {
@@ -93,6 +94,7 @@ impl RecorderCore {
             queue_frames,
             ack_seq: 0,
             events: 0,
+            params: 0,
         }
     }
 
@@ -209,6 +211,32 @@ impl RecorderCore {
         })
     }
 
+    /// A parameter change record (`{prefix}/param_log`), taken at `now_ns`: its
+    /// `/ehactl/params` message, at the instant of the first frame computed with it (else the
+    /// request's, else `now_ns`). A record whose text cannot be read becomes a recorder note.
+    pub fn on_params(&mut self, p: &ParamLog, now_ns: u64) -> Out {
+        let t = [p.t_first_ns, p.t_request_ns, now_ns]
+            .into_iter()
+            .find(|&t| t != 0)
+            .unwrap_or(now_ns);
+        match ParamsMsg::from_log(p) {
+            Ok(m) => {
+                self.params += 1;
+                Out {
+                    channel: PARAMS,
+                    t_ns: t,
+                    data: json(&m),
+                }
+            }
+            Err(e) => self.note(t, format!("unreadable parameter change record: {e}")),
+        }
+    }
+
+    /// Parameter change records written so far.
+    pub fn params(&self) -> u64 {
+        self.params
+    }
+
     /// The file cannot be written any more: acknowledgements say so from now on.
     pub fn set_failed(&mut self) {
         self.failed = true;
@@ -298,6 +326,23 @@ mod tests {
         assert_eq!((a.seq, a.gaps, a.queue_frames, a.ack_seq), (5, 2, 8, 1));
         c.set_failed();
         assert_eq!(c.ack(10).state, RecorderState::Failed as u32);
+    }
+
+    #[test]
+    fn a_parameter_change_record_is_written_at_its_first_frame() {
+        let mut c = RecorderCore::new(8);
+        let text = r#"{"version":1,"first_seq":40,"changes":[{"key":"controller.k_per_s","axis":null,"old":"10.0","new":"15"}]}"#;
+        let mut p = ParamLog::new(crate::wire::ParamSource::Request, 1, "me", text);
+        p.first_seq = 40;
+        p.t_request_ns = 100;
+        p.t_first_ns = 250;
+        let o = c.on_params(&p, 999);
+        assert_eq!((o.channel, o.t_ns, c.params()), (PARAMS, 250, 1));
+        let m: ParamsMsg = serde_json::from_slice(&o.data).unwrap();
+        assert_eq!((m.version, m.first_seq, m.changes[0].new.as_str()), (1, Some(40), "15"));
+        let bad = ParamLog::new(crate::wire::ParamSource::Request, 2, "me", "{");
+        let o = c.on_params(&bad, 999);
+        assert_eq!((o.channel, o.t_ns, c.params()), (EVENTS, 999, 1));
     }
 
     #[test]
