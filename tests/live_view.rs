@@ -622,6 +622,7 @@ fn a_demo_run_is_viewed_live_with_its_own_values() {
         "/ehactl/status",
         "/ehactl/plant",
         "/ehactl/events",
+        "/ehactl/params",
     ] {
         assert!(ids.contains_key(t), "{t} not advertised: {adv}");
     }
@@ -674,6 +675,9 @@ fn a_demo_run_is_viewed_live_with_its_own_values() {
     for (t, m) in &tel {
         let seq = m["sample_seq"].as_u64().unwrap();
         assert!(last_seq < Some(seq), "sample_seq {seq} after {last_seq:?}");
+        // The parameter version beside the signals (no change in this run).
+        assert_eq!(m["param_version"], 0, "{m}");
+        assert_eq!(m["param_changes"], 0, "{m}");
         last_seq = Some(seq);
         let row = trace
             .get(&seq)

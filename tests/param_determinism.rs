@@ -1,6 +1,6 @@
 //! A live parameter change is deterministic end to end (real processes over real iceoryx2):
-//! a lockstep `ehactl demo` with its recorder gets `ehactl param set controller.k_per_s=15`
-//! while it runs; the change's first sample N (the answer's `first_seq`) is then enough to
+//! a lockstep `ehactl demo` with its recorder gets `controller.k_per_s=15` (as `ehactl param
+//! set` sends it) while it runs; the change's first sample N (the answer's `first_seq`) is then enough to
 //! reproduce the run three ways — `ehactl sim closed-loop` with the same change as a
 //! `[[schedule]]` entry at N·T_s (byte-identical `trace.csv`), `ehactl replay` of the
 //! recording (every command bit for bit, the change re-applied at sample N), and the
@@ -13,76 +13,82 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use ehactl::ipc::services::IpcConfig;
+use ehactl::process::operator;
+use ehactl::process::param_client::{self, Answer};
 use ehactl::record::channels::{self, CycleMsg, ParamsMsg, TelemetryMsg};
 use ehactl::replay::source::{read_recording, recording_files};
+use ehactl::wire::{NO_SAMPLE, ParamOp, ParamRefusal, ParamReply};
 
-/// Rig time of the demo: long enough (lockstep runs a few times faster than real time) that
-/// the change lands well inside the run.
-const DURATION: &str = "60s";
+/// Rig time of the demo: long enough that the change lands well inside the run (lockstep
+/// runs unpaced: 60 s of rig time took 1.5 s of wall time).
+const DURATION: &str = "120s";
+/// Its samples.
+const SAMPLES: u64 = 120_000;
 
 fn json(p: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
         .unwrap()
 }
 
-/// `ehactl param set --prefix P --json controller.k_per_s=15`, retried while the controller is
-/// not there yet or not taking changes yet; the answer and the pid of the `ehactl param` that
-/// got it accepted.
-fn set_k(dir: &Path, prefix: &str) -> (serde_json::Value, u32) {
+/// `controller.k_per_s=15` through the parameter service of the controller on `prefix`
+/// (`process::param_client::call`, as `ehactl param set` sends it), once its status shows it
+/// runs; retried while the controller refuses changes in its state (still starting). The
+/// answer.
+fn set_k(prefix: &str) -> Answer {
+    let ipc = IpcConfig {
+        prefix: prefix.to_string(),
+        ..IpcConfig::default()
+    };
+    operator::read_status(&ipc, Duration::from_secs(30)).expect("the controller's status");
     let t0 = Instant::now();
     loop {
-        let child = Command::new(env!("CARGO_BIN_EXE_ehactl"))
-            .args([
-                "param",
-                "set",
-                "--prefix",
-                prefix,
-                "--json",
-                "controller.k_per_s=15",
-            ])
-            .current_dir(dir)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let pid = child.id();
-        let o = child.wait_with_output().unwrap();
-        let out = String::from_utf8_lossy(&o.stdout);
-        if o.status.success() {
-            let v: serde_json::Value = serde_json::from_str(out.trim())
-                .unwrap_or_else(|e| panic!("{e}: {out}"));
-            return (v, pid);
+        let a = param_client::call(
+            &ipc,
+            ParamOp::Set,
+            "controller.k_per_s=15",
+            Duration::from_secs(5),
+        )
+        .expect("an answer");
+        if a.kind == ParamReply::Accepted {
+            return a;
         }
         assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "the change was never accepted: exit {:?}\n{out}\n{}",
-            o.status,
-            String::from_utf8_lossy(&o.stderr)
+            a.refusal == ParamRefusal::StateForbids && t0.elapsed() < Duration::from_secs(10),
+            "refused: {:?} {:?}",
+            a.refusal,
+            a.reason
         );
-        std::thread::sleep(Duration::from_millis(100));
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
 #[test]
 fn a_live_change_is_reproduced_by_the_schedule_the_replay_and_the_recording() {
     let dir = common::scratch("param_determinism");
-    let rig = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
+    // The run's length in the file too: a `[[schedule]]` entry is checked against the file's
+    // `run.duration_s`, before `--duration` overrides it.
+    let rig = std::fs::read_to_string(common::root().join("config/rig.toml"))
+        .unwrap()
+        .replace("duration_s = 12.0", "duration_s = 120.0");
+    assert!(rig.contains("duration_s = 120.0"));
     std::fs::write(dir.join("rig.toml"), &rig).unwrap();
 
-    // The run, and the change while it runs.
+    // The run, and the change while it runs. The demo runs in this test's working directory
+    // so that it and the in-process client read the same iceoryx2 config.
+    let (cfg, out) = (dir.join("rig.toml"), dir.join("D"));
     let mut demo = Command::new(env!("CARGO_BIN_EXE_ehactl"))
         .args([
             "demo",
             "--config",
-            "rig.toml",
+            cfg.to_str().unwrap(),
             "--mode",
             "lockstep",
             "--duration",
             DURATION,
             "--out",
-            "D",
+            out.to_str().unwrap(),
         ])
-        .current_dir(&dir)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -95,23 +101,26 @@ fn a_live_change_is_reproduced_by_the_schedule_the_replay_and_the_recording() {
         .and_then(|r| r.split_whitespace().next())
         .unwrap_or_else(|| panic!("no prefix in `{first}`"))
         .to_string();
-    let (answer, pid) = set_k(&dir, &prefix);
+    let answer = set_k(&prefix);
     let rest: Vec<String> = lines.map_while(Result::ok).collect();
     let status = demo.wait().unwrap();
-    assert!(status.success(), "demo: {status:?}\n{first}\n{}", rest.join("\n"));
-    assert_eq!(answer["kind"], "accepted", "{answer}");
-    assert_eq!(answer["version"], 1, "{answer}");
-    let n = answer["first_seq"]
-        .as_u64()
-        .unwrap_or_else(|| panic!("no first sample: {answer}"));
-    let samples = 60_000u64;
+    assert!(
+        status.success(),
+        "demo: {status:?}\n{first}\n{}",
+        rest.join("\n")
+    );
+    assert_eq!(answer.version, 1, "{:?}", answer.json());
+    let n = answer.first_seq;
+    assert_ne!(n, NO_SAMPLE, "no first sample: {:?}", answer.json());
+    let samples = SAMPLES;
     assert!(n > 0 && n < samples, "the change landed at sample {n}");
 
     // (a) The same change, scheduled at N·T_s, in the in-process simulation.
     let t_s = 0.001;
     let at_s = n as f64 * t_s;
     assert_eq!((at_s / t_s).round() as u64, n);
-    let sched = format!("{rig}\n[[schedule]]\nat_s = {at_s:?}\nset = {{ \"controller.k_per_s\" = 15 }}\n");
+    let sched =
+        format!("{rig}\n[[schedule]]\nat_s = {at_s:?}\nset = {{ \"controller.k_per_s\" = 15 }}\n");
     std::fs::write(dir.join("scheduled.toml"), sched).unwrap();
     let o = common::ehactl(
         &[
@@ -166,9 +175,12 @@ fn a_live_change_is_reproduced_by_the_schedule_the_replay_and_the_recording() {
     assert_eq!(params.len(), 1, "{params:?}");
     let p = &params[0];
     assert_eq!((p.version, p.source.as_str()), (1, "request"));
-    assert!(p.who.ends_with(&format!(" pid {pid}")), "who: {}", p.who);
+    assert_eq!(p.who, param_client::who());
     assert_eq!(p.first_seq, Some(n));
-    assert!(p.t_first_ns >= p.t_request_ns && p.t_request_ns > 0, "{p:?}");
+    assert!(
+        p.t_first_ns >= p.t_request_ns && p.t_request_ns > 0,
+        "{p:?}"
+    );
     assert_eq!(p.changes.len(), 1);
     let ch = &p.changes[0];
     assert_eq!(
@@ -195,5 +207,8 @@ fn a_live_change_is_reproduced_by_the_schedule_the_replay_and_the_recording() {
         assert_eq!(t.param_changes, want);
         if want == 0 { before += 1 } else { after += 1 }
     }
-    assert!(before > 0 && after > 0, "{before} frames before, {after} after");
+    assert!(
+        before > 0 && after > 0,
+        "{before} frames before, {after} after"
+    );
 }

@@ -13,12 +13,17 @@ use std::path::{Path, PathBuf};
 
 use ehactl::config::closed_loop::{ClosedLoopConfig, PlantConfig};
 use ehactl::config::controller::ControllerSettings;
+use ehactl::config::live::{LiveConfig, parse_assignments};
 use ehactl::config::realtime::Mode;
 use ehactl::model::p1::P1Rig;
 use ehactl::process::controller::ControllerCore;
-use ehactl::record::channels::{self, CHANNELS, CycleMsg, PlantMsg, TelemetryMsg};
+use ehactl::record::channels::{
+    self, CHANNELS, CycleMsg, ParamChangeMsg, ParamsMsg, PlantMsg, TelemetryMsg,
+};
 use ehactl::record::export::Exporter;
-use ehactl::replay::recording::{Gap, RecordingReplayArgs, replay, run_recording};
+use ehactl::replay::recording::{
+    Gap, ParamReplayError, RecordingReplayArgs, RecordingReplayError, replay, run_recording,
+};
 use ehactl::replay::source::{self, read_recording};
 use ehactl::wire::{
     ControlFrame, ControlRequest, ControllerState, JournalFrame, LAYOUT_VERSION, PlantFrame,
@@ -51,6 +56,10 @@ struct Script {
     rearm_at: Option<u64>,
     /// Operator stop at this step.
     stop_at: Option<u64>,
+    /// A live parameter change (`[axis.]key=value` lines) handed to the core at this step's
+    /// cycle boundary, as the parameter thread and the loop do, and its `/ehactl/params`
+    /// record as the recorder writes it.
+    param_at: Option<(u64, &'static str)>,
 }
 
 /// One message as the recorder would write it.
@@ -123,6 +132,10 @@ fn drive(mode: Mode, steps: u64, script: Script, edit: impl FnOnce(&mut ClosedLo
     run.journal(0, false);
     let mut u_applied = safe;
     let mut ids = 0;
+    let mut live = script.param_at.map(|_| {
+        let l = LiveConfig::new(&run.cfg, &base_dir().join("rig.toml"), &base_dir()).unwrap();
+        l.after_schedule(&run.cfg.schedule).unwrap().1
+    });
     for k in 0..steps {
         let t_sample = k * T_S_NS;
         let t_wake = t_sample + 200_000;
@@ -156,6 +169,39 @@ fn drive(mode: Mode, steps: u64, script: Script, edit: impl FnOnce(&mut ClosedLo
                 ids += 1;
                 run.core.on_request(&request(kind, ids));
             }
+        }
+        if let (Some((at, text)), Some(l)) = (script.param_at, live.as_mut())
+            && at == k
+        {
+            let p = l.prepare(&parse_assignments(text).unwrap()).unwrap();
+            let mut c = (*p.change).clone();
+            let v = run.core.take_change(&mut c).unwrap();
+            let changes = p
+                .entries
+                .iter()
+                .map(|e| ParamChangeMsg {
+                    key: e.key.clone(),
+                    axis: e.axis,
+                    old: e.old.clone(),
+                    new: e.new.clone(),
+                })
+                .collect();
+            l.commit(p, v);
+            let t_first = t_wake + 1_000;
+            run.push(
+                channels::PARAMS,
+                t_first,
+                &ParamsMsg {
+                    version: v,
+                    source: "request".into(),
+                    who: "test pid 1".into(),
+                    first_seq: Some(k),
+                    t_request_ns: t_wake - 100_000,
+                    t_first_ns: t_first,
+                    request_id: 77,
+                    changes,
+                },
+            );
         }
         if mode != Mode::Lockstep || frame.is_some() {
             run.core.announce(t_wake);
@@ -258,6 +304,7 @@ fn stale_and_rearm() -> Run {
             withhold: Some((800, 840)),
             rearm_at: Some(1000),
             stop_at: None,
+            ..Script::default()
         },
         |_| {},
     )
@@ -343,6 +390,7 @@ fn a_lockstep_run_with_operator_stop_and_rearm_while_idle_replays_bit_for_bit() 
             withhold: Some((590, 600)),
             rearm_at: Some(595),
             stop_at: Some(300),
+            ..Script::default()
         },
         |_| {},
     );
@@ -537,6 +585,120 @@ fn export_writes_the_demo_trace_from_the_recording_alone() {
     let row = text.lines().find(|l| l.starts_with("0.01,")).unwrap();
     let y: f64 = row.split(',').nth(2).unwrap().parse().unwrap();
     assert_eq!(y.to_bits(), j.sensor.axes[0].y_m.to_bits());
+}
+
+fn with_a_change(mode: Mode) -> Run {
+    drive(
+        mode,
+        3000,
+        Script {
+            param_at: Some((1500, "controller.k_per_s=15\ncontroller.eta_m_s3=350")),
+            ..Script::default()
+        },
+        |_| {},
+    )
+}
+
+fn replay_dir(run: &Run, name: &str, messages: &[Msg]) -> PathBuf {
+    let dir = scratch(name);
+    write_mcap(
+        &dir.join("run.mcap"),
+        messages,
+        Some(&config_toml(&run.cfg)),
+    );
+    dir
+}
+
+fn replay_args(dir: &Path) -> RecordingReplayArgs {
+    RecordingReplayArgs {
+        input: dir.to_path_buf(),
+        config: None,
+        base_dir: Some(base_dir()),
+        out: dir.join("out"),
+    }
+}
+
+#[test]
+fn a_live_change_replays_bit_for_bit_and_is_reported_at_its_sample() {
+    for mode in [Mode::Timer, Mode::Lockstep] {
+        let run = with_a_change(mode);
+        let plain = drive(mode, 3000, Script::default(), |_| {});
+        let differ = run
+            .journal
+            .iter()
+            .zip(&plain.journal)
+            .filter(|(a, b)| a.command.axes[0].u_v.to_bits() != b.command.axes[0].u_v.to_bits())
+            .count();
+        assert!(
+            differ > 1000,
+            "{mode:?}: the change changed {differ} commands"
+        );
+        let dir = replay_dir(&run, &format!("live-{mode:?}"), &run.messages);
+        let s = run_recording(&replay_args(&dir)).unwrap();
+        assert_eq!(s.bit_identical, Some(true), "{mode:?}: {s:?}");
+        assert_eq!(s.param_changes.len(), 1);
+        let c = &s.param_changes[0];
+        assert_eq!((c.version, c.replay_version), (1, 1));
+        assert_eq!(
+            (c.first_seq, c.first_seq_recorded),
+            (Some(1500), Some(1500))
+        );
+        assert_eq!(c.who, "test pid 1");
+        assert_eq!(c.set, ["controller.k_per_s=15", "controller.eta_m_s3=350"]);
+    }
+}
+
+#[test]
+fn a_change_without_its_record_or_that_no_longer_checks_is_bad_data() {
+    let run = with_a_change(Mode::Lockstep);
+    // The record lost: the journal step names a version nothing describes.
+    let lost: Vec<Msg> = run
+        .messages
+        .iter()
+        .filter(|m| m.channel != channels::PARAMS)
+        .map(|m| Msg {
+            channel: m.channel,
+            log_time_ns: m.log_time_ns,
+            data: m.data.clone(),
+        })
+        .collect();
+    let dir = replay_dir(&run, "live-lost", &lost);
+    let e = run_recording(&replay_args(&dir)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RecordingReplayError::Params(ParamReplayError::Missing { version: 1, .. })
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("version 1"), "{e}");
+    // A value the config's ranges refuse: the error names the change.
+    let bad: Vec<Msg> = run
+        .messages
+        .iter()
+        .map(|m| Msg {
+            channel: m.channel,
+            log_time_ns: m.log_time_ns,
+            data: if m.channel == channels::PARAMS {
+                String::from_utf8(m.data.clone())
+                    .unwrap()
+                    .replace("\"new\":\"15\"", "\"new\":\"-1.0\"")
+                    .into_bytes()
+            } else {
+                m.data.clone()
+            },
+        })
+        .collect();
+    let dir = replay_dir(&run, "live-bad", &bad);
+    let e = run_recording(&replay_args(&dir)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RecordingReplayError::Params(ParamReplayError::Refused { .. })
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("controller.k_per_s=-1.0"), "{e}");
 }
 
 #[test]

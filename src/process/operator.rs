@@ -82,29 +82,6 @@ fn params(s: &StatusFrame) -> String {
     )
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_status_line_shows_the_parameter_version_and_a_running_ramp() {
-        let mut s = StatusFrame::zeroed();
-        s.param_version = 3;
-        s.param_changes = 2;
-        let line = describe(&s);
-        assert!(
-            line.ends_with(", parameters version 3 (2 change(s) taken)"),
-            "{line}"
-        );
-        s.param_ramp_left = 120;
-        assert!(
-            describe(&s).ends_with(", parameters version 3 (2 change(s) taken, ramp left 120 samples)"),
-            "{}",
-            describe(&s)
-        );
-    }
-}
-
 fn ipc_err(e: impl std::fmt::Display) -> OperatorError {
     OperatorError::Ipc(e.to_string())
 }
@@ -191,5 +168,29 @@ pub fn request(
             });
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_status_line_shows_the_parameter_version_and_a_running_ramp() {
+        let mut s = StatusFrame::zeroed();
+        s.param_version = 3;
+        s.param_changes = 2;
+        let line = describe(&s);
+        assert!(
+            line.ends_with(", parameters version 3 (2 change(s) taken)"),
+            "{line}"
+        );
+        s.param_ramp_left = 120;
+        assert!(
+            describe(&s)
+                .ends_with(", parameters version 3 (2 change(s) taken, ramp left 120 samples)"),
+            "{}",
+            describe(&s)
+        );
     }
 }

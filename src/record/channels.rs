@@ -31,9 +31,8 @@ use crate::wire::{
     CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
     JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME, JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN,
     JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW,
-    JOURNAL_STALE, JournalFrame, MAX_AXES, NO_SAMPLE, ParamLog, ParamSource, PlantAxis,
-    PlantFrame, RecorderState, SensorAxis, SensorFrame, StatusFrame, TelemetryAxis,
-    TelemetryFrame,
+    JOURNAL_STALE, JournalFrame, MAX_AXES, NO_SAMPLE, ParamLog, ParamSource, PlantAxis, PlantFrame,
+    RecorderState, SensorAxis, SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
 };
 
 /// MCAP message encoding of every channel.
@@ -1014,7 +1013,9 @@ fn cycle_schema() -> Value {
             ("command", command),
             (
                 "param_version",
-                integer("with events.params: the version of the change taken (its /ehactl/params record); 0 otherwise"),
+                integer(
+                    "with events.params: the version of the change taken (its /ehactl/params record); 0 otherwise",
+                ),
             ),
         ],
     )
@@ -1067,7 +1068,9 @@ fn telemetry_schema() -> Value {
             ("axis_count", integer("axes in use")),
             (
                 "param_version",
-                integer("version of the parameter set this cycle was computed with (0: as started)"),
+                integer(
+                    "version of the parameter set this cycle was computed with (0: as started)",
+                ),
             ),
             ("param_changes", integer("parameter changes taken so far")),
             ("axes", array(axis, "per axis in use")),
@@ -1212,11 +1215,16 @@ fn params_schema() -> Value {
         "one parameter change as the controller took it; ehactl replay applies it again at the journal step whose param_version is its version",
         &[
             ("version", integer("the version the change made active")),
-            ("source", string("request (a set on the parameter service) or schedule")),
+            (
+                "source",
+                string("request (a set on the parameter service) or schedule"),
+            ),
             ("who", string("who asked, as the request said")),
             (
                 "first_seq",
-                nullable(integer("seq of the first sensor frame computed with it (null: none came)")),
+                nullable(integer(
+                    "seq of the first sensor frame computed with it (null: none came)",
+                )),
             ),
             (
                 "t_request_ns",
@@ -1310,16 +1318,27 @@ mod tests {
             (m.version, m.source.as_str(), m.who.as_str()),
             (3, "request", "ada@rig pid 7")
         );
-        assert_eq!((m.first_seq, m.t_request_ns, m.t_first_ns, m.request_id), (Some(120), 5, 9, 11));
+        assert_eq!(
+            (m.first_seq, m.t_request_ns, m.t_first_ns, m.request_id),
+            (Some(120), 5, 9, 11)
+        );
         assert_eq!(m.changes.len(), 2);
         assert_eq!(m.changes[0].key, "controller.k_per_s");
-        assert_eq!((m.changes[0].old.as_str(), m.changes[0].new.as_str()), ("10.0", "15"));
+        assert_eq!(
+            (m.changes[0].old.as_str(), m.changes[0].new.as_str()),
+            ("10.0", "15")
+        );
         assert_eq!(m.changes[1].axis, Some(1));
         let mut none = param_log();
         none.first_seq = NO_SAMPLE;
         assert_eq!(ParamsMsg::from_log(&none).unwrap().first_seq, None);
         let bad = ParamLog::new(ParamSource::Request, 4, "x", "not json");
-        assert!(ParamsMsg::from_log(&bad).unwrap_err().to_string().contains("version 4"));
+        assert!(
+            ParamsMsg::from_log(&bad)
+                .unwrap_err()
+                .to_string()
+                .contains("version 4")
+        );
     }
 
     #[test]

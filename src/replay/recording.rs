@@ -83,7 +83,9 @@ pub enum ReplayError {
 #[derive(Debug, thiserror::Error)]
 pub enum ParamReplayError {
     /// A journal step took a change the recording has no `/ehactl/params` record of.
-    #[error("journal frame {journal_seq} took parameter change version {version}, but the recording has no /ehactl/params record of it")]
+    #[error(
+        "journal frame {journal_seq} took parameter change version {version}, but the recording has no /ehactl/params record of it"
+    )]
     Missing {
         /// The journal frame's `seq`.
         journal_seq: u64,
@@ -101,7 +103,9 @@ pub enum ParamReplayError {
         reason: String,
     },
     /// The change no longer checks on the replay's config.
-    #[error("parameter change version {version} ({change}, journal frame {journal_seq}) does not check on this config: {reason}")]
+    #[error(
+        "parameter change version {version} ({change}, journal frame {journal_seq}) does not check on this config: {reason}"
+    )]
     Refused {
         /// The journal frame's `seq`.
         journal_seq: u64,
@@ -113,7 +117,9 @@ pub enum ParamReplayError {
         reason: String,
     },
     /// The core refused the change (its state, or a ramp still running).
-    #[error("parameter change version {version} ({change}, journal frame {journal_seq}): the controller core refused it: {reason}")]
+    #[error(
+        "parameter change version {version} ({change}, journal frame {journal_seq}): the controller core refused it: {reason}"
+    )]
     CoreRefused {
         /// The journal frame's `seq`.
         journal_seq: u64,
@@ -663,7 +669,11 @@ impl<'a> Params<'a> {
 
     /// The set in force once the config's `[[schedule]]` is taken (as the parameter thread
     /// starts from).
-    fn live(&mut self, journal_seq: u64, version: u32) -> Result<&mut LiveConfig, ParamReplayError> {
+    fn live(
+        &mut self,
+        journal_seq: u64,
+        version: u32,
+    ) -> Result<&mut LiveConfig, ParamReplayError> {
         if self.live.is_none() {
             let no = |reason: String| ParamReplayError::NoLiveSet {
                 journal_seq,
@@ -671,7 +681,8 @@ impl<'a> Params<'a> {
                 reason,
             };
             let file = self.base_dir.join("config.toml");
-            let live = LiveConfig::new(self.cfg, &file, self.base_dir).map_err(|e| no(e.to_string()))?;
+            let live =
+                LiveConfig::new(self.cfg, &file, self.base_dir).map_err(|e| no(e.to_string()))?;
             let (_, live) = live
                 .after_schedule(&self.cfg.schedule)
                 .map_err(|(k, m)| no(format!("{k}: {m}")))?;

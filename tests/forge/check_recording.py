@@ -22,6 +22,8 @@ channel is decoded with json.loads. Prints one JSON object:
   metadata: {name: [keys]}, run: ehactl.run (without config.toml/machine.json text),
   config_toml: bytes of the embedded config, summary: the last ehactl.summary or null
   events: [kind: message] of /ehactl/events
+  params: ["v{version} @{first_seq} {who}: [axis.]key old -> new; ..."] of /ehactl/params
+  param_versions: the telemetry's param_version at each change of it, [[sample_seq, version]]
 With --expect JSON (an object of dotted fact paths → values, e.g. {"counts./ehactl/cycle":
 5003, "seq./ehactl/plant.gaps": 0}) the facts that differ are listed in "mismatches" and the
 exit status is 1. Exit status 2 if the mcap package is missing.
@@ -73,6 +75,8 @@ def facts(path):
         "config_toml": 0,
         "summary": None,
         "events": [],
+        "params": [],
+        "param_versions": [],
     }
     last_seq = {}
     for p in files_of(path):
@@ -161,8 +165,17 @@ def on_message(out, last_seq, topic, d):
         if out["telemetry_first"] is None:
             out["telemetry_first"] = t
         out["telemetry_last"] = t
+        v = d.get("param_version", 0)
+        pv = out["param_versions"]
+        if (pv[-1][1] if pv else 0) != v:
+            pv.append([d["sample_seq"], v])
     elif topic == "/ehactl/events":
         out["events"].append(f"{d['kind']}: {d['message']}")
+    elif topic == "/ehactl/params":
+        def name(c):
+            return c["key"] if c["axis"] is None else f"{c['axis']}.{c['key']}"
+        changes = "; ".join(f"{name(c)} {c['old']} -> {c['new']}" for c in d["changes"])
+        out["params"].append(f"v{d['version']} @{d['first_seq']} {d['who']}: {changes}")
 
 
 def lookup(obj, dotted):

@@ -339,7 +339,10 @@ mod tests {
         let o = c.on_params(&p, 999);
         assert_eq!((o.channel, o.t_ns, c.params()), (PARAMS, 250, 1));
         let m: ParamsMsg = serde_json::from_slice(&o.data).unwrap();
-        assert_eq!((m.version, m.first_seq, m.changes[0].new.as_str()), (1, Some(40), "15"));
+        assert_eq!(
+            (m.version, m.first_seq, m.changes[0].new.as_str()),
+            (1, Some(40), "15")
+        );
         let bad = ParamLog::new(crate::wire::ParamSource::Request, 2, "me", "{");
         let o = c.on_params(&bad, 999);
         assert_eq!((o.channel, o.t_ns, c.params()), (EVENTS, 999, 1));
