@@ -133,7 +133,9 @@ fn run_recording(a: &ReplayArgs) -> Result<(), CliError> {
     .map_err(|e| match e {
         RecordingReplayError::Config(l) => CliError::BadConfig(l),
         RecordingReplayError::NoConfig => CliError::Usage(e.to_string()),
-        RecordingReplayError::Source(_) => CliError::BadData(e.to_string()),
+        RecordingReplayError::Source(_) | RecordingReplayError::Params(_) => {
+            CliError::BadData(e.to_string())
+        }
         other => CliError::Runtime(Box::new(other)),
     })?;
     println!(
@@ -160,6 +162,15 @@ fn run_recording(a: &ReplayArgs) -> Result<(), CliError> {
             None => "",
         }
     );
+    for c in &s.param_changes {
+        println!(
+            "parameter change {} ({}) at sample {}: {}",
+            c.version,
+            c.who,
+            c.first_seq.map_or("none".to_string(), |q| q.to_string()),
+            c.set.join(", ")
+        );
+    }
     println!(
         "wrote {}/{{summary.json, trace.csv, plots}}",
         a.out.display()

@@ -781,15 +781,8 @@ impl Validate for ClosedLoopConfig {
         self.live.validate(&mut v.scope("live"));
         for (i, c) in self.schedule.iter().enumerate() {
             let mut v = v.scope(&format!("schedule[{i}]"));
+            // An entry after the run's end (`--duration` may shorten it) never applies.
             check_section(&mut v, super::schedule::SCHEDULE_PARAMS, c);
-            v.check(
-                "at_s",
-                c.at_s <= r.duration_s,
-                format!(
-                    "must be <= run.duration_s = {} (got {})",
-                    r.duration_s, c.at_s
-                ),
-            );
         }
         if !self.schedule.is_empty() {
             v.check(

@@ -660,7 +660,13 @@ impl<'a> Params<'a> {
     fn new(recorded: &'a [ParamsMsg], cfg: &'a ClosedLoopConfig, base_dir: &'a Path) -> Self {
         Self {
             // A version recorded twice (a restarted controller): the first is the one taken.
-            by_version: recorded.iter().rev().map(|m| (m.version, m)).collect(),
+            // Scheduled changes are the core's own (from the config), not the journal's.
+            by_version: recorded
+                .iter()
+                .rev()
+                .filter(|m| m.source != "schedule")
+                .map(|m| (m.version, m))
+                .collect(),
             cfg,
             base_dir,
             live: None,
