@@ -34,13 +34,23 @@ fn json(p: &Path) -> serde_json::Value {
 /// `controller.k_per_s=15` through the parameter service of the controller on `prefix`
 /// (`process::param_client::call`, as `ehactl param set` sends it), once its status shows it
 /// runs; retried while the controller refuses changes in its state (still starting). The
-/// answer.
-fn set_k(prefix: &str) -> Answer {
+/// answer, or `None` if the run ended before it was taken (a request sent as the controller
+/// stops gets no answer: the caller runs the demo again).
+fn set_k(prefix: &str) -> Option<Answer> {
     let ipc = IpcConfig {
         prefix: prefix.to_string(),
         ..IpcConfig::default()
     };
-    operator::read_status(&ipc, Duration::from_secs(30)).expect("the controller's status");
+    // Running, some samples in (a change taken before the first frame would apply from 0).
+    loop {
+        let st = operator::read_status(&ipc, Duration::from_secs(30))
+            .map_err(|e| eprintln!("status: {e}"))
+            .ok()?;
+        if st.last_sample_seq > 500 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
     let t0 = Instant::now();
     loop {
         let a = param_client::call(
@@ -49,34 +59,28 @@ fn set_k(prefix: &str) -> Answer {
             "controller.k_per_s=15",
             Duration::from_secs(5),
         )
-        .expect("an answer");
+        .map_err(|e| eprintln!("param set: {e}"))
+        .ok()?;
         if a.kind == ParamReply::Accepted {
-            return a;
+            return (a.first_seq != NO_SAMPLE).then_some(a);
         }
         assert!(
-            a.refusal == ParamRefusal::StateForbids && t0.elapsed() < Duration::from_secs(10),
+            a.refusal == ParamRefusal::StateForbids,
             "refused: {:?} {:?}",
             a.refusal,
             a.reason
         );
+        if t0.elapsed() > Duration::from_secs(10) {
+            return None;
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
 }
 
-#[test]
-fn a_live_change_is_reproduced_by_the_schedule_the_replay_and_the_recording() {
-    let dir = common::scratch("param_determinism");
-    // The run's length in the file too: a `[[schedule]]` entry is checked against the file's
-    // `run.duration_s`, before `--duration` overrides it.
-    let rig = std::fs::read_to_string(common::root().join("config/rig.toml"))
-        .unwrap()
-        .replace("duration_s = 12.0", "duration_s = 120.0");
-    assert!(rig.contains("duration_s = 120.0"));
-    std::fs::write(dir.join("rig.toml"), &rig).unwrap();
-
-    // The run, and the change while it runs. The demo runs in this test's working directory
-    // so that it and the in-process client read the same iceoryx2 config.
-    let (cfg, out) = (dir.join("rig.toml"), dir.join("D"));
+/// One lockstep demo into `out` with the change sent while it runs: the answer (`None` if it
+/// missed the run).
+fn demo_with_change(cfg: &Path, out: &Path) -> Option<Answer> {
+    let _ = std::fs::remove_dir_all(out);
     let mut demo = Command::new(env!("CARGO_BIN_EXE_ehactl"))
         .args([
             "demo",
@@ -109,6 +113,26 @@ fn a_live_change_is_reproduced_by_the_schedule_the_replay_and_the_recording() {
         "demo: {status:?}\n{first}\n{}",
         rest.join("\n")
     );
+    answer
+}
+
+#[test]
+fn a_live_change_is_reproduced_by_the_schedule_the_replay_and_the_recording() {
+    let dir = common::scratch("param_determinism");
+    // The run's length in the file too: a `[[schedule]]` entry is checked against the file's
+    // `run.duration_s`, before `--duration` overrides it.
+    let rig = std::fs::read_to_string(common::root().join("config/rig.toml"))
+        .unwrap()
+        .replace("duration_s = 12.0", "duration_s = 120.0");
+    assert!(rig.contains("duration_s = 120.0"));
+    std::fs::write(dir.join("rig.toml"), &rig).unwrap();
+
+    // The run, and the change while it runs. The demo runs in this test's working directory
+    // so that it and the in-process client read the same iceoryx2 config.
+    let (cfg, out) = (dir.join("rig.toml"), dir.join("D"));
+    let answer = (0..3)
+        .find_map(|_| demo_with_change(&cfg, &out))
+        .expect("the change landed in one of three runs");
     assert_eq!(answer.version, 1, "{:?}", answer.json());
     let n = answer.first_seq;
     assert_ne!(n, NO_SAMPLE, "no first sample: {:?}", answer.json());

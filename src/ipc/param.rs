@@ -132,16 +132,29 @@ pub enum ParamCallError {
 }
 
 /// Send `req` and collect its responses until the last one (`Accepted`, `Refused` or `Done`),
-/// or `timeout`. Polls every 200 µs (not real-time).
+/// or `timeout`. Sent again every 2 ms while no server is connected (one that starts later
+/// would not get it); then polls every 200 µs (not real-time).
 pub fn call<S: Service>(
     client: &ParamClientPort<S>,
     req: &ParamRequest,
     timeout: Duration,
 ) -> Result<Vec<ParamResponse>, ParamCallError> {
-    let pending = client
-        .send_copy(*req)
-        .map_err(|e| ParamCallError::Send(e.to_string()))?;
     let start = std::time::Instant::now();
+    // A request reaches the servers connected when it is sent: until the controller's server
+    // is there (a controller just started), send it again.
+    let pending = loop {
+        let pending = client
+            .send_copy(*req)
+            .map_err(|e| ParamCallError::Send(e.to_string()))?;
+        if pending.number_of_server_connections() > 0 {
+            break pending;
+        }
+        drop(pending);
+        if start.elapsed() > timeout {
+            return Err(ParamCallError::Timeout(timeout));
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
     let mut out = Vec::new();
     loop {
         while let Some(r) = pending
