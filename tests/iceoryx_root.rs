@@ -421,6 +421,18 @@ fn a_segment_left_empty_and_a_tag_left_unfinished_by_killed_starts_do_not_stop_t
         ],
         &dir,
     );
+    // Both its nodes up (the parameter thread opens its own once the loop's ports are open),
+    // so the kill leaves two dead nodes, not a half-made one.
+    let give_up = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < give_up
+        && !std::fs::read_dir(root.join("nodes")).unwrap().flatten().any(|e| {
+            std::fs::read_to_string(e.path().join("iox2_node.details"))
+                .is_ok_and(|t| t.contains("name = \"controller-params\""))
+        })
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(200));
     controller.kill().unwrap();
     controller.wait().unwrap();
     ok(&status);
@@ -460,11 +472,16 @@ fn a_segment_left_empty_and_a_tag_left_unfinished_by_killed_starts_do_not_stop_t
     std::fs::set_permissions(&segment, std::fs::Permissions::from_mode(0o200)).unwrap();
     // And what a start killed while writing a port tag leaves: the tag, still owner-writable.
     // iceoryx2 skips it, removes the node's details and then fails on the folder.
+    // The loop's node (the parameter thread's has a folder of its own).
     let node = std::fs::read_dir(root.join("nodes"))
         .unwrap()
         .flatten()
         .map(|e| e.path())
-        .find(|p| p.is_dir())
+        .find(|p| {
+            p.is_dir()
+                && std::fs::read_to_string(p.join("iox2_node.details"))
+                    .is_ok_and(|t| t.contains("name = \"controller\""))
+        })
         .expect("the dead controller's node folder");
     let tag = node.join("iox2_158456568306478053121578777468.port_tag");
     std::fs::write(&tag, b"").unwrap();
