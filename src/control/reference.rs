@@ -168,15 +168,7 @@ impl RefSample {
             self.y_m += offset_m;
             return self;
         }
-        let tau = (t_s / fade_s).clamp(0.0, 1.0);
-        let u = 1.0 - tau;
-        let p = Profile::Septic;
-        let s = if tau <= 0.5 {
-            p.s_lower_half(tau)
-        } else {
-            1.0 - p.s_lower_half(u)
-        };
-        let [d1, d2, d3] = p.derivatives(tau, u);
+        let (s, [d1, d2, d3]) = septic_blend(t_s, fade_s);
         self.y_m += offset_m * (1.0 - s);
         self.y_dot_m_s -= offset_m * d1 / fade_s;
         self.y_ddot_m_s2 -= offset_m * d2 / (fade_s * fade_s);
@@ -194,15 +186,7 @@ impl RefSample {
         if fade_s <= 0.0 || t_s >= fade_s {
             return new;
         }
-        let tau = (t_s / fade_s).clamp(0.0, 1.0);
-        let u = 1.0 - tau;
-        let p = Profile::Septic;
-        let s = if tau <= 0.5 {
-            p.s_lower_half(tau)
-        } else {
-            1.0 - p.s_lower_half(u)
-        };
-        let [d1, d2, d3] = p.derivatives(tau, u);
+        let (s, [d1, d2, d3]) = septic_blend(t_s, fade_s);
         let w = 1.0 - s;
         let (w1, w2, w3) = (
             -d1 / fade_s,
@@ -234,6 +218,21 @@ impl RefSample {
         self.y_ddot_m_s2 += o.y_ddot_m_s2;
         self.y_dddot_m_s3 += o.y_dddot_m_s3;
     }
+}
+
+/// The septic blend `s(τ)`, `τ = t_s/fade_s` clamped to [0, 1], and its three derivatives in
+/// `τ` (the sine's fade-in, the re-arm's offset and a change's crossfade share it).
+#[inline]
+fn septic_blend(t_s: f64, fade_s: f64) -> (f64, [f64; 3]) {
+    let tau = (t_s / fade_s).clamp(0.0, 1.0);
+    let u = 1.0 - tau;
+    let p = Profile::Septic;
+    let s = if tau <= 0.5 {
+        p.s_lower_half(tau)
+    } else {
+        1.0 - p.s_lower_half(u)
+    };
+    (s, p.derivatives(tau, u))
 }
 
 /// An evaluable reference: a constant plus a flat list of primitive parts. Built by
