@@ -425,10 +425,13 @@ fn a_segment_left_empty_and_a_tag_left_unfinished_by_killed_starts_do_not_stop_t
     // so the kill leaves two dead nodes, not a half-made one.
     let give_up = Instant::now() + Duration::from_secs(10);
     while Instant::now() < give_up
-        && !std::fs::read_dir(root.join("nodes")).unwrap().flatten().any(|e| {
-            std::fs::read_to_string(e.path().join("iox2_node.details"))
-                .is_ok_and(|t| t.contains("name = \"controller-params\""))
-        })
+        && !std::fs::read_dir(root.join("nodes"))
+            .unwrap()
+            .flatten()
+            .any(|e| {
+                std::fs::read_to_string(e.path().join("iox2_node.details"))
+                    .is_ok_and(|t| t.contains("name = \"controller-params\""))
+            })
     {
         std::thread::sleep(Duration::from_millis(5));
     }
