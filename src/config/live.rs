@@ -103,9 +103,13 @@ pub fn parse_value(name: &str, text: &str) -> Result<toml::Value, Refused> {
     toml::from_str::<One>(&format!("v = {}", text.trim()))
         .map(|o| o.v)
         .map_err(|_| {
+            // Name the value, but not all of a long one.
+            let t = text.trim();
+            let shown: String = t.chars().take(60).collect();
+            let more = if shown.len() < t.len() { "…" } else { "" };
             Refused::new(
                 ParamRefusal::Malformed,
-                format!("`{name}`: `{}` is not a TOML value", text.trim()),
+                format!("`{name}`: `{shown}{more}` is not a TOML value"),
             )
         })
 }
