@@ -324,14 +324,11 @@ impl AxisPipeline {
                 self.last_jump_v = jump;
                 // NaN (a refused sample) takes the new values at once, as a small step does.
                 if jump > rule.max_step_v {
-                    let by_step = (jump / rule.max_step_v).ceil();
+                    // `as` saturates: an infinite step asks for the longest ramp.
+                    let by_step = (jump / rule.max_step_v).ceil() as u64;
                     let n = rule
                         .min_samples
-                        .max(if by_step < 1e18 {
-                            by_step as u64
-                        } else {
-                            u64::MAX
-                        })
+                        .max(by_step)
                         .clamp(1, rule.max_samples.max(1));
                     if n > 1 {
                         self.retune = Retune::Ramping { from, to, k: 1, n };

@@ -152,13 +152,8 @@ impl ControllerSettings {
                     Mode::Lockstep => u64::MAX,
                     _ => (cfg.record.lost_after_s * 1e9) as u64,
                 },
-                schedule: match cfg.schedule.is_empty() {
-                    true => Vec::new(),
-                    false => super::live::LiveConfig::new(cfg, Path::new(""), base_dir)
-                        .map_err(|e| ControllerSettingsError::Schedule(e.to_string()))?
-                        .schedule(&cfg.schedule)
-                        .map_err(|(k, m)| ControllerSettingsError::Schedule(format!("{k}: {m}")))?,
-                },
+                schedule: super::live::prepared_schedule(cfg, base_dir)
+                    .map_err(ControllerSettingsError::Schedule)?,
             },
             timing: LoopTiming {
                 mode,

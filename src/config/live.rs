@@ -449,9 +449,6 @@ impl LiveConfig {
                 new: value_text(&a.value),
             });
         }
-        if reference {
-            axes_changed = 0;
-        }
         let mut observer = self.observer;
         let mut smc = self.smc;
         let mut new_reference = None;
@@ -486,15 +483,11 @@ impl LiveConfig {
                 })?);
             }
         }
-        if !reference {
-            // Gains only: the axes' settings.
-        } else {
-            axes_changed = 0;
-            for i in 0..MAX_AXES {
-                if observer[i] != self.observer[i] || smc[i] != self.smc[i] {
-                    axes_changed |= 1 << i;
-                }
-            }
+        if reference {
+            // A reference change reads every view back: the axes whose settings differ.
+            axes_changed = (0..MAX_AXES)
+                .filter(|&i| observer[i] != self.observer[i] || smc[i] != self.smc[i])
+                .fold(0, |m, i| m | 1 << i);
         }
         let samples = |s: f64| (s / self.sample_period_s).round().max(0.0) as u64;
         Ok(Prepared {
@@ -641,6 +634,21 @@ impl LiveConfig {
         }
         Ok((out, entries, set))
     }
+}
+
+/// The `[[schedule]]` of `cfg` prepared for the controller's core or `sim closed-loop` (empty
+/// without one); the error as "key: message" (`load` refuses such a file first).
+pub fn prepared_schedule(
+    cfg: &ClosedLoopConfig,
+    base_dir: &Path,
+) -> Result<Vec<ParamChange>, String> {
+    if cfg.schedule.is_empty() {
+        return Ok(Vec::new());
+    }
+    LiveConfig::new(cfg, Path::new(""), base_dir)
+        .map_err(|e| e.to_string())?
+        .schedule(&cfg.schedule)
+        .map_err(|(k, m)| format!("{k}: {m}"))
 }
 
 /// Read a changed view back as a config and validate it whole.

@@ -14,7 +14,7 @@ use super::budget::{OverBudget, Plan, row_bytes, steps};
 use super::observers::WriteError;
 use super::trace::Trace;
 use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
-use crate::config::live::LiveConfig;
+use crate::config::live::prepared_schedule;
 use crate::control::reference::{LiveReference, RefSample, ReferenceError};
 use crate::control::{ControlInput, ControlOutput, NdoSmc};
 use crate::math::sign;
@@ -328,13 +328,8 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
             PlantConfig::P1(p) => {
                 let mut op = cfg.observer_params().ok_or(ClosedLoopError::NoObserver)?;
                 let mut smc = cfg.controller_for(v);
-                let mut schedule = match cfg.schedule.is_empty() {
-                    true => Vec::new(),
-                    false => LiveConfig::new(cfg, Path::new(""), base_dir)
-                        .map_err(|e| ClosedLoopError::Schedule(e.to_string()))?
-                        .schedule(&cfg.schedule)
-                        .map_err(|(k, m)| ClosedLoopError::Schedule(format!("{k}: {m}")))?,
-                };
+                let mut schedule =
+                    prepared_schedule(cfg, base_dir).map_err(ClosedLoopError::Schedule)?;
                 let mut next = 0;
                 let mut reference = LiveReference::new(reference.clone());
                 let mut rig = P1Rig::new(*p, ts, cfg.run.seed);

@@ -223,6 +223,11 @@ pub fn text_of(bytes: &[u8], len: u32) -> Option<&str> {
     std::str::from_utf8(bytes.get(..len as usize)?).ok()
 }
 
+/// `bytes[..len]` (clamped) as text, invalid UTF-8 replaced.
+fn lossy(bytes: &[u8], len: u32) -> String {
+    String::from_utf8_lossy(&bytes[..(len as usize).min(bytes.len())]).into_owned()
+}
+
 /// Copy `s` into `buf` (cut at a character boundary if too long); returns the length written.
 pub fn put_text(buf: &mut [u8], s: &str) -> u32 {
     let mut n = s.len().min(buf.len());
@@ -259,8 +264,7 @@ impl ParamRequest {
 
     /// Who asked (lossy).
     pub fn who(&self) -> String {
-        let n = (self.who_len as usize).min(PARAM_WHO);
-        String::from_utf8_lossy(&self.who[..n]).into_owned()
+        lossy(&self.who, self.who_len)
     }
 }
 
@@ -318,8 +322,7 @@ impl ParamLog {
 
     /// Who asked (lossy).
     pub fn who(&self) -> String {
-        let n = (self.who_len as usize).min(PARAM_WHO);
-        String::from_utf8_lossy(&self.who[..n]).into_owned()
+        lossy(&self.who, self.who_len)
     }
 }
 
