@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use super::{CliError, current_exe, load_closed_loop, parse_duration};
 use crate::config::params::bounds::MAX_SAMPLE_PERIOD_S;
-use crate::orchestrate::bench::{self, Bench, MIN_ROUND_S};
+use crate::config::realtime::Mode;
+use crate::orchestrate::bench::{self, Bench, BenchSummary, MIN_ROUND_S, RoundFloor};
 
 /// The benchmark's default duration of each side.
 pub const DURATION: &str = "60s";
@@ -44,6 +45,19 @@ pub struct LatencyArgs {
     /// Output directory.
     #[arg(long, default_value = "out/bench-latency")]
     pub out: PathBuf,
+    /// The loop's mode: `timer` (its wake-up is the sleep's lateness, as cyclictest's) or
+    /// `triggered` (frame seen − sample time; `[realtime] spin_us`, `spin_lead_us`).
+    #[arg(long, default_value = "timer", value_parser = parse_loop_mode)]
+    pub mode: Mode,
+}
+
+/// A `--mode` of the latency benchmark: `timer` or `triggered` (lockstep keeps no time).
+fn parse_loop_mode(s: &str) -> Result<Mode, String> {
+    match s.trim() {
+        "timer" => Ok(Mode::Timer),
+        "triggered" => Ok(Mode::Triggered),
+        _ => Err(format!("must be `timer` or `triggered` (got `{s}`)")),
+    }
 }
 
 /// The lowest loop rate the benchmark accepts \[Hz\]: one over the longest sample period.
@@ -75,22 +89,28 @@ fn latency(a: &LatencyArgs) -> Result<(), CliError> {
             a.duration, a.rounds
         )));
     }
-    let b = Bench::new(cfg, a.rate_hz, a.duration, a.rounds, a.out.clone());
+    let b = Bench::new(cfg, a.rate_hz, a.duration, a.rounds, a.out.clone()).with_mode(a.mode);
     let s = b.settings();
     println!(
-        "{} rounds of cyclictest then the controller loop, {} s each side in all: CPU {}, SCHED_FIFO {}, interval {} µs, mlockall, the plant process beside both …",
-        a.rounds, a.duration, s.cpu, s.priority, s.interval_us
+        "{} rounds of cyclictest then the controller loop ({} mode) then the floor (one iceoryx2 round trip), {} s each side in all: CPU {}, SCHED_FIFO {}, interval {} µs, mlockall, the plant process beside both …",
+        a.rounds,
+        mode_name(a.mode),
+        a.duration,
+        s.cpu,
+        s.priority,
+        s.interval_us
     );
     let exe = current_exe()?;
-    let summary = b.run(&exe, |r, one, run| {
+    let summary = b.run(&exe, |r, one, run, floor| {
         println!(
-            "  round {r}/{}: wake-up p50 {:.0}/{:.0} µs, p99 {:.0}/{:.0} µs (loop/cyclictest); compute p99 {:.2} µs",
+            "  round {r}/{}: wake-up p50 {:.0}/{:.0} µs, p99 {:.0}/{:.0} µs (loop/cyclictest); compute p99 {:.2} µs{}",
             a.rounds,
             one.loop_.p50_ns as f64 / 1e3,
             one.cyclictest.p50_ns as f64 / 1e3,
             one.loop_.p99_ns as f64 / 1e3,
             one.cyclictest.p99_ns as f64 / 1e3,
-            bench::compute_p99_ns(run) / 1e3
+            bench::compute_p99_ns(run) / 1e3,
+            floor.map(round_floor_line).unwrap_or_default()
         );
     })?;
     let cmp = &summary.merged;
@@ -119,6 +139,67 @@ fn latency(a: &LatencyArgs) -> Result<(), CliError> {
         a.rounds,
         summary.deadline_misses()
     );
+    print_end_to_end(&summary);
     println!("wrote {}", a.out.join("summary.json").display());
     Ok(())
+}
+
+/// The mode's name as `--mode` spells it.
+fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Timer => "timer",
+        Mode::Triggered => "triggered",
+        Mode::Lockstep => "lockstep",
+    }
+}
+
+/// A round's sample → command beside its floor, for the round's line.
+fn round_floor_line(f: &RoundFloor) -> String {
+    let e = &f.end_to_end;
+    format!(
+        "; end-to-end p50 {:.1}/{:.1} µs, p99 {:.1}/{:.1} µs (loop/floor)",
+        e.end_to_end.p50_ns as f64 / 1e3,
+        e.floor_p50_ns as f64 / 1e3,
+        e.end_to_end.p99_ns as f64 / 1e3,
+        e.floor_p99_ns as f64 / 1e3
+    )
+}
+
+/// The merged sample → command table: the plant's end-to-end beside the floor (one iceoryx2
+/// round trip with both ends looking, plus the loop's compute).
+fn print_end_to_end(summary: &BenchSummary) {
+    let Some(e) = &summary.end_to_end else {
+        println!("  sample → command: no floor (a round lacked end_to_end.hgrm or compute.hgrm)");
+        return;
+    };
+    let us = |ns: u64| ns as f64 / 1e3;
+    println!("sample → command [µs]               p50      p99");
+    for (name, p50, p99) in [
+        (
+            "end-to-end (plant)",
+            e.end_to_end.p50_ns,
+            e.end_to_end.p99_ns,
+        ),
+        (
+            "floor: round trip",
+            e.round_trip.p50_ns,
+            e.round_trip.p99_ns,
+        ),
+        ("floor: + compute", e.floor_p50_ns, e.floor_p99_ns),
+    ] {
+        println!("  {name:<28} {:>8.1} {:>8.1}", us(p50), us(p99));
+    }
+    println!(
+        "  ratio end-to-end/floor {:>12.2}× {:>7.2}×",
+        e.ratio_p50, e.ratio_p99
+    );
+    let (late, unanswered): (u64, u64) = summary.floor_runs.iter().fold((0, 0), |(l, u), f| {
+        (l + f.floor.echo_late, u + f.floor.unanswered)
+    });
+    if late + unanswered > 0 {
+        println!(
+            "  floor: {late} round trips began with the echo late, {unanswered} unanswered within {} µs",
+            bench::FLOOR_ANSWER_BOUND_NS / 1000
+        );
+    }
 }

@@ -50,6 +50,24 @@ pub const PARAMS: &[Param] = &[
         "timer mode: wake this long before each deadline to run the pipeline once on a throw-away copy and spin the rest of the lead to the deadline; 0 disables both",
     ),
     p(
+        "spin_us",
+        "µs",
+        Val("100.0"),
+        Within(0.0, 1e6),
+        "≤ half the sample period",
+        false,
+        "triggered mode: the longest spin per period on the sensor subscriber, from `spin_lead_us` before the learnt arrival instant, before falling back to the `sensor_ready` event; 0 = the event alone (docs/realtime.md, \"Learning that a frame arrived\")",
+    ),
+    p(
+        "spin_lead_us",
+        "µs",
+        Val("40.0"),
+        Within(0.0, 1e6),
+        "≤ `spin_us`",
+        false,
+        "triggered mode: sleep to this long before the learnt arrival instant, then spin",
+    ),
+    p(
         "deadline_budget_us",
         "µs",
         Val("500.0"),
@@ -206,6 +224,27 @@ impl RealtimeConfig {
                 );
             }
         }
+        if self.spin_us.is_finite() && self.spin_us >= 0.0 {
+            v.check(
+                "spin_us",
+                self.spin_us <= period_us / 2.0,
+                format!(
+                    "must be <= half the sample period, {} µs (got {}): a SCHED_FIFO thread that spins longer risks the kernel's real-time throttling",
+                    period_us / 2.0,
+                    self.spin_us
+                ),
+            );
+            if self.spin_lead_us.is_finite() && self.spin_lead_us >= 0.0 {
+                v.check(
+                    "spin_lead_us",
+                    self.spin_lead_us <= self.spin_us,
+                    format!(
+                        "must be <= spin_us = {} (got {})",
+                        self.spin_us, self.spin_lead_us
+                    ),
+                );
+            }
+        }
         if self.plant_safe_command_v.is_finite() {
             v.check(
                 "plant_safe_command_v",
@@ -250,6 +289,13 @@ pub struct RealtimeConfig {
     /// the deadline (bounded by the lead: one sleep per period, as cyclictest). 0 disables it
     /// (and the spin) \[µs\]. Default 50.
     pub prewarm_us: f64,
+    /// Triggered mode: the longest spin per period on the sensor subscriber, starting
+    /// `spin_lead_us` before the learnt arrival instant, before the `sensor_ready` event takes
+    /// over; 0 = the event alone \[µs\]. Default 100. At most half the sample period.
+    pub spin_us: f64,
+    /// Triggered mode: sleep to this long before the learnt arrival instant, then spin
+    /// \[µs\]. Default 40. At most `spin_us`.
+    pub spin_lead_us: f64,
     /// A command later than sample time + this budget is a deadline miss \[µs\]. Default 500.
     pub deadline_budget_us: f64,
     /// What the controller's clock does after an overrun. Default `skip_to_next`.
@@ -274,6 +320,8 @@ impl Default for RealtimeConfig {
             mode: Mode::Timer,
             phase_us: 200.0,
             prewarm_us: 50.0,
+            spin_us: 100.0,
+            spin_lead_us: 40.0,
             deadline_budget_us: 500.0,
             overrun: OverrunPolicy::default(),
             watchdog_periods: 3,
@@ -285,6 +333,18 @@ impl Default for RealtimeConfig {
                 fifo_priority: Some(70),
                 ..RtConfig::default()
             },
+        }
+    }
+}
+
+impl RealtimeConfig {
+    /// The triggered wake-up's settings in ns (whatever the mode: the controller uses them in
+    /// triggered mode only).
+    pub fn spin_settings(&self) -> crate::rt::wake::SpinSettings {
+        let ns = |us: f64| (us.max(0.0) * 1e3).round() as u64;
+        crate::rt::wake::SpinSettings {
+            spin_ns: ns(self.spin_us),
+            lead_ns: ns(self.spin_lead_us).min(ns(self.spin_us)),
         }
     }
 }

@@ -1049,6 +1049,19 @@ pub fn update_connections<P: UpdateConnections>(port: &P) -> Result<(), UpdateCo
     Ok(port.update_connections()?)
 }
 
+/// Whether the subscriber holds a sample [`receive_latest`] would return, without taking it
+/// (a look at shared memory, no system call; `false` when a connection cannot be set up).
+/// The triggered controller's spin polls it. Real-time path: allocates nothing once the
+/// connections are set up.
+#[inline]
+pub fn has_samples<S, T>(subscriber: &Subscriber<S, T, ()>) -> bool
+where
+    S: Service,
+    T: Debug + ZeroCopySend + Copy + 'static,
+{
+    subscriber.has_samples().unwrap_or(false)
+}
+
 /// Why [`notify`] failed.
 #[derive(Debug, thiserror::Error)]
 pub enum NotifyError {

@@ -52,6 +52,9 @@ pub enum BenchError {
     /// The plant beside cyclictest could not be started.
     #[error("cannot start the plant beside cyclictest: {0}")]
     Plant(std::io::Error),
+    /// The floor could not be measured.
+    #[error(transparent)]
+    Floor(#[from] FloorError),
     /// The loop's side (a demo run) failed.
     #[error(transparent)]
     Loop(#[from] DemoError),
@@ -180,6 +183,35 @@ pub struct BenchSummary {
     pub compute_p99_ns_worst_round: f64,
     /// Each round's loop run (the demo's summary).
     pub loop_runs: Vec<DemoSummary>,
+    /// The mode the loop ran in (`timer`, or `triggered`: its wake-up is then frame seen −
+    /// sample time).
+    pub mode: Mode,
+    /// Sample → command against its floor, merged over the rounds (`null` when a round
+    /// lacked a figure).
+    pub end_to_end: Option<EndToEnd>,
+    /// Each round's floor measurement and its sample → command.
+    pub floor_runs: Vec<RoundFloor>,
+}
+
+/// The longest floor measurement of a round \[s\].
+pub const FLOOR_S: f64 = 5.0;
+
+/// A round's floor with the histograms merged over the rounds.
+struct FloorHists {
+    summary: RoundFloor,
+    end_to_end: LatencyHistogram,
+    compute: LatencyHistogram,
+    round_trip: LatencyHistogram,
+}
+
+/// One round's floor ([`measure_floor`], right after the round's loop run) and its
+/// sample → command figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct RoundFloor {
+    /// The floor measurement.
+    pub floor: FloorRun,
+    /// Sample → command against it.
+    pub end_to_end: EndToEnd,
 }
 
 impl BenchSummary {
@@ -207,6 +239,7 @@ pub struct Bench {
     settings: Settings,
     rounds: u32,
     out: PathBuf,
+    mode: Mode,
 }
 
 impl Bench {
@@ -228,6 +261,8 @@ impl Bench {
             p.substep_s = cfg.run.sample_period_s / n;
         }
         cfg.realtime.phase_us = cfg.realtime.phase_us.min(0.5e6 * cfg.run.sample_period_s);
+        cfg.realtime.spin_us = cfg.realtime.spin_us.min(0.5e6 * cfg.run.sample_period_s);
+        cfg.realtime.spin_lead_us = cfg.realtime.spin_lead_us.min(cfg.realtime.spin_us);
         let (rc, default) = (&cfg.realtime.controller, RtConfig::default());
         let settings = Settings {
             cpu: rc.cpu.or(default.cpu).unwrap_or_default(),
@@ -243,12 +278,60 @@ impl Bench {
             settings,
             rounds: rounds.max(1),
             out,
+            mode: Mode::Timer,
         }
+    }
+
+    /// The same benchmark with the loop in `mode` (`timer`, the default, or `triggered`;
+    /// lockstep has no clock to compare).
+    pub fn with_mode(mut self, mode: Mode) -> Self {
+        self.mode = mode;
+        self
+    }
+
+    /// The loop's mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
     }
 
     /// What both sides run with (`duration_s` in all).
     pub fn settings(&self) -> &Settings {
         &self.settings
+    }
+
+    /// Round `r`'s floor, right after its loop run (whose folder is `loop_dir`), for at most
+    /// [`FLOOR_S`] of the round's `round_s`, and its sample → command read from the loop
+    /// run's `end_to_end.hgrm` and `compute.hgrm`; `None` when the loop run wrote neither
+    /// (the floor is then not measured).
+    fn round_floor(
+        &self,
+        loop_dir: &Path,
+        r: u32,
+        round_s: f64,
+    ) -> Result<Option<FloorHists>, BenchError> {
+        let read = |name: &str| std::fs::read_to_string(loop_dir.join(name)).ok();
+        let (Some(e2e), Some(compute)) = (read("end_to_end.hgrm"), read("compute.hgrm")) else {
+            return Ok(None);
+        };
+        let (e2e, compute) = (read_hgrm(&e2e), read_hgrm(&compute));
+        let mut ipc = self.cfg.ipc.clone();
+        ipc.prefix = format!("{}-bench-floor-{}-{r}", ipc.prefix, std::process::id());
+        let period_ns = (self.cfg.run.sample_period_s * 1e9).round() as u64;
+        let rc = &self.cfg.realtime;
+        let (floor, rtt) = measure_floor(
+            &ipc,
+            &rc.plant,
+            &rc.controller,
+            period_ns,
+            round_s.min(FLOOR_S),
+        )?;
+        let end_to_end = EndToEnd::new(e2e.percentiles(), floor.round_trip, compute.percentiles());
+        Ok(Some(FloorHists {
+            summary: RoundFloor { floor, end_to_end },
+            end_to_end: e2e,
+            compute,
+            round_trip: rtt,
+        }))
     }
 
     /// The rounds.
@@ -264,7 +347,7 @@ impl Bench {
     pub fn run(
         &self,
         exe: &Path,
-        mut round_done: impl FnMut(u32, &LatencyComparison, &DemoSummary),
+        mut round_done: impl FnMut(u32, &LatencyComparison, &DemoSummary, Option<&RoundFloor>),
     ) -> Result<BenchSummary, BenchError> {
         let io = |path: &Path| {
             let path = path.to_path_buf();
@@ -281,6 +364,13 @@ impl Bench {
         let (mut cyc_all, mut loop_all) = (LatencyHistogram::new(), LatencyHistogram::new());
         let mut rounds = Vec::new();
         let mut loop_runs = Vec::new();
+        let mut floor_runs: Vec<RoundFloor> = Vec::new();
+        let (mut e2e_all, mut compute_all, mut rtt_all) = (
+            LatencyHistogram::new(),
+            LatencyHistogram::new(),
+            LatencyHistogram::new(),
+        );
+        let mut every_round_floored = true;
         for r in 1..=self.rounds {
             let dir = self.out.join(format!("round-{r}"));
             let round_settings = Settings {
@@ -320,7 +410,7 @@ impl Bench {
             let loop_dir = dir.join("loop");
             let opts = DemoOptions {
                 config: config.clone(),
-                mode: Mode::Timer,
+                mode: self.mode,
                 duration_s: round_s,
                 sample_period_s: self.cfg.run.sample_period_s,
                 out: loop_dir.clone(),
@@ -336,13 +426,35 @@ impl Bench {
             let text = std::fs::read_to_string(&hist).map_err(io(&hist))?;
             let lp = LatencyHistogram::from_cyclictest_histogram(&text);
             let one = compare(&cyc, &lp, round_settings);
-            round_done(r, &one, &run);
+            let floor = self.round_floor(&loop_dir, r, round_s)?;
+            if let Some(sig) = signals.caught() {
+                return Err(BenchError::Interrupted(sig));
+            }
+            round_done(r, &one, &run, floor.as_ref().map(|f| &f.summary));
+            match floor {
+                Some(f) => {
+                    e2e_all.add(&f.end_to_end);
+                    compute_all.add(&f.compute);
+                    rtt_all.add(&f.round_trip);
+                    floor_runs.push(f.summary);
+                }
+                None => every_round_floored = false,
+            }
             cyc_all.add(&cyc);
             loop_all.add(&lp);
             rounds.push(one);
             loop_runs.push(run);
         }
         let summary = BenchSummary {
+            mode: self.mode,
+            end_to_end: every_round_floored.then(|| {
+                EndToEnd::new(
+                    e2e_all.percentiles(),
+                    rtt_all.percentiles(),
+                    compute_all.percentiles(),
+                )
+            }),
+            floor_runs,
             merged: compare(&cyc_all, &loop_all, self.settings.clone()),
             rounds,
             compute_p99_ns_worst_round: loop_runs
@@ -354,5 +466,258 @@ impl Bench {
         let p = self.out.join("summary.json");
         std::fs::write(&p, serde_json::to_string_pretty(&summary)? + "\n").map_err(io(&p))?;
         Ok(summary)
+    }
+}
+
+// ---- The triggered wake-up and the floor of sample → command --------------------------------
+
+/// One iceoryx2 round trip on the loop's two CPUs with both ends already looking (the floor
+/// under sample → command, before the compute): the pinging thread takes the plant's place
+/// (its CPU and priority), sends a [`SensorFrame`] on the grid of whole periods and spins,
+/// at most [`FLOOR_ANSWER_BOUND_NS`], for the answer; the echoing thread takes the
+/// controller's (CPU, priority), sleeps to [`floor_lead_ns`] before each sample instant,
+/// spins for the frame (at most twice the lead from its wake-up) and answers it at once with a
+/// [`CommandFrame`] in a sample loaned before the frame came, as the loop does. Both threads
+/// create their own node and ports on a prefix of their own (`{prefix}-floor`).
+#[derive(Clone, Debug, Serialize)]
+pub struct FloorRun {
+    /// Round trips: the pinger's send → the echo's answer received \[ns\].
+    pub round_trip: Percentiles,
+    /// Frames the echo found already there at its first look (its wake-up was later than
+    /// its lead): their round trip includes that lateness.
+    pub echo_late: u64,
+    /// Frames the pinger got no answer to within the bound.
+    pub unanswered: u64,
+}
+
+/// The pinger's bound on one round trip \[ns\]: a round trip that takes longer is counted as
+/// unanswered (and the pinger, `SCHED_FIFO`, stops spinning).
+pub const FLOOR_ANSWER_BOUND_NS: u64 = 100_000;
+
+/// How long before each sample instant the echo of [`measure_floor`] starts looking: 200 µs,
+/// at most a quarter of the period (it spins at most twice that, half the period) \[ns\].
+pub fn floor_lead_ns(period_ns: u64) -> u64 {
+    200_000.min(period_ns / 4)
+}
+
+/// Why the floor could not be measured.
+#[derive(Debug, thiserror::Error)]
+pub enum FloorError {
+    /// A thread's iceoryx2 node or ports.
+    #[error("floor measurement, {0}")]
+    Ipc(String),
+    /// A thread's real-time set-up (strict).
+    #[error("floor measurement, real-time set-up: {0}")]
+    Rt(#[from] rt::RtError),
+    /// A thread panicked.
+    #[error("floor measurement: a thread panicked")]
+    Panicked,
+}
+
+/// Measure [`FloorRun`] (and return its round trips' histogram) for `duration_s` at `period_ns` with the processes' thread settings
+/// (`ping`: the plant's, `echo`: the controller's) on the service prefix `ipc.prefix`.
+pub fn measure_floor(
+    ipc: &crate::ipc::services::IpcConfig,
+    ping: &RtConfig,
+    echo: &RtConfig,
+    period_ns: u64,
+    duration_s: f64,
+) -> Result<(FloorRun, LatencyHistogram), FloorError> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Barrier};
+    let periods = (duration_s * 1e9 / period_ns.max(1) as f64).ceil() as u64;
+    let stop = Arc::new(AtomicBool::new(false));
+    let ready = Arc::new(Barrier::new(2));
+    let echo_thread = {
+        let (ipc, cfg, stop, ready) = (ipc.clone(), echo.clone(), stop.clone(), ready.clone());
+        std::thread::spawn(move || floor_echo(&ipc, &cfg, period_ns, &stop, &ready))
+    };
+    let pinged = floor_ping(ipc, ping, period_ns, periods, &ready);
+    stop.store(true, Ordering::Relaxed);
+    let echo_late = echo_thread.join().map_err(|_| FloorError::Panicked)??;
+    let (h, unanswered) = pinged?;
+    Ok((
+        FloorRun {
+            round_trip: h.percentiles(),
+            echo_late,
+            unanswered,
+        },
+        h,
+    ))
+}
+
+/// The echo of [`measure_floor`]; returns how many frames were already there at its first look.
+fn floor_echo(
+    ipc: &crate::ipc::services::IpcConfig,
+    cfg: &RtConfig,
+    period_ns: u64,
+    stop: &std::sync::atomic::AtomicBool,
+    ready: &std::sync::Barrier,
+) -> Result<u64, FloorError> {
+    use crate::ipc::services;
+    use crate::wire::{CommandFrame, SensorFrame};
+    let set_up = (|| {
+        let report = rt::setup_current_thread(cfg)?;
+        let e = |x: &dyn std::fmt::Display| FloorError::Ipc(format!("echo: {x}"));
+        let node = services::create_node(ipc, "floor-echo").map_err(|x| e(&x))?;
+        let sensor = services::sensor_subscriber(&node, ipc).map_err(|x| e(&x))?;
+        let command = services::command_publisher(&node, ipc).map_err(|x| e(&x))?;
+        Ok::<_, FloorError>((report, node, sensor, command))
+    })();
+    ready.wait();
+    let (_report, _node, sensor, command) = set_up?;
+    let lead = floor_lead_ns(period_ns);
+    let mut ticker = rt::Ticker::aligned(period_ns, 0)
+        .map_err(|x| FloorError::Ipc(format!("echo clock: {x}")))?;
+    let mut answer = CommandFrame::zeroed();
+    let mut late = 0;
+    let mut loaned = None;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if loaned.is_none() {
+            loaned = services::loan(&command, &answer).ok();
+        }
+        let t = ticker.wait_lead(lead);
+        let limit = t.woke_ns + 2 * lead;
+        let mut first = true;
+        while !services::has_samples(&sensor) {
+            first = false;
+            if rt::now_ns() >= limit {
+                break;
+            }
+            std::hint::spin_loop();
+        }
+        let Ok(Some(f)) = services::receive_latest::<_, SensorFrame>(&sensor) else {
+            continue;
+        };
+        late += u64::from(first);
+        answer.seq += 1;
+        answer.sample_seq = f.seq;
+        answer.t_sample_ns = f.t_sample_ns;
+        let sent = match loaned.take() {
+            Some(s) => services::send_loaned(s, &answer),
+            None => services::send_copy(&command, &answer),
+        };
+        sent.map_err(|x| FloorError::Ipc(format!("echo send: {x}")))?;
+    }
+    Ok(late)
+}
+
+/// The pinger of [`measure_floor`]: `periods` frames; returns the round trips and how many
+/// went unanswered.
+fn floor_ping(
+    ipc: &crate::ipc::services::IpcConfig,
+    cfg: &RtConfig,
+    period_ns: u64,
+    periods: u64,
+    ready: &std::sync::Barrier,
+) -> Result<(LatencyHistogram, u64), FloorError> {
+    use crate::ipc::services;
+    use crate::wire::{CommandFrame, SensorFrame};
+    let set_up = (|| {
+        let report = rt::setup_current_thread(cfg)?;
+        let e = |x: &dyn std::fmt::Display| FloorError::Ipc(format!("ping: {x}"));
+        let node = services::create_node(ipc, "floor-ping").map_err(|x| e(&x))?;
+        let sensor = services::sensor_publisher(&node, ipc).map_err(|x| e(&x))?;
+        let command = services::command_subscriber(&node, ipc).map_err(|x| e(&x))?;
+        Ok::<_, FloorError>((report, node, sensor, command))
+    })();
+    ready.wait();
+    let (_report, _node, sensor, command) = set_up?;
+    let mut ticker = rt::Ticker::aligned(period_ns, 0)
+        .map_err(|x| FloorError::Ipc(format!("ping clock: {x}")))?;
+    let mut h = LatencyHistogram::new();
+    let mut frame = SensorFrame::zeroed();
+    let mut unanswered = 0;
+    // The first periods connect the ports (iceoryx2 maps a new peer's memory at its first
+    // send and receive): not counted.
+    let warm_up = 20;
+    for k in 0..periods + warm_up {
+        let _ = services::update_connections(&sensor);
+        let _ = ticker.wait();
+        frame.seq = k + 1;
+        let t0 = rt::now_ns();
+        frame.t_sample_ns = t0;
+        services::send_copy(&sensor, &frame)
+            .map_err(|x| FloorError::Ipc(format!("ping send: {x}")))?;
+        let got = loop {
+            if let Ok(Some(c)) = services::receive_latest::<_, CommandFrame>(&command)
+                && c.sample_seq == frame.seq
+            {
+                break Some(rt::now_ns());
+            }
+            if rt::now_ns() > t0 + FLOOR_ANSWER_BOUND_NS {
+                break None;
+            }
+            std::hint::spin_loop();
+        };
+        if k < warm_up {
+            continue;
+        }
+        match got {
+            Some(t1) => h.record(t1 as i64 - t0 as i64),
+            None => unanswered += 1,
+        }
+    }
+    Ok((h, unanswered))
+}
+
+/// Read back an `.hgrm` file written by [`LatencyHistogram::write_hgrm`] (values in µs, each
+/// line's count since the previous line), as a histogram at those values: the percentiles
+/// come back to the file's resolution.
+pub fn read_hgrm(text: &str) -> LatencyHistogram {
+    let mut h = LatencyHistogram::new();
+    for line in text.lines() {
+        let mut it = line.split_whitespace();
+        if let (Some(v), Some(_q), Some(n)) = (it.next(), it.next(), it.next())
+            && let (Ok(us), Ok(n)) = (v.parse::<f64>(), n.parse::<u64>())
+        {
+            h.record_n((us * 1e3).round() as u64, n);
+        }
+    }
+    h
+}
+
+/// Sample → command in one round, beside its floor: the plant's end-to-end (sample
+/// published → command received), the controller's sample age (command sent − sample time),
+/// compute, and the floor's round trip (`floor_*` = round trip + compute, at p50 and p99).
+#[derive(Clone, Debug, Serialize)]
+pub struct EndToEnd {
+    /// The plant's end-to-end \[ns\].
+    pub end_to_end: Percentiles,
+    /// The floor's round trip \[ns\].
+    pub round_trip: Percentiles,
+    /// The loop's compute time (frame taken → command sent) \[ns\].
+    pub compute: Percentiles,
+    /// Round trip p50 + compute p50 \[ns\].
+    pub floor_p50_ns: u64,
+    /// Round trip p99 + compute p99 \[ns\].
+    pub floor_p99_ns: u64,
+    /// End-to-end / floor at p50 and p99.
+    pub ratio_p50: f64,
+    /// See `ratio_p50`.
+    pub ratio_p99: f64,
+}
+
+impl EndToEnd {
+    /// The comparison of `end_to_end` with the floor `round_trip` + `compute`.
+    pub fn new(end_to_end: Percentiles, round_trip: Percentiles, compute: Percentiles) -> Self {
+        let floor_p50_ns = round_trip.p50_ns + compute.p50_ns;
+        let floor_p99_ns = round_trip.p99_ns + compute.p99_ns;
+        let r = |a: u64, b: u64| {
+            if b == 0 {
+                f64::NAN
+            } else {
+                a as f64 / b as f64
+            }
+        };
+        Self {
+            ratio_p50: r(end_to_end.p50_ns, floor_p50_ns),
+            ratio_p99: r(end_to_end.p99_ns, floor_p99_ns),
+            end_to_end,
+            round_trip,
+            compute,
+            floor_p50_ns,
+            floor_p99_ns,
+        }
     }
 }

@@ -20,6 +20,9 @@
 //! threads (`sched_rt_runtime_us`), and a `SCHED_FIFO` thread that keeps spinning is stopped
 //! for ~50 ms every second.
 //!
+//! * [`wake::Wake`]: the triggered controller's wake-up — one absolute sleep to just before
+//!   the learnt arrival instant, a spin on the subscriber bounded by `spin_us`, the event after
+//!   the bound.
 //! * [`handoff::Handoff`] hands a boxed value (a prepared parameter change) to the real-time
 //!   thread and back without a lock, an allocation or a free on that thread.
 //!
@@ -38,6 +41,7 @@ mod procfs;
 mod setup;
 mod signals;
 mod sys;
+pub mod wake;
 
 pub use clock::{OverrunPolicy, Tick, Ticker, TickerError, next_deadline, now_ns, sleep_until_ns};
 pub use procfs::rss_bytes;

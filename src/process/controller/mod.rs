@@ -82,6 +82,7 @@ use crate::ipc::answer::Pacer;
 use crate::ipc::services::{self, IpcConfig, Loaned};
 pub use crate::metrics::instruments::LoopInstruments;
 use crate::metrics::latency::{LatencyHistogram, LoopCounters, Percentiles};
+use crate::rt::wake::{SpinSettings, Wake, WakeReport};
 use crate::rt::{self, RtReport, Ticker};
 use crate::safety::RejectionCounts;
 use crate::safety::state::{StateName, SupervisorCounters, Transition};
@@ -161,6 +162,9 @@ pub struct ControllerSummary {
     pub cycle_busy: Percentiles,
     /// Sample age: command sent − sample timestamp \[ns\].
     pub sample_age: Percentiles,
+    /// Triggered mode: how the frames were seen (spin, already there, event), the sleep
+    /// before each spin and the spins ([`crate::rt::wake`]); `null` in the other modes.
+    pub triggered_wake: Option<WakeReport>,
     /// Refused frames per class (`counters.rejected_frames` is their total).
     pub rejections: RejectionCounts,
     /// Whether the input validation tripped (that many refusals in a row) at the end.
@@ -303,6 +307,8 @@ pub struct Controller {
     recording_waited_ns: u64,
     /// The parameter thread's handoff, if live parameters are served.
     params: Option<std::sync::Arc<params::ParamShared>>,
+    /// Triggered mode: the wake-up (the learnt arrival phase, the bounded spin, the event).
+    wake: Wake,
 }
 
 impl Controller {
@@ -314,14 +320,27 @@ impl Controller {
         mode: Mode,
         trace_rows: usize,
     ) -> Result<Self, ControllerError> {
-        Ok(Self::with_settings(
+        let mut c = Self::with_settings(
             ControllerSettings::from_config(cfg, base_dir, mode)?,
             trace_rows,
-        ))
+        );
+        c.with_wake(cfg.realtime.spin_settings());
+        Ok(c)
+    }
+
+    /// Triggered mode: learn that a frame arrived as `s` says (`[realtime] spin_us`,
+    /// `spin_lead_us`; [`SpinSettings::EVENT_ONLY`]: the event alone). Before the loop
+    /// (allocates the wake-up's histograms).
+    pub fn with_wake(&mut self, s: SpinSettings) {
+        self.wake = Wake::new(s, self.timing.period_ns);
     }
 
     /// Build everything the loop needs from its settings. Not real-time.
     pub fn with_settings(s: ControllerSettings, trace_rows: usize) -> Self {
+        let wake = Wake::new(
+            crate::config::realtime::RealtimeConfig::default().spin_settings(),
+            s.timing.period_ns,
+        );
         Self {
             status_every_cycles: s.core.status_every_cycles,
             core: ControllerCore::new(s.core, trace_rows),
@@ -336,6 +355,7 @@ impl Controller {
             journal_sent: 0,
             recording_waited_ns: 0,
             params: None,
+            wake,
         }
     }
 
@@ -605,7 +625,9 @@ impl Controller {
     }
 
     /// Step 1, wait: for the clock (timer: one sleep to the pre-warm lead, pre-warm, loan, spin to
-    /// the deadline), the sensor event (triggered, at most 1 ms), or nothing (lockstep polls).
+    /// the deadline), the sensor frame (triggered: one sleep to `spin_lead_us` before the learnt
+    /// arrival, a look at the subscriber until it is there, at most `spin_us`, then the event
+    /// for the rest of the period; [`crate::rt::wake`]), or nothing (lockstep polls).
     /// Returns the wake-up instant and, in timer mode, the deadline. Real-time path.
     #[inline]
     fn wait(
@@ -638,8 +660,17 @@ impl Controller {
                 (t.woke_ns, Some(t.deadline_ns))
             }
             Mode::Triggered => {
-                let _ = services::wait_events(&ports.listener, std::time::Duration::from_millis(1));
-                (rt::now_ns(), None)
+                // The notifications of the frames taken so far: a fallback wait must block
+                // until the next one.
+                let _ = services::drain_events(&ports.listener);
+                let (sensor, listener) = (&ports.sensor, &ports.listener);
+                let w = self.wake.wait(
+                    || services::has_samples(sensor),
+                    |timeout| {
+                        let _ = services::wait_events(listener, timeout);
+                    },
+                );
+                (w.at_ns, None)
             }
             Mode::Lockstep => (rt::now_ns(), None),
         })
@@ -818,6 +849,7 @@ impl Controller {
             pipeline_step: step,
             cycle_busy: busy,
             sample_age: age,
+            triggered_wake: (self.timing.mode == Mode::Triggered).then(|| self.wake.report()),
             rejections: *c.rejections(),
             input_tripped: c.input_tripped(),
             commands_sent: self.inst.commands_sent,
