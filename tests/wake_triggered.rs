@@ -74,7 +74,7 @@ fn without_a_spin_the_event_alone_waits() {
         let r = w.wait(
             || {
                 n.set(n.get() + 1);
-                n.get() % 2 == 0
+                n.get().is_multiple_of(2)
             },
             |_| {},
         );
@@ -100,7 +100,7 @@ fn frames_on_a_clock_are_each_seen_once_in_order() {
     let phase = 300_000;
     let first = (now_ns() / P + 2) * P + phase;
     let taken = Cell::new(0u64);
-    for k in 0..100u64 {
+    for _ in 0..100 {
         // Frame k is there from first + k·P until taken.
         let ready = || {
             let due = (now_ns().saturating_sub(first)) / P + u64::from(now_ns() >= first);
@@ -112,7 +112,6 @@ fn frames_on_a_clock_are_each_seen_once_in_order() {
         if r.seen.is_some() {
             taken.set(taken.get() + 1);
         }
-        let _ = k;
     }
     let rep = w.report();
     assert!(taken.get() >= 90, "{rep:?}");
