@@ -481,13 +481,18 @@ impl Bench {
 /// create their own node and ports on a prefix of their own (`{prefix}-floor`).
 #[derive(Clone, Debug, Serialize)]
 pub struct FloorRun {
-    /// Round trips: the pinger's send → the echo's answer received \[ns\].
+    /// Round trips with the echo already looking when the frame came: the pinger's send →
+    /// the echo's answer received \[ns\].
     pub round_trip: Percentiles,
-    /// Frames the echo found already there at its first look (its wake-up was later than
-    /// its lead): their round trip includes that lateness.
+    /// Round trips whose frame the echo found already there at its first look (its wake-up
+    /// was later than the frame): answered, not counted in `round_trip`.
     pub echo_late: u64,
     /// Frames the pinger got no answer to within the bound.
     pub unanswered: u64,
+    /// The pinger's send − its sample instant \[ns\].
+    pub ping_lateness: Percentiles,
+    /// The echo's wake-up − the instant it slept to \[ns\].
+    pub echo_lateness: Percentiles,
 }
 
 /// The pinger's bound on one round trip \[ns\]: a round trip that takes longer is counted as
@@ -534,26 +539,29 @@ pub fn measure_floor(
     };
     let pinged = floor_ping(ipc, ping, period_ns, periods, &ready);
     stop.store(true, Ordering::Relaxed);
-    let echo_late = echo_thread.join().map_err(|_| FloorError::Panicked)??;
-    let (h, unanswered) = pinged?;
+    let echo_lateness = echo_thread.join().map_err(|_| FloorError::Panicked)??;
+    let (h, ping_lateness, echo_late, unanswered) = pinged?;
     Ok((
         FloorRun {
             round_trip: h.percentiles(),
             echo_late,
             unanswered,
+            ping_lateness: ping_lateness.percentiles(),
+            echo_lateness: echo_lateness.percentiles(),
         },
         h,
     ))
 }
 
-/// The echo of [`measure_floor`]; returns how many frames were already there at its first look.
+/// The echo of [`measure_floor`]; returns its wake-ups' lateness. An answer's `t_sample_ns`
+/// is the frame's if the echo was looking when it came, 0 if it was already there.
 fn floor_echo(
     ipc: &crate::ipc::services::IpcConfig,
     cfg: &RtConfig,
     period_ns: u64,
     stop: &std::sync::atomic::AtomicBool,
     ready: &std::sync::Barrier,
-) -> Result<u64, FloorError> {
+) -> Result<LatencyHistogram, FloorError> {
     use crate::ipc::services;
     use crate::wire::{CommandFrame, SensorFrame};
     let set_up = (|| {
@@ -570,47 +578,58 @@ fn floor_echo(
     let mut ticker = rt::Ticker::aligned(period_ns, 0)
         .map_err(|x| FloorError::Ipc(format!("echo clock: {x}")))?;
     let mut answer = CommandFrame::zeroed();
-    let mut late = 0;
+    let mut lateness = LatencyHistogram::new();
     let mut loaned = None;
+    let mut last_seq = 0;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         if loaned.is_none() {
             loaned = services::loan(&command, &answer).ok();
         }
         let t = ticker.wait_lead(lead);
+        lateness.record(t.lateness_ns);
         let limit = t.woke_ns + 2 * lead;
+        // Look until a frame newer than the last one answered is there (a frame seen again,
+        // e.g. history redelivered on a connection update, is skipped), or the bound.
         let mut first = true;
-        while !services::has_samples(&sensor) {
-            first = false;
-            if rt::now_ns() >= limit {
-                break;
+        let f = loop {
+            if services::has_samples(&sensor)
+                && let Ok(Some(f)) = services::receive_latest::<_, SensorFrame>(&sensor)
+                && f.seq > last_seq
+            {
+                break Some(f);
             }
+            if rt::now_ns() >= limit {
+                break None;
+            }
+            first = false;
             std::hint::spin_loop();
-        }
-        let Ok(Some(f)) = services::receive_latest::<_, SensorFrame>(&sensor) else {
+        };
+        let Some(f) = f else {
             continue;
         };
-        late += u64::from(first);
+        last_seq = f.seq;
         answer.seq += 1;
         answer.sample_seq = f.seq;
-        answer.t_sample_ns = f.t_sample_ns;
+        answer.t_sample_ns = if first { 0 } else { f.t_sample_ns.max(1) };
         let sent = match loaned.take() {
             Some(s) => services::send_loaned(s, &answer),
             None => services::send_copy(&command, &answer),
         };
         sent.map_err(|x| FloorError::Ipc(format!("echo send: {x}")))?;
     }
-    Ok(late)
+    Ok(lateness)
 }
 
-/// The pinger of [`measure_floor`]: `periods` frames; returns the round trips and how many
-/// went unanswered.
+/// The pinger of [`measure_floor`]: `periods` frames; returns the round trips with the echo
+/// looking, the pinger's lateness, and how many answers came from an echo that was late and
+/// how many none came to.
 fn floor_ping(
     ipc: &crate::ipc::services::IpcConfig,
     cfg: &RtConfig,
     period_ns: u64,
     periods: u64,
     ready: &std::sync::Barrier,
-) -> Result<(LatencyHistogram, u64), FloorError> {
+) -> Result<(LatencyHistogram, LatencyHistogram, u64, u64), FloorError> {
     use crate::ipc::services;
     use crate::wire::{CommandFrame, SensorFrame};
     let set_up = (|| {
@@ -625,17 +644,20 @@ fn floor_ping(
     let (_report, _node, sensor, command) = set_up?;
     let mut ticker = rt::Ticker::aligned(period_ns, 0)
         .map_err(|x| FloorError::Ipc(format!("ping clock: {x}")))?;
-    let mut h = LatencyHistogram::new();
+    let (mut h, mut lateness) = (LatencyHistogram::new(), LatencyHistogram::new());
     let mut frame = SensorFrame::zeroed();
-    let mut unanswered = 0;
+    let (mut late, mut unanswered) = (0, 0);
     // The first periods connect the ports (iceoryx2 maps a new peer's memory at its first
     // send and receive): not counted.
     let warm_up = 20;
     for k in 0..periods + warm_up {
-        let _ = services::update_connections(&sensor);
-        let _ = ticker.wait();
+        if k < warm_up {
+            let _ = services::update_connections(&sensor);
+        }
+        let tick = ticker.wait();
         frame.seq = k + 1;
         let t0 = rt::now_ns();
+        let behind = t0 as i64 - tick.deadline_ns as i64;
         frame.t_sample_ns = t0;
         services::send_copy(&sensor, &frame)
             .map_err(|x| FloorError::Ipc(format!("ping send: {x}")))?;
@@ -643,7 +665,7 @@ fn floor_ping(
             if let Ok(Some(c)) = services::receive_latest::<_, CommandFrame>(&command)
                 && c.sample_seq == frame.seq
             {
-                break Some(rt::now_ns());
+                break Some((rt::now_ns(), c.t_sample_ns != 0));
             }
             if rt::now_ns() > t0 + FLOOR_ANSWER_BOUND_NS {
                 break None;
@@ -653,12 +675,14 @@ fn floor_ping(
         if k < warm_up {
             continue;
         }
+        lateness.record(behind);
         match got {
-            Some(t1) => h.record(t1 as i64 - t0 as i64),
+            Some((t1, true)) => h.record(t1 as i64 - t0 as i64),
+            Some((_, false)) => late += 1,
             None => unanswered += 1,
         }
     }
-    Ok((h, unanswered))
+    Ok((h, lateness, late, unanswered))
 }
 
 /// Read back an `.hgrm` file written by [`LatencyHistogram::write_hgrm`] (values in µs, each
