@@ -397,15 +397,19 @@
 //! and check `ctypes.sizeof(SensorFrame) == 152` before opening the service.
 
 /// Axis slots in every frame; `axis_count` says how many are used.
-pub const MAX_AXES: usize = 4;
+pub const MAX_AXES: usize = 16;
 
 /// Value of `layout_version` in every frame this build writes. Bumped with the `.vN` suffix of
 /// the type names whenever any wire type changes.
-pub const LAYOUT_VERSION: u32 = 3;
+pub const LAYOUT_VERSION: u32 = 4;
 
 /// [`CommandFrame::sample_seq`] of a command that answers no sample (the controller's
 /// announcements of state changes and its last frame, `Stopped`).
 pub const NO_SAMPLE: u64 = u64::MAX;
+
+/// [`CommandFrame::fault_axis`] and [`StatusFrame::fault_axis`] when no single axis caused the
+/// fault (or there is none).
+pub const NO_AXIS: u32 = u32::MAX;
 
 /// [`SensorAxis::status`] bit: the I/O side applies its safe command (command timeout),
 /// latched until it is reset there.
@@ -561,6 +565,12 @@ pub struct CommandFrame {
     pub controller_state: u32,
     /// 0 = no fault, otherwise the SafeHold reason code.
     pub fault_code: u32,
+    /// The axis whose measurement, command or observer caused the fault of `fault_code`
+    /// (0-based), or [`NO_AXIS`] when the fault concerns the whole rig (stale input, overruns,
+    /// an operator stop) or there is none. Every axis holds the safe command whichever faulted.
+    pub fault_axis: u32,
+    /// Explicit padding, zero.
+    pub _reserved: u32,
     /// Axis slots; only the first `axis_count` are meaningful.
     pub axes: [CommandAxis; MAX_AXES],
 }
@@ -577,6 +587,8 @@ impl CommandFrame {
             t_command_ns: 0,
             controller_state: ControllerState::Starting.as_u32(),
             fault_code: 0,
+            fault_axis: NO_AXIS,
+            _reserved: 0,
             axes: [CommandAxis::ZERO; MAX_AXES],
         }
     }
@@ -852,6 +864,39 @@ pub struct StatusFrame {
     pub param_changes: u64,
     /// Samples left in the ramp (or reference blend) of the last change; 0 when settled.
     pub param_ramp_left: u64,
+    /// The axis that caused the fault of `fault_code` (0-based), or [`NO_AXIS`].
+    pub fault_axis: u32,
+    /// Explicit padding, zero.
+    pub _reserved: u32,
+    /// Per-axis state; only the first `axis_count` are meaningful.
+    pub axes: [StatusAxis; MAX_AXES],
+}
+
+/// One axis of a [`StatusFrame`]: what the axis did since the previous status frame, and what
+/// it caused so far.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StatusAxis {
+    /// Largest tracking error `|y_ref − y|` of the frames stepped since the previous status
+    /// frame (0 if none) \[m\].
+    pub err_abs_max_m: f64,
+    /// The axis's last command \[V\].
+    pub u_v: f64,
+    /// Sensor frames refused for this axis's values so far (non-finite, out of range, flagged
+    /// by the driver).
+    pub refused: u32,
+    /// SafeHolds this axis caused so far (a measurement or command limit, its observer).
+    pub faults: u32,
+}
+
+impl StatusAxis {
+    /// All zero.
+    pub const ZERO: Self = Self {
+        err_abs_max_m: 0.0,
+        u_v: 0.0,
+        refused: 0,
+        faults: 0,
+    };
 }
 
 impl StatusFrame {
@@ -884,6 +929,9 @@ impl StatusFrame {
             journal_dropped: 0,
             param_changes: 0,
             param_ramp_left: 0,
+            fault_axis: NO_AXIS,
+            _reserved: 0,
+            axes: [StatusAxis::ZERO; MAX_AXES],
         }
     }
 }
@@ -1188,40 +1236,43 @@ pub trait WireType: Copy {
 }
 
 impl WireType for SensorAxis {
-    const TYPE_NAME: &'static str = "ehactl.SensorAxis.v3";
+    const TYPE_NAME: &'static str = "ehactl.SensorAxis.v4";
 }
 impl WireType for SensorFrame {
-    const TYPE_NAME: &'static str = "ehactl.SensorFrame.v3";
+    const TYPE_NAME: &'static str = "ehactl.SensorFrame.v4";
 }
 impl WireType for CommandAxis {
-    const TYPE_NAME: &'static str = "ehactl.CommandAxis.v3";
+    const TYPE_NAME: &'static str = "ehactl.CommandAxis.v4";
 }
 impl WireType for CommandFrame {
-    const TYPE_NAME: &'static str = "ehactl.CommandFrame.v3";
+    const TYPE_NAME: &'static str = "ehactl.CommandFrame.v4";
 }
 impl WireType for TelemetryAxis {
-    const TYPE_NAME: &'static str = "ehactl.TelemetryAxis.v3";
+    const TYPE_NAME: &'static str = "ehactl.TelemetryAxis.v4";
 }
 impl WireType for TelemetryFrame {
-    const TYPE_NAME: &'static str = "ehactl.TelemetryFrame.v3";
+    const TYPE_NAME: &'static str = "ehactl.TelemetryFrame.v4";
+}
+impl WireType for StatusAxis {
+    const TYPE_NAME: &'static str = "ehactl.StatusAxis.v4";
 }
 impl WireType for StatusFrame {
-    const TYPE_NAME: &'static str = "ehactl.StatusFrame.v3";
+    const TYPE_NAME: &'static str = "ehactl.StatusFrame.v4";
 }
 impl WireType for ControlFrame {
-    const TYPE_NAME: &'static str = "ehactl.ControlFrame.v3";
+    const TYPE_NAME: &'static str = "ehactl.ControlFrame.v4";
 }
 impl WireType for JournalFrame {
-    const TYPE_NAME: &'static str = "ehactl.JournalFrame.v3";
+    const TYPE_NAME: &'static str = "ehactl.JournalFrame.v4";
 }
 impl WireType for PlantAxis {
-    const TYPE_NAME: &'static str = "ehactl.PlantAxis.v3";
+    const TYPE_NAME: &'static str = "ehactl.PlantAxis.v4";
 }
 impl WireType for PlantFrame {
-    const TYPE_NAME: &'static str = "ehactl.PlantFrame.v3";
+    const TYPE_NAME: &'static str = "ehactl.PlantFrame.v4";
 }
 impl WireType for RecorderAck {
-    const TYPE_NAME: &'static str = "ehactl.RecorderAck.v3";
+    const TYPE_NAME: &'static str = "ehactl.RecorderAck.v4";
 }
 
 // No implicit padding: every type's size is the sum of its fields' sizes. A compile error
@@ -1231,13 +1282,17 @@ const _: () = {
     assert!(size_of::<SensorAxis>() == 3 * 8 + 2 * 4);
     assert!(size_of::<SensorFrame>() == 2 * 4 + 2 * 8 + MAX_AXES * size_of::<SensorAxis>());
     assert!(size_of::<CommandAxis>() == 8);
-    assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 2 * 4 + MAX_AXES * 8);
+    assert!(size_of::<CommandFrame>() == 2 * 4 + 4 * 8 + 4 * 4 + MAX_AXES * 8);
     assert!(size_of::<TelemetryAxis>() == 21 * 8);
     assert!(
         size_of::<TelemetryFrame>()
             == 2 * 4 + 6 * 8 + 2 * 4 + MAX_AXES * size_of::<TelemetryAxis>()
     );
-    assert!(size_of::<StatusFrame>() == 4 * 4 + 16 * 8 + 9 * 8 + 2 * 4 + 3 * 8);
+    assert!(size_of::<StatusAxis>() == 2 * 8 + 2 * 4);
+    assert!(
+        size_of::<StatusFrame>()
+            == 4 * 4 + 16 * 8 + 9 * 8 + 2 * 4 + 3 * 8 + 2 * 4 + MAX_AXES * size_of::<StatusAxis>()
+    );
     assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);
     assert!(
         size_of::<JournalFrame>()

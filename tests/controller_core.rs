@@ -347,31 +347,42 @@ fn command_seq_is_plus_one_per_frame_including_announcements_and_stopped() {
 
 #[test]
 fn unused_axis_slots_are_zero_in_command_and_telemetry() {
-    let mut b = Bench::new(|_| {});
-    for _ in 0..20 {
+    let mut b = Bench::new(|c| c.run.axes = 2);
+    let two = |b: &mut Bench| {
         let mut f = b.frame();
         f.axis_count = 2;
         f.axes[1] = f.axes[0];
         f.axes[1].y_m += 1e-4;
+        f
+    };
+    for _ in 0..20 {
+        let f = two(&mut b);
         let c = b.answer(&f);
         assert_eq!(c.axis_count, 2);
         assert_ne!(c.axes[1].u_v, 0.0);
+        assert!(c.axes[2..].iter().all(|a| a.u_v == 0.0), "{:?}", c.axes);
     }
-    let f = b.frame();
+    let f = two(&mut b);
     let t = f.t_sample_ns;
     b.core.on_frame(&f, t);
-    let c = *b.core.stamp_command(t);
+    b.core.stamp_command(t);
     let tm = *b.core.fill_telemetry(t, t).unwrap();
-    assert_eq!(c.axis_count, 1);
-    assert!(c.axes[1..].iter().all(|a| a.u_v == 0.0), "{:?}", c.axes);
-    assert_eq!(tm.axis_count, 1);
-    assert!(tm.axes[1..].iter().all(|a| *a == TelemetryAxis::ZERO));
+    assert_eq!(tm.axis_count, 2);
+    assert!(tm.axes[2..].iter().all(|a| *a == TelemetryAxis::ZERO));
     b.core.end_cycle();
+    // A frame with another axis count than `run.axes` is refused (as a layout error) and
+    // never reaches the command: the previous one is held.
+    let mut one = b.frame();
+    one.axis_count = 1;
+    let before = b.core.rejections().as_array()[0];
+    let c = b.answer(&one);
+    assert_eq!(b.core.rejections().as_array()[0], before + 1);
+    assert_eq!(c.axis_count, 2);
     // And in announcements.
     b.request(ControlRequest::Stop, 1);
     let a = b.announce().unwrap();
-    assert_eq!(a.axis_count, 1);
-    assert!(a.axes[1..].iter().all(|a| a.u_v == 0.0), "{:?}", a.axes);
+    assert_eq!(a.axis_count, 2);
+    assert!(a.axes[2..].iter().all(|a| a.u_v == 0.0), "{:?}", a.axes);
 }
 
 #[test]

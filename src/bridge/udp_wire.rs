@@ -5,8 +5,8 @@
 //! whatever the host, no implicit padding, a CRC-32 (IEEE 802.3, the one of zlib and
 //! Python's `zlib.crc32`) over every byte before it:
 //!
-//! * [`SensorDatagram`], driver → bridge, [`SENSOR_LEN`] = 164 bytes, magic `EHAS`;
-//! * [`CommandDatagram`], bridge → driver, [`COMMAND_LEN`] = 92 bytes, magic `EHAC`.
+//! * [`SensorDatagram`], driver → bridge, [`SENSOR_LEN`] = 548 bytes, magic `EHAS`;
+//! * [`CommandDatagram`], bridge → driver, [`COMMAND_LEN`] = 188 bytes, magic `EHAC`.
 //!
 //! Decoding is a view, not a copy: [`decode_sensor`] and [`decode_command`] check the
 //! datagram in a fixed order (length enough for the header → magic → version → exact length →
@@ -30,11 +30,11 @@ pub const SENSOR_MAGIC: [u8; 4] = *b"EHAS";
 /// Magic of a command datagram: the ASCII bytes `EHAC`.
 pub const COMMAND_MAGIC: [u8; 4] = *b"EHAC";
 /// The datagram layout version this build writes and reads.
-pub const UDP_LAYOUT_VERSION: u16 = 1;
-/// Bytes of a sensor datagram (layout version 1).
-pub const SENSOR_LEN: usize = 164;
-/// Bytes of a command datagram (layout version 1).
-pub const COMMAND_LEN: usize = 92;
+pub const UDP_LAYOUT_VERSION: u16 = 2;
+/// Bytes of a sensor datagram (layout version 2: 16 axis slots).
+pub const SENSOR_LEN: usize = 32 + 32 * MAX_AXES + 4;
+/// Bytes of a command datagram (layout version 2: 16 axis slots).
+pub const COMMAND_LEN: usize = 56 + 8 * MAX_AXES + 4;
 /// Bytes of the common header a decoder needs before it can tell anything but "short":
 /// magic, version, axis count.
 pub const HEADER_LEN: usize = 8;
@@ -49,7 +49,7 @@ pub const FLAG_SAFE_COMMAND: u32 = 1 << 0;
 /// [`CommandDatagram::flags`] bit: no fresh command arrived for this sample; the `u_v` repeat
 /// the last one (or are the safe command, with [`FLAG_SAFE_COMMAND`]).
 pub const FLAG_HELD: u32 = 1 << 1;
-/// All flag bits defined in layout version 1; others are zero.
+/// All flag bits defined in layout versions 1 and 2; others are zero.
 pub const FLAG_KNOWN_BITS: u32 = FLAG_SAFE_COMMAND | FLAG_HELD;
 
 // ------------------------------------------------------------------------------------------
@@ -135,7 +135,7 @@ pub struct SensorDatagram {
     pub t_send_ns: U64,
     /// Axis slots; unused ones are zero.
     pub axes: [SensorAxisLe; MAX_AXES],
-    /// CRC-32 of bytes `0..160`.
+    /// CRC-32 of bytes `0..544`.
     pub crc: U32,
 }
 
@@ -165,11 +165,12 @@ pub struct CommandDatagram {
     pub fault_code: U32,
     /// `FLAG_*` bits.
     pub flags: U32,
-    /// Zero.
-    pub reserved: U32,
+    /// The axis that caused the controller's fault (0-based), or `u32::MAX`
+    /// ([`crate::wire::NO_AXIS`]) when no single axis did or there is none (layout version 2).
+    pub fault_axis: U32,
     /// Valve command per axis \[V\]; unused slots zero.
     pub u_v: [F64; MAX_AXES],
-    /// CRC-32 of bytes `0..88`.
+    /// CRC-32 of bytes `0..184`.
     pub crc: U32,
 }
 
@@ -241,7 +242,7 @@ impl CommandDatagram {
             controller_state: U32::ZERO,
             fault_code: U32::ZERO,
             flags: U32::ZERO,
-            reserved: U32::ZERO,
+            fault_axis: U32::new(crate::wire::NO_AXIS),
             u_v: [F64::ZERO; MAX_AXES],
             crc: U32::ZERO,
         }
@@ -532,12 +533,12 @@ mod tests {
         let mut c = CommandDatagram::new();
         c.axis_count = U16::new(4);
         c.sample_seq = U64::new(9);
-        c.u_v = [
+        c.u_v[..4].copy_from_slice(&[
             F64::new(1.0),
             F64::new(-2.5),
             F64::new(f64::MIN_POSITIVE),
             F64::new(-0.0),
-        ];
+        ]);
         c.flags = U32::new(FLAG_HELD);
         let bytes = *c.seal();
         let got = decode_command(&bytes).unwrap();

@@ -51,6 +51,8 @@ pub struct ClosedLoopRun {
     pub seed: u64,
     /// Write every n-th sample to `trace.csv`. Default 1.
     pub trace_every: u32,
+    /// Actuators in the one loop, `1..=MAX_AXES`. Default 1.
+    pub axes: u32,
 }
 
 impl Default for ClosedLoopRun {
@@ -61,6 +63,7 @@ impl Default for ClosedLoopRun {
             transient_s: 5.0,
             seed: 1,
             trace_every: 1,
+            axes: 1,
         }
     }
 }
@@ -153,6 +156,9 @@ pub struct ClosedLoopConfig {
     /// Changes at given times (`[[schedule]]`), applied as a live `set` would be.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub schedule: Vec<super::schedule::ScheduledChange>,
+    /// Per-axis changes of the shared sections (`[[axis]]`, table `i` for axis `i`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axis: Vec<AxisOverride>,
 }
 
 /// `[run]`'s keys (closed loop).
@@ -202,7 +208,130 @@ pub const RUN_PARAMS: &[Param] = &[
         false,
         "write every n-th sample to `trace.csv`",
     ),
+    p(
+        "axes",
+        "",
+        Val("1"),
+        Ints(1, crate::wire::MAX_AXES as u64),
+        "≥ the number of `[[axis]]` tables",
+        false,
+        "actuators in the one synchronous loop: the simulated plant runs this many, the controller refuses a sensor frame with another `axis_count`; axis `i`'s sensor noise is seeded `seed + i`",
+    ),
 ];
+
+/// `[[axis]]`'s keys: what one axis changes from the shared sections (table `i` is axis `i`;
+/// an axis without a table, or a key a table leaves out, takes the shared value).
+pub const AXIS_PARAMS: &[Param] = &[
+    p(
+        "plant",
+        "",
+        Opt("`[plant]`"),
+        Any,
+        "keys of `[plant]` (P1 rig; not `kind`)",
+        false,
+        "this actuator's rig: payload (`actuator.mass_kg`), friction, load, noise, …",
+    ),
+    p(
+        "observer",
+        "",
+        Opt("`[observer]`"),
+        Any,
+        "keys of `[observer]`",
+        false,
+        "this axis's A+HSMO",
+    ),
+    p(
+        "controller",
+        "",
+        Opt("`[controller]`"),
+        Any,
+        "keys of `[controller]`",
+        false,
+        "this axis's NDO-SMC (its safe command too)",
+    ),
+    p(
+        "mapping",
+        "",
+        Opt("`[mapping]`"),
+        Any,
+        "keys of `[mapping]`",
+        false,
+        "how this axis's estimates feed its controller",
+    ),
+];
+
+/// One `[[axis]]` table: the keys axis `i` changes from the shared `[plant]`, `[observer]`,
+/// `[controller]` and `[mapping]` (TOML tables merged key by key over them, then checked as a
+/// whole config).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisOverride {
+    /// Keys of `[plant]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<toml::Table>,
+    /// Keys of `[observer]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observer: Option<toml::Table>,
+    /// Keys of `[controller]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<toml::Table>,
+    /// Keys of `[mapping]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mapping: Option<toml::Table>,
+}
+
+impl AxisOverride {
+    /// The sections this table changes, by name.
+    fn sections(&self) -> impl Iterator<Item = (&'static str, &toml::Table)> {
+        [
+            ("plant", self.plant.as_ref()),
+            ("observer", self.observer.as_ref()),
+            ("controller", self.controller.as_ref()),
+            ("mapping", self.mapping.as_ref()),
+        ]
+        .into_iter()
+        .filter_map(|(n, t)| t.map(|t| (n, t)))
+    }
+}
+
+/// `b` merged into `a`, key by key (tables recursively; any other value replaced).
+fn merge_into(a: &mut toml::Table, b: &toml::Table) {
+    for (k, v) in b {
+        match (a.get_mut(k), v) {
+            (Some(toml::Value::Table(at)), toml::Value::Table(bt)) => merge_into(at, bt),
+            _ => {
+                a.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// Whether the dotted key `key` (as the validator names it, `a.b[2].c`) lies inside `t`.
+fn table_has(t: &toml::Table, key: &str) -> bool {
+    let mut cur = t;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        let name = part.split('[').next().unwrap_or(part);
+        match cur.get(name) {
+            Some(toml::Value::Table(next)) if i + 1 < parts.len() => cur = next,
+            Some(_) => return true,
+            None => return false,
+        }
+    }
+    true
+}
+
+/// Why an axis's config could not be built from its `[[axis]]` table.
+#[derive(Debug, thiserror::Error)]
+#[error("axis[{axis}].{key}: {message}")]
+pub struct AxisConfigError {
+    /// The axis.
+    pub axis: usize,
+    /// The key inside the table (`plant.actuator.mass_kg`).
+    pub key: String,
+    /// What is wrong.
+    pub message: String,
+}
 
 /// `[mapping]`'s keys.
 pub const MAPPING_PARAMS: &[Param] = &[
@@ -550,6 +679,12 @@ pub const SECTIONS: &[Section] = &[
         default: || to_value(&ClosedLoopRun::default()),
     },
     Section {
+        id: "axis",
+        paths: &["axis"],
+        params: AXIS_PARAMS,
+        default: || to_value(&AxisOverride::default()),
+    },
+    Section {
         id: "mapping",
         paths: &["mapping"],
         params: MAPPING_PARAMS,
@@ -650,6 +785,54 @@ impl ClosedLoopConfig {
             .unwrap_or(&self.reference)
     }
 
+    /// Axes in the loop (`run.axes`, within `1..=MAX_AXES`).
+    pub fn axes(&self) -> usize {
+        (self.run.axes as usize).clamp(1, crate::wire::MAX_AXES)
+    }
+
+    /// Axis `axis`'s own config: this one with its `[[axis]]` table merged over `[plant]`,
+    /// `[observer]`, `[controller]` and `[mapping]` (a copy of this one for an axis without a
+    /// table), `run.seed` + `axis` as its noise seed, one axis, no `[[axis]]` tables.
+    /// Checked by [`Validate`] on load; allocates (not real-time).
+    pub fn axis_config(&self, axis: usize) -> Result<ClosedLoopConfig, AxisConfigError> {
+        let mut c = self.clone();
+        c.axis.clear();
+        c.run.axes = 1;
+        c.run.seed = self.run.seed.wrapping_add(axis as u64);
+        let Some(o) = self.axis.get(axis) else {
+            return Ok(c);
+        };
+        let err = |key: String, message: String| AxisConfigError { axis, key, message };
+        let mut base = match toml::Value::try_from(&c) {
+            Ok(toml::Value::Table(t)) => t,
+            _ => return Err(err(String::new(), "cannot be written as TOML".into())),
+        };
+        for (name, t) in o.sections() {
+            if name == "plant" && t.contains_key("kind") {
+                return Err(err(
+                    "plant.kind".into(),
+                    "every axis is the loop's plant kind; change its keys, not its kind".into(),
+                ));
+            }
+            match base.get_mut(name) {
+                Some(toml::Value::Table(bt)) => merge_into(bt, t),
+                _ => {
+                    base.insert(name.into(), toml::Value::Table(t.clone()));
+                }
+            }
+        }
+        let de = toml::Value::Table(base);
+        serde_path_to_error::deserialize::<_, ClosedLoopConfig>(de).map_err(|e| {
+            let key = e.path().to_string();
+            err(key, e.into_inner().to_string())
+        })
+    }
+
+    /// Every axis's config ([`ClosedLoopConfig::axis_config`] for `0..axes()`).
+    pub fn axis_configs(&self) -> Result<Vec<ClosedLoopConfig>, AxisConfigError> {
+        (0..self.axes()).map(|i| self.axis_config(i)).collect()
+    }
+
     /// The observer parameters (P1 rig).
     pub fn observer_params(&self) -> Option<ObserverParams> {
         let o = self.observer.as_ref()?;
@@ -711,6 +894,91 @@ fn validate_boundary_layer(b: &BoundaryLayer, v: &mut Scoped<'_>) {
             eps_m_s3[0] >= 0.0 && eps_m_s3[0] < eps_m_s3[1],
             format!("must satisfy 0 <= ε₁ < ε₂ (got {eps_m_s3:?}; P2's 0.5 > 0.15 is the typo docs/maths.md §2.9 swaps)"),
         );
+    }
+}
+
+impl ClosedLoopConfig {
+    /// `run.axes` and the `[[axis]]` tables: each axis's merged config checked as a whole,
+    /// its errors named by the table's key where the table sets it (a shared key the merge
+    /// made invalid is named with the axis).
+    fn validate_axes(&self, v: &mut Scoped<'_>) {
+        let n = self.axes();
+        if self.axis.len() > n {
+            v.check(
+                &format!("axis[{n}]"),
+                false,
+                format!(
+                    "{} [[axis]] tables for run.axes = {} (raise run.axes or remove tables)",
+                    self.axis.len(),
+                    self.run.axes
+                ),
+            );
+        }
+        if n > 1 {
+            v.check(
+                "run.axes",
+                self.variants.is_empty(),
+                "several axes need a config without [[variants]] (one controller per axis)",
+            );
+            v.check(
+                "run.axes",
+                matches!(self.plant, PlantConfig::P1(_)),
+                "several axes need the P1 rig (P2's cylinder runs one axis)",
+            );
+        }
+        for (i, f) in self.faults.iter().enumerate() {
+            v.check(
+                &format!("faults[{i}].axis"),
+                (f.axis as usize) < n,
+                format!("must be < run.axes = {n} (got {})", f.axis),
+            );
+        }
+        if self.axis.is_empty() {
+            return;
+        }
+        if !matches!(self.plant, PlantConfig::P1(_)) {
+            v.check("axis", false, "[[axis]] tables need the P1 rig");
+            return;
+        }
+        let shared: std::collections::BTreeSet<(String, String)> =
+            super::violations(&self.without_axes())
+                .into_iter()
+                .collect();
+        for (i, o) in self.axis.iter().enumerate().take(n) {
+            let scope = format!("axis[{i}]");
+            match self.axis_config(i) {
+                Err(e) => v.check(&format!("{scope}.{}", e.key), false, e.message),
+                Ok(c) => {
+                    for (key, msg) in super::violations(&c) {
+                        if shared.contains(&(key.clone(), msg.clone())) {
+                            continue;
+                        }
+                        let own = o.sections().any(|(name, t)| {
+                            key.strip_prefix(name)
+                                .and_then(|k| k.strip_prefix('.'))
+                                .is_some_and(|k| table_has(t, k))
+                        });
+                        if own {
+                            v.check(&format!("{scope}.{key}"), false, msg);
+                        } else {
+                            v.check(
+                                &key,
+                                false,
+                                format!("{msg} (with axis {i}'s [[axis]] table)"),
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// This config without its `[[axis]]` tables and with one axis: the shared sections alone.
+    fn without_axes(&self) -> ClosedLoopConfig {
+        let mut c = self.clone();
+        c.axis.clear();
+        c.run.axes = 1;
+        c
     }
 }
 
@@ -796,6 +1064,7 @@ impl Validate for ClosedLoopConfig {
                 "a [[schedule]] needs the P1 rig (it changes the real-time pipeline)",
             );
         }
+        self.validate_axes(v);
         let mut names = std::collections::BTreeSet::new();
         for (i, var) in self.variants.iter().enumerate() {
             let mut v = v.scope(&format!("variants[{i}]"));

@@ -36,6 +36,9 @@ pub enum ControllerSettingsError {
     /// changed after loading).
     #[error("{0}")]
     Schedule(String),
+    /// An `[[axis]]` table does not check (`load` refuses it first).
+    #[error(transparent)]
+    Axis(#[from] crate::config::closed_loop::AxisConfigError),
 }
 
 /// What the controller's core needs: the pipelines' parameters, the reference, the input
@@ -44,12 +47,14 @@ pub enum ControllerSettingsError {
 pub struct CoreSettings {
     /// Sample period `T_s` \[s\]; the reference is evaluated at `seq·T_s`.
     pub sample_period_s: f64,
-    /// The observer of every axis.
-    pub observer: ObserverParams,
-    /// The sliding-mode controller of every axis (and its safe command).
-    pub smc: SmcParams,
-    /// How the estimates feed the controller.
-    pub mapping: MappingParams,
+    /// Axes in the loop (`run.axes`): a sensor frame with another `axis_count` is refused.
+    pub axes: usize,
+    /// Each axis's observer (slots at and above `axes` copy axis 0's, unused).
+    pub observer: [ObserverParams; MAX_AXES],
+    /// Each axis's sliding-mode controller (and its safe command).
+    pub smc: [SmcParams; MAX_AXES],
+    /// How each axis's estimates feed its controller.
+    pub mapping: [MappingParams; MAX_AXES],
     /// The reference programme.
     pub reference: Reference,
     /// After a re-arm, the offset to the measured position fades out over this long \[s\].
@@ -119,9 +124,22 @@ impl ControllerSettings {
         base_dir: &Path,
         mode: Mode,
     ) -> Result<Self, ControllerSettingsError> {
-        let observer = cfg
+        let axes = cfg.axis_configs()?;
+        let base = cfg
             .observer_params()
             .ok_or(ControllerSettingsError::NoObserver)?;
+        let (mut observer, mut smc, mut mapping) = (
+            [base; MAX_AXES],
+            [cfg.controller; MAX_AXES],
+            [cfg.mapping; MAX_AXES],
+        );
+        for (i, a) in axes.iter().enumerate() {
+            observer[i] = a
+                .observer_params()
+                .ok_or(ControllerSettingsError::NoObserver)?;
+            smc[i] = a.controller;
+            mapping[i] = a.mapping;
+        }
         if mode == Mode::Lockstep
             && let Some(f) = cfg.faults.iter().find(|f| f.kind == FaultKind::Overrun)
         {
@@ -133,9 +151,10 @@ impl ControllerSettings {
         Ok(Self {
             core: CoreSettings {
                 sample_period_s: dt,
+                axes: axes.len(),
                 observer,
-                smc: cfg.controller,
-                mapping: cfg.mapping,
+                smc,
+                mapping,
                 reference: cfg.reference.build(base_dir)?,
                 rearm_blend_s: sc.rearm_blend_s,
                 safety: cfg.safety,

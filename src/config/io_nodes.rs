@@ -27,6 +27,16 @@ pub enum IoSettingsError {
     /// A fault needs the wall clock, which lockstep does not have.
     #[error("fault `{0:?}` needs timer or triggered mode (lockstep has no clock)")]
     FaultNeedsClock(FaultKind),
+    /// An `[[axis]]` table does not check (`load` refuses it first; this is a config changed
+    /// after loading).
+    #[error("axis {0}'s [[axis]] table does not check (`ehactl check-config` tells why)")]
+    Axis(usize),
+}
+
+impl From<crate::config::closed_loop::AxisConfigError> for IoSettingsError {
+    fn from(e: crate::config::closed_loop::AxisConfigError) -> Self {
+        Self::Axis(e.axis)
+    }
 }
 
 /// `ehactl plant`: the simulated P1 rig on iceoryx2.
@@ -34,12 +44,11 @@ pub enum IoSettingsError {
 pub struct PlantSettings {
     /// Who keeps time.
     pub mode: Mode,
-    /// The rig.
-    pub rig: P1RigParams,
+    /// Each axis's rig (`run.axes` of them, `[[axis]]` tables merged) and its noise seed
+    /// (`run.seed` + axis).
+    pub rigs: Vec<(P1RigParams, u64)>,
     /// `run.sample_period_s` \[s\].
     pub sample_period_s: f64,
-    /// `run.seed`: the rig's noise.
-    pub seed: u64,
     /// `[[faults]]` (the sensor-side ones apply; overruns are the controller's).
     pub faults: Vec<FaultSpec>,
     /// `realtime.watchdog_periods`: periods without a fresh command before the safe command
@@ -47,8 +56,8 @@ pub struct PlantSettings {
     pub watchdog_periods: u32,
     /// `realtime.plant_safe_command_v` \[V\].
     pub safe_command_v: f64,
-    /// `controller.u_max_v`: a command outside ±this counts as bad \[V\].
-    pub u_max_v: f64,
+    /// Each axis's `controller.u_max_v`: a command outside ±this counts as bad \[V\].
+    pub u_max_v: Vec<f64>,
     /// `realtime.lockstep_timeout_s` \[s\].
     pub lockstep_timeout_s: f64,
     /// `realtime.overrun`: the plant's clock after an overrun.
@@ -60,9 +69,9 @@ pub struct PlantSettings {
 impl PlantSettings {
     /// The plant's settings in `mode`.
     pub fn from_config(cfg: &ClosedLoopConfig, mode: Mode) -> Result<Self, IoSettingsError> {
-        let PlantConfig::P1(rig) = &cfg.plant else {
+        if !matches!(cfg.plant, PlantConfig::P1(_)) {
             return Err(IoSettingsError::NotP1);
-        };
+        }
         if mode == Mode::Lockstep
             && let Some(f) = cfg
                 .faults
@@ -71,16 +80,23 @@ impl PlantSettings {
         {
             return Err(IoSettingsError::FaultNeedsClock(f.kind));
         }
+        let axes = cfg.axis_configs()?;
+        let mut rigs = Vec::with_capacity(axes.len());
+        for a in &axes {
+            let PlantConfig::P1(rig) = &a.plant else {
+                return Err(IoSettingsError::NotP1);
+            };
+            rigs.push((*rig, a.run.seed));
+        }
         let r = &cfg.realtime;
         Ok(Self {
             mode,
-            rig: *rig,
+            rigs,
             sample_period_s: cfg.run.sample_period_s,
-            seed: cfg.run.seed,
             faults: cfg.faults.clone(),
             watchdog_periods: r.watchdog_periods,
             safe_command_v: r.plant_safe_command_v,
-            u_max_v: cfg.controller.u_max_v,
+            u_max_v: axes.iter().map(|a| a.controller.u_max_v).collect(),
             lockstep_timeout_s: r.lockstep_timeout_s,
             overrun: r.overrun,
             rt: mode.rt_config(&r.plant),

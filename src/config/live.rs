@@ -369,14 +369,32 @@ impl LiveConfig {
         base_dir: &Path,
     ) -> Result<Self, LiveConfigError> {
         let observer = cfg.observer_params().ok_or(LiveConfigError::NoObserver)?;
-        let view =
-            toml::Value::try_from(cfg).map_err(|e| LiveConfigError::Serialize(e.to_string()))?;
+        let ser = |c: &ClosedLoopConfig| {
+            toml::Value::try_from(c).map_err(|e| LiveConfigError::Serialize(e.to_string()))
+        };
+        // The shared view has no `[[axis]]` tables; axis i's is its merged config (with the
+        // shared `[run]`, so only what the table changes differs from the shared view).
+        let mut shared = cfg.clone();
+        shared.axis.clear();
+        let view = ser(&shared)?;
+        let mut views = vec![view; MAX_AXES + 1];
+        let mut observers = [observer; MAX_AXES];
+        let mut smc = [cfg.controller; MAX_AXES];
+        for i in 0..cfg.axis.len().min(cfg.axes()) {
+            let mut c = cfg
+                .axis_config(i)
+                .map_err(|e| LiveConfigError::Serialize(e.to_string()))?;
+            c.run = cfg.run;
+            observers[i] = c.observer_params().ok_or(LiveConfigError::NoObserver)?;
+            smc[i] = c.controller;
+            views[1 + i] = ser(&c)?;
+        }
         Ok(Self {
             file: file.to_path_buf(),
             base_dir: base_dir.to_path_buf(),
-            views: vec![view; MAX_AXES + 1],
-            observer: [observer; MAX_AXES],
-            smc: [cfg.controller; MAX_AXES],
+            views,
+            observer: observers,
+            smc,
             settings: cfg.live,
             sample_period_s: cfg.run.sample_period_s,
             version: 0,

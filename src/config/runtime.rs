@@ -170,7 +170,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         "",
         Opt("one table of the values below"),
         Any,
-        "1 to 4 tables",
+        "1 to 16 tables",
         false,
         "`[[safety.limits]]`: per-axis limits; table i is axis i, the last applies to the axes beyond it",
     ),

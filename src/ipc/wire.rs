@@ -33,6 +33,7 @@ zero_copy_send!(
     CommandFrame,
     TelemetryAxis,
     TelemetryFrame,
+    StatusAxis,
     StatusFrame,
     ControlFrame,
     JournalFrame,
@@ -97,6 +98,8 @@ pub struct WireLayout {
     pub status_bits: std::collections::BTreeMap<&'static str, u32>,
     /// [`NO_SAMPLE`].
     pub no_sample: u64,
+    /// [`NO_AXIS`].
+    pub no_axis: u32,
     /// The [`ControllerState`] wire values by name.
     pub controller_states: std::collections::BTreeMap<&'static str, u32>,
     /// The [`FaultCode`] wire values by name.
@@ -200,6 +203,8 @@ pub fn layout_table() -> WireLayout {
                 field!(CommandFrame, t_command_ns, u64),
                 field!(CommandFrame, controller_state, u32),
                 field!(CommandFrame, fault_code, u32),
+                field!(CommandFrame, fault_axis, u32),
+                field!(CommandFrame, _reserved, u32),
                 field!(CommandFrame, axes, [CommandAxis; MAX_AXES]),
             ],
         ),
@@ -245,6 +250,15 @@ pub fn layout_table() -> WireLayout {
                 field!(TelemetryFrame, axes, [TelemetryAxis; MAX_AXES]),
             ],
         ),
+        type_layout::<StatusAxis>(
+            "StatusAxis",
+            vec![
+                field!(StatusAxis, err_abs_max_m, f64),
+                field!(StatusAxis, u_v, f64),
+                field!(StatusAxis, refused, u32),
+                field!(StatusAxis, faults, u32),
+            ],
+        ),
         type_layout::<StatusFrame>(
             "StatusFrame",
             vec![
@@ -274,6 +288,9 @@ pub fn layout_table() -> WireLayout {
                 field!(StatusFrame, journal_dropped, u64),
                 field!(StatusFrame, param_changes, u64),
                 field!(StatusFrame, param_ramp_left, u64),
+                field!(StatusFrame, fault_axis, u32),
+                field!(StatusFrame, _reserved, u32),
+                field!(StatusFrame, axes, [StatusAxis; MAX_AXES]),
             ],
         ),
         type_layout::<ControlFrame>(
@@ -382,6 +399,7 @@ pub fn layout_table() -> WireLayout {
         layout_version: LAYOUT_VERSION,
         max_axes: MAX_AXES,
         no_sample: NO_SAMPLE,
+        no_axis: NO_AXIS,
         status_bits: status_bits.into_iter().collect(),
         controller_states: states.into_iter().map(|(n, s)| (n, s.as_u32())).collect(),
         fault_codes: FaultCode::ALL

@@ -143,7 +143,7 @@ impl<'a> OfflineRunner<'a> {
             },
             None => self.s.reference.at(t_s),
         };
-        let (op, smc, map) = (self.s.observer, self.s.smc, self.s.mapping);
+        let (op, smc, map) = (self.s.observer[0], self.s.smc[0], self.s.mapping[0]);
         let pipe = self
             .pipe
             .get_or_insert_with(|| AxisPipeline::new(op, smc, map, &z));

@@ -80,8 +80,14 @@ mod axis_limits {
     use super::{AxisLimits, MAX_AXES};
     use serde::{Deserialize, Deserializer, Serializer, de::Error};
 
+    /// Up to the last table that differs from the one before it (the last applies to the axes
+    /// beyond it), so an effective config lists what a file would.
     pub fn serialize<S: Serializer>(v: &[AxisLimits; MAX_AXES], s: S) -> Result<S::Ok, S::Error> {
-        serde::Serialize::serialize(&v[..], s)
+        let k = (1..MAX_AXES)
+            .rev()
+            .find(|&i| v[i] != v[i - 1])
+            .map_or(1, |i| i + 1);
+        serde::Serialize::serialize(&v[..k], s)
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(
@@ -232,12 +238,28 @@ pub struct Validator {
     same_run: u32,
     /// The highest `seq` delivered in order (accepted, or refused for its values only).
     seen: Option<u64>,
+    /// The `axis_count` a frame must have (the config's `run.axes`; 0 = any in `1..=MAX_AXES`).
+    axes: u32,
+    /// The axis whose values refused the last frame (non-finite, out of range, flagged).
+    refused_axis: Option<usize>,
+    /// Frames refused per axis for that axis's values.
+    axis_refused: [u32; MAX_AXES],
 }
 
 impl Validator {
-    /// A validator that has accepted nothing yet.
+    /// A validator that has accepted nothing yet and takes frames of any axis count in
+    /// `1..=MAX_AXES`.
     pub fn new(cfg: SafetyConfig) -> Self {
+        Self::with_axes(cfg, 0)
+    }
+
+    /// A validator that also refuses (as [`Rejection::Layout`]) a frame whose `axis_count` is
+    /// not `axes` (0: any in `1..=MAX_AXES`).
+    pub fn with_axes(cfg: SafetyConfig, axes: u32) -> Self {
         Self {
+            axes,
+            refused_axis: None,
+            axis_refused: [0; MAX_AXES],
             cfg,
             last: None,
             in_a_row: 0,
@@ -251,7 +273,11 @@ impl Validator {
 
     /// Check a frame; on acceptance it becomes the reference for the next one.
     pub fn check(&mut self, f: &SensorFrame) -> Result<(), Rejection> {
+        self.refused_axis = None;
         let verdict = self.classify(f).and_then(|()| self.frozen(f));
+        if let Some(i) = self.refused_axis {
+            self.axis_refused[i] = self.axis_refused[i].saturating_add(1);
+        }
         // Gaps in `seq` count as lost frames; a frame refused for its values (not its `seq`)
         // was delivered, so it closes the gap before it.
         let plausible_seq = match self.seen {
@@ -290,27 +316,47 @@ impl Validator {
         }
     }
 
-    fn classify(&self, f: &SensorFrame) -> Result<(), Rejection> {
-        if f.layout_version != LAYOUT_VERSION || !(1..=MAX_AXES as u32).contains(&f.axis_count) {
+    /// The axis whose values refused the last frame checked (non-finite, out of range,
+    /// flagged: the first such axis), `None` if it was accepted or refused for its layout,
+    /// sequence, time or a frozen sensor.
+    pub fn refused_axis(&self) -> Option<usize> {
+        self.refused_axis
+    }
+
+    /// Frames refused for axis `i`'s values so far.
+    pub fn axis_refused(&self, i: usize) -> u32 {
+        self.axis_refused.get(i).copied().unwrap_or(0)
+    }
+
+    fn classify(&mut self, f: &SensorFrame) -> Result<(), Rejection> {
+        let count_ok = if self.axes == 0 {
+            (1..=MAX_AXES as u32).contains(&f.axis_count)
+        } else {
+            f.axis_count == self.axes
+        };
+        if f.layout_version != LAYOUT_VERSION || !count_ok {
             return Err(Rejection::Layout);
         }
         let c = &self.cfg;
         let axes = &f.axes[..f.axis_count as usize];
-        if axes
-            .iter()
-            .any(|a| !(a.y_m.is_finite() && a.p_l_pa.is_finite() && a.v_e_v.is_finite()))
+        let first = |bad: &dyn Fn(&crate::wire::SensorAxis) -> bool| axes.iter().position(bad);
+        if let Some(i) =
+            first(&|a| !(a.y_m.is_finite() && a.p_l_pa.is_finite() && a.v_e_v.is_finite()))
         {
+            self.refused_axis = Some(i);
             return Err(Rejection::NonFinite);
         }
-        if axes.iter().any(|a| {
+        if let Some(i) = first(&|a| {
             a.y_m < c.y_min_m
                 || a.y_m > c.y_max_m
                 || a.p_l_pa.abs() > c.p_l_max_pa
                 || a.v_e_v.abs() > c.v_e_max_v
         }) {
+            self.refused_axis = Some(i);
             return Err(Rejection::OutOfRange);
         }
-        if axes.iter().any(|a| a.status & STATUS_SENSOR_FAULT != 0) {
+        if let Some(i) = first(&|a| a.status & STATUS_SENSOR_FAULT != 0) {
+            self.refused_axis = Some(i);
             return Err(Rejection::Flagged);
         }
         if let Some((seq, t)) = self.last {

@@ -13,7 +13,7 @@ use serde::Serialize;
 use super::budget::{OverBudget, Plan, row_bytes, steps};
 use super::observers::WriteError;
 use super::trace::Trace;
-use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
+use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig, VariantConfig};
 use crate::config::live::prepared_schedule;
 use crate::control::reference::{LiveReference, RefSample, ReferenceError};
 use crate::control::{ControlInput, ControlOutput, NdoSmc};
@@ -275,12 +275,39 @@ pub fn column_names(names: &[String]) -> Vec<String> {
     cols
 }
 
+/// The name under which axis `axis` of a several-axis run appears in the trace and the
+/// summary, in the variants' place: `default` for axis 0 (so a one-axis file reads as before),
+/// `axis{i}` for the others.
+pub fn axis_name(axis: usize) -> String {
+    if axis == 0 {
+        "default".into()
+    } else {
+        format!("axis{axis}")
+    }
+}
+
+/// The runs of `cfg`: every variant on axis 0, or (several axes, which allow no variants) the
+/// one controller on every axis, each with its own config ([`ClosedLoopConfig::axis_config`]).
+fn runs(cfg: &ClosedLoopConfig) -> Vec<(String, VariantConfig, usize)> {
+    let variants = cfg.variants();
+    if cfg.axes() > 1 {
+        (0..cfg.axes())
+            .map(|i| (axis_name(i), variants[0].clone(), i))
+            .collect()
+    } else {
+        variants
+            .into_iter()
+            .map(|v| (v.name.clone(), v, 0))
+            .collect()
+    }
+}
+
 /// What [`run`] will allocate for `cfg`: the trace's rows twice (built per row over the
 /// variants, then stored by column), planned before anything is allocated.
 pub fn memory_bytes(cfg: &ClosedLoopConfig) -> Plan {
     let n = steps(cfg.run.duration_s, cfg.run.sample_period_s);
     let rows = n / u64::from(cfg.run.trace_every.max(1)) + 1;
-    let columns = 1 + COLS.len() as u64 * cfg.variants().len() as u64;
+    let columns = 1 + COLS.len() as u64 * runs(cfg).len() as u64;
     Plan {
         rows,
         columns,
@@ -296,8 +323,8 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
-    let variants = cfg.variants();
-    let names: Vec<String> = variants.iter().map(|v| v.name.clone()).collect();
+    let runs = runs(cfg);
+    let names: Vec<String> = runs.iter().map(|(n, _, _)| n.clone()).collect();
     let cols = column_names(&names);
     // Within the memory check, so the row count fits a `usize`.
     let trace_rows = usize::try_from(n / every + 1).unwrap_or(usize::MAX);
@@ -306,12 +333,18 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
         .map(|_| Vec::with_capacity(cols.len()))
         .collect();
     let mut summaries = Vec::new();
-    for (vi, v) in variants.iter().enumerate() {
+    for (vi, (name, v, axis)) in runs.iter().enumerate() {
+        let axis = *axis;
+        let own = cfg
+            .axis_config(axis)
+            .map_err(|e| ClosedLoopError::Schedule(e.to_string()))?;
+        let cfg_base = cfg;
+        let cfg = &own;
         let reference =
             cfg.reference_for(v)
                 .build(base_dir)
                 .map_err(|source| ClosedLoopError::Reference {
-                    variant: v.name.clone(),
+                    variant: name.clone(),
                     source,
                 })?;
         let mut score = Score::default();
@@ -329,7 +362,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                 let mut op = cfg.observer_params().ok_or(ClosedLoopError::NoObserver)?;
                 let mut smc = cfg.controller_for(v);
                 let mut schedule =
-                    prepared_schedule(cfg, base_dir).map_err(ClosedLoopError::Schedule)?;
+                    prepared_schedule(cfg_base, base_dir).map_err(ClosedLoopError::Schedule)?;
                 let mut next = 0;
                 let mut reference = LiveReference::new(reference.clone());
                 let mut rig = P1Rig::new(*p, ts, cfg.run.seed);
@@ -344,8 +377,8 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                         && c.at_seq <= k
                     {
                         next += 1;
-                        if c.axes_changed & 1 != 0 {
-                            (op, smc) = (c.observer[0], c.smc[0]);
+                        if c.axes_changed & (1 << axis) != 0 {
+                            (op, smc) = (c.observer[axis], c.smc[axis]);
                             if let Some(p) = pipe.as_mut() {
                                 p.retune(&op, &smc, c.rule);
                             }
@@ -421,7 +454,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                 }
             }
         }
-        summaries.push((v.name.clone(), score.finish(cfg.run.duration_s)));
+        summaries.push((name.clone(), score.finish(cfg.run.duration_s)));
     }
     for row in &rows {
         trace.push(row);

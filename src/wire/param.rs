@@ -327,13 +327,13 @@ impl ParamLog {
 }
 
 impl WireType for ParamRequest {
-    const TYPE_NAME: &'static str = "ehactl.ParamRequest.v3";
+    const TYPE_NAME: &'static str = "ehactl.ParamRequest.v4";
 }
 impl WireType for ParamResponse {
-    const TYPE_NAME: &'static str = "ehactl.ParamResponse.v3";
+    const TYPE_NAME: &'static str = "ehactl.ParamResponse.v4";
 }
 impl WireType for ParamLog {
-    const TYPE_NAME: &'static str = "ehactl.ParamLog.v3";
+    const TYPE_NAME: &'static str = "ehactl.ParamLog.v4";
 }
 
 const _: () = {

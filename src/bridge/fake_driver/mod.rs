@@ -58,6 +58,9 @@ pub enum FakeDriverError {
     /// The config has no `[bridge]` section.
     #[error("the config has no [bridge] section")]
     NoBridgeSection,
+    /// The config cannot run the fake driver for another reason.
+    #[error(transparent)]
+    Settings(IoSettingsError),
     /// The UDP socket could not be bound.
     #[error(transparent)]
     Bind(#[from] socket::BindError),
@@ -168,6 +171,7 @@ impl FakeDriver {
             IoSettingsError::NoBridgeSection | IoSettingsError::FaultNeedsClock(_) => {
                 FakeDriverError::NoBridgeSection
             }
+            e @ IoSettingsError::Axis(_) => FakeDriverError::Settings(e),
         })?;
         Self::with_settings(s, samples)
     }

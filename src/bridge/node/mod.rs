@@ -70,6 +70,9 @@ pub enum BridgeError {
     /// The config has no `[bridge]` section.
     #[error("the config has no [bridge] section")]
     NoBridgeSection,
+    /// The config cannot run the bridge for another reason.
+    #[error(transparent)]
+    Settings(IoSettingsError),
     /// The UDP socket could not be bound.
     #[error(transparent)]
     Bind(#[from] socket::BindError),
@@ -187,6 +190,7 @@ impl Bridge {
             IoSettingsError::NoBridgeSection
             | IoSettingsError::NotP1
             | IoSettingsError::FaultNeedsClock(_) => BridgeError::NoBridgeSection,
+            e @ IoSettingsError::Axis(_) => BridgeError::Settings(e),
         })?;
         Self::with_settings(s)
     }

@@ -39,8 +39,9 @@ use crate::wire::{
     CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
     JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME, JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN,
     JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW,
-    JOURNAL_STALE, JournalFrame, LAYOUT_VERSION, MAX_AXES, NO_SAMPLE, RecorderAck,
-    STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
+    JOURNAL_STALE, JournalFrame, LAYOUT_VERSION, MAX_AXES, NO_AXIS, NO_SAMPLE, RecorderAck,
+    STATUS_END_OF_RUN, SensorAxis, SensorFrame, StatusAxis, StatusFrame, TelemetryAxis,
+    TelemetryFrame,
 };
 
 use super::CONTROLLER_COLS;
@@ -125,6 +126,12 @@ pub struct ControllerCore {
     journal_seq: u64,
     recorder: RecorderLink,
     params: LiveParams,
+    /// The axis that caused the latched (or last) SafeHold, or [`NO_AXIS`].
+    fault_axis: u32,
+    /// SafeHolds each axis caused.
+    axis_faults: [u32; MAX_AXES],
+    /// Largest `|y_ref − y|` per axis since the last status frame \[m\].
+    err_abs_max_m: [f64; MAX_AXES],
 }
 
 /// The parameters in force and the changes taken (docs/parameters.md).
@@ -221,8 +228,8 @@ impl ControllerCore {
     /// A core in `Starting`; `trace_rows` sizes the trace buffer. Allocates (not real-time).
     pub fn new(s: CoreSettings, trace_rows: usize) -> Self {
         let params = LiveParams {
-            observer: [s.observer; MAX_AXES],
-            smc: [s.smc; MAX_AXES],
+            observer: s.observer,
+            smc: s.smc,
             reference: LiveReference::new(s.reference.clone()),
             version: 0,
             changes: 0,
@@ -235,7 +242,10 @@ impl ControllerCore {
         Self {
             params,
             recorder: RecorderLink::new(s.recorder_lost_after_ns),
-            validator: Validator::new(s.safety),
+            validator: Validator::with_axes(s.safety, s.axes as u32),
+            fault_axis: NO_AXIS,
+            axis_faults: [0; MAX_AXES],
+            err_abs_max_m: [0.0; MAX_AXES],
             supervisor: Supervisor::new(s.supervisor),
             s,
             origin: RefOrigin::Absolute,
@@ -316,13 +326,13 @@ impl ControllerCore {
             self.pipes[i] = Some(AxisPipeline::new(
                 self.params.observer[i],
                 self.params.smc[i],
-                self.s.mapping,
+                self.s.mapping[i],
                 &z,
             ));
             offset_m[i] = a.y_m - r0;
             if !first {
                 // What the I/O side applied while the loop was not Running.
-                self.u_applied[i] = self.s.smc.safe_command_v;
+                self.u_applied[i] = self.s.smc[i].safe_command_v;
             }
         }
         self.origin = if first && f.seq == 0 {
@@ -335,36 +345,64 @@ impl ControllerCore {
         };
     }
 
-    /// Step every axis on the valid frame `f`; returns the fault found, if any (the command
-    /// frame then still holds the pipelines' values, which the caller overwrites).
+    /// Step every axis on the valid frame `f`; returns the fault found and its axis, if any
+    /// (the command frame then still holds the pipelines' values, which the caller
+    /// overwrites). Every axis's measurement is checked before any pipeline steps, so one
+    /// axis's limit stops all of them on the same frame.
     #[inline]
-    fn step_axes(&mut self, f: &SensorFrame) -> Option<FaultCode> {
+    fn step_axes(&mut self, f: &SensorFrame) -> Option<(FaultCode, usize)> {
         let n = f.axis_count as usize;
-        for (a, limits) in f.axes[..n].iter().zip(&self.s.limits) {
+        for (i, (a, limits)) in f.axes[..n].iter().zip(&self.s.limits).enumerate() {
             if let Some(fault) = limits.check_measurement(&measurement(a)) {
-                return Some(fault);
+                return Some((fault, i));
             }
         }
         for i in 0..n {
             let z = measurement(&f.axes[i]);
             let r = self.reference_at(f.seq, i);
-            let (observer, smc, mapping) =
-                (self.params.observer[i], self.params.smc[i], self.s.mapping);
+            let (observer, smc, mapping) = (
+                self.params.observer[i],
+                self.params.smc[i],
+                self.s.mapping[i],
+            );
             let pipe =
                 self.pipes[i].get_or_insert_with(|| AxisPipeline::new(observer, smc, mapping, &z));
             let tel = pipe.step(&z, &r, self.u_applied[i]);
             if tel.rejected.is_some() {
-                return Some(FaultCode::ObserverDiverged);
+                return Some((FaultCode::ObserverDiverged, i));
             }
             let c = tel.control;
             if let Some(fault) = self.s.limits[i].check_command(c.u_v) {
-                return Some(fault);
+                return Some((fault, i));
             }
             self.u_applied[i] = c.u_v;
             self.command.axes[i].u_v = c.u_v;
             self.refs[i] = r;
+            let e = (r.y_m - z.y_m).abs();
+            if e > self.err_abs_max_m[i] {
+                self.err_abs_max_m[i] = e;
+            }
         }
         None
+    }
+
+    /// SafeHolds entered so far (to tell whether a supervisor call latched a new one).
+    #[inline]
+    fn safe_holds(&self) -> u64 {
+        self.supervisor.counters().safe_holds
+    }
+
+    /// After a supervisor call that may have entered SafeHold (`holds_before` =
+    /// [`Self::safe_holds`] before it): a new SafeHold records `axis` as its cause
+    /// ([`NO_AXIS`] for a fault of the whole rig) and counts it against that axis.
+    #[inline]
+    fn note_fault_axis(&mut self, holds_before: u64, axis: u32) {
+        if self.safe_holds() != holds_before {
+            self.fault_axis = axis;
+            if let Some(c) = self.axis_faults.get_mut(axis as usize) {
+                *c = c.saturating_add(1);
+            }
+        }
     }
 
     /// After a re-arm (operator or automatic): a restarted plant counts from 0 again, so the
@@ -384,12 +422,15 @@ impl ControllerCore {
         s
     }
 
-    /// The safe command on axes `..n`, zero above.
+    /// Each axis's safe command on axes `..n`, zero above.
     #[inline]
     fn fill_safe(&mut self, n: usize) {
-        let safe = self.s.smc.safe_command_v;
         for (i, a) in self.command.axes.iter_mut().enumerate() {
-            a.u_v = if i < n { safe } else { 0.0 };
+            a.u_v = if i < n {
+                self.s.smc[i].safe_command_v
+            } else {
+                0.0
+            };
         }
     }
 
@@ -424,9 +465,12 @@ impl ControllerCore {
             (self.command.axis_count as usize).clamp(1, MAX_AXES)
         };
         let mut stepped = false;
+        let holds = self.safe_holds();
         if !valid {
             self.supervisor
                 .on_rejected(f.seq, self.validator.tripped(), cyc);
+            let axis = self.validator.refused_axis().map_or(NO_AXIS, |i| i as u32);
+            self.note_fault_axis(holds, axis);
             self.after_rearm();
             // Running: the previous command is held (already in `self.command`).
         } else {
@@ -443,16 +487,18 @@ impl ControllerCore {
             if run {
                 match self.step_axes(f) {
                     None => stepped = true,
-                    Some(fault) => self.supervisor.trip(fault, cyc),
+                    Some((fault, axis)) => {
+                        self.supervisor.trip(fault, cyc);
+                        self.note_fault_axis(holds, axis as u32);
+                    }
                 }
             }
         }
         let state = self.supervisor.state();
         if state != ControllerState::Running {
             self.fill_safe(n);
-            let safe = self.s.smc.safe_command_v;
-            for u in self.u_applied[..n].iter_mut() {
-                *u = safe;
+            for (i, u) in self.u_applied[..n].iter_mut().enumerate() {
+                *u = self.s.smc[i].safe_command_v;
             }
         }
         for a in self.command.axes[n..].iter_mut() {
@@ -466,10 +512,10 @@ impl ControllerCore {
         cmd.sample_seq = f.seq;
         cmd.t_sample_ns = f.t_sample_ns;
         cmd.controller_state = state as u32;
-        cmd.fault_code = if state == ControllerState::Running {
-            0
+        (cmd.fault_code, cmd.fault_axis) = if state == ControllerState::Running {
+            (0, NO_AXIS)
         } else {
-            self.supervisor.fault() as u32
+            (self.supervisor.fault() as u32, self.fault_axis)
         };
         let end_of_run = valid
             && f.axes[..f.axis_count as usize]
@@ -606,7 +652,9 @@ impl ControllerCore {
         self.journal.events |= JOURNAL_STALE;
         self.stale_cycles += 1;
         let before = self.state();
+        let holds = self.safe_holds();
         self.supervisor.on_stale_cycle(self.cycles);
+        self.note_fault_axis(holds, NO_AXIS);
         self.after_rearm();
         let changed = self.state() != before;
         self.pending_announcement |= changed;
@@ -620,7 +668,9 @@ impl ControllerCore {
     pub fn on_overrun(&mut self, overran: bool) {
         self.journal.events |= JOURNAL_OVERRUN_CHECKED | if overran { JOURNAL_OVERRAN } else { 0 };
         let before = self.state();
+        let holds = self.safe_holds();
         self.supervisor.on_overrun(overran, self.cycles);
+        self.note_fault_axis(holds, NO_AXIS);
         self.pending_announcement |= self.state() != before;
     }
 
@@ -630,7 +680,9 @@ impl ControllerCore {
     pub fn on_input_timeout(&mut self) -> bool {
         self.journal.events |= JOURNAL_INPUT_TIMEOUT;
         let before = self.state();
+        let holds = self.safe_holds();
         self.supervisor.trip(FaultCode::SensorStale, self.cycles);
+        self.note_fault_axis(holds, NO_AXIS);
         let changed = self.state() != before;
         self.pending_announcement |= changed;
         changed
@@ -669,7 +721,9 @@ impl ControllerCore {
             }
             Some(ControlRequest::Stop) => {
                 self.requests.acted += 1;
+                let holds = self.safe_holds();
                 self.supervisor.request_stop(cyc);
+                self.note_fault_axis(holds, NO_AXIS);
             }
             None => self.requests.unknown += 1,
         }
@@ -704,6 +758,7 @@ impl ControllerCore {
         cmd.seq = seq;
         cmd.controller_state = state as u32;
         cmd.fault_code = self.supervisor.fault() as u32;
+        cmd.fault_axis = self.fault_axis;
         cmd.sample_seq = NO_SAMPLE;
         cmd.t_sample_ns = 0;
         cmd.t_command_ns = t_command_ns;
@@ -767,6 +822,21 @@ impl ControllerCore {
         s.param_version = self.params.version;
         s.param_changes = self.params.changes;
         s.param_ramp_left = ramp_left;
+        s.fault_axis = self.fault_axis;
+        let n = (self.command.axis_count as usize).min(MAX_AXES);
+        for (i, a) in s.axes.iter_mut().enumerate() {
+            *a = if i < n {
+                StatusAxis {
+                    err_abs_max_m: self.err_abs_max_m[i],
+                    u_v: self.command.axes[i].u_v,
+                    refused: self.validator.axis_refused(i),
+                    faults: self.axis_faults[i],
+                }
+            } else {
+                StatusAxis::ZERO
+            };
+        }
+        self.err_abs_max_m = [0.0; MAX_AXES];
         self.status_seq += 1;
         &self.status
     }

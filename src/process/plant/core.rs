@@ -14,8 +14,8 @@ use crate::faults::{Publish, SensorFaults};
 use crate::model::p1::P1Rig;
 use crate::safety::CommandWatchdog;
 use crate::wire::{
-    CommandFrame, ControllerState, LAYOUT_VERSION, STATUS_END_OF_RUN, STATUS_SAFE_COMMAND_LATCHED,
-    STATUS_SIMULATED, SensorFrame,
+    CommandFrame, ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN,
+    STATUS_SAFE_COMMAND_LATCHED, STATUS_SIMULATED, SensorFrame,
 };
 
 /// What a command frame offered to [`PlantCore::offer`] was.
@@ -53,13 +53,14 @@ pub struct PlantCore {
     samples: u64,
     ts: f64,
     safe_u: f64,
-    u_max: f64,
-    rig: P1Rig,
+    u_max: [f64; MAX_AXES],
+    /// One simulated rig per axis (`run.axes`, each with its own payload and noise seed).
+    rigs: Vec<P1Rig>,
     faults: SensorFaults,
     watchdog: CommandWatchdog,
     frame: SensorFrame,
-    y_true: f64,
-    u_v: f64,
+    y_true: [f64; MAX_AXES],
+    u_v: [f64; MAX_AXES],
     fresh: bool,
     last_fresh_ns: u64,
     counts: PlantCounts,
@@ -68,20 +69,30 @@ pub struct PlantCore {
 impl PlantCore {
     /// A core for `samples` samples. Not real-time (it builds the rig).
     pub fn new(s: &PlantSettings, samples: u64) -> Self {
+        let rigs: Vec<P1Rig> = s
+            .rigs
+            .iter()
+            .take(MAX_AXES)
+            .map(|(p, seed)| P1Rig::new(*p, s.sample_period_s, *seed))
+            .collect();
         let mut frame = SensorFrame::zeroed();
-        frame.axis_count = 1;
+        frame.axis_count = rigs.len() as u32;
+        let mut u_max = [0.0; MAX_AXES];
+        for (m, v) in u_max.iter_mut().zip(&s.u_max_v) {
+            *m = *v;
+        }
         Self {
             lockstep: s.mode == Mode::Lockstep,
             samples,
             ts: s.sample_period_s,
             safe_u: s.safe_command_v,
-            u_max: s.u_max_v,
-            rig: P1Rig::new(s.rig, s.sample_period_s, s.seed),
+            u_max,
+            rigs,
             faults: SensorFaults::new(&s.faults, s.sample_period_s),
             watchdog: CommandWatchdog::new(s.watchdog_periods),
             frame,
-            y_true: 0.0,
-            u_v: 0.0,
+            y_true: [0.0; MAX_AXES],
+            u_v: [0.0; MAX_AXES],
             fresh: false,
             last_fresh_ns: 0,
             counts: PlantCounts::default(),
@@ -99,15 +110,12 @@ impl PlantCore {
     /// faults. Returns when to publish [`PlantCore::frame`]; a frame not withheld counts as
     /// published. Real-time path.
     pub fn sample(&mut self, k: u64, t_sample_ns: u64) -> Publish {
-        let z = self.rig.measure();
         let f = &mut self.frame;
         f.layout_version = LAYOUT_VERSION;
+        f.axis_count = self.rigs.len() as u32;
         f.seq = k;
         f.t_sample_ns = t_sample_ns;
-        f.axes[0].y_m = z.y_m;
-        f.axes[0].p_l_pa = z.p_l_pa;
-        f.axes[0].v_e_v = z.v_e_v;
-        f.axes[0].status = STATUS_SIMULATED
+        let status = STATUS_SIMULATED
             | if k + 1 == self.samples {
                 STATUS_END_OF_RUN
             } else {
@@ -118,7 +126,15 @@ impl PlantCore {
             } else {
                 0
             };
-        self.y_true = self.rig.state()[0];
+        for (i, rig) in self.rigs.iter_mut().enumerate() {
+            let z = rig.measure();
+            let a = &mut f.axes[i];
+            a.y_m = z.y_m;
+            a.p_l_pa = z.p_l_pa;
+            a.v_e_v = z.v_e_v;
+            a.status = status;
+            self.y_true[i] = rig.state()[0];
+        }
         self.fresh = false;
         let publish = self.faults.apply(k, &mut self.frame);
         if publish != Publish::Never {
@@ -145,14 +161,19 @@ impl PlantCore {
         {
             return Offered::Ignored;
         }
-        let u = c.axes[0].u_v;
-        if u.is_finite() && c.controller_state == ControllerState::Running as u32 {
-            self.u_v = u;
+        let n = self.rigs.len();
+        let running = c.controller_state == ControllerState::Running as u32
+            && c.axis_count as usize == n
+            && c.axes[..n].iter().all(|a| a.u_v.is_finite());
+        if running {
+            for (u, a) in self.u_v.iter_mut().zip(&c.axes[..n]) {
+                *u = a.u_v;
+            }
             self.fresh = true;
             self.last_fresh_ns = now_ns;
             Offered::Fresh
         } else {
-            self.u_v = self.safe_u;
+            self.u_v = [self.safe_u; MAX_AXES];
             self.counts.not_running += 1;
             Offered::Safe
         }
@@ -172,7 +193,7 @@ impl PlantCore {
     pub fn end_period(&mut self, k: u64, now_ns: u64) -> [f64; 5] {
         let trips = self.watchdog.trips();
         if self.watchdog.period(self.fresh || self.lockstep) {
-            self.u_v = self.safe_u;
+            self.u_v = [self.safe_u; MAX_AXES];
             if self.watchdog.trips() > trips {
                 self.counts.watchdog_worst_ns = self
                     .counts
@@ -180,28 +201,38 @@ impl PlantCore {
                     .max(now_ns.saturating_sub(self.last_fresh_ns));
             }
         }
-        if !(self.u_v.is_finite() && self.u_v.abs() <= self.u_max) {
-            self.counts.bad += 1;
+        let n = self.rigs.len();
+        for (u, m) in self.u_v[..n].iter().zip(&self.u_max) {
+            if !(u.is_finite() && u.abs() <= *m) {
+                self.counts.bad += 1;
+            }
         }
         let row = [
             k as f64,
             k as f64 * self.ts,
-            self.y_true,
-            self.u_v,
+            self.y_true[0],
+            self.u_v[0],
             f64::from(u8::from(self.watchdog.latched())),
         ];
-        self.rig.step(self.u_v);
+        for (rig, u) in self.rigs.iter_mut().zip(&self.u_v) {
+            rig.step(*u);
+        }
         row
     }
 
-    /// The command applied in the last period (or to be applied) \[V\].
-    pub fn u_applied_v(&self) -> f64 {
-        self.u_v
+    /// Axes simulated.
+    pub fn axes(&self) -> usize {
+        self.rigs.len()
     }
 
-    /// The true position of the current sample \[m\].
-    pub fn y_true_m(&self) -> f64 {
-        self.y_true
+    /// The command applied to axis `i` in the last period (or to be applied) \[V\].
+    pub fn u_applied_v(&self, i: usize) -> f64 {
+        self.u_v.get(i).copied().unwrap_or(0.0)
+    }
+
+    /// The true position of axis `i` at the current sample \[m\].
+    pub fn y_true_m(&self, i: usize) -> f64 {
+        self.y_true.get(i).copied().unwrap_or(0.0)
     }
 
     /// The watchdog.

@@ -82,6 +82,9 @@ pub enum PlantError {
     /// A fault needs the wall clock, which lockstep does not have.
     #[error("fault `{0:?}` needs timer or triggered mode (lockstep has no clock)")]
     FaultNeedsClock(crate::faults::FaultKind),
+    /// The config cannot run the plant for another reason.
+    #[error(transparent)]
+    Settings(IoSettingsError),
     /// Writing the outputs failed.
     #[error("cannot write {path}: {source}")]
     Write {
@@ -165,6 +168,7 @@ impl From<IoSettingsError> for PlantError {
         match e {
             IoSettingsError::FaultNeedsClock(k) => PlantError::FaultNeedsClock(k),
             IoSettingsError::NotP1 | IoSettingsError::NoBridgeSection => PlantError::NotP1,
+            e @ IoSettingsError::Axis(_) => PlantError::Settings(e),
         }
     }
 }
@@ -219,7 +223,7 @@ impl Plant {
         let plant = services::plant_publisher(&node, ipc).map_err(|x| e(&x))?;
         let _ = services::update_connections(&plant);
         let mut truth = PlantFrame::zeroed();
-        truth.axis_count = 1;
+        truth.axis_count = self.core.axes() as u32;
         let lockstep = self.s.mode == Mode::Lockstep;
         let period_ns = (self.s.sample_period_s * 1e9).round() as u64;
         let timeout_ns = (self.s.lockstep_timeout_s * 1e9) as u64;
@@ -297,12 +301,15 @@ impl Plant {
             // The truth for recorders (a real rig has none): never waited for.
             truth.seq = k;
             truth.t_sample_ns = self.core.frame().t_sample_ns;
-            truth.axes[0] = PlantAxis {
-                y_true_m: row[2],
-                u_applied_v: row[3],
-                latched: u32::from(row[4] != 0.0),
-                _reserved: 0,
-            };
+            let latched = u32::from(row[4] != 0.0);
+            for (i, a) in truth.axes[..self.core.axes()].iter_mut().enumerate() {
+                *a = PlantAxis {
+                    y_true_m: self.core.y_true_m(i),
+                    u_applied_v: self.core.u_applied_v(i),
+                    latched,
+                    _reserved: 0,
+                };
+            }
             let _ = services::send_copy(&plant, &truth);
             self.truth_sent += 1;
         }
