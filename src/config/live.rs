@@ -347,6 +347,8 @@ pub struct LiveConfig {
     settings: LiveSettings,
     sample_period_s: f64,
     version: u32,
+    /// Axes in the loop (`run.axes`): an axis at or above is unknown.
+    axes: usize,
 }
 
 /// Why [`LiveConfig::new`] failed.
@@ -398,6 +400,7 @@ impl LiveConfig {
             settings: cfg.live,
             sample_period_s: cfg.run.sample_period_s,
             version: 0,
+            axes: cfg.axes(),
         })
     }
 
@@ -422,6 +425,12 @@ impl LiveConfig {
         let mut ramp_s = 0.0_f64;
         for a in set {
             let name = a.name();
+            if let Some(i) = a.axis.filter(|&i| i >= self.axes) {
+                return Err(Refused::new(
+                    ParamRefusal::UnknownKey,
+                    format!("`{name}`: no axis {i} (run.axes = {})", self.axes),
+                ));
+            }
             let decls = declarations(&a.key);
             if decls.is_empty() {
                 return Err(Refused::new(

@@ -476,6 +476,7 @@ mod tests {
                 "CommandFrame",
                 "TelemetryAxis",
                 "TelemetryFrame",
+                "StatusAxis",
                 "StatusFrame",
                 "ControlFrame",
                 "JournalFrame",
@@ -492,16 +493,17 @@ mod tests {
             sizes,
             [
                 (32, 8),
-                (152, 8),
+                (536, 8),
                 (8, 8),
-                (80, 8),
+                (184, 8),
                 (168, 8),
-                (736, 8),
-                (248, 8),
+                (2752, 8),
                 (24, 8),
-                (376, 8),
+                (640, 8),
                 (24, 8),
-                (120, 8),
+                (864, 8),
+                (24, 8),
+                (408, 8),
                 (48, 8),
                 (2144, 8),
                 (4144, 8),
@@ -524,7 +526,7 @@ mod tests {
         let axes = &t.types[1].fields[4];
         assert_eq!(
             (axes.name, axes.offset, axes.size, axes.kind.as_str()),
-            ("axes", 24, 128, "SensorAxis[4]")
+            ("axes", 24, 512, "SensorAxis[16]")
         );
         assert_eq!(t.status_bits["STATUS_END_OF_RUN"], STATUS_END_OF_RUN);
         assert_eq!(t.status_bits["STATUS_KNOWN_BITS"], STATUS_KNOWN_BITS);

@@ -17,8 +17,11 @@ fn rig() -> ClosedLoopConfig {
     super::super::from_str(Path::new("rig.toml"), RIG).expect("config/rig.toml loads")
 }
 
+/// The rig's set with four axes (the axis-qualified tests change axes 2 and 3).
 fn live() -> LiveConfig {
-    LiveConfig::new(&rig(), Path::new("rig.toml"), &config_dir()).unwrap()
+    let mut cfg = rig();
+    cfg.run.axes = 4;
+    LiveConfig::new(&cfg, Path::new("rig.toml"), &config_dir()).unwrap()
 }
 
 fn asg(text: &str) -> Vec<Assignment> {
@@ -136,7 +139,7 @@ fn a_leading_axis_number_names_one_axis() {
 fn an_axis_at_or_above_max_axes_is_an_unknown_key() {
     for bad in [
         format!("{MAX_AXES}.controller.k_per_s=15"),
-        "9.controller.k_per_s=15".to_string(),
+        "17.controller.k_per_s=15".to_string(),
         "99999999999999999999999.controller.k_per_s=15".to_string(),
     ] {
         let e = parse_assignments(&bad).unwrap_err();

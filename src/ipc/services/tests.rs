@@ -201,9 +201,9 @@ fn wire_type_names_sizes_and_alignments_reach_the_service() {
         assert_eq!(details.type_name().to_string(), name);
         assert_eq!((details.size(), details.alignment()), (size, 8));
     };
-    check(Endpoint::Sensor, "ehactl.SensorFrame.v3", 152);
-    check(Endpoint::Command, "ehactl.CommandFrame.v3", 80);
-    check(Endpoint::Telemetry, "ehactl.TelemetryFrame.v3", 736);
+    check(Endpoint::Sensor, "ehactl.SensorFrame.v4", 536);
+    check(Endpoint::Command, "ehactl.CommandFrame.v4", 184);
+    check(Endpoint::Telemetry, "ehactl.TelemetryFrame.v4", 2752);
 }
 
 #[test]

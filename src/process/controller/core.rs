@@ -132,6 +132,8 @@ pub struct ControllerCore {
     axis_faults: [u32; MAX_AXES],
     /// Largest `|y_ref − y|` per axis since the last status frame \[m\].
     err_abs_max_m: [f64; MAX_AXES],
+    /// Axis slots of the telemetry frame that may be non-zero (the last frame's `axis_count`).
+    telemetry_axes_used: usize,
 }
 
 /// The parameters in force and the changes taken (docs/parameters.md).
@@ -246,6 +248,7 @@ impl ControllerCore {
             fault_axis: NO_AXIS,
             axis_faults: [0; MAX_AXES],
             err_abs_max_m: [0.0; MAX_AXES],
+            telemetry_axes_used: 0,
             supervisor: Supervisor::new(s.supervisor),
             s,
             origin: RefOrigin::Absolute,
@@ -282,6 +285,17 @@ impl ControllerCore {
     /// The latched SafeHold reason, or the last one after a re-arm. Real-time path.
     pub fn fault(&self) -> FaultCode {
         self.supervisor.fault()
+    }
+
+    /// The axis that caused the latched (or last) SafeHold, `None` for a fault of the whole rig
+    /// or none. Real-time path.
+    pub fn fault_axis(&self) -> Option<u32> {
+        (self.fault_axis != NO_AXIS).then_some(self.fault_axis)
+    }
+
+    /// Axes in the loop (`run.axes`). Real-time path.
+    pub fn axes(&self) -> usize {
+        self.s.axes
     }
 
     /// Loop cycles so far (frames taken plus stale cycles). Real-time path.
@@ -593,9 +607,12 @@ impl ControllerCore {
         tm.param_version = self.params.version;
         tm.param_changes = self.params.changes.min(u64::from(u32::MAX)) as u32;
         self.telemetry_seq += 1;
-        for t in self.telemetry.axes[n..].iter_mut() {
+        // Only the slots an earlier frame used can be non-zero: the cost stays per active axis.
+        let dirty = self.telemetry_axes_used.max(n);
+        for t in self.telemetry.axes[n..dirty].iter_mut() {
             *t = TelemetryAxis::ZERO;
         }
+        self.telemetry_axes_used = n;
         for i in 0..n {
             let Some(pipe) = self.pipes[i].as_ref() else {
                 continue;

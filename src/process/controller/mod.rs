@@ -143,6 +143,11 @@ pub struct ControllerSummary {
     pub state: StateName,
     /// The last SafeHold reason (`none` if it never entered SafeHold).
     pub fault: FaultCode,
+    /// The axis that caused it (0-based), or `null` when the whole rig did (stale input,
+    /// overruns, an operator stop) or there was none.
+    pub fault_axis: Option<u32>,
+    /// Axes in the loop (`run.axes`).
+    pub axes: usize,
     /// Event counters.
     pub counters: LoopCounters,
     /// State-machine counters.
@@ -810,6 +815,8 @@ impl Controller {
             mode: self.timing.mode,
             state: self.state_at_finish.unwrap_or(c.state()).into(),
             fault: c.fault(),
+            fault_axis: c.fault_axis(),
+            axes: c.axes(),
             counters: c.loop_counters(&self.inst),
             supervisor: *c.supervisor_counters(),
             transitions: c.transitions().copied().collect(),
