@@ -19,10 +19,57 @@ where
     x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
 }
 
+/// How many equal RK4 sub-steps a sample period of `sample_period_s` takes so that none is
+/// longer than `substep_s`: `⌈T_s/h⌉`, at least one (docs/maths.md §5). A ratio within 1e-9 of a
+/// whole number counts as that number, so a sub-step that divides the period (what the config
+/// requires, e.g. 1e-4 of 1e-3, whose quotient is not exactly 10 in binary) gives exactly
+/// `T_s/h` sub-steps; one that does not (0.1 ms of 250 µs) gives the next larger count (3 of
+/// 83.3 µs), never a longer step than asked (rounding gave 2 of 125 µs). A non-finite or
+/// non-positive ratio gives one.
+#[inline]
+pub fn substeps(sample_period_s: f64, substep_s: f64) -> usize {
+    let n = sample_period_s / substep_s;
+    // `as` saturates and maps NaN to 0.
+    ((n * (1.0 - 1e-9)).ceil() as usize).max(1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use nalgebra::Vector2;
+
+    #[test]
+    fn substeps_never_exceed_the_asked_length_and_keep_exact_divisions() {
+        assert_eq!(substeps(1e-3, 1e-4), 10);
+        assert_eq!(substeps(5e-4, 1e-4), 5);
+        assert_eq!(substeps(2.5e-4, 5e-5), 5);
+        assert_eq!(substeps(1e-4, 1e-5), 10);
+        assert_eq!(
+            substeps(2.5e-4, 1e-4),
+            3,
+            "250 µs in sub-steps of at most 100 µs"
+        );
+        assert_eq!(substeps(1e-3, 3e-4), 4);
+        assert_eq!(substeps(1e-3, 1e-3), 1);
+        assert_eq!(substeps(1e-3, 2e-3), 1);
+        assert_eq!(substeps(1e-3, f64::NAN), 1);
+        assert_eq!(
+            substeps(1e-3, 0.0),
+            usize::MAX,
+            "saturates; the config refuses 0"
+        );
+        for k in 1..=400u32 {
+            let ts = f64::from(k) * 1e-5;
+            for h in [1e-5, 2e-5, 5e-5, 1e-4, 2.5e-4] {
+                let n = substeps(ts, h);
+                assert!(ts / n as f64 <= h * (1.0 + 1e-9), "{ts} / {n} > {h}");
+                assert!(
+                    n == 1 || ts / (n - 1) as f64 > h * (1.0 - 1e-9),
+                    "{ts}, {h}: {n}"
+                );
+            }
+        }
+    }
 
     /// The harmonic oscillator has a known solution; RK4's global error falls 16× per halving.
     #[test]

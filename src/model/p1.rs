@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::eha::{EhaParams, Measurement, State5, ix};
 use super::friction::Friction;
-use super::integrate::rk4_step;
+use super::integrate::{rk4_step, substeps};
 use super::noise::GaussianNoise;
 use crate::math::{sign, sqrt_pos};
 
@@ -103,7 +103,8 @@ pub struct P1RigParams {
     pub stroke_min_m: f64,
     /// Upper end of the stroke \[m\].
     pub stroke_max_m: f64,
-    /// RK4 sub-step \[s\]; must divide the sample period. docs/maths.md §5: 1e-4.
+    /// RK4 sub-step \[s\]; the config requires it to divide the sample period (a period is
+    /// taken in [`substeps`] equal steps of at most this). docs/maths.md §5: 1e-4.
     pub substep_s: f64,
     /// Sensor noise.
     pub noise: SensorNoise,
@@ -186,10 +187,11 @@ pub struct P1Rig {
 
 impl P1Rig {
     /// A rig at `p.initial`, advanced in periods of `sample_period_s` split into
-    /// `sample_period_s / p.substep_s` RK4 steps (the caller validated that this divides),
-    /// with sensor noise fixed by `seed`.
+    /// [`substeps`]`(sample_period_s, p.substep_s)` equal RK4 steps (`T_s/h` when `h` divides
+    /// the period, as the config requires; never a step longer than `h`), with sensor noise
+    /// fixed by `seed`.
     pub fn new(p: P1RigParams, sample_period_s: f64, seed: u64) -> Self {
-        let substeps = ((sample_period_s / p.substep_s).round() as usize).max(1);
+        let substeps = substeps(sample_period_s, p.substep_s);
         let i = p.initial;
         let mut x = RigState::zeros();
         x[ix::Y] = i.y_m;

@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::math::{sign, sqrt_pos};
 use crate::model::friction::LugreParams;
-use crate::model::integrate::rk4_step;
+use crate::model::integrate::{rk4_step, substeps};
 
 /// The plant state `[x_p, v_p, p₁, p₂, z]` in m, m/s, Pa, Pa, m (see [`ix`]).
 pub type P2Vector = SVector<f64, 5>;
@@ -312,9 +312,10 @@ pub struct P2Cylinder {
 
 impl P2Cylinder {
     /// A cylinder at `p.initial`, advanced in periods of `sample_period_s` split into
-    /// `round(sample_period_s / p.substep_s)` (at least one) equal RK4 sub-steps.
+    /// [`substeps`]`(sample_period_s, p.substep_s)` equal RK4 sub-steps (`T_s/h` when `h`
+    /// divides the period, as the config requires; never a step longer than `h`).
     pub fn new(p: P2CylinderParams, sample_period_s: f64) -> Self {
-        let substeps = ((sample_period_s / p.substep_s).round() as usize).max(1);
+        let substeps = substeps(sample_period_s, p.substep_s);
         Self {
             k: Coeffs::new(&p),
             x: p.initial_state(),
