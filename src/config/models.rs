@@ -764,16 +764,22 @@ pub fn validate_p2(p: &P2CylinderParams, sample_period_s: f64, v: &mut Scoped<'_
     check_substep(p.substep_s, sample_period_s, v);
 }
 
-/// `substep_s` divides the sample period into whole RK4 sub-steps (its range is declared).
+/// `substep_s` divides the sample period into whole RK4 sub-steps (its range is declared), so
+/// the plant integrates with the step the file names. A sample period changed alone (a faster
+/// rate) usually needs a new sub-step: the message names the largest one no longer than the
+/// given that divides the period (`T_s / ⌈T_s/h⌉`), keeping the integration at least as
+/// accurate.
 pub(super) fn check_substep(substep_s: f64, sample_period_s: f64, v: &mut Scoped<'_>) {
     if substep_s > 0.0 && substep_s.is_finite() && sample_period_s > 0.0 {
         let n = sample_period_s / substep_s;
+        let fits = crate::model::integrate::substeps(sample_period_s, substep_s);
         v.check(
             "substep_s",
             n.round() >= 1.0 && (n - n.round()).abs() <= 1e-9 * n,
             format!(
                 "must divide the sample period {sample_period_s} s into whole sub-steps \
-                 (got {substep_s} s, {n} sub-steps)"
+                 (got {substep_s} s, {n} sub-steps; {} s divides it in {fits})",
+                sample_period_s / fits as f64
             ),
         );
     }
