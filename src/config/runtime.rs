@@ -100,7 +100,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         Ints(1, MAX_COUNT),
         "",
         false,
-        "a `seq` further ahead than this is refused as a jump",
+        "a `seq` further ahead than this is refused as a jump (a count of samples: its time is this × `run.sample_period_s`, scale it with the rate)",
     ),
     p(
         "trip_after",
@@ -109,7 +109,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         Ints(1, MAX_COUNT),
         "",
         false,
-        "refusals in a row that trip SafeHold (`sensor_invalid`)",
+        "refusals in a row that trip SafeHold (`sensor_invalid`); a count of frames, so a quarter of the time at 4 kHz (scale it with the rate)",
     ),
     p(
         "frozen_after_frames",
@@ -118,7 +118,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         Ints(0, MAX_COUNT),
         "",
         false,
-        "frames in a row with bit-identical values on every channel of an axis after which they are refused as frozen; 0 = off (raise it for a quantised sensor that can repeat at rest)",
+        "frames in a row with bit-identical values on every channel of an axis after which they are refused as frozen; 0 = off (raise it for a quantised sensor that can repeat at rest, and with the rate: a faster rate repeats more often)",
     ),
     p(
         "stale_after_cycles",
@@ -127,7 +127,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         Ints(1, MAX_COUNT),
         "",
         false,
-        "cycles in a row without a new `seq` that trip SafeHold (`sensor_stale`; timer and triggered modes)",
+        "cycles in a row without a new `seq` that trip SafeHold (`sensor_stale`; timer and triggered modes); the last command is held for this × `run.sample_period_s` in timer mode, this × the 1 ms event timeout in triggered mode while no event comes (scale it with the rate)",
     ),
     p(
         "overrun_trip_after",
@@ -136,7 +136,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         Ints(1, MAX_COUNT),
         "",
         false,
-        "overruns in a row that trip SafeHold (`overruns`)",
+        "overruns in a row that trip SafeHold (`overruns`); a count of cycles (scale it with the rate)",
     ),
     p(
         "auto_rearm_after_s",
@@ -163,7 +163,7 @@ pub const SAFETY_PARAMS: &[Param] = &[
         Ints(1, MAX_COUNT),
         "",
         false,
-        "a status frame every this many cycles (also while no frames come: stale cycles, or in lockstep this many sample periods of the wall clock), and on every state change",
+        "a status frame every this many cycles (also while no frames come: stale cycles, or in lockstep this many sample periods of the wall clock), and on every state change; 100 is 10 Hz at 1 kHz, 40 Hz at 4 kHz",
     ),
     p(
         "limits",
