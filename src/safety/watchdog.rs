@@ -18,6 +18,9 @@ pub struct CommandWatchdog {
 
 impl CommandWatchdog {
     /// A watchdog that latches after `periods` periods without a fresh command (at least 1).
+    /// Counted in periods of the I/O side, so the time a command may be missing is
+    /// `periods × run.sample_period_s`: the default 3 is 3 ms at 1 kHz and 0.75 ms at 4 kHz
+    /// (`config/rig-4khz.toml` sets 12).
     pub fn new(periods: u32) -> Self {
         Self {
             periods: periods.max(1),
