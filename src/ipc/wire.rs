@@ -33,6 +33,7 @@ zero_copy_send!(
     CommandFrame,
     TelemetryAxis,
     TelemetryFrame,
+    StatusAxis,
     StatusFrame,
     ControlFrame,
     JournalFrame,
@@ -97,6 +98,8 @@ pub struct WireLayout {
     pub status_bits: std::collections::BTreeMap<&'static str, u32>,
     /// [`NO_SAMPLE`].
     pub no_sample: u64,
+    /// [`NO_AXIS`].
+    pub no_axis: u32,
     /// The [`ControllerState`] wire values by name.
     pub controller_states: std::collections::BTreeMap<&'static str, u32>,
     /// The [`FaultCode`] wire values by name.
@@ -200,6 +203,8 @@ pub fn layout_table() -> WireLayout {
                 field!(CommandFrame, t_command_ns, u64),
                 field!(CommandFrame, controller_state, u32),
                 field!(CommandFrame, fault_code, u32),
+                field!(CommandFrame, fault_axis, u32),
+                field!(CommandFrame, _reserved, u32),
                 field!(CommandFrame, axes, [CommandAxis; MAX_AXES]),
             ],
         ),
@@ -245,6 +250,15 @@ pub fn layout_table() -> WireLayout {
                 field!(TelemetryFrame, axes, [TelemetryAxis; MAX_AXES]),
             ],
         ),
+        type_layout::<StatusAxis>(
+            "StatusAxis",
+            vec![
+                field!(StatusAxis, err_abs_max_m, f64),
+                field!(StatusAxis, u_v, f64),
+                field!(StatusAxis, refused, u32),
+                field!(StatusAxis, faults, u32),
+            ],
+        ),
         type_layout::<StatusFrame>(
             "StatusFrame",
             vec![
@@ -274,6 +288,9 @@ pub fn layout_table() -> WireLayout {
                 field!(StatusFrame, journal_dropped, u64),
                 field!(StatusFrame, param_changes, u64),
                 field!(StatusFrame, param_ramp_left, u64),
+                field!(StatusFrame, fault_axis, u32),
+                field!(StatusFrame, _reserved, u32),
+                field!(StatusFrame, axes, [StatusAxis; MAX_AXES]),
             ],
         ),
         type_layout::<ControlFrame>(
@@ -382,6 +399,7 @@ pub fn layout_table() -> WireLayout {
         layout_version: LAYOUT_VERSION,
         max_axes: MAX_AXES,
         no_sample: NO_SAMPLE,
+        no_axis: NO_AXIS,
         status_bits: status_bits.into_iter().collect(),
         controller_states: states.into_iter().map(|(n, s)| (n, s.as_u32())).collect(),
         fault_codes: FaultCode::ALL
@@ -458,6 +476,7 @@ mod tests {
                 "CommandFrame",
                 "TelemetryAxis",
                 "TelemetryFrame",
+                "StatusAxis",
                 "StatusFrame",
                 "ControlFrame",
                 "JournalFrame",
@@ -474,16 +493,17 @@ mod tests {
             sizes,
             [
                 (32, 8),
-                (152, 8),
+                (536, 8),
                 (8, 8),
-                (80, 8),
+                (184, 8),
                 (168, 8),
-                (736, 8),
-                (248, 8),
+                (2752, 8),
                 (24, 8),
-                (376, 8),
+                (640, 8),
                 (24, 8),
-                (120, 8),
+                (864, 8),
+                (24, 8),
+                (408, 8),
                 (48, 8),
                 (2144, 8),
                 (4144, 8),
@@ -506,7 +526,7 @@ mod tests {
         let axes = &t.types[1].fields[4];
         assert_eq!(
             (axes.name, axes.offset, axes.size, axes.kind.as_str()),
-            ("axes", 24, 128, "SensorAxis[4]")
+            ("axes", 24, 512, "SensorAxis[16]")
         );
         assert_eq!(t.status_bits["STATUS_END_OF_RUN"], STATUS_END_OF_RUN);
         assert_eq!(t.status_bits["STATUS_KNOWN_BITS"], STATUS_KNOWN_BITS);
