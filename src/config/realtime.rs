@@ -72,7 +72,7 @@ pub const PARAMS: &[Param] = &[
         "µs",
         Val("500.0"),
         PositiveAtMost(MAX_DEADLINE_BUDGET_US),
-        "",
+        "≤ the sample period; > phase_us in timer mode",
         false,
         "a command later than sample time + budget counts as a deadline miss",
     ),
@@ -241,6 +241,27 @@ impl RealtimeConfig {
                     format!(
                         "must be <= spin_us = {} (got {})",
                         self.spin_us, self.spin_lead_us
+                    ),
+                );
+            }
+        }
+        // A budget beyond the period counts no miss the plant did not already take (it holds
+        // the last command after 90 % of the period); in timer mode no command is sent before
+        // the phase, so a budget at or below it counts every command a miss.
+        let b = self.deadline_budget_us;
+        if b.is_finite() && b > 0.0 {
+            v.check(
+                "deadline_budget_us",
+                b <= period_us,
+                format!("must be <= the sample period {period_us} µs (got {b})"),
+            );
+            if self.mode == Mode::Timer && self.phase_us.is_finite() {
+                v.check(
+                    "deadline_budget_us",
+                    b > self.phase_us,
+                    format!(
+                        "must be > phase_us = {} µs in timer mode: no command is sent before the phase (got {b})",
+                        self.phase_us
                     ),
                 );
             }
