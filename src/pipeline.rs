@@ -368,8 +368,9 @@ impl AxisPipeline {
         r: &RefSample,
         u_applied_prev_v: f64,
     ) -> &AxisTelemetry {
-        let est = match self.observer.step(z, u_applied_prev_v) {
-            Ok(e) => *e,
+        // The estimate goes straight into the telemetry (one copy of it per step).
+        match self.observer.step(z, u_applied_prev_v) {
+            Ok(e) => self.tel.observer = *e,
             Err(why) => {
                 let safe = self.controller.params().safe_command_v;
                 self.tel.rejected = Some(why);
@@ -381,7 +382,8 @@ impl AxisPipeline {
                 };
                 return &self.tel;
             }
-        };
+        }
+        let est = &self.tel.observer;
         let m = &self.model;
         let map = &self.mapping;
         let x = est.x_hat;
@@ -408,22 +410,19 @@ impl AxisPipeline {
         let f_hat = -m.viscous_n_s_per_m * inv_m * x3 - omega_h2 * x[ix::Y_DOT] + g_v * bias;
         let g_model = m.ke_v_per_v * g_v;
         let xs = [x[ix::Y], x[ix::Y_DOT], x3];
-        let control = self.controller.step(&ControlInput {
+        self.tel.control = self.controller.step(&ControlInput {
             x: xs,
             f_hat,
             g_model,
             reference: *r,
         });
-        self.tel = AxisTelemetry {
-            observer: est,
-            x: xs,
-            friction_lpf_m_s2: self.friction_lp,
-            spool_bias_filtered_v: self.bias_lp,
-            f_hat,
-            g_model,
-            control,
-            rejected: None,
-        };
+        let t = &mut self.tel;
+        t.x = xs;
+        t.friction_lpf_m_s2 = self.friction_lp;
+        t.spool_bias_filtered_v = self.bias_lp;
+        t.f_hat = f_hat;
+        t.g_model = g_model;
+        t.rejected = None;
         &self.tel
     }
 }

@@ -322,18 +322,36 @@ impl NdoSmc {
         self.bands = BandSelector::default();
     }
 
+    /// Every input finite, element by element: the slow path of the check in
+    /// [`NdoSmc::step`], when the sum overflows.
+    #[cold]
+    fn all_finite(i: &ControlInput) -> bool {
+        let r = &i.reference;
+        i.x.iter().all(|v| v.is_finite())
+            && i.f_hat.is_finite()
+            && i.g_model.is_finite()
+            && r.y_m.is_finite()
+            && r.y_dot_m_s.is_finite()
+            && r.y_ddot_m_s2.is_finite()
+            && r.y_dddot_m_s3.is_finite()
+    }
+
     /// One sample: the command for the input, and every intermediate.
     pub fn step(&mut self, i: &ControlInput) -> ControlOutput {
         let p = &self.p;
         let r = &i.reference;
-        let finite = i.x.iter().all(|v| v.is_finite())
-            && i.f_hat.is_finite()
-            && i.g_model.is_finite()
-            && i.g_model > 0.0
-            && r.y_m.is_finite()
-            && r.y_dot_m_s.is_finite()
-            && r.y_ddot_m_s2.is_finite()
-            && r.y_dddot_m_s3.is_finite();
+        // A sum of the inputs is finite iff every one is (an inf or NaN propagates); only an
+        // overflow of the sum takes the element-wise check.
+        let sum = i.x[0]
+            + i.x[1]
+            + i.x[2]
+            + i.f_hat
+            + i.g_model
+            + r.y_m
+            + r.y_dot_m_s
+            + r.y_ddot_m_s2
+            + r.y_dddot_m_s3;
+        let finite = (sum.is_finite() || Self::all_finite(i)) && i.g_model > 0.0;
         if !finite {
             return ControlOutput {
                 u_v: p.safe_command_v,

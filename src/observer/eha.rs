@@ -240,14 +240,24 @@ impl EhaObserver {
             return Err(Rejected::NonFiniteInput);
         }
         if let Some(prev) = self.pending {
-            let saved = (self.y, self.pl, self.ve, self.m);
+            // What `advance` changes: the integrator states and the gains (the channels' root
+            // caches stay consistent with their own key, so they need no copy).
+            let saved = (
+                self.y.sigma,
+                self.pl.sigma,
+                self.ve.sigma,
+                self.m.map(|g| g.m),
+            );
             self.advance(&prev, u_applied_v);
             // A sum of all states is finite iff every state is (an inf or NaN propagates);
             // one pass of adds instead of eight branches.
             let s = self.y.sigma.sum() + self.pl.sigma.sum() + self.ve.sigma.sum();
             let finite = s.is_finite() || self.all_states_finite();
             if !finite {
-                (self.y, self.pl, self.ve, self.m) = saved;
+                (self.y.sigma, self.pl.sigma, self.ve.sigma) = (saved.0, saved.1, saved.2);
+                for (g, m) in self.m.iter_mut().zip(saved.3) {
+                    g.m = m;
+                }
                 self.est.diverged = Some(Channel::Y);
                 return Ok(&self.est);
             }
