@@ -184,7 +184,16 @@ mod tests {
                 check(f64::from_bits((biased << 52) | sig));
             }
         }
-        for x in [0.0, -0.0, 5e-324, -1e-310, 2.2e-308, f64::INFINITY, -f64::INFINITY, f64::NAN] {
+        for x in [
+            0.0,
+            -0.0,
+            5e-324,
+            -1e-310,
+            2.2e-308,
+            f64::INFINITY,
+            -f64::INFINITY,
+            f64::NAN,
+        ] {
             check(x);
         }
         for k in -340..=340 {
