@@ -1,4 +1,4 @@
-//! Instruction counts of the controller's whole core per cycle for 1, 2, 4 … `MAX_AXES` axes
+//! Instruction counts of the controller's whole core per cycle for 1, 2, 4, 8 and 16 axes
 //! under callgrind (gungraun library benchmarks), to see whether the cost per axis is flat.
 //! See `benches/README.md`; needs `gungraun-runner` at the version of `gungraun` in
 //! `Cargo.lock` and valgrind.
@@ -39,11 +39,13 @@ fn config_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("config")
 }
 
-/// `config/rig.toml` and the core's settings from it.
-fn settings() -> (ClosedLoopConfig, ControllerSettings) {
-    let cfg: ClosedLoopConfig = ehactl::config::load(&config_dir().join("rig.toml"))
+/// `config/rig.toml` with `run.axes = n` (every axis the same settings) and the core's
+/// settings from it.
+fn settings(n: usize) -> (ClosedLoopConfig, ControllerSettings) {
+    let mut cfg: ClosedLoopConfig = ehactl::config::load(&config_dir().join("rig.toml"))
         .unwrap_or_else(|e| panic!("config/rig.toml: {e}"))
         .0;
+    cfg.run.axes = n as u32;
     assert_eq!(cfg.run.sample_period_s, T_S_NS as f64 * 1e-9);
     let s = ControllerSettings::from_config(&cfg, &config_dir(), Mode::Timer)
         .unwrap_or_else(|e| panic!("config/rig.toml: {e}"));
@@ -82,7 +84,7 @@ fn core_and_window(n: usize) -> (ControllerCore, Vec<SensorFrame>, LoopInstrumen
         (1..=MAX_AXES).contains(&n),
         "{n} axes: this build has {MAX_AXES}"
     );
-    let (cfg, s) = settings();
+    let (cfg, s) = settings(n);
     let PlantConfig::P1(p) = &cfg.plant else {
         panic!("rig.toml is the P1 rig")
     };
@@ -137,6 +139,8 @@ fn core_and_window(n: usize) -> (ControllerCore, Vec<SensorFrame>, LoopInstrumen
 #[bench::one(args = (1), setup = core_and_window)]
 #[bench::two(args = (2), setup = core_and_window)]
 #[bench::four(args = (4), setup = core_and_window)]
+#[bench::eight(args = (8), setup = core_and_window)]
+#[bench::sixteen(args = (16), setup = core_and_window)]
 fn cycles_1000(input: (ControllerCore, Vec<SensorFrame>, LoopInstruments)) -> f64 {
     let (mut core, frames, inst) = input;
     let mut sum = 0.0;
