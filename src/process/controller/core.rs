@@ -311,21 +311,35 @@ impl ControllerCore {
         self.pending_announcement |= self.state() != before;
     }
 
+    /// The shared programme at sample `seq` and the time it is evaluated at (from the start,
+    /// or from the last re-arm).
+    #[inline]
+    fn reference_base(&self, seq: u64) -> (RefSample, f64) {
+        let dt = self.s.sample_period_s;
+        let t = match self.origin {
+            RefOrigin::Absolute => seq as f64 * dt,
+            RefOrigin::Rearmed { seq0, .. } => seq.saturating_sub(seq0) as f64 * dt,
+        };
+        (self.params.reference.at(seq, t, dt), t)
+    }
+
+    /// Axis `axis`'s reference from the shared programme's sample `base` at `t`: the same, or
+    /// after a re-arm offset to the axis's measured position and blended in.
+    #[inline]
+    fn axis_reference(&self, base: RefSample, t: f64, axis: usize) -> RefSample {
+        match self.origin {
+            RefOrigin::Absolute => base,
+            RefOrigin::Rearmed { offset_m, .. } => {
+                base.with_fading_offset(offset_m[axis], t, self.s.rearm_blend_s)
+            }
+        }
+    }
+
     /// The reference of axis `axis` for sample `seq`.
     #[inline]
     fn reference_at(&self, seq: u64, axis: usize) -> RefSample {
-        let dt = self.s.sample_period_s;
-        match self.origin {
-            RefOrigin::Absolute => self.params.reference.at(seq, seq as f64 * dt, dt),
-            RefOrigin::Rearmed { seq0, offset_m } => {
-                let t = seq.saturating_sub(seq0) as f64 * dt;
-                self.params.reference.at(seq, t, dt).with_fading_offset(
-                    offset_m[axis],
-                    t,
-                    self.s.rearm_blend_s,
-                )
-            }
-        }
+        let (base, t) = self.reference_base(seq);
+        self.axis_reference(base, t, axis)
     }
 
     /// (Re-)initialise every axis on frame `f` and start the reference: at `seq·T_s` for the
@@ -371,9 +385,11 @@ impl ControllerCore {
                 return Some((fault, i));
             }
         }
+        // The programme is evaluated once per cycle; only a re-arm's offset is per axis.
+        let (base, t) = self.reference_base(f.seq);
         for i in 0..n {
             let z = measurement(&f.axes[i]);
-            let r = self.reference_at(f.seq, i);
+            let r = self.axis_reference(base, t, i);
             let (observer, smc, mapping) = (
                 self.params.observer[i],
                 self.params.smc[i],
