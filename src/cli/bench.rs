@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use super::{CliError, current_exe, load_closed_loop, parse_duration};
 use crate::config::params::bounds::MAX_SAMPLE_PERIOD_S;
 use crate::orchestrate::bench::{self, Bench, MIN_ROUND_S};
+use crate::orchestrate::scale::{self, Combination, Progress, ScaleOptions};
 
 /// The benchmark's default duration of each side.
 pub const DURATION: &str = "60s";
@@ -22,6 +23,9 @@ pub const MAX_ROUNDS: i64 = 10_000;
 pub enum BenchCommand {
     /// cyclictest, then the controller loop, same CPU/priority/interval; side by side.
     Latency(LatencyArgs),
+    /// For each axis count and rate: wake-up lateness beside cyclictest, compute time, deadline
+    /// misses and the lockstep speed; a table, scale.json and scale.png.
+    Scale(ScaleArgs),
 }
 
 /// `ehactl bench latency`.
@@ -63,6 +67,7 @@ fn parse_rate(s: &str) -> Result<f64, String> {
 pub fn run(c: BenchCommand) -> Result<(), CliError> {
     match c {
         BenchCommand::Latency(a) => latency(&a),
+        BenchCommand::Scale(a) => scale_bench(&a),
     }
 }
 
@@ -121,4 +126,156 @@ fn latency(a: &LatencyArgs) -> Result<(), CliError> {
     );
     println!("wrote {}", a.out.join("summary.json").display());
     Ok(())
+}
+
+// ---- `ehactl bench scale` (crate::orchestrate::scale) ----
+
+/// `bench scale`'s default duration of each side per combination (with its default lists,
+/// rounds and lockstep samples the whole run takes about 4 minutes on the 2-core VM).
+pub const SCALE_DURATION: &str = "4s";
+
+/// `bench scale`'s default rounds per combination.
+pub const SCALE_ROUNDS: u32 = 2;
+
+/// `bench scale`'s default samples of each long lockstep run.
+pub const SCALE_LOCKSTEP_SAMPLES: u64 = 4000;
+
+/// The most samples of a long lockstep run `--lockstep-samples` may ask for.
+pub const MAX_LOCKSTEP_SAMPLES: u64 = 10_000_000;
+
+/// `--axes`: axis counts, 1..=16.
+#[derive(Clone, Debug)]
+pub struct AxesList(pub Vec<usize>);
+
+/// `--rates`: loop rates \[Hz\], 1..=4000.
+#[derive(Clone, Debug)]
+pub struct RatesList(pub Vec<f64>);
+
+fn parse_axes_list(s: &str) -> Result<AxesList, String> {
+    scale::parse_axes(s)
+        .map(AxesList)
+        .map_err(|e| e.to_string())
+}
+
+fn parse_rates_list(s: &str) -> Result<RatesList, String> {
+    scale::parse_rates(s)
+        .map(RatesList)
+        .map_err(|e| e.to_string())
+}
+
+/// `ehactl bench scale`.
+#[derive(clap::Args, Debug)]
+pub struct ScaleArgs {
+    /// Config file; without it the embedded config/rig.toml. Each combination runs it with
+    /// run.axes and run.sample_period_s set, and the timing keys fitted to the period.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Axis counts, comma-separated, each in 1..=16.
+    #[arg(long, value_parser = parse_axes_list, default_value = "1,2,4,8,16")]
+    pub axes: AxesList,
+    /// Loop rates in Hz, comma-separated, each in 1..=4000 (the docs support up to 4 kHz).
+    #[arg(long, value_parser = parse_rates_list, default_value = "1000,2000,4000")]
+    pub rates: RatesList,
+    /// Each side's time per combination (cyclictest, the timer-mode loop), in all rounds,
+    /// e.g. `4s`; 0 skips the timer part (lockstep speed only).
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_duration_or_zero, default_value = SCALE_DURATION)]
+    pub duration: f64,
+    /// Alternate the sides this many times per combination (1 to 10000).
+    #[arg(long, allow_negative_numbers = true, default_value_t = SCALE_ROUNDS, value_parser = clap::value_parser!(u32).range(1..=MAX_ROUNDS))]
+    pub rounds: u32,
+    /// Samples of the lockstep run that measures the loop's speed (0 skips it).
+    #[arg(long, allow_negative_numbers = true, default_value_t = SCALE_LOCKSTEP_SAMPLES, value_parser = clap::value_parser!(u64).range(0..=MAX_LOCKSTEP_SAMPLES))]
+    pub lockstep_samples: u64,
+    /// Output directory.
+    #[arg(long, default_value = "out/bench-scale")]
+    pub out: PathBuf,
+}
+
+/// A `--duration` of `bench scale`: 0, or one [`parse_duration`] accepts.
+fn parse_duration_or_zero(s: &str) -> Result<f64, String> {
+    match super::seconds(s).ok() {
+        Some(z) if z == 0.0 => Ok(0.0),
+        _ => parse_duration(s),
+    }
+}
+
+/// Run every combination and print the table.
+fn scale_bench(a: &ScaleArgs) -> Result<(), CliError> {
+    let (cfg, _) = load_closed_loop(a.config.as_deref())?;
+    if a.duration > 0.0 && a.duration / f64::from(a.rounds) < MIN_ROUND_S {
+        return Err(CliError::Usage(format!(
+            "--duration {} s in --rounds {} leaves less than {MIN_ROUND_S} s per side and round",
+            a.duration, a.rounds
+        )));
+    }
+    if a.duration == 0.0 && a.lockstep_samples == 0 {
+        return Err(CliError::Usage(
+            "--duration 0 and --lockstep-samples 0 leave nothing to measure".into(),
+        ));
+    }
+    let combinations = scale::plan(&a.axes.0, &a.rates.0);
+    let opts = ScaleOptions {
+        combinations,
+        duration_s: a.duration,
+        rounds: a.rounds,
+        lockstep_samples: a.lockstep_samples,
+        out: a.out.clone(),
+    };
+    let exe = current_exe()?;
+    let mut current: Option<(usize, usize, Combination)> = None;
+    let summary = scale::run(&exe, &cfg, &opts, |p| match p {
+        Progress::Combination { i, n, c } => {
+            current = Some((i, n, c));
+            eprintln!(
+                "combination {i}/{n}: {} axes at {} Hz ({} µs)",
+                c.axes,
+                c.rate_hz,
+                c.period_us()
+            );
+        }
+        Progress::Round { r, of } => {
+            if let Some((i, n, _)) = current {
+                eprintln!("  combination {i}/{n}, round {r}/{of}: cyclictest, then the loop");
+            }
+        }
+        Progress::NoCyclictest => eprintln!(
+            "  cyclictest not found on PATH (install Debian's rt-tests): the loop's side only"
+        ),
+        Progress::Lockstep => eprintln!("  lockstep speed: {} samples", a.lockstep_samples),
+        Progress::Done(r) => {
+            eprintln!(
+                "  done: compute p50 {:.2} µs, p99 {:.2} µs ({:.1} % of the period), deadline misses {}",
+                r.compute_p50_ns / 1e3,
+                r.compute_p99_ns / 1e3,
+                r.compute_p99_pct,
+                r.deadline_misses
+            );
+            for reason in &r.timer_reasons {
+                eprintln!("  warning: {reason}");
+            }
+        }
+    })
+    .map_err(scale_error)?;
+    print!("{}", scale::table(&summary));
+    if !summary.cyclictest_found {
+        eprintln!("warning: cyclictest was missing; only the loop's side was measured");
+    }
+    println!(
+        "wrote {}, scale.md and scale.png",
+        a.out.join("scale.json").display()
+    );
+    Ok(())
+}
+
+/// A failed `bench scale` as the CLI reports it: a combination the config cannot run is a
+/// usage error (the lists do not fit the config), a stop signal ends with 128 + its number.
+fn scale_error(e: scale::ScaleError) -> CliError {
+    match e {
+        scale::ScaleError::Config { .. } => CliError::Usage(e.to_string()),
+        scale::ScaleError::Interrupted(signal) => CliError::Interrupted {
+            signal,
+            what: format!("bench scale: {e}"),
+        },
+        e => CliError::Runtime(Box::new(e)),
+    }
 }

@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod children;
 pub mod demo;
+pub mod scale;
 pub mod soak;
 pub mod udp_chain;
 
