@@ -1,4 +1,4 @@
-//! `ehactl bench scale`: what more axes and a faster loop cost (issue 16).
+//! `ehactl bench scale`: what more axes and a faster loop cost.
 //!
 //! For every combination of an axis count (`run.axes`, 1..=[`MAX_AXES`]) and a loop rate
 //! (1 Hz ..= [`MAX_RATE_HZ`]) ([`plan`]), the config is set to that many axes at that rate
