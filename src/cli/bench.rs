@@ -131,7 +131,8 @@ fn latency(a: &LatencyArgs) -> Result<(), CliError> {
 // ---- `ehactl bench scale` (crate::orchestrate::scale) ----
 
 /// `bench scale`'s default duration of each side per combination (with its default lists,
-/// rounds and lockstep samples the whole run takes about 4 minutes on the 2-core VM).
+/// rounds and lockstep samples the whole run took 6 min 24 s on the 2-core VM under heavy
+/// load, most of it the lockstep runs starved by the neighbours).
 pub const SCALE_DURATION: &str = "4s";
 
 /// `bench scale`'s default rounds per combination.
@@ -193,10 +194,10 @@ pub struct ScaleArgs {
 
 /// A `--duration` of `bench scale`: 0, or one [`parse_duration`] accepts.
 fn parse_duration_or_zero(s: &str) -> Result<f64, String> {
-    match super::seconds(s).ok() {
-        Some(z) if z == 0.0 => Ok(0.0),
-        _ => parse_duration(s),
+    if super::seconds(s).ok() == Some(0.0) {
+        return Ok(0.0);
     }
+    parse_duration(s)
 }
 
 /// Run every combination and print the table.
