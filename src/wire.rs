@@ -37,7 +37,7 @@
 //!   announcement's `seq` only as a gap.
 //! * **The last frame.** When the controller ends it publishes one more command frame, state
 //!   `Stopped`, `sample_seq` = [`NO_SAMPLE`], the safe command, its own `seq` (+1), and the
-//!   last SafeHold reason as `fault_code` (0 if there was none).
+//!   last SafeHold reason as `fault_code` (0 if there was none) and its `fault_axis`.
 //! * **Status.** A [`StatusFrame`] every `safety.status_every_cycles` cycles and on every
 //!   state change; while no sensor frames come it still goes out every status period (timer
 //!   and triggered: stale cycles are cycles; lockstep: every `status_every_cycles` sample
@@ -115,6 +115,17 @@
 //! loudly with `IncompatibleTypes` instead of misreading each other's bytes. A reader
 //! should still check `layout_version` and `axis_count` (see [`SensorFrame::is_well_formed`]).
 //!
+//! When a service already exists with another version of a type (a peer of another ehactl
+//! build made it), the opener reads the existing service's payload type name and says both,
+//! e.g. `service "x/sensor" carries ehactl.SensorFrame.v3 (wire layout 3, another ehactl
+//! build); this build speaks ehactl.SensorFrame.v4 (layout 4): stop the other peer or use
+//! another --prefix` ([`crate::ipc::services`]).
+//!
+//! Layout 4 (from layout 3): [`MAX_AXES`] = 16 slots instead of 4 in every frame (the sizes
+//! below); [`CommandFrame`] gained `fault_axis` and `_reserved` after `fault_code` (its axes
+//! moved from offset 48 to 56); [`StatusFrame`] gained `fault_axis`, `_reserved` and the
+//! per-axis [`StatusAxis`] slots at its end. Every type name ends in `.v4`.
+//!
 //! # Byte layout (for C, Python `ctypes`, and other third parties)
 //!
 //! All offsets and sizes in bytes. Byte order is the host's native order: little-endian on
@@ -124,7 +135,7 @@
 //! are explicit padding, written as zero and ignored on reading. Times are
 //! `CLOCK_MONOTONIC` nanoseconds of the machine both processes run on.
 //!
-//! ## `SensorAxis` — type name `ehactl.SensorAxis.v3`, size 32, align 8
+//! ## `SensorAxis` — type name `ehactl.SensorAxis.v4`, size 32, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
@@ -140,37 +151,39 @@
 //! this axis's reading as invalid), bit 3 [`STATUS_END_OF_RUN`] (the last sample of a finite
 //! run). Other bits are reserved, zero.
 //!
-//! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v3`, size 152, align 8
+//! ## `SensorFrame` — service `{prefix}/sensor`, type name `ehactl.SensorFrame.v4`, size 536, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
-//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=16 |
 //! | 8 | u64 | `seq` | +1 per frame |
 //! | 16 | u64 | `t_sample_ns` | sample instant, `CLOCK_MONOTONIC` \[ns\] |
-//! | 24 | `SensorAxis[4]` | `axes` | 4 × 32 bytes (axis `i` at `24 + 32·i`) |
+//! | 24 | `SensorAxis[16]` | `axes` | 16 × 32 bytes (axis `i` at `24 + 32·i`) |
 //!
-//! ## `CommandAxis` — type name `ehactl.CommandAxis.v3`, size 8, align 8
+//! ## `CommandAxis` — type name `ehactl.CommandAxis.v4`, size 8, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
 //! | 0 | f64 | `u_v` | valve command \[V\], saturated |
 //!
-//! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v3`, size 80, align 8
+//! ## `CommandFrame` — service `{prefix}/command`, type name `ehactl.CommandFrame.v4`, size 184, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
-//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=16 |
 //! | 8 | u64 | `seq` | +1 per command frame published (answers, announcements, `Stopped`) |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame this command answers; `u64::MAX` ([`NO_SAMPLE`]) answers none |
 //! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` \[ns\]; 0 when `sample_seq` = [`NO_SAMPLE`] |
 //! | 32 | u64 | `t_command_ns` | instant taken just before the command was handed to iceoryx2, `CLOCK_MONOTONIC` \[ns\]; the telemetry frame of the cycle carries the same value |
 //! | 40 | u32 | `controller_state` | [`ControllerState`]: 0 Starting, 1 Armed, 2 Running, 3 SafeHold, 4 Stopped |
 //! | 44 | u32 | `fault_code` | [`FaultCode`]: 0 in `Running`; otherwise the latched SafeHold reason, or the last one (0 if none) |
-//! | 48 | `CommandAxis[4]` | `axes` | 4 × 8 bytes (axis `i` at `48 + 8·i`) |
+//! | 48 | u32 | `fault_axis` | the axis (0-based) whose measurement, command or observer caused `fault_code`; `u32::MAX` ([`NO_AXIS`]) when the fault concerns the whole rig (stale input, overruns, operator stop) or there is none |
+//! | 52 | u32 | `_reserved` | zero |
+//! | 56 | `CommandAxis[16]` | `axes` | 16 × 8 bytes (axis `i` at `56 + 8·i`) |
 //!
-//! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v3`, size 168, align 8
+//! ## `TelemetryAxis` — type name `ehactl.TelemetryAxis.v4`, size 168, align 8
 //!
 //! 21 × f64, in this order (offset = 8 × index). Gains `m_*` are in the units of reading A
 //! of the observer (`docs/maths.md`): m/s³, Pa/s², V/s³.
@@ -199,12 +212,12 @@
 //! | 152 | `bias_filtered_v` | low-passed spool-bias estimate `v̂_e0ᶠ` \[V\] |
 //! | 160 | `u_v` | command sent \[V\] |
 //!
-//! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v3`, size 736, align 8
+//! ## `TelemetryFrame` — service `{prefix}/telemetry`, type name `ehactl.TelemetryFrame.v4`, size 2752, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
-//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=16 |
 //! | 8 | u64 | `seq` | +1 per telemetry frame (its own count, not the command's); a reader detects lost frames by gaps |
 //! | 16 | u64 | `sample_seq` | `seq` of the sensor frame used |
 //! | 24 | u64 | `t_sample_ns` | that sensor frame's `t_sample_ns` \[ns\] |
@@ -213,9 +226,9 @@
 //! | 48 | u64 | `t_command_ns` | the cycle's command frame's `t_command_ns` (the same instant) \[ns\] |
 //! | 56 | u32 | `param_version` | version of the parameter set this cycle's command was computed with (0 = the start-up set; +1 per live change taken) |
 //! | 60 | u32 | `param_changes` | live parameter changes taken so far (requests and `[[schedule]]` entries) |
-//! | 64 | `TelemetryAxis[4]` | `axes` | 4 × 168 bytes (axis `i` at `64 + 168·i`) |
+//! | 64 | `TelemetryAxis[16]` | `axes` | 16 × 168 bytes (axis `i` at `64 + 168·i`) |
 //!
-//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v3`, size 248, align 8
+//! ## `StatusFrame` — service `{prefix}/status`, type name `ehactl.StatusFrame.v4`, size 640, align 8
 //!
 //! The controller's state and counters, published every `safety.status_every_cycles` cycles,
 //! on every state change, and while idle every status period (latest value: a reader sees
@@ -223,7 +236,7 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
 //! | 4 | u32 | `state` | [`ControllerState`] |
 //! | 8 | u32 | `fault_code` | [`FaultCode`] of the latched SafeHold (or of the last one, once re-armed), 0 = none |
 //! | 12 | u32 | `axis_count` | axes of the last accepted frame |
@@ -249,8 +262,20 @@
 //! | 224 | u64 | `journal_dropped` | journal frames the recorder may lack (published while its queue was full or it was lost) |
 //! | 232 | u64 | `param_changes` | live parameter changes taken so far |
 //! | 240 | u64 | `param_ramp_left` | samples the bumpless ramp of the last change still blends over (0 = the new set alone is in force) |
+//! | 248 | u32 | `fault_axis` | the axis (0-based) that caused `fault_code`, or `u32::MAX` ([`NO_AXIS`]) when no single axis did or there is none |
+//! | 252 | u32 | `_reserved` | zero |
+//! | 256 | `StatusAxis[16]` | `axes` | 16 × 24 bytes (axis `i` at `256 + 24·i`); only the first `axis_count` are meaningful |
 //!
-//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v3`, size 24, align 8
+//! ### `StatusAxis` — type name `ehactl.StatusAxis.v4`, size 24, align 8
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | f64 | `err_abs_max_m` | largest tracking error `\|y_ref − y\|` of the frames stepped since the previous status frame (0 if none) \[m\] |
+//! | 8 | f64 | `u_v` | the axis's last command \[V\] |
+//! | 16 | u32 | `refused` | sensor frames refused for this axis's values so far (non-finite, out of range, flagged by the driver) |
+//! | 20 | u32 | `faults` | SafeHolds this axis caused so far (a measurement or command limit, its observer) |
+//!
+//! ## `ControlFrame` — service `{prefix}/control`, type name `ehactl.ControlFrame.v4`, size 24, align 8
 //!
 //! Operator requests to the controller (`ehactl rearm`, `ehactl stop`), read at the cycle
 //! boundary (in lockstep at every poll, idle or not). The controller's queue holds 4 frames
@@ -265,12 +290,12 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
 //! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop (SafeHold, operator stop) |
 //! | 8 | u64 | `request_id` | chosen by the sender; an id among the last 8 acted on is ignored |
 //! | 16 | u64 | `t_request_ns` | send instant \[ns\] |
 //!
-//! ## `JournalFrame` — service `{prefix}/journal`, type name `ehactl.JournalFrame.v3`, size 376, align 8
+//! ## `JournalFrame` — service `{prefix}/journal`, type name `ehactl.JournalFrame.v4`, size 864, align 8
 //!
 //! Everything the controller's core was given in one step of its loop, for recorders: with
 //! these frames in order `ehactl replay` reproduces every command exactly. One frame per step
@@ -282,7 +307,7 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
 //! | 4 | u32 | `events` | bits: 0 connected (Starting → Armed), 1 frame taken, 2 stale cycle, 3 overrun checked, 4 overran, 5 lockstep input timeout, 6 finished (last frame), 7 more requests than fit, 8 a live parameter change handed to the core at this step's cycle boundary, before its frame ([`JOURNAL_PARAMS`]) |
 //! | 8 | u64 | `seq` | +1 per journal frame, from 0 |
 //! | 16 | u64 | `cycles` | the core's loop cycles after this step |
@@ -291,10 +316,10 @@
 //! | 40 | u32 | `request_count` | valid entries of `requests`, 0..=4 |
 //! | 44 | u32 | `param_version` | the parameter set's version after this step (with bit 8: the version of the change handed over) |
 //! | 48 | `ControlFrame[4]` | `requests` | operator requests handed to the core in this step, in order (before the frame) |
-//! | 144 | `SensorFrame` | `sensor` | the sensor frame taken, as received (zero without bit 1) |
-//! | 296 | `CommandFrame` | `command` | its answer, as sent (zero without bit 1) |
+//! | 144 | `SensorFrame` | `sensor` | the sensor frame taken, as received (zero without bit 1), 536 bytes |
+//! | 680 | `CommandFrame` | `command` | its answer, as sent (zero without bit 1), 184 bytes |
 //!
-//! ## `PlantFrame` — service `{prefix}/plant`, type name `ehactl.PlantFrame.v3`, size 120, align 8
+//! ## `PlantFrame` — service `{prefix}/plant`, type name `ehactl.PlantFrame.v4`, size 408, align 8
 //!
 //! The simulated plant's truth per period, for recorders (a rig has no such frame). Axis
 //! `PlantAxis` (size 24): `y_true_m` f64 (true position before sensor noise \[m\]),
@@ -303,19 +328,19 @@
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
-//! | 4 | u32 | `axis_count` | axes in use, 1..=4 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
+//! | 4 | u32 | `axis_count` | axes in use, 1..=16 |
 //! | 8 | u64 | `seq` | the sample's `seq` |
 //! | 16 | u64 | `t_sample_ns` | the sample's `t_sample_ns` \[ns\] |
-//! | 24 | `PlantAxis[4]` | `axes` | 4 × 24 bytes |
+//! | 24 | `PlantAxis[16]` | `axes` | 16 × 24 bytes (axis `i` at `24 + 24·i`) |
 //!
-//! ## `RecorderAck` — service `{prefix}/record_ack`, type name `ehactl.RecorderAck.v3`, size 48, align 8
+//! ## `RecorderAck` — service `{prefix}/record_ack`, type name `ehactl.RecorderAck.v4`, size 48, align 8
 //!
 //! The recorder's acknowledgement (latest value), recorder → controller.
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
 //! | 4 | u32 | `state` | [`RecorderState`]: 1 recording, 3 failed (cannot write) |
 //! | 8 | u64 | `seq` | newest journal `seq` taken from the queue; `u64::MAX` ([`NO_JOURNAL`]) before the first |
 //! | 16 | u64 | `queue_frames` | the recorder's journal queue \[frames\] |
@@ -332,11 +357,11 @@
 //! history 8, buffer 64, one publisher). Text fields are UTF-8 with an explicit length, the
 //! rest of the array zero; see [`param`] and `docs/parameters.md`.
 //!
-//! ### `ParamRequest` — type name `ehactl.ParamRequest.v3`, size 2144, align 8
+//! ### `ParamRequest` — type name `ehactl.ParamRequest.v4`, size 2144, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 (another version is refused `malformed`) |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 (another version is refused `malformed`) |
 //! | 4 | u32 | `op` | [`ParamOp`]: 1 list, 2 get, 3 set |
 //! | 8 | u64 | `request_id` | chosen by the client; echoed in every response |
 //! | 16 | u64 | `t_request_ns` | send instant, `CLOCK_MONOTONIC` \[ns\] |
@@ -345,11 +370,11 @@
 //! | 32 | u8\[64\] | `who` | who asks (`user@host pid N`), recorded with the change |
 //! | 96 | u8\[2048\] | `text` | set: one `[axis.]key=value` per line (TOML values); get: one key per line; list: key prefixes per line, or nothing |
 //!
-//! ### `ParamResponse` — type name `ehactl.ParamResponse.v3`, size 4144, align 8
+//! ### `ParamResponse` — type name `ehactl.ParamResponse.v4`, size 4144, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
 //! | 4 | u32 | `kind` | [`ParamReply`]: 1 entries (more follow), 2 accepted, 3 refused, 4 done (the last of a list/get) |
 //! | 8 | u64 | `request_id` | the request's `request_id` |
 //! | 16 | u32 | `refusal` | [`ParamRefusal`]: 0 none, 1 malformed, 2 unknown_key, 3 out_of_range, 4 not_live, 5 cross_field, 6 state_forbids |
@@ -360,11 +385,11 @@
 //! | 44 | u32 | `text_len` | valid bytes of `text` |
 //! | 48 | u8\[4096\] | `text` | entries: JSON lines `{"key","unit","range","value","live","ramp_s","doc"}`; done: `{"entries","version"}`; accepted: `{"version","first_seq","changes":[{"key","axis","old","new"}]}`; refused: `{"refusal","reason"}` |
 //!
-//! ### `ParamLog` — service `{prefix}/param_log`, type name `ehactl.ParamLog.v3`, size 4216, align 8
+//! ### `ParamLog` — service `{prefix}/param_log`, type name `ehactl.ParamLog.v4`, size 4216, align 8
 //!
 //! | offset | type | field | unit / meaning |
 //! |---:|---|---|---|
-//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 3 |
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
 //! | 4 | u32 | `source` | [`ParamSource`]: 1 a `set` request, 2 the config's `[[schedule]]` |
 //! | 8 | u32 | `version` | the version the change made active |
 //! | 12 | u32 | `who_len` | valid bytes of `who` |
@@ -388,13 +413,13 @@
 //! class SensorFrame(ctypes.Structure):
 //!     _fields_ = [("layout_version", ctypes.c_uint32), ("axis_count", ctypes.c_uint32),
 //!                 ("seq", ctypes.c_uint64), ("t_sample_ns", ctypes.c_uint64),
-//!                 ("axes", SensorAxis * 4)]
+//!                 ("axes", SensorAxis * 16)]
 //!     @staticmethod
 //!     def type_name() -> str:
-//!         return "ehactl.SensorFrame.v3"
+//!         return "ehactl.SensorFrame.v4"
 //! ```
 //!
-//! and check `ctypes.sizeof(SensorFrame) == 152` before opening the service.
+//! and check `ctypes.sizeof(SensorFrame) == 536` before opening the service.
 
 /// Axis slots in every frame; `axis_count` says how many are used.
 pub const MAX_AXES: usize = 16;

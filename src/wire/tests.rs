@@ -28,14 +28,14 @@ fn sensor_layout_is_pinned() {
 
     assert_eq!(
         (size_of::<SensorFrame>(), align_of::<SensorFrame>()),
-        (152, 8)
+        (536, 8)
     );
     let frame = [
         ("layout_version", offset_of!(SensorFrame, layout_version), 4),
         ("axis_count", offset_of!(SensorFrame, axis_count), 4),
         ("seq", offset_of!(SensorFrame, seq), 8),
         ("t_sample_ns", offset_of!(SensorFrame, t_sample_ns), 8),
-        ("axes", offset_of!(SensorFrame, axes), 4 * 32),
+        ("axes", offset_of!(SensorFrame, axes), 16 * 32),
     ];
     assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24]);
     assert_tiles::<SensorFrame>(&frame);
@@ -53,7 +53,7 @@ fn command_layout_is_pinned() {
 
     assert_eq!(
         (size_of::<CommandFrame>(), align_of::<CommandFrame>()),
-        (80, 8)
+        (184, 8)
     );
     let frame = [
         (
@@ -72,9 +72,14 @@ fn command_layout_is_pinned() {
             4,
         ),
         ("fault_code", offset_of!(CommandFrame, fault_code), 4),
-        ("axes", offset_of!(CommandFrame, axes), 4 * 8),
+        ("fault_axis", offset_of!(CommandFrame, fault_axis), 4),
+        ("_reserved", offset_of!(CommandFrame, _reserved), 4),
+        ("axes", offset_of!(CommandFrame, axes), 16 * 8),
     ];
-    assert_eq!(frame.map(|f| f.1), [0, 4, 8, 16, 24, 32, 40, 44, 48]);
+    assert_eq!(
+        frame.map(|f| f.1),
+        [0, 4, 8, 16, 24, 32, 40, 44, 48, 52, 56]
+    );
     assert_tiles::<CommandFrame>(&frame);
 }
 
@@ -121,7 +126,7 @@ fn telemetry_layout_is_pinned() {
 
     assert_eq!(
         (size_of::<TelemetryFrame>(), align_of::<TelemetryFrame>()),
-        (736, 8)
+        (2752, 8)
     );
     let frame = [
         (
@@ -146,7 +151,7 @@ fn telemetry_layout_is_pinned() {
             offset_of!(TelemetryFrame, param_changes),
             4,
         ),
-        ("axes", offset_of!(TelemetryFrame, axes), 4 * 168),
+        ("axes", offset_of!(TelemetryFrame, axes), 16 * 168),
     ];
     assert_eq!(
         frame.map(|f| f.1),
@@ -166,7 +171,7 @@ fn zeroed_frames_carry_the_layout_version_only() {
     let c = CommandFrame::zeroed();
     assert_eq!(c.layout_version, LAYOUT_VERSION);
     assert_eq!(c.state(), Some(ControllerState::Starting));
-    assert_eq!(c.fault_code, 0);
+    assert_eq!((c.fault_code, c.fault_axis, c._reserved), (0, NO_AXIS, 0));
 
     let t = TelemetryFrame::zeroed();
     assert_eq!(t.layout_version, LAYOUT_VERSION);
@@ -216,7 +221,7 @@ fn controller_state_round_trips() {
 fn status_and_control_layouts_are_pinned() {
     assert_eq!(
         (size_of::<StatusFrame>(), align_of::<StatusFrame>()),
-        (248, 8)
+        (640, 8)
     );
     macro_rules! f {
         ($t:ty, $($name:ident: $size:expr),*) => {
@@ -228,15 +233,23 @@ fn status_and_control_layouts_are_pinned() {
         rejected_frames: 8, lost_frames: 8, overruns: 8, skipped_periods: 8,
         deadline_misses: 8, state_changes: 8, safe_holds: 8, rearms: 8,
         compute_last_ns: 8, compute_max_ns: 8, wake_late_max_ns: 8, rejections: 72,
-        recorder: 4, param_version: 4, journal_dropped: 8, param_changes: 8, param_ramp_left: 8);
+        recorder: 4, param_version: 4, journal_dropped: 8, param_changes: 8, param_ramp_left: 8,
+        fault_axis: 4, _reserved: 4, axes: 16 * 24);
     assert_eq!(
         st.map(|x| x.1),
         [
             0, 4, 8, 12, 16, 24, 32, 40, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
-            216, 220, 224, 232, 240
+            216, 220, 224, 232, 240, 248, 252, 256
         ]
     );
     assert_tiles::<StatusFrame>(&st);
+    assert_eq!((size_of::<StatusAxis>(), align_of::<StatusAxis>()), (24, 8));
+    let sa = f!(StatusAxis, err_abs_max_m: 8, u_v: 8, refused: 4, faults: 4);
+    assert_eq!(sa.map(|x| x.1), [0, 8, 16, 20]);
+    assert_tiles::<StatusAxis>(&sa);
+    let z = StatusFrame::zeroed();
+    assert_eq!((z.layout_version, z.fault_axis), (LAYOUT_VERSION, NO_AXIS));
+    assert!(z.axes.iter().all(|a| *a == StatusAxis::ZERO));
     assert_eq!(
         (size_of::<ControlFrame>(), align_of::<ControlFrame>()),
         (24, 8)
@@ -267,19 +280,22 @@ fn journal_plant_and_ack_layouts_are_pinned() {
     }
     assert_eq!(
         (size_of::<JournalFrame>(), align_of::<JournalFrame>()),
-        (376, 8)
+        (864, 8)
     );
     let j = f!(JournalFrame, layout_version: 4, events: 4, seq: 8, cycles: 8, t_wake_ns: 8,
-        t_taken_ns: 8, request_count: 4, param_version: 4, requests: 96, sensor: 152, command: 80);
-    assert_eq!(j.map(|x| x.1), [0, 4, 8, 16, 24, 32, 40, 44, 48, 144, 296]);
+        t_taken_ns: 8, request_count: 4, param_version: 4, requests: 96, sensor: 536, command: 184);
+    assert_eq!(j.map(|x| x.1), [0, 4, 8, 16, 24, 32, 40, 44, 48, 144, 680]);
     assert_tiles::<JournalFrame>(&j);
     assert_eq!(
         (size_of::<PlantFrame>(), align_of::<PlantFrame>()),
-        (120, 8)
+        (408, 8)
     );
-    let p = f!(PlantFrame, layout_version: 4, axis_count: 4, seq: 8, t_sample_ns: 8, axes: 96);
+    let p = f!(PlantFrame, layout_version: 4, axis_count: 4, seq: 8, t_sample_ns: 8,
+        axes: 16 * 24);
+    assert_eq!(p.map(|x| x.1), [0, 4, 8, 16, 24]);
     assert_tiles::<PlantFrame>(&p);
     let a = f!(PlantAxis, y_true_m: 8, u_applied_v: 8, latched: 4, _reserved: 4);
+    assert_eq!(a.map(|x| x.1), [0, 8, 16, 20]);
     assert_tiles::<PlantAxis>(&a);
     assert_eq!(
         (size_of::<RecorderAck>(), align_of::<RecorderAck>()),
@@ -287,6 +303,7 @@ fn journal_plant_and_ack_layouts_are_pinned() {
     );
     let r = f!(RecorderAck, layout_version: 4, state: 4, seq: 8, queue_frames: 8, gaps: 8,
         ack_seq: 8, t_ack_ns: 8);
+    assert_eq!(r.map(|x| x.1), [0, 4, 8, 16, 24, 32, 40]);
     assert_tiles::<RecorderAck>(&r);
     let z = JournalFrame::zeroed();
     assert_eq!(
@@ -301,4 +318,31 @@ fn journal_plant_and_ack_layouts_are_pinned() {
         assert_eq!(RecorderState::from_u32(v).map(|s| s as u32), Some(v));
     }
     assert_eq!(RecorderState::from_u32(5), None);
+}
+
+#[test]
+fn layout_4_has_16_axis_slots_and_every_type_name_says_v4() {
+    assert_eq!((LAYOUT_VERSION, MAX_AXES, NO_AXIS), (4, 16, u32::MAX));
+    let names = [
+        SensorAxis::TYPE_NAME,
+        SensorFrame::TYPE_NAME,
+        CommandAxis::TYPE_NAME,
+        CommandFrame::TYPE_NAME,
+        TelemetryAxis::TYPE_NAME,
+        TelemetryFrame::TYPE_NAME,
+        StatusAxis::TYPE_NAME,
+        StatusFrame::TYPE_NAME,
+        ControlFrame::TYPE_NAME,
+        JournalFrame::TYPE_NAME,
+        PlantAxis::TYPE_NAME,
+        PlantFrame::TYPE_NAME,
+        RecorderAck::TYPE_NAME,
+        ParamRequest::TYPE_NAME,
+        ParamResponse::TYPE_NAME,
+        ParamLog::TYPE_NAME,
+    ];
+    let suffix = format!(".v{LAYOUT_VERSION}");
+    for n in names {
+        assert!(n.starts_with("ehactl.") && n.ends_with(&suffix), "{n}");
+    }
 }
