@@ -34,6 +34,13 @@
 //! settings and decide as the table says. One publisher per data service means a second
 //! controller (or plant) fails at port creation instead of fighting the first.
 //!
+//! A publish-subscribe service that exists with another payload type (iceoryx2's
+//! `IncompatibleTypes`: typically a peer of another ehactl build, another wire layout) is
+//! refused with [`LayoutMismatch`], which names the type the service carries and this build's:
+//! `service "x/sensor" carries ehactl.SensorFrame.v3 (wire layout 3, another ehactl build);
+//! this build speaks ehactl.SensorFrame.v4 (layout 4): stop the other peer or use another
+//! --prefix`.
+//!
 //! # Threads
 //!
 //! Ports of `ipc::Service` hold `Rc`s and are `!Send`: create the node and its ports on the
@@ -103,6 +110,10 @@ use super::wire::{
     CommandFrame, ControlFrame, JournalFrame, ParamLog, PlantFrame, RecorderAck, SensorFrame,
     StatusFrame, TelemetryFrame,
 };
+use super::wire::{LAYOUT_VERSION, WireType};
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::messaging_pattern::MessagingPattern;
+use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as StaticPattern;
 
 /// Where iceoryx2 itself looks first for its config, relative to the working directory; ehactl
 /// reads the same file (see [`iceoryx2_config`]).
@@ -446,6 +457,9 @@ pub enum PublisherOpenError {
     /// The service exists with settings this port cannot work with.
     #[error(transparent)]
     Qos(#[from] Box<QosMismatch>),
+    /// The service exists with another payload type (another wire layout).
+    #[error(transparent)]
+    Layout(#[from] Box<LayoutMismatch>),
     /// The publisher port could not be created (e.g. the service already has its publisher).
     #[error("publisher on {service:?}: {source}")]
     Port {
@@ -475,6 +489,9 @@ pub enum SubscriberOpenError {
     /// The service exists with settings this port cannot work with.
     #[error(transparent)]
     Qos(#[from] Box<QosMismatch>),
+    /// The service exists with another payload type (another wire layout).
+    #[error(transparent)]
+    Layout(#[from] Box<LayoutMismatch>),
     /// The subscriber port could not be created.
     #[error("subscriber on {service:?}: {source}")]
     Port {
@@ -484,6 +501,78 @@ pub enum SubscriberOpenError {
         #[source]
         source: SubscriberCreateError,
     },
+}
+
+/// A publish-subscribe service that exists with another payload type than this build's: iceoryx2
+/// said `IncompatibleTypes`, and the existing service's static config names the type it
+/// carries (typically the same frame of another wire layout, from a peer of another ehactl
+/// build).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LayoutMismatch {
+    /// The service name.
+    pub service: String,
+    /// The payload type name the existing service carries (`ehactl.SensorFrame.v3`, …).
+    pub existing: String,
+    /// The payload type name this build speaks ([`WireType::TYPE_NAME`]).
+    pub wanted: &'static str,
+}
+
+impl LayoutMismatch {
+    /// The wire layout `N` of an `ehactl.<Type>.vN` type name, `None` for any other name.
+    pub fn layout_of(type_name: &str) -> Option<u32> {
+        let rest = type_name.strip_prefix("ehactl.")?;
+        let (_, v) = rest.rsplit_once(".v")?;
+        v.parse().ok()
+    }
+}
+
+impl core::fmt::Display for LayoutMismatch {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "service {:?} carries {} (", self.service, self.existing)?;
+        match Self::layout_of(&self.existing) {
+            Some(v) => write!(f, "wire layout {v}, another ehactl build")?,
+            None => write!(f, "not an ehactl wire type")?,
+        }
+        write!(
+            f,
+            "); this build speaks {} (layout {LAYOUT_VERSION}): stop the other peer or use \
+             another --prefix",
+            self.wanted
+        )
+    }
+}
+
+impl std::error::Error for LayoutMismatch {}
+
+/// When opening `name` failed with `IncompatibleTypes`: the payload type name the existing
+/// service carries, read from its static config, if it differs from `T`'s. `None` for any
+/// other failure, or when the service cannot be read (gone meanwhile, another pattern).
+fn layout_mismatch<S: Service, T: WireType>(
+    node: &Node<S>,
+    name: &ServiceName,
+    service: &str,
+    e: &PublishSubscribeOpenOrCreateError,
+) -> Option<Box<LayoutMismatch>> {
+    if !matches!(
+        e,
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            PublishSubscribeOpenError::IncompatibleTypes
+        )
+    ) {
+        return None;
+    }
+    let details = S::details(name, node.config(), MessagingPattern::PublishSubscribe).ok()??;
+    let StaticPattern::PublishSubscribe(ps) = details.static_details.messaging_pattern() else {
+        return None;
+    };
+    let existing = ps.message_type_details().payload.type_name().to_string();
+    (existing != T::TYPE_NAME).then(|| {
+        Box::new(LayoutMismatch {
+            service: service.to_owned(),
+            existing,
+            wanted: T::TYPE_NAME,
+        })
+    })
 }
 
 /// Why a notifier could not be opened.
@@ -562,15 +651,20 @@ fn publisher<S, T>(
 ) -> Result<Publisher<S, T, ()>, PublisherOpenError>
 where
     S: Service,
-    T: Debug + ZeroCopySend + 'static,
+    T: Debug + ZeroCopySend + WireType + 'static,
 {
     let (service, name) = checked_name(cfg, endpoint)?;
     let (factory, _) = open_pubsub_tolerant::<S, T>(node, &name, &service, qos, tolerance)
         .map_err(|f| match f {
-            OpenFailure::Service(source) => PublisherOpenError::Service {
-                service: service.clone(),
-                source,
-            },
+            OpenFailure::Service(source) => {
+                match layout_mismatch::<S, T>(node, &name, &service, &source) {
+                    Some(m) => PublisherOpenError::Layout(m),
+                    None => PublisherOpenError::Service {
+                        service: service.clone(),
+                        source,
+                    },
+                }
+            }
             OpenFailure::Qos(q) => PublisherOpenError::Qos(q),
         })?;
     factory
@@ -589,15 +683,20 @@ fn subscriber<S, T>(
 ) -> Result<Subscriber<S, T, ()>, SubscriberOpenError>
 where
     S: Service,
-    T: Debug + ZeroCopySend + 'static,
+    T: Debug + ZeroCopySend + WireType + 'static,
 {
     let (service, name) = checked_name(cfg, endpoint)?;
     let (factory, in_force) = open_pubsub_tolerant::<S, T>(node, &name, &service, qos, tolerance)
         .map_err(|f| match f {
-        OpenFailure::Service(source) => SubscriberOpenError::Service {
-            service: service.clone(),
-            source,
-        },
+        OpenFailure::Service(source) => {
+            match layout_mismatch::<S, T>(node, &name, &service, &source) {
+                Some(m) => SubscriberOpenError::Layout(m),
+                None => SubscriberOpenError::Service {
+                    service: service.clone(),
+                    source,
+                },
+            }
+        }
         OpenFailure::Qos(q) => SubscriberOpenError::Qos(q),
     })?;
     factory
