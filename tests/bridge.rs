@@ -21,7 +21,7 @@ use ehactl::bridge::udp_wire::{
     SENSOR_LEN, SensorDatagram,
 };
 use ehactl::ipc::services::{self, IpcConfig};
-use ehactl::ipc::wire::{ControllerState, STATUS_END_OF_RUN};
+use ehactl::ipc::wire::{ControllerState, MAX_AXES, STATUS_END_OF_RUN};
 use ehactl::orchestrate::udp_chain::{BRIDGE_READY, DRIVER_READY, wait_ready};
 use zerocopy::little_endian::{F64, U16, U32, U64};
 
@@ -210,6 +210,20 @@ fn sensor(seq: u64, y_m: f64, status: u32) -> SensorDatagram {
     d
 }
 
+/// A sensor datagram of layout version 1 (4 axis slots, 164 bytes, CRC at 160), one axis in
+/// use, as a driver built for that layout sends it.
+fn version_1_sensor(seq: u64, y_m: f64) -> Vec<u8> {
+    let mut b = vec![0u8; 164];
+    b[..4].copy_from_slice(b"EHAS");
+    b[4..6].copy_from_slice(&1u16.to_le_bytes());
+    b[6..8].copy_from_slice(&1u16.to_le_bytes());
+    b[8..16].copy_from_slice(&seq.to_le_bytes());
+    b[32..40].copy_from_slice(&y_m.to_le_bytes());
+    let crc = udp_wire::crc32(&b[..160]);
+    b[160..].copy_from_slice(&crc.to_le_bytes());
+    b
+}
+
 // ------------------------------------------------------------------------------------------
 // The chain end to end
 // ------------------------------------------------------------------------------------------
@@ -273,6 +287,71 @@ fn a_lockstep_run_through_the_udp_bridge_reproduces_the_simulated_plant_bit_for_
     }
     assert_eq!(s["controller"]["counters"]["rejected_frames"], 0);
     assert_eq!(s["controller"]["counters"]["lost_frames"], 0);
+}
+
+/// Six axes through the bridge in lockstep: the fake driver simulates six rigs (seed
+/// `run.seed` + axis, as the plant), the bridge forwards all six both ways, the controller
+/// takes every frame, and the trace is the in-process simulation's of the same six axes.
+#[test]
+fn six_axes_make_the_round_trip_through_the_bridge() {
+    let _s = serial();
+    let dir = common::scratch("bridge-six-axes");
+    let (pb, pd) = free_ports();
+    let cfg = common::bridge_config(&dir, loopback(pb), loopback(pd), "");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(
+        text.contains("\n[run]\n"),
+        "config/bridge.toml has a [run] table"
+    );
+    std::fs::write(&cfg, text.replacen("\n[run]\n", "\n[run]\naxes = 6\n", 1)).unwrap();
+    let cfg = cfg.to_str().unwrap();
+    let o = ehactl(
+        &[
+            "udp-demo",
+            "--config",
+            cfg,
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1s",
+            "--out",
+            "U",
+        ],
+        &dir,
+    );
+    ok(&o);
+    let s = json(&dir.join("U/summary.json"));
+    assert_eq!(s["bridge"]["forwarded"], 1001, "{s}");
+    assert_eq!(s["bridge"]["fresh_commands"], 1001, "{s}");
+    assert_eq!(s["bridge"]["ended"], "end_of_run");
+    assert_eq!(s["driver"]["late_commands"], 0);
+    for who in ["bridge", "driver"] {
+        let m = s[who]["malformed"].as_object().unwrap();
+        assert!(m.values().all(|v| v == 0), "{who}: {m:?}");
+    }
+    assert_eq!(s["controller"]["counters"]["rejected_frames"], 0, "{s}");
+    assert_eq!(s["controller"]["counters"]["lost_frames"], 0);
+    let o = ehactl(
+        &[
+            "sim",
+            "closed-loop",
+            "--config",
+            cfg,
+            "--duration",
+            "1s",
+            "--out",
+            "S",
+        ],
+        &dir,
+    );
+    ok(&o);
+    let a = std::fs::read(dir.join("U/trace.csv")).unwrap();
+    let b = std::fs::read(dir.join("S/trace.csv")).unwrap();
+    assert_eq!(a.iter().filter(|&&c| c == b'\n').count(), 1002);
+    assert!(
+        a == b,
+        "the six-axis UDP chain's trace differs from the simulation"
+    );
 }
 
 // ------------------------------------------------------------------------------------------
@@ -373,18 +452,19 @@ fn malformed_datagrams_are_counted_by_class_and_never_forwarded() {
     let mut cmd = CommandDatagram::new();
     cmd.axis_count = U16::new(1);
     send(cmd.seal()); // bad magic: a command datagram sent to the bridge
-    let mut v2 = sensor(1, 0.666, 0);
-    v2.version = U16::new(2);
-    send(v2.seal()); // bad version (its CRC is right)
+    send(&version_1_sensor(1, 0.666)); // bad version: a driver of datagram layout 1
+    let mut v3 = sensor(1, 0.666, 0);
+    v3.version = U16::new(3);
+    send(v3.seal()); // bad version (its CRC is right)
     let mut flipped = good;
     flipped[40] ^= 0x01;
     send(&flipped); // bad CRC
     let mut axes0 = sensor(1, 0.666, 0);
     axes0.axis_count = U16::new(0);
     send(axes0.seal()); // bad axis count
-    let mut axes5 = sensor(1, 0.666, 0);
-    axes5.axis_count = U16::new(5);
-    send(axes5.seal()); // bad axis count
+    let mut axes17 = sensor(1, 0.666, 0);
+    axes17.axis_count = U16::new(17);
+    send(axes17.seal()); // bad axis count
     stranger.send_to(&good, baddr).unwrap(); // wrong peer
     send(sensor(0, 0.666, 0).seal()); // stale: sample 0 again
 
@@ -418,7 +498,7 @@ fn malformed_datagrams_are_counted_by_class_and_never_forwarded() {
         ("short", 2),
         ("long", 1),
         ("bad_magic", 2),
-        ("bad_version", 1),
+        ("bad_version", 2),
         ("bad_crc", 1),
         ("bad_axis_count", 2),
         ("wrong_peer", 1),
@@ -428,7 +508,15 @@ fn malformed_datagrams_are_counted_by_class_and_never_forwarded() {
     }
     assert_eq!(s["forwarded"], 3, "{s}");
     assert_eq!(s["commands_sent"], 3);
-    assert_eq!(s["datagrams_received"], 3 + 13);
+    assert_eq!(s["datagrams_received"], 3 + 14);
+    assert_eq!(
+        s["foreign_layout"],
+        format!(
+            "datagram layout version 1 from {}; this build reads version 2",
+            driver.local_addr().unwrap()
+        ),
+        "the first foreign version is named, once, with both versions"
+    );
     assert_eq!(s["watchdog_trips"], 1);
     assert_eq!(s["latched_samples"], 1);
     assert_eq!(s["ended"], "end_of_run");
@@ -618,7 +706,9 @@ fn the_decoders_survive_a_million_random_and_mutated_datagrams() {
             ] {
                 match r {
                     Ok((crc_ok, axes, expected_len)) => {
-                        assert!(crc_ok && (1..=4).contains(&axes) && len == expected_len);
+                        assert!(
+                            crc_ok && (1..=MAX_AXES as u16).contains(&axes) && len == expected_len
+                        );
                         accepted += 1;
                         if single && bytes != template {
                             single_byte_missed += 1;
@@ -631,7 +721,7 @@ fn the_decoders_survive_a_million_random_and_mutated_datagrams() {
     });
     assert_eq!(allocations, 0, "decoding allocated");
     assert_eq!(single_byte_missed, 0, "a changed byte got through");
-    // The resealed class (kind 3) with an axis count of 1..=4, and the cut/extended class
+    // The resealed class (kind 3) with an axis count of 1..=16, and the cut/extended class
     // (kind 4) hitting the exact length with an intact template: the only acceptances
     // expected.
     assert!(accepted < n / 20, "accepted {accepted} of {n}");

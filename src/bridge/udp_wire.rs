@@ -8,6 +8,12 @@
 //! * [`SensorDatagram`], driver → bridge, [`SENSOR_LEN`] = 548 bytes, magic `EHAS`;
 //! * [`CommandDatagram`], bridge → driver, [`COMMAND_LEN`] = 188 bytes, magic `EHAC`.
 //!
+//! Layout version 2 ([`UDP_LAYOUT_VERSION`]): 16 axis slots ([`MAX_AXES`]) in both, and the
+//! command datagram's bytes 52..56 carry the controller's `fault_axis` (version 1 had 4 slots,
+//! 164 and 92 bytes, and a zero `reserved` word there). A datagram of another version is
+//! refused as [`Malformed::BadVersion`] whatever its length; [`layout_version_of`] and
+//! [`foreign_version_note`] name it.
+//!
 //! Decoding is a view, not a copy: [`decode_sensor`] and [`decode_command`] check the
 //! datagram in a fixed order (length enough for the header → magic → version → exact length →
 //! CRC → axis count) and return a reference into the receive buffer (zerocopy, byte-order
@@ -321,6 +327,24 @@ fn check(bytes: &[u8], magic: [u8; 4], len: usize) -> Result<(), Malformed> {
     Ok(())
 }
 
+/// The layout version a datagram says it has (bytes 4..6, either kind), without any other
+/// check; `None` when it is too short to hold one. For naming the version of a datagram
+/// refused as [`Malformed::BadVersion`].
+pub fn layout_version_of(bytes: &[u8]) -> Option<u16> {
+    match bytes {
+        [_, _, _, _, lo, hi, ..] => Some(u16::from_le_bytes([*lo, *hi])),
+        _ => None,
+    }
+}
+
+/// What to tell the operator about a datagram of layout `version` from `peer` that this build
+/// cannot read: `datagram layout version 1 from 10.0.0.2:9000; this build reads version 2`.
+pub fn foreign_version_note(version: u16, peer: impl core::fmt::Display) -> String {
+    format!(
+        "datagram layout version {version} from {peer}; this build reads version {UDP_LAYOUT_VERSION}"
+    )
+}
+
 /// View `bytes` (one received datagram, exactly as long as it came) as a sensor datagram.
 pub fn decode_sensor(bytes: &[u8]) -> Result<&SensorDatagram, Malformed> {
     check(bytes, SENSOR_MAGIC, SENSOR_LEN)?;
@@ -505,8 +529,16 @@ mod tests {
         assert_eq!(offset_of!(SensorDatagram, t_sample_ns), 16);
         assert_eq!(offset_of!(SensorDatagram, t_send_ns), 24);
         assert_eq!(offset_of!(SensorDatagram, axes), 32);
-        assert_eq!(offset_of!(SensorDatagram, crc), 160);
+        assert_eq!(offset_of!(SensorDatagram, crc), 544);
+        assert_eq!(offset_of!(SensorAxisLe, y_m), 0);
+        assert_eq!(offset_of!(SensorAxisLe, p_l_pa), 8);
+        assert_eq!(offset_of!(SensorAxisLe, v_e_v), 16);
         assert_eq!(offset_of!(SensorAxisLe, status), 24);
+        assert_eq!(offset_of!(SensorAxisLe, reserved), 28);
+        assert_eq!(size_of::<[SensorAxisLe; 16]>(), 512);
+        assert_eq!((SENSOR_LEN, COMMAND_LEN, MAX_AXES), (548, 188, 16));
+        assert_eq!(offset_of!(CommandDatagram, version), 4);
+        assert_eq!(offset_of!(CommandDatagram, axis_count), 6);
         assert_eq!(offset_of!(CommandDatagram, seq), 8);
         assert_eq!(offset_of!(CommandDatagram, sample_seq), 16);
         assert_eq!(offset_of!(CommandDatagram, t_sample_ns), 24);
@@ -514,8 +546,9 @@ mod tests {
         assert_eq!(offset_of!(CommandDatagram, controller_state), 40);
         assert_eq!(offset_of!(CommandDatagram, fault_code), 44);
         assert_eq!(offset_of!(CommandDatagram, flags), 48);
+        assert_eq!(offset_of!(CommandDatagram, fault_axis), 52);
         assert_eq!(offset_of!(CommandDatagram, u_v), 56);
-        assert_eq!(offset_of!(CommandDatagram, crc), 88);
+        assert_eq!(offset_of!(CommandDatagram, crc), 184);
     }
 
     #[test]
@@ -523,7 +556,7 @@ mod tests {
         let mut d = sensor(0x0102_0304_0506_0708);
         let bytes = *d.seal();
         assert_eq!(&bytes[0..4], b"EHAS");
-        assert_eq!(&bytes[4..8], &[1, 0, 1, 0]);
+        assert_eq!(&bytes[4..8], &[2, 0, 1, 0]);
         assert_eq!(&bytes[8..16], &[8, 7, 6, 5, 4, 3, 2, 1]);
         assert_eq!(&bytes[32..40], &0.05f64.to_le_bytes());
         let got = decode_sensor(&bytes).unwrap();
@@ -531,19 +564,37 @@ mod tests {
         assert_eq!(got.active_axes().len(), 1);
 
         let mut c = CommandDatagram::new();
-        c.axis_count = U16::new(4);
+        c.axis_count = U16::new(16);
         c.sample_seq = U64::new(9);
-        c.u_v[..4].copy_from_slice(&[
-            F64::new(1.0),
-            F64::new(-2.5),
-            F64::new(f64::MIN_POSITIVE),
-            F64::new(-0.0),
-        ]);
+        c.fault_axis = U32::new(11);
+        for (i, u) in c.u_v.iter_mut().enumerate() {
+            *u = F64::new(i as f64 - 7.5);
+        }
+        c.u_v[2] = F64::new(f64::MIN_POSITIVE);
+        c.u_v[15] = F64::new(-0.0);
         c.flags = U32::new(FLAG_HELD);
         let bytes = *c.seal();
+        assert_eq!(&bytes[52..56], &11u32.to_le_bytes());
+        assert_eq!(&bytes[56 + 8 * 15..184], &(-0.0f64).to_le_bytes());
         let got = decode_command(&bytes).unwrap();
-        assert_eq!(got.u_v[3].get().to_bits(), (-0.0f64).to_bits());
+        assert_eq!(got.u_v[15].get().to_bits(), (-0.0f64).to_bits());
+        assert_eq!(got.fault_axis.get(), 11);
         assert_eq!(*got, c);
+        assert_eq!(
+            CommandDatagram::new().fault_axis.get(),
+            crate::wire::NO_AXIS,
+            "no fault axis until one is set"
+        );
+
+        let mut all = sensor(5);
+        all.axis_count = U16::new(16);
+        all.axes[15].y_m = F64::new(-0.125);
+        let bytes = *all.seal();
+        assert_eq!(
+            &bytes[32 + 32 * 15..32 + 32 * 15 + 8],
+            &(-0.125f64).to_le_bytes()
+        );
+        assert_eq!(decode_sensor(&bytes).unwrap().active_axes().len(), 16);
     }
 
     #[test]
@@ -566,14 +617,20 @@ mod tests {
             Err(Malformed::BadMagic)
         );
         let mut b = good;
-        b[4] = 2;
+        b[4] = 3;
         assert_eq!(decode_sensor(&b), Err(Malformed::BadVersion));
+        assert_eq!(layout_version_of(&b), Some(3));
         let mut b = good;
         b[40] ^= 0x10;
         assert_eq!(decode_sensor(&b), Err(Malformed::BadCrc));
         let mut bad_axes = sensor(3);
-        bad_axes.axis_count = U16::new(5);
+        bad_axes.axis_count = U16::new(17);
         assert_eq!(decode_sensor(bad_axes.seal()), Err(Malformed::BadAxisCount));
+        bad_axes.axis_count = U16::new(16);
+        assert!(
+            decode_sensor(bad_axes.seal()).is_ok(),
+            "16 axes is the most"
+        );
         bad_axes.axis_count = U16::new(0);
         assert_eq!(decode_sensor(bad_axes.seal()), Err(Malformed::BadAxisCount));
     }
@@ -596,14 +653,14 @@ mod tests {
         d.axes[0].v_e_v = F64::new(0.25);
         d.axes[0].status = U32::new(2);
         let b = *d.seal();
-        assert_eq!(d.crc.get(), 0x46A4_2B8F);
+        assert_eq!(d.crc.get(), 0x3940_35AE);
         assert_eq!(
             hex(&b[..64]),
-            "45484153010001002a0000000000000000ca9a3b00000000d4fa9a3b00000000\
+            "45484153020001002a0000000000000000ca9a3b00000000d4fa9a3b00000000\
              9a9999999999a93f00000000804f02c1000000000000d03f0200000000000000"
         );
-        assert!(b[64..160].iter().all(|&x| x == 0));
-        assert_eq!(hex(&b[160..]), "8f2ba446");
+        assert!(b[64..544].iter().all(|&x| x == 0));
+        assert_eq!(hex(&b[544..]), "ae354039");
 
         let mut c = CommandDatagram::new();
         c.axis_count = U16::new(1);
@@ -614,12 +671,36 @@ mod tests {
         c.controller_state = U32::new(2);
         c.u_v[0] = F64::new(1.5);
         let b = *c.seal();
-        assert_eq!(c.crc.get(), 0xEB4C_1C7B);
+        assert_eq!(c.crc.get(), 0xBF1E_1838);
         assert_eq!(
-            hex(&b),
-            "45484143010001002a000000000000002a0000000000000000ca9a3b00000000\
-             20899d3b0000000002000000000000000000000000000000000000000000f83f\
-             0000000000000000000000000000000000000000000000007b1c4ceb"
+            hex(&b[..64]),
+            "45484143020001002a000000000000002a0000000000000000ca9a3b00000000\
+             20899d3b00000000020000000000000000000000ffffffff000000000000f83f"
+        );
+        assert!(b[64..184].iter().all(|&x| x == 0));
+        assert_eq!(hex(&b[184..]), "38181ebf");
+    }
+
+    /// A datagram of layout version 1 (4 axis slots: 164 and 92 bytes) is refused as
+    /// `bad_version`, whatever its length, and its version can be named.
+    #[test]
+    fn a_version_1_datagram_is_refused_as_bad_version() {
+        let mut v1 = [0u8; 164];
+        v1[..4].copy_from_slice(b"EHAS");
+        v1[4..6].copy_from_slice(&1u16.to_le_bytes());
+        v1[6..8].copy_from_slice(&1u16.to_le_bytes());
+        let crc = crc32(&v1[..160]);
+        v1[160..].copy_from_slice(&crc.to_le_bytes());
+        assert_eq!(decode_sensor(&v1), Err(Malformed::BadVersion));
+        assert_eq!(layout_version_of(&v1), Some(1));
+        let mut c1 = [0u8; 92];
+        c1[..4].copy_from_slice(b"EHAC");
+        c1[4..6].copy_from_slice(&1u16.to_le_bytes());
+        assert_eq!(decode_command(&c1), Err(Malformed::BadVersion));
+        assert_eq!(layout_version_of(&c1[..5]), None);
+        assert_eq!(
+            foreign_version_note(1, "127.0.0.1:47101"),
+            "datagram layout version 1 from 127.0.0.1:47101; this build reads version 2"
         );
     }
 

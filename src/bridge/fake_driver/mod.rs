@@ -2,8 +2,9 @@
 //! rig, so the whole chain controller ⇄ iceoryx2 ⇄ bridge ⇄ UDP ⇄ driver
 //! runs on one machine (or across two network namespaces).
 //!
-//! It is the plant process with UDP in place of iceoryx2: the same [`P1Rig`](crate::model::p1::P1Rig), the same seed,
-//! the same order of draws and steps, so a lockstep run through the bridge gives the same
+//! It is the plant process with UDP in place of iceoryx2: the same [`P1Rig`](crate::model::p1::P1Rig)s, one per
+//! axis (`run.axes`, each axis's `[[axis]]` overrides, seed `run.seed` + axis), the same order
+//! of draws and steps, so a lockstep run through the bridge gives the same
 //! trace as `ehactl demo --mode lockstep` and `ehactl sim closed-loop`. Each period: send the
 //! sensor datagram of sample k, wait for the command datagram answering it, apply it
 //! zero-order-held. In `timer` and `triggered` mode it keeps its own absolute 1 kHz clock and
@@ -41,11 +42,12 @@ pub use self::core::{DriverCore, DriverCounts, Reply};
 use crate::bridge::mac::MacKey;
 use crate::bridge::socket::{self, Received, UdpPort};
 use crate::bridge::udp_wire::{MalformedCounts, RECV_BUF_LEN};
-use crate::config::closed_loop::ClosedLoopConfig;
+use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig};
 use crate::config::io_nodes::{FakeDriverSettings, IoSettingsError};
 use crate::config::realtime::Mode;
 use crate::ipc::answer::{self, WaitPolicy};
 use crate::metrics::latency::{LatencyHistogram, Percentiles};
+use crate::model::p1::P1RigParams;
 use crate::rt::{self, RtReport, Ticker};
 use crate::telemetry::records::Recorder;
 
@@ -166,20 +168,45 @@ impl FakeDriver {
     /// A driver for `samples` samples (k = 0 … samples − 1): [`FakeDriver::with_settings`] on
     /// [`FakeDriverSettings::from_config`].
     pub fn new(cfg: &ClosedLoopConfig, mode: Mode, samples: u64) -> Result<Self, FakeDriverError> {
-        let s = FakeDriverSettings::from_config(cfg, mode).map_err(|e| match e {
+        let settings_error = |e| match e {
             IoSettingsError::NotP1 => FakeDriverError::NotP1,
             IoSettingsError::NoBridgeSection | IoSettingsError::FaultNeedsClock(_) => {
                 FakeDriverError::NoBridgeSection
             }
             e @ IoSettingsError::Axis(_) => FakeDriverError::Settings(e),
-        })?;
-        Self::with_settings(s, samples)
+        };
+        let s = FakeDriverSettings::from_config(cfg, mode).map_err(settings_error)?;
+        // One rig per axis, as the plant builds them: each axis's own config (its `[[axis]]`
+        // overrides, seed `run.seed` + axis).
+        let axes = cfg
+            .axis_configs()
+            .map_err(|e| settings_error(IoSettingsError::from(e)))?;
+        let mut rigs = Vec::with_capacity(axes.len());
+        for a in &axes {
+            let PlantConfig::P1(rig) = &a.plant else {
+                return Err(FakeDriverError::NotP1);
+            };
+            rigs.push((*rig, a.run.seed));
+        }
+        Self::with_rigs(s, &rigs, samples)
     }
 
-    /// A driver for `samples` samples with these settings; reads and checks the MAC key
-    /// file if one is set ([`MacKey::load`]).
+    /// A driver for `samples` samples of one axis with these settings (`s.rig`, `s.seed`):
+    /// [`FakeDriver::with_rigs`].
     pub fn with_settings(s: FakeDriverSettings, samples: u64) -> Result<Self, FakeDriverError> {
-        let mut core = DriverCore::new(&s, samples);
+        let rigs = [(s.rig, s.seed)];
+        Self::with_rigs(s, &rigs, samples)
+    }
+
+    /// A driver for `samples` samples of `rigs.len()` axes (rig parameters and noise seed per
+    /// axis, [`DriverCore::with_rigs`]); reads and checks the MAC key file if one is set
+    /// ([`MacKey::load`]).
+    pub fn with_rigs(
+        s: FakeDriverSettings,
+        rigs: &[(P1RigParams, u64)],
+        samples: u64,
+    ) -> Result<Self, FakeDriverError> {
+        let mut core = DriverCore::with_rigs(&s, rigs, samples);
         let mac = s.mac_key_file.is_some();
         if let Some(p) = &s.mac_key_file {
             core = core.with_mac(MacKey::load(p)?);

@@ -19,7 +19,7 @@ use crate::config::io_nodes::BridgeSettings;
 use crate::config::realtime::Mode;
 use crate::safety::CommandWatchdog;
 use crate::wire::{
-    CommandFrame, ControllerState, LAYOUT_VERSION, MAX_AXES, STATUS_END_OF_RUN,
+    CommandFrame, ControllerState, LAYOUT_VERSION, MAX_AXES, NO_AXIS, STATUS_END_OF_RUN,
     STATUS_SAFE_COMMAND_LATCHED, SensorAxis, SensorFrame,
 };
 
@@ -89,6 +89,9 @@ pub struct BridgeCore {
     u: [f64; MAX_AXES],
     state: u32,
     fault: u32,
+    fault_axis: u32,
+    /// The layout version of the first datagram of the driver refused as `bad_version`.
+    foreign_version: Option<u16>,
     counts: BridgeCounts,
     last_rx: Option<u64>,
     present: bool,
@@ -119,6 +122,8 @@ impl BridgeCore {
             u: [s.safe_command_v; MAX_AXES],
             state: ControllerState::Starting as u32,
             fault: 0,
+            fault_axis: NO_AXIS,
+            foreign_version: None,
             counts: BridgeCounts {
                 driver_sessions: 1,
                 ..BridgeCounts::default()
@@ -224,7 +229,12 @@ impl BridgeCore {
                 match r {
                     Refusal::WrongPeer => m.wrong_peer += 1,
                     Refusal::Unauthenticated => m.unauthenticated += 1,
-                    Refusal::Malformed(x) => m.record(x),
+                    Refusal::Malformed(x) => {
+                        m.record(x);
+                        if x == Malformed::BadVersion && self.foreign_version.is_none() {
+                            self.foreign_version = udp_wire::layout_version_of(bytes);
+                        }
+                    }
                     Refusal::Stale => m.stale_seq += 1,
                     Refusal::Jump => m.seq_jump += 1,
                 }
@@ -290,8 +300,9 @@ impl BridgeCore {
     /// A command frame received while waiting for the answer to the forwarded sample: true if
     /// it is the answer (its `sample_seq` is the published `seq`) or the controller's last
     /// frame (`Stopped`, which may have overwritten the answer in the latest-value buffer, as
-    /// the plant also takes it); then its state and fault code are kept, and a Running
-    /// controller's finite command becomes the command (fresh). Real-time path.
+    /// the plant also takes it); then its state, fault code and faulted axis are kept, and a
+    /// Running controller's finite command for every active axis becomes the command (fresh).
+    /// Real-time path.
     pub fn offer(&mut self, c: &CommandFrame) -> bool {
         if c.layout_version != LAYOUT_VERSION
             || (c.sample_seq != self.frame.seq
@@ -301,6 +312,7 @@ impl BridgeCore {
         }
         self.state = c.controller_state;
         self.fault = c.fault_code;
+        self.fault_axis = c.fault_axis;
         let n = self.n;
         let finite = c.axes[..n].iter().all(|a| a.u_v.is_finite());
         if finite && self.state == ControllerState::Running as u32 {
@@ -331,6 +343,7 @@ impl BridgeCore {
         a.t_sample_ns = self.driver_t_sample;
         a.controller_state = U32::new(self.state);
         a.fault_code = U32::new(self.fault);
+        a.fault_axis = U32::new(self.fault_axis);
         a.flags = U32::new(
             if latched { FLAG_SAFE_COMMAND } else { 0 } | if self.fresh { 0 } else { FLAG_HELD },
         );
@@ -383,6 +396,12 @@ impl BridgeCore {
         self.malformed
     }
 
+    /// The layout version the first datagram from the driver refused as `bad_version`
+    /// carried (a driver built for another datagram layout), if any.
+    pub fn foreign_version(&self) -> Option<u16> {
+        self.foreign_version
+    }
+
     /// The `seq` of the last published sample.
     pub fn last_published(&self) -> Option<u64> {
         self.last_published
@@ -391,5 +410,123 @@ impl BridgeCore {
     /// The counters so far.
     pub fn counts(&self) -> BridgeCounts {
         self.counts
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bridge::fake_driver::DriverCore;
+    use crate::config::io_nodes::FakeDriverSettings;
+    use crate::wire::{CommandAxis, NO_SAMPLE};
+
+    fn cfg(axes: u32) -> crate::config::closed_loop::ClosedLoopConfig {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/bridge.toml");
+        let mut c: crate::config::closed_loop::ClosedLoopConfig =
+            crate::config::load(&path).unwrap().0;
+        c.run.axes = axes;
+        c
+    }
+
+    /// Six axes: the fake driver's six rigs out, the bridge's sensor frame holds all six, the
+    /// controller's six commands and its faulted axis go back in the command datagram, and
+    /// the driver applies all six.
+    #[test]
+    fn six_axes_and_the_fault_axis_go_both_ways() {
+        let c = cfg(6);
+        let rigs: Vec<_> = c
+            .axis_configs()
+            .unwrap()
+            .iter()
+            .map(|a| match &a.plant {
+                crate::config::closed_loop::PlantConfig::P1(r) => (*r, a.run.seed),
+                _ => unreachable!("bridge.toml is P1"),
+            })
+            .collect();
+        let fs = FakeDriverSettings::from_config(&c, Mode::Lockstep).unwrap();
+        let mut driver = DriverCore::with_rigs(&fs, &rigs, 10);
+        assert_eq!(driver.axes(), 6);
+        let mut bridge = BridgeCore::new(&BridgeSettings::from_config(&c, Mode::Lockstep).unwrap());
+
+        driver.sample(0, 1_000);
+        let bytes = *driver.seal(1_100);
+        let sent = *udp_wire::decode_sensor(&bytes).unwrap();
+        assert_eq!(sent.axis_count.get(), 6);
+        let f = *bridge.datagram(&bytes, true, 2_000).unwrap().frame;
+        assert_eq!((f.axis_count, f.seq), (6, 0));
+        for i in 0..6 {
+            assert_eq!(f.axes[i].y_m, sent.axes[i].y_m.get(), "axis {i}");
+            assert_eq!(f.axes[i].p_l_pa, sent.axes[i].p_l_pa.get(), "axis {i}");
+        }
+        assert_ne!(f.axes[0].y_m, f.axes[5].y_m, "six rigs, six noise seeds");
+        assert!(f.axes[6..].iter().all(|a| *a == SensorAxis::ZERO));
+
+        let mut cmd = CommandFrame::zeroed();
+        cmd.axis_count = 6;
+        cmd.sample_seq = 0;
+        cmd.controller_state = ControllerState::Running as u32;
+        cmd.fault_axis = NO_AXIS;
+        for i in 0..6 {
+            cmd.axes[i] = CommandAxis {
+                u_v: 0.5 + i as f64,
+            };
+        }
+        let mut announcement = cmd;
+        announcement.sample_seq = NO_SAMPLE;
+        assert!(!bridge.offer(&announcement), "an announcement is no answer");
+        assert!(bridge.offer(&cmd));
+        let (wire, _) = bridge.answer(3_000);
+        let wire = *wire;
+        let d = *udp_wire::decode_command(&wire).unwrap();
+        assert_eq!((d.axis_count.get(), d.fault_axis.get()), (6, NO_AXIS));
+        for i in 0..6 {
+            assert_eq!(d.u_v[i].get(), 0.5 + i as f64);
+        }
+        assert!(d.u_v[6..].iter().all(|u| u.get() == 0.0));
+        assert!(driver.datagram(&wire, true, 3_500).is_some());
+        assert!(driver.answered());
+        for i in 0..6 {
+            assert_eq!(driver.u_applied_axis_v(i), 0.5 + i as f64);
+        }
+
+        // A SafeHold caused by axis 4: the answer names it.
+        driver.end_period();
+        driver.sample(1, 2_000);
+        let bytes = *driver.seal(2_100);
+        assert!(bridge.datagram(&bytes, true, 3_000).is_some());
+        let mut hold = cmd;
+        hold.sample_seq = 1;
+        hold.controller_state = ControllerState::SafeHold as u32;
+        hold.fault_code = crate::wire::FaultCode::PositionLimit as u32;
+        hold.fault_axis = 4;
+        assert!(bridge.offer(&hold));
+        let (wire, _) = bridge.answer(4_000);
+        let d = *udp_wire::decode_command(wire).unwrap();
+        assert_eq!(
+            (
+                d.controller_state.get(),
+                d.fault_code.get(),
+                d.fault_axis.get()
+            ),
+            (ControllerState::SafeHold as u32, 3, 4)
+        );
+    }
+
+    /// A driver of datagram layout 1 is refused as `bad_version` and its version kept.
+    #[test]
+    fn a_version_1_driver_is_named() {
+        let mut bridge =
+            BridgeCore::new(&BridgeSettings::from_config(&cfg(1), Mode::Timer).unwrap());
+        let mut v1 = [0u8; 164];
+        v1[..4].copy_from_slice(b"EHAS");
+        v1[4..6].copy_from_slice(&1u16.to_le_bytes());
+        v1[6..8].copy_from_slice(&1u16.to_le_bytes());
+        assert!(bridge.datagram(&v1, true, 1_000).is_none());
+        v1[4] = 7;
+        assert!(bridge.datagram(&v1, true, 2_000).is_none());
+        assert_eq!(bridge.malformed().bad_version, 2);
+        assert_eq!(bridge.foreign_version(), Some(1), "the first one is kept");
+        assert!(bridge.datagram(&v1, false, 3_000).is_none());
+        assert_eq!(bridge.malformed().wrong_peer, 1);
     }
 }

@@ -7,7 +7,11 @@
 //! not newer than the last one, publish it as sample `seq` (its `t_sample_ns` is the bridge's
 //! own `CLOCK_MONOTONIC` receive instant, the controller's time base), wait for the
 //! controller's command for that sample, and answer the driver with exactly one command
-//! datagram. Every dropped datagram is counted by class and never forwarded.
+//! datagram. Every dropped datagram is counted by class and never forwarded. All
+//! `axis_count` (`1..=16`) axes go both ways, and the command datagram carries the controller's
+//! state, fault code and faulted axis (`fault_axis`). A driver of another datagram layout
+//! version is refused (`bad_version`) and named once in the summary (`foreign_layout`:
+//! `datagram layout version 1 from <driver>; this build reads version 2`).
 //!
 //! The driver keeps the clock: the bridge has none. In `timer` and `triggered` mode it waits
 //! `bridge.command_timeout_us` for the command, then answers with the last command, flagged
@@ -48,7 +52,7 @@ use serde::Serialize;
 pub use self::core::{BridgeCore, BridgeCounts, Forward};
 use crate::bridge::mac::MacKey;
 use crate::bridge::socket::{self, Received, UdpPort};
-use crate::bridge::udp_wire::{MalformedCounts, RECV_BUF_LEN};
+use crate::bridge::udp_wire::{self, MalformedCounts, RECV_BUF_LEN};
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::config::io_nodes::{BridgeSettings, IoSettingsError};
 use crate::config::realtime::Mode;
@@ -149,6 +153,10 @@ pub struct BridgeSummary {
     pub latched_samples: u64,
     /// Datagrams dropped, per class; none of them was forwarded.
     pub malformed: MalformedCounts,
+    /// Said once when the driver sent datagrams of another layout version (refused as
+    /// `bad_version`): `datagram layout version 1 from <driver>; this build reads version 2`.
+    /// `None` if it never did.
+    pub foreign_layout: Option<String>,
     /// Whether the datagrams carry a MAC tag (`bridge.mac_key_file`).
     pub mac: bool,
     /// Lockstep: the sample whose command never came, with [`EndReason::NoCommand`].
@@ -379,6 +387,9 @@ impl Bridge {
             watchdog_trips: w.trips(),
             latched_samples: w.latched_periods(),
             malformed: core.malformed(),
+            foreign_layout: core
+                .foreign_version()
+                .map(|v| udp_wire::foreign_version_note(v, port.peer())),
             mac: mac.is_some(),
             waited_for_seq,
             driver_losses: c.driver_losses,
