@@ -11,6 +11,7 @@
 from .wire import (
     LAYOUT_VERSION,
     MAX_AXES,
+    NO_AXIS,
     STATUS_END_OF_RUN,
     STATUS_KNOWN_BITS,
     STATUS_SAFE_COMMAND_LATCHED,
@@ -21,8 +22,11 @@ from .wire import (
     ControllerState,
     SensorAxis,
     SensorFrame,
+    StatusAxis,
+    StatusFrame,
     TelemetryAxis,
     TelemetryFrame,
+    describe_status,
     is_well_formed,
     new_sensor_frame,
 )
@@ -30,6 +34,7 @@ from .wire import (
 __all__ = [
     "LAYOUT_VERSION",
     "MAX_AXES",
+    "NO_AXIS",
     "STATUS_END_OF_RUN",
     "STATUS_KNOWN_BITS",
     "STATUS_SAFE_COMMAND_LATCHED",
@@ -40,8 +45,11 @@ __all__ = [
     "ControllerState",
     "SensorAxis",
     "SensorFrame",
+    "StatusAxis",
+    "StatusFrame",
     "TelemetryAxis",
     "TelemetryFrame",
+    "describe_status",
     "is_well_formed",
     "new_sensor_frame",
 ]

@@ -18,10 +18,10 @@ import ctypes
 import enum
 
 #: Value of ``layout_version`` in every frame of this layout.
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 4
 
 #: Axis slots in every frame; ``axis_count`` says how many are used.
-MAX_AXES = 4
+MAX_AXES = 16
 
 #: Sensor status bit: the I/O side applies its safe command (command timeout), latched.
 STATUS_SAFE_COMMAND_LATCHED = 1 << 0
@@ -31,7 +31,7 @@ STATUS_SIMULATED = 1 << 1
 STATUS_SENSOR_FAULT = 1 << 2
 #: Sensor status bit: the last sample of a finite run (the controller ends after answering it).
 STATUS_END_OF_RUN = 1 << 3
-#: Every status bit defined (layout versions 1 to 3); the others must be zero.
+#: Every status bit defined (layout versions 1 to 4); the others must be zero.
 STATUS_KNOWN_BITS = (
     STATUS_SAFE_COMMAND_LATCHED | STATUS_SIMULATED | STATUS_SENSOR_FAULT | STATUS_END_OF_RUN
 )
@@ -118,6 +118,8 @@ class CommandFrame(ctypes.Structure):
         ("t_command_ns", ctypes.c_uint64),  # publish instant [ns]
         ("controller_state", ctypes.c_uint32),  # ControllerState
         ("fault_code", ctypes.c_uint32),  # 0 = none, else the SafeHold reason
+        ("fault_axis", ctypes.c_uint32),  # the axis that caused it (0-based), NO_AXIS = none
+        ("_reserved", ctypes.c_uint32),  # explicit padding, zero
         ("axes", CommandAxis * MAX_AXES),
     ]
 
@@ -190,6 +192,10 @@ class TelemetryFrame(ctypes.Structure):
 #: ``CommandFrame.sample_seq`` of a command that answers no sample (arming, stopping).
 NO_SAMPLE = (1 << 64) - 1
 
+#: ``CommandFrame.fault_axis`` / ``StatusFrame.fault_axis`` when no single axis caused the fault
+#: (stale input, overruns, an operator stop) or there is none.
+NO_AXIS = (1 << 32) - 1
+
 
 class FaultCode(enum.IntEnum):
     """Why the controller is in (or last entered) SafeHold: ``fault_code`` on the wire."""
@@ -233,6 +239,22 @@ REJECTION_CLASSES = (
 )
 
 
+class StatusAxis(ctypes.Structure):
+    """One axis of a status frame (24 bytes): what it did since the previous status frame and
+    what it caused so far."""
+
+    _fields_ = [
+        ("err_abs_max_m", ctypes.c_double),  # largest |y_ref - y| since the last status [m]
+        ("u_v", ctypes.c_double),  # the axis's last command [V]
+        ("refused", ctypes.c_uint32),  # frames refused for this axis's values so far
+        ("faults", ctypes.c_uint32),  # SafeHolds this axis caused so far
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("StatusAxis")
+
+
 class StatusFrame(ctypes.Structure):
     """The controller's state and counters (service ``{prefix}/status``, latest value)."""
 
@@ -263,6 +285,9 @@ class StatusFrame(ctypes.Structure):
         ("journal_dropped", ctypes.c_uint64),
         ("param_changes", ctypes.c_uint64),  # parameter changes taken so far
         ("param_ramp_left", ctypes.c_uint64),  # samples the bumpless ramp still blends
+        ("fault_axis", ctypes.c_uint32),  # the axis that caused fault_code, NO_AXIS = none
+        ("_reserved", ctypes.c_uint32),  # explicit padding, zero
+        ("axes", StatusAxis * MAX_AXES),  # per axis; the first axis_count are meaningful
     ]
 
     @staticmethod
@@ -542,6 +567,7 @@ WIRE_TYPES = {
         CommandFrame,
         TelemetryAxis,
         TelemetryFrame,
+        StatusAxis,
         StatusFrame,
         ControlFrame,
         JournalFrame,
@@ -558,16 +584,17 @@ WIRE_TYPES = {
 #: shared memory (the layout test compares every offset against the Rust build as well).
 PINNED_SIZES = {
     "SensorAxis": 32,
-    "SensorFrame": 152,
+    "SensorFrame": 536,
     "CommandAxis": 8,
-    "CommandFrame": 80,
+    "CommandFrame": 184,
     "TelemetryAxis": 168,
-    "TelemetryFrame": 736,
-    "StatusFrame": 248,
+    "TelemetryFrame": 2752,
+    "StatusAxis": 24,
+    "StatusFrame": 640,
     "ControlFrame": 24,
-    "JournalFrame": 376,
+    "JournalFrame": 864,
     "PlantAxis": 24,
-    "PlantFrame": 120,
+    "PlantFrame": 408,
     "RecorderAck": 48,
     "ParamRequest": 2144,
     "ParamResponse": 4144,
@@ -598,3 +625,29 @@ def new_sensor_frame(axis_count: int = 1) -> SensorFrame:
 def is_well_formed(frame: SensorFrame | CommandFrame | TelemetryFrame) -> bool:
     """True for a frame of this layout version with 1..=MAX_AXES axes (as the Rust side checks)."""
     return frame.layout_version == LAYOUT_VERSION and 1 <= frame.axis_count <= MAX_AXES
+
+
+def fault_axis_str(fault_axis: int) -> str:
+    """``axis N`` for a faulted axis, ``-`` for ``NO_AXIS`` (no single axis, or no fault)."""
+    return "-" if fault_axis == NO_AXIS else f"axis {fault_axis}"
+
+
+def describe_status(status: StatusFrame) -> str:
+    """A status frame as text: the state, the fault and the axis that caused it, then one
+    line per axis in use (largest tracking error since the previous status frame, last
+    command, frames refused for its values, SafeHolds it caused; the faulted axis marked)."""
+    n = min(status.axis_count, MAX_AXES)
+    lines = [
+        f"state {ControllerState.describe(status.state)}  "
+        f"fault {FaultCode.describe(status.fault_code)} ({fault_axis_str(status.fault_axis)})  "
+        f"axes {status.axis_count}  cycles {status.cycles}  rejected {status.rejected_frames}  "
+        f"lost {status.lost_frames}",
+        "axis  err_abs_max [mm]     u [V]  refused  faults",
+    ]
+    for i in range(n):
+        a = status.axes[i]
+        mark = "  <- faulted" if i == status.fault_axis else ""
+        lines.append(
+            f"{i:4d}  {a.err_abs_max_m * 1e3:16.4f}  {a.u_v:8.3f}  {a.refused:7d}  {a.faults:6d}{mark}"
+        )
+    return "\n".join(lines)

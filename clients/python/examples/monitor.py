@@ -177,9 +177,21 @@ class StatusSource(Source):
         s = self.newest
         if s is None:
             return {}
+        n = min(s.axis_count, wire.MAX_AXES)
         return {
             "state": wire.ControllerState.describe(s.state),
             "fault": wire.FaultCode.describe(s.fault_code),
+            "fault_axis": None if s.fault_axis == wire.NO_AXIS else s.fault_axis,
+            "axis_count": s.axis_count,
+            "axes": [
+                {
+                    "err_abs_max_m": s.axes[i].err_abs_max_m,
+                    "u_v": s.axes[i].u_v,
+                    "refused": s.axes[i].refused,
+                    "faults": s.axes[i].faults,
+                }
+                for i in range(n)
+            ],
             "cycles": s.cycles,
             "stale_cycles": s.stale_cycles,
             "rejected_frames": s.rejected_frames,
@@ -216,8 +228,16 @@ def human(t_s: float, r: dict) -> str:
         f"wake->take {us(t.get('wake_to_take_us'))}"
         + (f"  | rms(ref - y_hat) {e * 1e6:.1f} µm" if e is not None else "")
         + (
-            f"  | status: fault {st['fault']}, safe holds {st['safe_holds']}, re-arms {st['rearms']}, "
+            f"  | status: fault {st['fault']}"
+            + (f" (axis {st['fault_axis']})" if st.get("fault_axis") is not None else "")
+            + f", safe holds {st['safe_holds']}, re-arms {st['rearms']}, "
             f"stale {st['stale_cycles']}, rejected {st['rejected_frames']}, lost {st['lost_frames']}"
+            + "".join(
+                f"\n    axis {i:2d}: err_max {a['err_abs_max_m'] * 1e3:.3f} mm, u {a['u_v']:+.3f} V, "
+                f"refused {a['refused']}, faults {a['faults']}"
+                + ("  <- faulted" if i == st.get("fault_axis") else "")
+                for i, a in enumerate(st.get("axes", []))
+            )
             if (st := r.get("status"))
             else ""
         )

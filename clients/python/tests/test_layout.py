@@ -65,6 +65,7 @@ class LayoutMatchesRust(unittest.TestCase):
         python_states = {s.wire_name: int(s) for s in wire.ControllerState}
         self.assertEqual(python_states, self.wire["controller_states"])
         self.assertEqual(wire.NO_SAMPLE, self.wire["no_sample"])
+        self.assertEqual(wire.NO_AXIS, self.wire["no_axis"])
         python_faults = {c.name.lower(): int(c) for c in wire.FaultCode}
         self.assertEqual(python_faults, self.wire["fault_codes"])
         python_requests = {r.name.capitalize(): int(r) for r in wire.ControlRequest}
@@ -107,6 +108,51 @@ class Helpers(unittest.TestCase):
         self.assertEqual(int.from_bytes(raw[8:16], "little"), 0x0102030405060708)
         self.assertEqual(int.from_bytes(raw[24 + 32 + 24 : 24 + 32 + 28], "little"), 8)
         self.assertTrue(wire.is_well_formed(f))
+
+    def test_sixteen_axes_and_the_fault_axis_land_at_the_documented_offsets(self) -> None:
+        self.assertEqual((wire.LAYOUT_VERSION, wire.MAX_AXES), (4, 16))
+        f = wire.new_sensor_frame(16)
+        f.axes[15].y_m = -0.125
+        raw = bytes(f)
+        self.assertEqual(len(raw), 536)
+        self.assertEqual(raw[24 + 32 * 15 : 24 + 32 * 15 + 8], ctypes.c_double(-0.125))
+        c = wire.CommandFrame()
+        c.fault_axis = 5
+        c.axes[15].u_v = 2.5
+        raw = bytes(c)
+        self.assertEqual(int.from_bytes(raw[48:52], "little"), 5)
+        self.assertEqual(raw[56 + 8 * 15 : 184], bytes(ctypes.c_double(2.5)))
+        s = wire.StatusFrame()
+        s.fault_axis = 3
+        s.axes[3].faults = 1
+        s.axes[15].refused = 9
+        raw = bytes(s)
+        self.assertEqual(len(raw), 640)
+        self.assertEqual(int.from_bytes(raw[248:252], "little"), 3)
+        self.assertEqual(int.from_bytes(raw[256 + 24 * 3 + 20 : 256 + 24 * 3 + 24], "little"), 1)
+        self.assertEqual(int.from_bytes(raw[256 + 24 * 15 + 16 : 256 + 24 * 15 + 20], "little"), 9)
+
+    def test_the_status_print_shows_every_axis_and_the_faulted_one(self) -> None:
+        s = wire.StatusFrame()
+        s.layout_version = wire.LAYOUT_VERSION
+        s.state = int(wire.ControllerState.SAFE_HOLD)
+        s.fault_code = int(wire.FaultCode.POSITION_LIMIT)
+        s.fault_axis = 2
+        s.axis_count = 3
+        s.axes[2].err_abs_max_m = 0.0015
+        s.axes[2].faults = 1
+        s.axes[1].refused = 4
+        text = wire.describe_status(s)
+        lines = text.splitlines()
+        self.assertIn("state SafeHold", lines[0])
+        self.assertIn("fault position_limit (axis 2)", lines[0])
+        self.assertEqual(len(lines), 2 + 3, text)
+        self.assertTrue(lines[4].startswith("   2") and lines[4].endswith("<- faulted"), text)
+        self.assertIn("1.5000", lines[4])
+        self.assertNotIn("faulted", lines[3])
+        s.fault_axis = wire.NO_AXIS
+        self.assertIn("(-)", wire.describe_status(s).splitlines()[0])
+        self.assertNotIn("faulted", wire.describe_status(s))
 
     def test_axis_count_is_checked(self) -> None:
         with self.assertRaises(ValueError):
