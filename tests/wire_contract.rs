@@ -15,8 +15,9 @@ use ehactl::config::closed_loop::PlantConfig;
 use ehactl::ipc::services::{self, IpcConfig};
 use ehactl::model::p1::P1Rig;
 use ehactl::wire::{
-    CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION,
-    NO_SAMPLE, STATUS_SIMULATED, SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
+    CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION, NO_AXIS,
+    NO_SAMPLE, STATUS_SIMULATED, SensorFrame, StatusAxis, StatusFrame, TelemetryAxis,
+    TelemetryFrame,
 };
 use serde_json::Value;
 
@@ -28,7 +29,14 @@ const PATIENCE: Duration = Duration::from_secs(30);
 
 /// `config/rig.toml` plus `extra`, written into `dir`.
 fn config(dir: &Path, extra: &str) -> PathBuf {
+    config_axes(dir, extra, 1)
+}
+
+/// `config/rig.toml` with `run.axes` = `axes`, plus `extra`, written into `dir`.
+fn config_axes(dir: &Path, extra: &str, axes: u32) -> PathBuf {
     let mut text = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
+    assert!(text.contains("\n[run]\n"), "config/rig.toml has a [run] table");
+    text = text.replacen("\n[run]\n", &format!("\n[run]\naxes = {axes}\n"), 1);
     text.push('\n');
     text.push_str(extra);
     let p = dir.join("rig.toml");
@@ -223,7 +231,8 @@ fn ipc(prefix: &str) -> IpcConfig {
 fn a_lockstep_controller_keeps_the_documented_contract() {
     let _s = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = common::scratch("wire-contract");
-    let cfg = config(&dir, "[realtime]\nlockstep_timeout_s = 60\n");
+    // Two axes (`run.axes` = 2): the controller takes only frames of two axes.
+    let cfg = config_axes(&dir, "[realtime]\nlockstep_timeout_s = 60\n", 2);
     let prefix = format!("ehactl-wire-{}", std::process::id());
     let mut c = controller(&dir, &cfg, &prefix);
 
@@ -242,20 +251,24 @@ fn a_lockstep_controller_keeps_the_documented_contract() {
     let mut p = Peer::new(&ipc(&prefix));
     p.await_status("armed", |s| s.state == ControllerState::Armed as u32);
     // The arming announcement is seq 0; the answer to sample 0 is seq 1.
-    let first = p.run(1, 1)[0];
+    let first = p.run(1, 2)[0];
     assert_eq!(first.seq, 1, "{:?}", p.seen);
     assert_eq!(first.state(), Some(ControllerState::Running));
     let mut answers = vec![first];
-    answers.extend(p.run(30, 1));
-    // Two axes, then one again: the unused slot is zero in command and telemetry.
-    answers.extend(p.run(10, 2));
-    let one = p.run(10, 1);
+    answers.extend(p.run(40, 2));
+    // Both axes answered, the unused slots zero, no fault axis while Running.
     assert!(
-        one.iter()
-            .all(|c| c.axis_count == 1 && c.axes[1].u_v == 0.0),
-        "{one:?}"
+        answers.iter().all(|c| c.axis_count == 2
+            && c.axes[2..].iter().all(|a| a.u_v == 0.0)
+            && (c.fault_code, c.fault_axis, c._reserved) == (0, NO_AXIS, 0)),
+        "{answers:?}"
     );
-    answers.extend(one);
+    let st = p.await_status("two axes", |s| s.axis_count == 2);
+    assert!(
+        st.axes[2..].iter().all(|a| *a == StatusAxis::ZERO),
+        "{st:?}"
+    );
+    assert_eq!(st.fault_axis, NO_AXIS);
     for w in answers.windows(2) {
         assert_eq!(w[1].seq, w[0].seq + 1, "+1 per frame without announcements");
     }
@@ -278,7 +291,7 @@ fn a_lockstep_controller_keeps_the_documented_contract() {
         assert_eq!(w[1].seq, w[0].seq + 1, "telemetry seq +1 per frame");
     }
     // An equal sample time is accepted.
-    let mut f = p.frame(1);
+    let mut f = p.frame(2);
     f.t_sample_ns = answers.last().unwrap().t_sample_ns;
     let last = p.exchange(&f);
     assert_eq!(last.state(), Some(ControllerState::Running));
@@ -286,12 +299,17 @@ fn a_lockstep_controller_keeps_the_documented_contract() {
     // An operator stop while idle: acted on, the status shows it at once; the announcement
     // goes out with the next frame, before its answer (seq + 2).
     p.request(ControlRequest::Stop, 11, LAYOUT_VERSION);
-    p.await_status("operator stop", |s| {
+    let st = p.await_status("operator stop", |s| {
         s.state == ControllerState::SafeHold as u32
             && s.fault_code == FaultCode::OperatorStop as u32
     });
-    let held = p.run(1, 1)[0];
+    assert_eq!(st.fault_axis, NO_AXIS, "an operator stop concerns the whole rig");
+    let held = p.run(1, 2)[0];
     assert_eq!(held.state(), Some(ControllerState::SafeHold));
+    assert_eq!(
+        (held.fault_code, held.fault_axis),
+        (FaultCode::OperatorStop as u32, NO_AXIS)
+    );
     assert_eq!(
         held.seq,
         last.seq + 2,
@@ -301,14 +319,14 @@ fn a_lockstep_controller_keeps_the_documented_contract() {
     p.request(ControlRequest::Rearm, 12, LAYOUT_VERSION + 1);
     p.request(ControlRequest::Rearm, 13, LAYOUT_VERSION);
     p.await_status("re-armed", |s| s.state == ControllerState::Armed as u32);
-    let rearmed = p.run(1, 1)[0];
+    let rearmed = p.run(1, 2)[0];
     assert_eq!(rearmed.state(), Some(ControllerState::Running));
     assert_eq!(
         rearmed.seq,
         held.seq + 2,
         "the re-arm's announcement took one seq"
     );
-    let tail = p.run(5, 1);
+    let tail = p.run(5, 2);
 
     // Stop the controller: its last frame is Stopped, answers no sample, and has its own seq.
     let _ = Command::new("kill")

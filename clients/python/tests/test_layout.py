@@ -115,7 +115,7 @@ class Helpers(unittest.TestCase):
         f.axes[15].y_m = -0.125
         raw = bytes(f)
         self.assertEqual(len(raw), 536)
-        self.assertEqual(raw[24 + 32 * 15 : 24 + 32 * 15 + 8], ctypes.c_double(-0.125))
+        self.assertEqual(raw[24 + 32 * 15 : 24 + 32 * 15 + 8], bytes(ctypes.c_double(-0.125)))
         c = wire.CommandFrame()
         c.fault_axis = 5
         c.axes[15].u_v = 2.5
