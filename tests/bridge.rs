@@ -322,7 +322,12 @@ fn six_axes_make_the_round_trip_through_the_bridge() {
     ok(&o);
     let s = json(&dir.join("U/summary.json"));
     assert_eq!(s["bridge"]["forwarded"], 1001, "{s}");
-    assert_eq!(s["bridge"]["fresh_commands"], 1001, "{s}");
+    assert_eq!(s["bridge"]["commands_sent"], 1001, "{s}");
+    // Every answer fresh, but the last one may be overtaken in the one-frame command buffer
+    // by the controller's Stopped frame (it ends on the end-of-run sample), which the bridge
+    // takes as the answer, as the plant does: then that one is held.
+    let fresh = s["bridge"]["fresh_commands"].as_u64().unwrap();
+    assert!(fresh == 1001 || fresh == 1000, "{s}");
     assert_eq!(s["bridge"]["ended"], "end_of_run");
     assert_eq!(s["driver"]["late_commands"], 0);
     for who in ["bridge", "driver"] {
@@ -641,7 +646,8 @@ fn the_decoders_survive_a_million_random_and_mutated_datagrams() {
         Malformed::BadAxisCount => 5,
     };
     let allocations = allocations_of(|| {
-        let mut buf = [0u8; 256];
+        // The longest datagram (a sensor one, 548 bytes) plus the 16 bytes kind 4 may add.
+        let mut buf = [0u8; SENSOR_LEN + 16];
         for i in 0..n {
             let kind = i % 5;
             let template: &[u8] = if i % 8 < 4 { &valid_s } else { &valid_c };
