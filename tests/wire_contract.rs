@@ -15,8 +15,8 @@ use ehactl::config::closed_loop::PlantConfig;
 use ehactl::ipc::services::{self, IpcConfig};
 use ehactl::model::p1::P1Rig;
 use ehactl::wire::{
-    CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION, NO_AXIS,
-    NO_SAMPLE, STATUS_SIMULATED, SensorFrame, StatusAxis, StatusFrame, TelemetryAxis,
+    CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION,
+    NO_AXIS, NO_SAMPLE, STATUS_SIMULATED, SensorFrame, StatusAxis, StatusFrame, TelemetryAxis,
     TelemetryFrame,
 };
 use serde_json::Value;
@@ -35,7 +35,10 @@ fn config(dir: &Path, extra: &str) -> PathBuf {
 /// `config/rig.toml` with `run.axes` = `axes`, plus `extra`, written into `dir`.
 fn config_axes(dir: &Path, extra: &str, axes: u32) -> PathBuf {
     let mut text = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
-    assert!(text.contains("\n[run]\n"), "config/rig.toml has a [run] table");
+    assert!(
+        text.contains("\n[run]\n"),
+        "config/rig.toml has a [run] table"
+    );
     text = text.replacen("\n[run]\n", &format!("\n[run]\naxes = {axes}\n"), 1);
     text.push('\n');
     text.push_str(extra);
@@ -303,7 +306,10 @@ fn a_lockstep_controller_keeps_the_documented_contract() {
         s.state == ControllerState::SafeHold as u32
             && s.fault_code == FaultCode::OperatorStop as u32
     });
-    assert_eq!(st.fault_axis, NO_AXIS, "an operator stop concerns the whole rig");
+    assert_eq!(
+        st.fault_axis, NO_AXIS,
+        "an operator stop concerns the whole rig"
+    );
     let held = p.run(1, 2)[0];
     assert_eq!(held.state(), Some(ControllerState::SafeHold));
     assert_eq!(
