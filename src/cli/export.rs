@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use super::CliError;
 use crate::record::export::ExportError;
 use crate::replay::export::ExportRunError;
+use crate::replay::source::SourceError;
 
 /// `ehactl export`.
 #[derive(clap::Args, Debug)]
@@ -41,6 +42,7 @@ pub fn export(a: &ExportArgs) -> Result<(), CliError> {
     )
     .map_err(|e| match e {
         ExportRunError::Export(ExportError::Config(e)) => CliError::BadConfig(e),
+        e @ ExportRunError::Source(SourceError::Layout { .. }) => CliError::BadData(e.to_string()),
         e => CliError::Runtime(Box::new(e)),
     })?;
     if let Some(t) = &done.truncated {

@@ -162,6 +162,21 @@ fn run_recording(a: &ReplayArgs) -> Result<(), CliError> {
             None => "",
         }
     );
+    if s.axis_count > 1 {
+        for a in &s.axes {
+            println!(
+                "  axis {} ({}): {} identical, {} different; max |du| {:.3e} V, RMS {:.3e} V; telemetry {} identical, {} different",
+                a.axis,
+                a.name,
+                a.commands_identical,
+                a.commands_different,
+                a.max_abs_du_v,
+                a.rms_du_v,
+                a.telemetry_identical,
+                a.telemetry_different
+            );
+        }
+    }
     for c in &s.param_changes {
         println!(
             "parameter change {} ({}) at sample {}: {}",

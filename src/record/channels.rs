@@ -31,8 +31,9 @@ use crate::wire::{
     CommandAxis, CommandFrame, ControlFrame, ControlRequest, ControllerState, FaultCode,
     JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME, JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN,
     JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_REQUESTS, JOURNAL_REQUESTS_OVERFLOW,
-    JOURNAL_STALE, JournalFrame, MAX_AXES, NO_SAMPLE, ParamLog, ParamSource, PlantAxis, PlantFrame,
-    RecorderState, SensorAxis, SensorFrame, StatusFrame, TelemetryAxis, TelemetryFrame,
+    JOURNAL_STALE, JournalFrame, MAX_AXES, NO_AXIS, NO_SAMPLE, ParamLog, ParamSource, PlantAxis,
+    PlantFrame, RecorderState, SensorAxis, SensorFrame, StatusAxis, StatusFrame, TelemetryAxis,
+    TelemetryFrame,
 };
 
 /// MCAP message encoding of every channel.
@@ -238,7 +239,8 @@ pub struct SensorMsg {
     pub seq: u64,
     /// Sample instant \[ns\].
     pub t_sample_ns: u64,
-    /// Every axis slot ([`MAX_AXES`]).
+    /// The axis slots the frame says it uses (`axis_count`, at most [`MAX_AXES`]; all of them
+    /// for a count above that): the core reads no other slot, so a replay needs no other.
     pub axes: Vec<SensorAxisMsg>,
 }
 
@@ -276,6 +278,10 @@ pub struct CommandMsg {
     pub fault_code: u32,
     /// Its name.
     pub fault_name: String,
+    /// The axis that caused the fault (0-based), `null` when the fault is the whole rig's
+    /// or there is none (the wire's `NO_AXIS`).
+    #[serde(default)]
+    pub fault_axis: Option<u32>,
     /// Valve command per axis in use \[V\].
     pub u_v: Vec<Num>,
 }
@@ -398,6 +404,43 @@ pub struct StatusMsg {
     /// Samples left in the ramp (or reference blend) of the last change.
     #[serde(default)]
     pub param_ramp_left: u64,
+    /// The axis that caused the fault (0-based), `null` when the fault is the whole rig's or
+    /// there is none.
+    #[serde(default)]
+    pub fault_axis: Option<u32>,
+    /// Per axis in use (`axis_count`): what each did since the previous status frame and
+    /// what it caused so far.
+    #[serde(default)]
+    pub axes: Vec<StatusAxisMsg>,
+}
+
+/// One axis of a [`StatusMsg`]: the fields of [`StatusAxis`], same names and units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StatusAxisMsg {
+    /// Largest `|y_ref − y|` of the frames since the previous status frame \[m\].
+    pub err_abs_max_m: Num,
+    /// The axis's last command \[V\].
+    pub u_v: Num,
+    /// Sensor frames refused for this axis's values so far.
+    pub refused: u32,
+    /// SafeHolds this axis caused so far.
+    pub faults: u32,
+}
+
+impl From<&StatusAxis> for StatusAxisMsg {
+    fn from(a: &StatusAxis) -> Self {
+        Self {
+            err_abs_max_m: Num(a.err_abs_max_m),
+            u_v: Num(a.u_v),
+            refused: a.refused,
+            faults: a.faults,
+        }
+    }
+}
+
+/// The wire's `fault_axis` as a message field: `None` for [`NO_AXIS`].
+pub fn axis_of(fault_axis: u32) -> Option<u32> {
+    (fault_axis != NO_AXIS).then_some(fault_axis)
 }
 
 /// The refusal classes of [`StatusMsg::rejections`], in order.
@@ -570,6 +613,15 @@ fn active(axis_count: u32) -> usize {
     (axis_count as usize).min(MAX_AXES)
 }
 
+/// The sensor slots a message keeps: those in use, or every slot when the count is not one
+/// a frame may have (0 or above [`MAX_AXES`]: a frame refused as layout keeps all it held).
+fn active_or_all(axis_count: u32) -> usize {
+    match axis_count as usize {
+        n @ 1..=MAX_AXES => n,
+        _ => MAX_AXES,
+    }
+}
+
 impl From<&JournalFrame> for CycleMsg {
     fn from(j: &JournalFrame) -> Self {
         let frame = j.has(JOURNAL_FRAME);
@@ -659,8 +711,7 @@ impl From<&SensorFrame> for SensorMsg {
             axis_count: f.axis_count,
             seq: f.seq,
             t_sample_ns: f.t_sample_ns,
-            axes: f
-                .axes
+            axes: f.axes[..active_or_all(f.axis_count)]
                 .iter()
                 .map(|a| SensorAxisMsg {
                     y_m: Num(a.y_m),
@@ -706,6 +757,7 @@ impl From<&CommandFrame> for CommandMsg {
             state_name: state_name(c.controller_state),
             fault_code: c.fault_code,
             fault_name: fault_name(c.fault_code),
+            fault_axis: axis_of(c.fault_axis),
             u_v: c.axes[..active(c.axis_count)]
                 .iter()
                 .map(|a| Num(a.u_v))
@@ -725,6 +777,7 @@ impl CommandMsg {
         c.t_command_ns = self.t_command_ns;
         c.controller_state = self.state;
         c.fault_code = self.fault_code;
+        c.fault_axis = self.fault_axis.unwrap_or(NO_AXIS);
         for (slot, u) in c.axes.iter_mut().zip(&self.u_v) {
             *slot = CommandAxis { u_v: u.0 };
         }
@@ -809,6 +862,11 @@ impl From<&StatusFrame> for StatusMsg {
             param_version: s.param_version,
             param_changes: s.param_changes,
             param_ramp_left: s.param_ramp_left,
+            fault_axis: axis_of(s.fault_axis),
+            axes: s.axes[..active(s.axis_count)]
+                .iter()
+                .map(StatusAxisMsg::from)
+                .collect(),
         }
     }
 }
@@ -907,7 +965,13 @@ fn sensor_schema() -> Value {
                 "t_sample_ns",
                 integer("sample instant, CLOCK_MONOTONIC [ns]"),
             ),
-            ("axes", array(axis, "every axis slot (4)")),
+            (
+                "axes",
+                array(
+                    axis,
+                    "the axis slots in use (axis_count; all 16 when the count is 0 or above 16)",
+                ),
+            ),
         ],
     );
     s.as_object_mut().map(|o| o.remove("$schema"));
@@ -931,6 +995,7 @@ fn command_schema() -> Value {
             ("state_name", string("the state's name")),
             ("fault_code", integer("fault code (0 in running)")),
             ("fault_name", string("the fault's name")),
+            ("fault_axis", axis_or_null("the axis that caused the fault")),
             (
                 "u_v",
                 array(
@@ -1080,6 +1145,23 @@ fn telemetry_schema() -> Value {
 
 fn status_schema() -> Value {
     let c = |d: &str| integer(d);
+    let mut axis = object(
+        "ehactl.StatusAxis",
+        "one axis in use",
+        &[
+            (
+                "err_abs_max_m",
+                measured("largest |y_ref - y| since the previous status frame [m]"),
+            ),
+            ("u_v", measured("the axis's last command [V]")),
+            (
+                "refused",
+                c("sensor frames refused for this axis's values so far"),
+            ),
+            ("faults", c("safe holds this axis caused so far")),
+        ],
+    );
+    axis.as_object_mut().map(|o| o.remove("$schema"));
     object(
         "ehactl.Status",
         "the controller's state and counters",
@@ -1142,8 +1224,19 @@ fn status_schema() -> Value {
                 "param_ramp_left",
                 c("samples left in the ramp or reference blend of the last change"),
             ),
+            ("fault_axis", axis_or_null("the axis that caused the fault")),
+            ("axes", array(axis, "per axis in use")),
         ],
     )
+}
+
+/// A 0-based axis index, or `null` (no axis: the whole rig's fault, or none).
+fn axis_or_null(d: &str) -> Value {
+    json!({
+        "type": ["integer", "null"],
+        "minimum": 0,
+        "description": format!("{d} (0-based); null when the fault concerns the whole rig or there is none"),
+    })
 }
 
 fn plant_schema() -> Value {

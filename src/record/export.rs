@@ -1,22 +1,27 @@
 //! Export: a run's merged trace made from its recording alone — the rows, columns and number
 //! formatting of the `trace.csv` that `ehactl demo` writes (the columns of `ehactl sim
-//! closed-loop`, variant `default`), and its tracking figures ([`Scorer`]).
+//! closed-loop`: variant `default` for one axis; with `run.axes` > 1 the 13 columns of every
+//! axis, named as `sim closed-loop` names them — `default_*` for axis 0, `axis{i}_*` for axis
+//! `i` ([`axis_name`]) — each block in the order of its columns), and its tracking figures
+//! ([`Scorer`], per axis).
 //!
-//! What goes into a row of sample `seq`:
+//! What goes into a row of sample `seq`, for each axis `i` of the run's `run.axes`:
 //!
-//! * `t_s` = `seq·T_s` (`run.sample_period_s` of the run's embedded config);
-//! * `y_m`: the plant's truth (`/ehactl/plant`) when the recording has it, else the measured
-//!   position of the cycle's sensor frame; with plant truth, a sample without it has no row
-//!   (as the demo's merge drops it);
-//! * the controller columns from the cycle's telemetry (`/ehactl/telemetry`, matched by
-//!   `sample_seq` and `t_command_ns`), `u_v` from the cycle's command; a cycle whose
-//!   pipelines did not run (refused frame, Armed, SafeHold) has only `u_v` and NaN elsewhere.
+//! * `t_s` = `seq·T_s` (`run.sample_period_s` of the run's embedded config), once;
+//! * `y_m`: the plant's truth of axis `i` (`/ehactl/plant`) when the recording has it, else
+//!   the measured position of axis `i` in the cycle's sensor frame; with plant truth, a sample
+//!   without it has no row (as the demo's merge drops it);
+//! * the controller columns from axis `i` of the cycle's telemetry (`/ehactl/telemetry`,
+//!   matched by `sample_seq` and `t_command_ns`), `u_v` from the cycle's command; a cycle
+//!   whose pipelines did not run (refused frame, Armed, SafeHold) has only `u_v` and NaN
+//!   elsewhere. An axis a message lacks is NaN.
 //!
 //! The exporter is fed message by message ([`Exporter::push`]) and holds only the samples of
 //! the last [`WINDOW_NS`] of log time (the three topics of one sample reach the recorder in
 //! any order, and a sample answered twice keeps its last answer, as the demo's merge does):
 //! a few thousand rows, whatever the recording's length. With plots the whole trace is kept
-//! for them (14 columns × 8 B per row: ~400 MB per hour at 1 kHz).
+//! for them (1 + 13 per axis columns × 8 B per row: ~400 MB per hour at 1 kHz for one axis,
+//! ~5 GB for 16).
 //!
 //! No clock, no file of its own: it writes to the [`std::io::Write`] it is given, and the
 //! plots into the folder [`Exporter::finish`] is given.
@@ -29,15 +34,21 @@ use serde::Serialize;
 
 use crate::config::closed_loop::ClosedLoopConfig;
 use crate::record::channels::{self, CycleMsg, PlantMsg, TelemetryMsg};
-use crate::sim::closed_loop::column_names;
+use crate::sim::closed_loop::{axis_name, column_names};
 use crate::sim::trace::Trace;
-use crate::wire::ControllerState;
+use crate::wire::{ControllerState, MAX_AXES};
 
 /// Log time a sample stays open for messages of its other topics \[ns\].
 pub const WINDOW_NS: u64 = 2_000_000_000;
 
-/// Columns of a merged row (`t_s` and the 13 of variant `default`).
+/// Columns of a merged row of one axis (`t_s` and the 13 of variant `default`).
 pub const MERGED_COLS: usize = 14;
+
+/// The names under which the axes of a run with `axes` axes appear in the trace (those of
+/// `ehactl sim closed-loop`: `default`, `axis1`, …).
+pub fn axis_names(axes: usize) -> Vec<String> {
+    (0..axes.max(1)).map(axis_name).collect()
+}
 
 /// Tracking and observer figures of a merged trace (the figures of `ehactl demo`'s
 /// `summary.json` `tracking`).
@@ -202,8 +213,12 @@ pub struct ExportSummary {
     pub answered_twice: u64,
     /// Frames with no row: with plant truth, no truth for their sample.
     pub frames_without_row: u64,
-    /// The demo's tracking figures of the rows.
+    /// Axes in the trace (the run's `run.axes`).
+    pub axes: usize,
+    /// The demo's tracking figures of the rows (axis 0).
     pub tracking: Tracking,
+    /// The same figures for every axis, in axis order (the first is `tracking`).
+    pub tracking_axes: Vec<Tracking>,
 }
 
 /// The time base and scoring of the run, from its config.
@@ -212,25 +227,38 @@ struct Run {
     sample_period_s: f64,
     transient_s: f64,
     duration_s: f64,
+    /// Axes of the trace.
+    axes: usize,
 }
 
-/// One cycle's answer, as the trace needs it.
+/// One cycle's answer, as the trace needs it (per axis: NaN where the message has none).
 #[derive(Clone, Copy, Debug)]
 struct Answer {
     t_command_ns: u64,
-    u_v: f64,
+    u_v: [f64; MAX_AXES],
     state: u32,
     fault: u32,
-    y_measured_m: f64,
+    y_measured_m: [f64; MAX_AXES],
 }
 
 /// What is known of one sample so far.
 #[derive(Clone, Debug, Default)]
 struct Sample {
     answer: Option<Answer>,
-    /// Controller columns of the telemetry frames of this sample, with their `t_command_ns`.
-    telemetry: Vec<(u64, [f64; 10])>,
-    plant_y_m: Option<f64>,
+    /// Controller columns of the telemetry frames of this sample, per axis in the frame, with
+    /// their `t_command_ns`.
+    telemetry: Vec<(u64, Vec<[f64; 10]>)>,
+    /// The plant's truth per axis in its message.
+    plant_y_m: Option<Vec<f64>>,
+}
+
+/// `values` in the first slots of a NaN array.
+fn per_axis(values: impl Iterator<Item = f64>) -> [f64; MAX_AXES] {
+    let mut a = [f64::NAN; MAX_AXES];
+    for (d, v) in a.iter_mut().zip(values) {
+        *d = v;
+    }
+    a
 }
 
 /// The streaming exporter: feed it the recording's messages in file order
@@ -244,8 +272,10 @@ pub struct Exporter<W: Write> {
     now_ns: u64,
     plant_seen: bool,
     last_fault: u32,
-    scorer: Option<Scorer>,
-    keep: Option<Trace>,
+    scorers: Vec<Scorer>,
+    keep: bool,
+    kept: Option<Trace>,
+    line: Vec<f64>,
     counts: [u64; channels::CHANNELS.len()],
     summary: ExportSummary,
 }
@@ -262,8 +292,10 @@ impl<W: Write> Exporter<W> {
             now_ns: 0,
             plant_seen: false,
             last_fault: 0,
-            scorer: None,
-            keep: keep_trace.then(|| Trace::new(column_names(&["default".to_string()]), 0)),
+            scorers: Vec::new(),
+            keep: keep_trace,
+            kept: None,
+            line: Vec::new(),
             counts: [0; channels::CHANNELS.len()],
             summary: ExportSummary::default(),
         }
@@ -284,11 +316,17 @@ impl<W: Write> Exporter<W> {
             crate::config::from_str(Path::new("config.toml (embedded)"), toml)
                 .map_err(|e| ExportError::Config(crate::config::LoadError::Invalid(e)))?;
         let r = &cfg.run;
-        self.run = Some(Run {
+        let run = Run {
             sample_period_s: r.sample_period_s,
             transient_s: r.transient_s.min(0.5 * r.duration_s),
             duration_s: r.duration_s,
-        });
+            axes: cfg.axes(),
+        };
+        self.scorers = vec![Scorer::new(run.transient_s); run.axes];
+        if self.keep {
+            self.kept = Some(Trace::new(column_names(&axis_names(run.axes)), 0));
+        }
+        self.run = Some(run);
         Ok(())
     }
 
@@ -324,10 +362,10 @@ impl<W: Write> Exporter<W> {
                     self.summary.frames += 1;
                     let a = Answer {
                         t_command_ns: c.t_command_ns,
-                        u_v: c.u_v.first().map_or(f64::NAN, |u| u.0),
+                        u_v: per_axis(c.u_v.iter().map(|u| u.0)),
                         state: c.state,
                         fault: c.fault_code,
-                        y_measured_m: s.axes.first().map_or(f64::NAN, |a| a.y_m.0),
+                        y_measured_m: per_axis(s.axes.iter().map(|a| a.y_m.0)),
                     };
                     let e = self.sample(s.seq, log_time_ns);
                     if e.answer.replace(a).is_some() {
@@ -338,19 +376,25 @@ impl<W: Write> Exporter<W> {
             channels::TELEMETRY => {
                 let m: TelemetryMsg = serde_json::from_slice(data).map_err(dec)?;
                 self.summary.telemetry += 1;
-                if let Some(a) = m.axes.first() {
-                    let cols = [
-                        a.ref_y_m.0,
-                        a.y_hat_m.0,
-                        a.u_v.0,
-                        a.s_m_s2.0,
-                        a.q_m_s3.0,
-                        a.phi_bl_m_s2.0,
-                        a.d_hat_m_s3.0,
-                        a.d_f_m_s3.0,
-                        a.x3_hat_m_s2.0,
-                        a.bias_filtered_v.0,
-                    ];
+                if !m.axes.is_empty() {
+                    let cols = m
+                        .axes
+                        .iter()
+                        .map(|a| {
+                            [
+                                a.ref_y_m.0,
+                                a.y_hat_m.0,
+                                a.u_v.0,
+                                a.s_m_s2.0,
+                                a.q_m_s3.0,
+                                a.phi_bl_m_s2.0,
+                                a.d_hat_m_s3.0,
+                                a.d_f_m_s3.0,
+                                a.x3_hat_m_s2.0,
+                                a.bias_filtered_v.0,
+                            ]
+                        })
+                        .collect();
                     let t = m.t_command_ns;
                     self.sample(m.sample_seq, log_time_ns)
                         .telemetry
@@ -361,8 +405,9 @@ impl<W: Write> Exporter<W> {
                 let m: PlantMsg = serde_json::from_slice(data).map_err(dec)?;
                 self.summary.plant += 1;
                 self.plant_seen = true;
-                if let Some(a) = m.axes.first() {
-                    self.sample(m.seq, log_time_ns).plant_y_m = Some(a.y_true_m.0);
+                if !m.axes.is_empty() {
+                    let y = m.axes.iter().map(|a| a.y_true_m.0).collect();
+                    self.sample(m.seq, log_time_ns).plant_y_m = Some(y);
                 }
             }
             _ => {}
@@ -405,8 +450,8 @@ impl<W: Write> Exporter<W> {
             self.last_fault = a.fault;
         }
         let y = if self.plant_seen {
-            match s.plant_y_m {
-                Some(y) => y,
+            match &s.plant_y_m {
+                Some(y) => per_axis(y.iter().copied()),
                 None => {
                     self.summary.frames_without_row += 1;
                     return Ok(());
@@ -416,18 +461,30 @@ impl<W: Write> Exporter<W> {
             a.y_measured_m
         };
         let running = f64::from(ControllerState::Running as u32);
-        let c: [f64; 13] = match s.telemetry.iter().find(|(t, _)| *t == a.t_command_ns) {
-            Some((_, t)) => [
-                seq as f64, t[0], t[1], a.u_v, t[3], t[4], t[5], t[6], t[7], t[8], t[9], running,
-                0.0,
-            ],
-            None => {
-                let nan = f64::NAN;
-                [
+        let tel = s
+            .telemetry
+            .iter()
+            .find(|(t, _)| *t == a.t_command_ns)
+            .map(|(_, axes)| axes);
+        let t_s = seq as f64 * run.sample_period_s;
+        let nan = f64::NAN;
+        self.line.clear();
+        self.line.push(t_s);
+        for i in 0..run.axes {
+            let u = a.u_v[i];
+            let c: [f64; 13] = match tel {
+                Some(axes) => {
+                    let t = axes.get(i).copied().unwrap_or([nan; 10]);
+                    [
+                        seq as f64, t[0], t[1], u, t[3], t[4], t[5], t[6], t[7], t[8], t[9],
+                        running, 0.0,
+                    ]
+                }
+                None => [
                     seq as f64,
                     nan,
                     nan,
-                    a.u_v,
+                    u,
                     nan,
                     nan,
                     nan,
@@ -437,27 +494,28 @@ impl<W: Write> Exporter<W> {
                     nan,
                     f64::from(a.state),
                     f64::from(self.last_fault),
-                ]
+                ],
+            };
+            let row = merged_row(t_s, y[i], &c);
+            self.line.extend_from_slice(&row[1..]);
+            if let Some(sc) = self.scorers.get_mut(i) {
+                sc.push(&row, c[11]);
             }
-        };
-        let row = merged_row(seq as f64 * run.sample_period_s, y, &c);
+        }
         if !self.header_written {
-            let names = column_names(&["default".to_string()]);
+            let names = column_names(&axis_names(run.axes));
             writeln!(self.out, "{}", names.join(","))?;
             self.header_written = true;
         }
-        for (i, v) in row.iter().enumerate() {
+        for (i, v) in self.line.iter().enumerate() {
             if i > 0 {
                 self.out.write_all(b",")?;
             }
             write!(self.out, "{v}")?;
         }
         self.out.write_all(b"\n")?;
-        self.scorer
-            .get_or_insert_with(|| Scorer::new(run.transient_s))
-            .push(&row, c[11]);
-        if let Some(t) = &mut self.keep {
-            t.push(&row);
+        if let Some(t) = &mut self.kept {
+            t.push(&self.line);
         }
         self.summary.rows += 1;
         Ok(())
@@ -468,17 +526,22 @@ impl<W: Write> Exporter<W> {
     pub fn finish(mut self, plots: Option<&Path>) -> Result<ExportSummary, ExportError> {
         let run = self.run.ok_or(ExportError::NoConfig)?;
         self.flush(true)?;
+        let names = axis_names(run.axes);
         if !self.header_written {
-            let names = column_names(&["default".to_string()]);
-            writeln!(self.out, "{}", names.join(","))?;
+            writeln!(self.out, "{}", column_names(&names).join(","))?;
         }
         self.out.flush()?;
-        self.summary.tracking = self
-            .scorer
-            .unwrap_or_else(|| Scorer::new(run.transient_s))
-            .finish(run.duration_s);
-        if let (Some(dir), Some(t)) = (plots, &self.keep) {
-            crate::sim::closed_loop::plot(t, &["default".to_string()], dir)?;
+        self.summary.axes = run.axes;
+        self.summary.tracking_axes = self
+            .scorers
+            .iter()
+            .map(|s| s.finish(run.duration_s))
+            .collect();
+        self.summary.tracking = self.summary.tracking_axes.first().copied().unwrap_or_else(|| {
+            Scorer::new(run.transient_s).finish(run.duration_s)
+        });
+        if let (Some(dir), Some(t)) = (plots, &self.kept) {
+            crate::sim::closed_loop::plot(t, &names, dir)?;
         }
         Ok(self.summary)
     }

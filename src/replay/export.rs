@@ -61,9 +61,10 @@ pub fn export_recording(
     let out = std::fs::File::create(csv).map_err(io(csv))?;
     let mut ex = Exporter::new(out, plots.is_some());
     let mut failed: Option<ExportError> = None;
+    let mut refused: Option<SourceError> = None;
     let mut seen = 0u64;
     let end = source::stream_recording(&files, |item| {
-        if failed.is_some() {
+        if failed.is_some() || refused.is_some() {
             return;
         }
         let r = match item {
@@ -79,6 +80,12 @@ pub fn export_recording(
                 ex.push(channel, log_time_ns, data)
             }
             Item::Metadata { name, entries } if name == source::RUN_METADATA => {
+                // Every file starts with it, before any message: a recording of another
+                // layout is refused before a row is written.
+                if let Err(e) = source::check_layout(entries) {
+                    refused = Some(e);
+                    return;
+                }
                 match source::CONFIG_KEYS.iter().find_map(|k| entries.get(*k)) {
                     Some(toml) => ex.set_config(toml),
                     None => Ok(()),
@@ -96,6 +103,9 @@ pub fn export_recording(
             failed = Some(e);
         }
     })?;
+    if let Some(e) = refused {
+        return Err(e.into());
+    }
     if let Some(e) = failed {
         return Err(e.into());
     }

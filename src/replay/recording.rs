@@ -26,6 +26,12 @@
 //!
 //! A gap in the journal's `seq` (frames the recorder lost) is reported; the replay goes on,
 //! and what follows it is counted apart (`*_after_gap`): the core missed what the frames held.
+//!
+//! Several axes (`run.axes` > 1): the core steps every axis, every axis's command and
+//! telemetry is compared, and an answer is identical only when every axis is (and its state,
+//! fault and fault axis). `summary.json` has the figures of each axis (`axes`), and
+//! `trace.csv` the columns of `ehactl sim closed-loop` for every axis (`default_*`, then
+//! `axis{i}_*`), then [`EXTRA_COLS`] of axis 0 and `axis{i}_`-prefixed ones of the others.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -43,16 +49,35 @@ use crate::record::channels::{
 };
 use crate::replay::source::{self, Recording, SourceError};
 use crate::safety::state::StateName;
+use crate::record::export::axis_names;
 use crate::sim::closed_loop::{column_names, plot};
 use crate::sim::trace::Trace;
 use crate::wire::{
     CommandFrame, ControllerState, JOURNAL_CONNECTED, JOURNAL_FINISHED, JOURNAL_FRAME,
     JOURNAL_INPUT_TIMEOUT, JOURNAL_OVERRAN, JOURNAL_OVERRUN_CHECKED, JOURNAL_PARAMS, JOURNAL_STALE,
-    JournalFrame, MAX_AXES, TelemetryFrame,
+    JournalFrame, MAX_AXES, NO_AXIS, TelemetryFrame,
 };
 
-/// Columns `trace.csv` has beyond those of `ehactl sim closed-loop` (variant `default`).
+/// Columns `trace.csv` has beyond those of `ehactl sim closed-loop` (variant `default`), for
+/// axis 0; axis `i` ≥ 1 has them again, prefixed `axis{i}_`.
 pub const EXTRA_COLS: [&str; 3] = ["u_recorded_v", "du_v", "d_y_hat_m"];
+
+/// The trace's columns for a run of `axes` axes: those of `ehactl sim closed-loop`, then
+/// [`EXTRA_COLS`] per axis (unprefixed for axis 0, as a one-axis trace has them).
+pub fn trace_columns(axes: usize) -> Vec<String> {
+    let names = axis_names(axes);
+    let mut cols = column_names(&names);
+    for (i, name) in names.iter().enumerate() {
+        cols.extend(EXTRA_COLS.iter().map(|c| {
+            if i == 0 {
+                (*c).to_string()
+            } else {
+                format!("{name}_{c}")
+            }
+        }));
+    }
+    cols
+}
 
 /// Why a replay could not run.
 #[derive(Debug, thiserror::Error)]
@@ -216,6 +241,36 @@ pub struct CommandDifference {
     pub fault_code: u32,
     /// The recorded fault code.
     pub fault_code_recorded: u32,
+    /// The replay's fault axis (`null`: none, or the whole rig's).
+    pub fault_axis: Option<u32>,
+    /// The recorded fault axis.
+    pub fault_axis_recorded: Option<u32>,
+}
+
+/// The figures of one axis of a replay.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct AxisReplay {
+    /// The axis (0-based).
+    pub axis: usize,
+    /// Its name in `trace.csv` (`default`, `axis1`, …).
+    pub name: String,
+    /// Answers whose command on this axis is the recorded one bit for bit.
+    pub commands_identical: u64,
+    /// Answers whose command on this axis differs.
+    pub commands_different: u64,
+    /// Largest `|u − u_recorded|` on this axis \[V\].
+    pub max_abs_du_v: f64,
+    /// RMS of `u − u_recorded` on this axis \[V\].
+    pub rms_du_v: f64,
+    /// Compared telemetry frames whose fields of this axis are all the recorded ones.
+    pub telemetry_identical: u64,
+    /// Compared telemetry frames where a field of this axis differs.
+    pub telemetry_different: u64,
+    /// RMS of the tracking error `y − y_d` of the replay's trace \[m\] (NaN-free rows).
+    pub rms_error_m: f64,
+    /// Sum and count behind `rms_du_v` and `rms_error_m`.
+    #[serde(skip)]
+    sums: (f64, u64, f64, u64),
 }
 
 /// The first telemetry value that differs from the recorded one.
@@ -284,6 +339,10 @@ pub struct ReplaySummary {
     pub truncated: Option<String>,
     /// The recorded parameter changes applied again, in order.
     pub param_changes: Vec<ReplayedChange>,
+    /// Axes replayed (the config's `run.axes`).
+    pub axis_count: usize,
+    /// The figures of every axis, in axis order.
+    pub axes: Vec<AxisReplay>,
 }
 
 /// A replay's result: the summary and the rows of `trace.csv`.
@@ -360,22 +419,26 @@ fn fields(a: &TelemetryAxisMsg) -> [f64; 21] {
     ]
 }
 
-/// The first differing (axis, field index, ours, recorded) of two telemetry frames.
-fn telemetry_difference(
+/// The first differing (field index, ours, recorded) of each axis of two telemetry frames,
+/// into `out` (`None` where the axis is identical); an axis count that differs makes every
+/// axis differ.
+fn telemetry_differences(
     ours: &TelemetryFrame,
     rec: &TelemetryMsg,
-) -> Option<(usize, usize, f64, f64)> {
+    out: &mut [Option<(usize, f64, f64)>],
+) {
     let n = (ours.axis_count as usize).min(MAX_AXES);
+    out.fill(None);
     if ours.axis_count != rec.axis_count || rec.axes.len() != n {
-        return Some((0, 0, f64::NAN, f64::NAN));
+        out.fill(Some((0, f64::NAN, f64::NAN)));
+        return;
     }
-    for (i, (a, b)) in ours.axes[..n].iter().zip(&rec.axes).enumerate() {
+    for ((a, b), d) in ours.axes[..n].iter().zip(&rec.axes).zip(out.iter_mut()) {
         let (fa, fb) = (fields(&TelemetryAxisMsg::from(a)), fields(b));
-        if let Some(k) = (0..fa.len()).find(|&k| !same(fa[k], fb[k])) {
-            return Some((i, k, fa[k], fb[k]));
-        }
+        *d = (0..fa.len())
+            .find(|&k| !same(fa[k], fb[k]))
+            .map(|k| (k, fa[k], fb[k]));
     }
-    None
 }
 
 /// Replay `rec` through a fresh core built from `cfg` (`base_dir` resolves the reference's
@@ -404,14 +467,25 @@ pub fn replay(
         by_answer.insert((t.sample_seq, t.t_command_ns), i);
     }
     let mut used = vec![false; telemetry.len()];
-    let truth: HashMap<u64, f64> = plant
+    let truth: HashMap<u64, Vec<f64>> = plant
         .iter()
-        .filter_map(|p| p.axes.first().map(|a| (p.seq, a.y_true_m.0)))
+        .map(|p| (p.seq, p.axes.iter().map(|a| a.y_true_m.0).collect()))
         .collect();
 
-    let mut cols = column_names(&["default".to_string()]);
-    cols.extend(EXTRA_COLS.iter().map(|c| (*c).to_string()));
-    let mut trace = Trace::new(cols, cycles.len());
+    let axes = cfg.axes();
+    let names = axis_names(axes);
+    let mut trace = Trace::new(trace_columns(axes), cycles.len());
+    let mut per_axis: Vec<AxisReplay> = names
+        .iter()
+        .enumerate()
+        .map(|(axis, name)| AxisReplay {
+            axis,
+            name: name.clone(),
+            ..AxisReplay::default()
+        })
+        .collect();
+    let mut tel_diff = vec![None; axes];
+    let mut row: Vec<f64> = Vec::with_capacity(trace_columns(axes).len());
     let mut s = ReplaySummary {
         config: if changed {
             String::new()
@@ -505,7 +579,8 @@ pub fn replay(
             let mut first_axis = None;
             for i in 0..na {
                 let (u, ur) = (cmd.axes[i].u_v, recorded.axes[i].u_v);
-                if !same(u, ur) {
+                let differs = !same(u, ur);
+                if differs {
                     first_axis.get_or_insert(i);
                 }
                 let du = u - ur;
@@ -514,11 +589,24 @@ pub fn replay(
                     n_du += 1;
                     s.max_abs_du_v = s.max_abs_du_v.max(du.abs());
                 }
+                if let Some(a) = per_axis.get_mut(i) {
+                    if differs {
+                        a.commands_different += 1;
+                    } else {
+                        a.commands_identical += 1;
+                    }
+                    if du.is_finite() {
+                        a.sums.0 += du * du;
+                        a.sums.1 += 1;
+                        a.max_abs_du_v = a.max_abs_du_v.max(du.abs());
+                    }
+                }
             }
             let identical = first_axis.is_none()
                 && cmd.axis_count == recorded.axis_count
                 && cmd.controller_state == recorded.controller_state
                 && cmd.fault_code == recorded.fault_code
+                && cmd.fault_axis == recorded.fault_axis
                 && cmd.sample_seq == recorded.sample_seq;
             if cmd.seq != recorded.seq {
                 s.command_seq_mismatches += 1;
@@ -545,6 +633,9 @@ pub fn replay(
                     state_recorded: state(recorded.controller_state),
                     fault_code: cmd.fault_code,
                     fault_code_recorded: recorded.fault_code,
+                    fault_axis: (cmd.fault_axis != NO_AXIS).then_some(cmd.fault_axis),
+                    fault_axis_recorded: (recorded.fault_axis != NO_AXIS)
+                        .then_some(recorded.fault_axis),
                 });
             }
 
@@ -558,9 +649,16 @@ pub fn replay(
             match (&ours_tel, rec_tel) {
                 (Some(o), Some(i)) => {
                     s.telemetry_compared += 1;
-                    match telemetry_difference(o, &telemetry[i]) {
+                    telemetry_differences(o, &telemetry[i], &mut tel_diff);
+                    for (a, d) in per_axis.iter_mut().zip(&tel_diff) {
+                        match d {
+                            None => a.telemetry_identical += 1,
+                            Some(_) => a.telemetry_different += 1,
+                        }
+                    }
+                    match tel_diff.iter().enumerate().find_map(|(a, d)| d.map(|d| (a, d))) {
                         None => s.telemetry_identical += 1,
-                        Some((axis, k, value, recorded)) => {
+                        Some((axis, (k, value, recorded))) => {
                             s.first_telemetry_difference
                                 .get_or_insert(TelemetryDifference {
                                     sample_seq: j.sensor.seq,
@@ -576,47 +674,58 @@ pub fn replay(
                 _ => {}
             }
 
-            // The trace row.
+            // The trace row: the sim's columns of every axis, then the extras of every axis.
             let nan = f64::NAN;
-            let y = truth
-                .get(&j.sensor.seq)
-                .copied()
-                .unwrap_or(j.sensor.axes[0].y_m);
-            let (u, ur) = (cmd.axes[0].u_v, recorded.axes[0].u_v);
-            let y_hat_rec = rec_tel.map_or(nan, |i| {
-                telemetry[i].axes.first().map_or(nan, |a| a.y_hat_m.0)
-            });
-            let mut row = match &ours_tel {
-                Some(tm) => {
-                    let a = &tm.axes[0];
-                    let r = a.ref_y_m;
-                    vec![
-                        j.sensor.seq as f64 * ts,
-                        r,
-                        y,
-                        a.y_hat_m,
-                        y - r,
-                        u,
-                        a.s_m_s2,
-                        a.q_m_s3,
-                        a.phi_bl_m_s2,
-                        a.d_hat_m_s3,
-                        a.d_f_m_s3,
-                        a.x3_hat_m_s2,
-                        a.bias_filtered_v,
-                        nan,
-                    ]
-                }
-                None => {
-                    let mut r = vec![nan; 14];
-                    r[0] = j.sensor.seq as f64 * ts;
-                    r[2] = y;
-                    r[5] = u;
-                    r
-                }
-            };
-            let y_hat = row[3];
-            row.extend([ur, u - ur, y_hat - y_hat_rec]);
+            let t_s = j.sensor.seq as f64 * ts;
+            let truth_y = truth.get(&j.sensor.seq);
+            row.clear();
+            row.push(t_s);
+            let mut extras = [[nan; 3]; MAX_AXES];
+            for (i, extra) in extras.iter_mut().enumerate().take(axes) {
+                let y = truth_y
+                    .and_then(|v| v.get(i).copied())
+                    .unwrap_or(j.sensor.axes[i].y_m);
+                let (u, ur) = (cmd.axes[i].u_v, recorded.axes[i].u_v);
+                let y_hat_rec = rec_tel.map_or(nan, |r| {
+                    telemetry[r].axes.get(i).map_or(nan, |a| a.y_hat_m.0)
+                });
+                let y_hat = match &ours_tel {
+                    Some(tm) => {
+                        let a = &tm.axes[i];
+                        let r = a.ref_y_m;
+                        row.extend([
+                            r,
+                            y,
+                            a.y_hat_m,
+                            y - r,
+                            u,
+                            a.s_m_s2,
+                            a.q_m_s3,
+                            a.phi_bl_m_s2,
+                            a.d_hat_m_s3,
+                            a.d_f_m_s3,
+                            a.x3_hat_m_s2,
+                            a.bias_filtered_v,
+                            nan,
+                        ]);
+                        let e = y - r;
+                        if e.is_finite() {
+                            per_axis[i].sums.2 += e * e;
+                            per_axis[i].sums.3 += 1;
+                        }
+                        a.y_hat_m
+                    }
+                    None => {
+                        row.extend([nan, y, nan, nan, u]);
+                        row.extend([nan; 8]);
+                        nan
+                    }
+                };
+                *extra = [ur, u - ur, y_hat - y_hat_rec];
+            }
+            for e in &extras[..axes] {
+                row.extend_from_slice(e);
+            }
             trace.push(&row);
         } else if has(JOURNAL_STALE) {
             if core.on_stale_cycle() {
@@ -635,6 +744,12 @@ pub fn replay(
     s.state.get_or_insert(core.state().into());
     s.telemetry_unmatched += used.iter().filter(|u| !**u).count() as u64;
     s.rms_du_v = (sq_du / n_du.max(1) as f64).sqrt();
+    for a in &mut per_axis {
+        a.rms_du_v = (a.sums.0 / a.sums.1.max(1) as f64).sqrt();
+        a.rms_error_m = (a.sums.2 / a.sums.3.max(1) as f64).sqrt();
+    }
+    s.axis_count = axes;
+    s.axes = per_axis;
     s.trace_rows = trace.len();
     if !changed {
         s.bit_identical = Some(
@@ -823,6 +938,6 @@ pub fn run_recording(args: &RecordingReplayArgs) -> Result<ReplaySummary, Record
         .map_err(io(&p))?;
     let p = args.out.join("summary.json");
     crate::telemetry::write_json(&p, &out.summary).map_err(io(&p))?;
-    plot(&out.trace, &["default".to_string()], &args.out)?;
+    plot(&out.trace, &axis_names(cfg.axes()), &args.out)?;
     Ok(out.summary)
 }

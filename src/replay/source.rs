@@ -24,6 +24,8 @@ pub const RUN_METADATA: &str = "ehactl.run";
 pub const CONFIG_KEYS: [&str; 2] = ["config_toml", "config.toml"];
 /// Name of the attachment with the run's config TOML (used when the metadata lacks it).
 pub const CONFIG_ATTACHMENT: &str = "config.toml";
+/// Key of the wire layout the recording's frames were made with, in [`RUN_METADATA`].
+pub const LAYOUT_KEY: &str = "layout_version";
 
 /// Why a recording could not be read (damage at the end of a file is not an error).
 #[derive(Debug, thiserror::Error)]
@@ -50,6 +52,31 @@ pub enum SourceError {
         /// What the reader said.
         message: String,
     },
+    /// The recording was made by a build of another wire layout: its frames have another
+    /// number of axis slots and other fields, which this build's core cannot be given.
+    #[error(
+        "the recording was made with wire layout {recorded} (metadata {RUN_METADATA}.{LAYOUT_KEY}); this ehactl reads layout {this} only ({max_axes} axis slots): replay or export it with an ehactl of layout {recorded}",
+        this = crate::wire::LAYOUT_VERSION,
+        max_axes = crate::wire::MAX_AXES
+    )]
+    Layout {
+        /// The layout the recording names.
+        recorded: String,
+    },
+}
+
+/// Refuse a recording whose [`RUN_METADATA`] names a wire layout other than this build's
+/// ([`SourceError::Layout`]); a record without the key (a recording written by hand or by a
+/// test) is taken as this build's.
+pub fn check_layout(run_metadata: &BTreeMap<String, String>) -> Result<(), SourceError> {
+    match run_metadata.get(LAYOUT_KEY) {
+        Some(v) if v.trim() != crate::wire::LAYOUT_VERSION.to_string() => {
+            Err(SourceError::Layout {
+                recorded: v.trim().to_owned(),
+            })
+        }
+        _ => Ok(()),
+    }
 }
 
 /// One recorded message of a known topic.
@@ -300,6 +327,9 @@ pub fn read_recording(paths: &[PathBuf]) -> Result<Recording, SourceError> {
             rec.attachments.insert(name.to_owned(), data.to_vec());
         }
     })?;
+    if let Some(m) = rec.metadata.get(RUN_METADATA) {
+        check_layout(m)?;
+    }
     for t in &mut rec.topics {
         // Stable: equal log times keep file order.
         t.sort_by_key(|m| m.log_time_ns);
