@@ -46,7 +46,14 @@ fn column(text: &str, name: &str) -> Vec<u64> {
         .position(|h| *h == name)
         .unwrap_or_else(|| panic!("no column {name} in {head:?}"));
     lines
-        .map(|l| l.split(',').nth(at).unwrap().parse::<f64>().unwrap().to_bits())
+        .map(|l| {
+            l.split(',')
+                .nth(at)
+                .unwrap()
+                .parse::<f64>()
+                .unwrap()
+                .to_bits()
+        })
         .collect()
 }
 
@@ -89,12 +96,21 @@ fn a_three_axis_lockstep_demo_is_recorded_exported_and_replayed_bit_for_bit() {
     let demo = std::fs::read_to_string(dir.join("D/trace.csv")).unwrap();
     let sim = std::fs::read_to_string(dir.join("S/trace.csv")).unwrap();
     let head = demo.lines().next().unwrap();
-    for c in ["t_s", "default_u_v", "axis1_u_v", "axis2_y_m", "axis2_d_true_m_s3"] {
+    for c in [
+        "t_s",
+        "default_u_v",
+        "axis1_u_v",
+        "axis2_y_m",
+        "axis2_d_true_m_s3",
+    ] {
         assert!(head.split(',').any(|h| h == c), "no {c}: {head}");
     }
     assert_eq!(head.split(',').count(), 1 + 3 * 13, "{head}");
     assert_eq!(demo.lines().count(), 2002, "header + 2001 samples");
-    assert!(demo == sim, "the demo's trace differs from the simulation's");
+    assert!(
+        demo == sim,
+        "the demo's trace differs from the simulation's"
+    );
     // The axes really are different rigs.
     assert_ne!(column(&demo, "default_y_m"), column(&demo, "axis2_y_m"));
 
@@ -139,7 +155,10 @@ fn a_three_axis_lockstep_demo_is_recorded_exported_and_replayed_bit_for_bit() {
         assert!(n == r, "{new} differs from {recorded}");
     }
     // Its per-axis commands are the demo's too.
-    assert_eq!(column(&replayed, "axis2_u_v")[..2000], column(&demo, "axis2_u_v")[..2000]);
+    assert_eq!(
+        column(&replayed, "axis2_u_v")[..2000],
+        column(&demo, "axis2_u_v")[..2000]
+    );
 }
 
 /// A recording whose `ehactl.run` metadata names wire layout 3 (four axis slots, no

@@ -142,7 +142,10 @@ mod tests {
             lines[5],
             "axis 4: err max 12.5000 mm, u -0.5000 V, refused 2, faults 1 <- fault"
         );
-        assert!(lines[1].starts_with("axis 0: err max 0.0000 mm"), "{lines:?}");
+        assert!(
+            lines[1].starts_with("axis 0: err max 0.0000 mm"),
+            "{lines:?}"
+        );
     }
 
     #[test]
@@ -156,8 +159,7 @@ mod tests {
 
     #[test]
     fn the_json_carries_the_axes_and_the_fault_axis() {
-        let v: serde_json::Value =
-            serde_json::from_str(&status_json("p", &faulted())).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&status_json("p", &faulted())).unwrap();
         assert_eq!(v["prefix"], "p");
         assert_eq!(v["fault_axis"], 4);
         assert_eq!(v["fault_name"], "position_limit");

@@ -1384,7 +1384,9 @@ mod tests {
         );
         assert!(k.sensor.axes[0].p_l_pa.is_nan());
         assert_eq!(k.sensor.axes[0].v_e_v, f64::NEG_INFINITY);
-        assert_eq!(k.sensor.axes[1].y_m.to_bits(), 1e-300f64.to_bits());
+        // Slot 1 is not in use (axis_count 1): the core never reads it, the message omits it.
+        assert_eq!(k.sensor.axes[1].y_m, 0.0);
+        assert_eq!(CycleMsg::from(&j).sensor.unwrap().axes.len(), 1);
         assert_eq!(
             k.command.axes[0].u_v.to_bits(),
             j.command.axes[0].u_v.to_bits()
@@ -1432,6 +1434,54 @@ mod tests {
                 .to_string()
                 .contains("version 4")
         );
+    }
+
+    /// A frame whose count no frame may have (refused as layout) keeps every slot it held.
+    #[test]
+    fn a_sensor_frame_with_a_count_out_of_range_keeps_every_slot() {
+        let mut j = journal();
+        for n in [0, MAX_AXES as u32 + 1] {
+            j.sensor.axis_count = n;
+            let m = CycleMsg::from(&j);
+            assert_eq!(m.sensor.as_ref().unwrap().axes.len(), MAX_AXES);
+            assert_eq!(
+                m.to_frame().sensor.axes[1].y_m.to_bits(),
+                1e-300f64.to_bits()
+            );
+        }
+    }
+
+    /// The fault axis of the command and the per-axis status survive JSON; no axis is null.
+    #[test]
+    fn the_fault_axis_and_the_status_axes_survive_json() {
+        let mut j = journal();
+        j.command.fault_axis = 5;
+        let text = serde_json::to_string(&CycleMsg::from(&j)).unwrap();
+        assert!(text.contains("\"fault_axis\":5"), "{text}");
+        let k = serde_json::from_str::<CycleMsg>(&text).unwrap().to_frame();
+        assert_eq!(k.command.fault_axis, 5);
+        j.command.fault_axis = NO_AXIS;
+        let text = serde_json::to_string(&CycleMsg::from(&j)).unwrap();
+        assert!(text.contains("\"fault_axis\":null"), "{text}");
+        let k = serde_json::from_str::<CycleMsg>(&text).unwrap().to_frame();
+        assert_eq!(k.command.fault_axis, NO_AXIS);
+
+        let mut s = StatusFrame::zeroed();
+        s.axis_count = 3;
+        s.fault_axis = 2;
+        s.axes[2] = StatusAxis {
+            err_abs_max_m: 0.25,
+            u_v: f64::NAN,
+            refused: 4,
+            faults: 1,
+        };
+        let m = StatusMsg::from(&s);
+        assert_eq!((m.fault_axis, m.axes.len()), (Some(2), 3));
+        let v = serde_json::to_value(&m).unwrap();
+        assert_eq!(v["axes"][2]["refused"], 4);
+        assert_eq!(v["axes"][2]["u_v"], "NaN");
+        let back: StatusMsg = serde_json::from_value(v).unwrap();
+        assert_eq!(back.axes[2].err_abs_max_m.0, 0.25);
     }
 
     #[test]

@@ -537,9 +537,12 @@ impl<W: Write> Exporter<W> {
             .iter()
             .map(|s| s.finish(run.duration_s))
             .collect();
-        self.summary.tracking = self.summary.tracking_axes.first().copied().unwrap_or_else(|| {
-            Scorer::new(run.transient_s).finish(run.duration_s)
-        });
+        self.summary.tracking = self
+            .summary
+            .tracking_axes
+            .first()
+            .copied()
+            .unwrap_or_else(|| Scorer::new(run.transient_s).finish(run.duration_s));
         if let (Some(dir), Some(t)) = (plots, &self.kept) {
             crate::sim::closed_loop::plot(t, &names, dir)?;
         }

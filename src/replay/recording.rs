@@ -47,9 +47,9 @@ use crate::process::controller::ControllerCore;
 use crate::record::channels::{
     self, CycleMsg, ParamsMsg, PlantMsg, TELEMETRY_FIELDS, TelemetryAxisMsg, TelemetryMsg,
 };
+use crate::record::export::axis_names;
 use crate::replay::source::{self, Recording, SourceError};
 use crate::safety::state::StateName;
-use crate::record::export::axis_names;
 use crate::sim::closed_loop::{column_names, plot};
 use crate::sim::trace::Trace;
 use crate::wire::{
@@ -656,7 +656,11 @@ pub fn replay(
                             Some(_) => a.telemetry_different += 1,
                         }
                     }
-                    match tel_diff.iter().enumerate().find_map(|(a, d)| d.map(|d| (a, d))) {
+                    match tel_diff
+                        .iter()
+                        .enumerate()
+                        .find_map(|(a, d)| d.map(|d| (a, d)))
+                    {
                         None => s.telemetry_identical += 1,
                         Some((axis, (k, value, recorded))) => {
                             s.first_telemetry_difference
