@@ -470,8 +470,7 @@ impl<W: Write> Exporter<W> {
         let nan = f64::NAN;
         self.line.clear();
         self.line.push(t_s);
-        for i in 0..run.axes {
-            let u = a.u_v[i];
+        for (i, (&u, &y_i)) in a.u_v.iter().zip(&y).enumerate().take(run.axes) {
             let c: [f64; 13] = match tel {
                 Some(axes) => {
                     let t = axes.get(i).copied().unwrap_or([nan; 10]);
@@ -496,7 +495,7 @@ impl<W: Write> Exporter<W> {
                     f64::from(self.last_fault),
                 ],
             };
-            let row = merged_row(t_s, y[i], &c);
+            let row = merged_row(t_s, y_i, &c);
             self.line.extend_from_slice(&row[1..]);
             if let Some(sc) = self.scorers.get_mut(i) {
                 sc.push(&row, c[11]);
