@@ -26,6 +26,8 @@ const PRESETS: &[&str] = &[
     "p1-tuned.toml",
     "p3-two-link.toml",
     "p3-single-link.toml",
+    // Last, so the presets above keep their seeds (and mutants).
+    "rig-6axis.toml",
 ];
 
 /// Mutants per class and preset.

@@ -7,6 +7,7 @@
 
 mod common;
 
+use ehactl::config::closed_loop::AXIS_PARAMS;
 use ehactl::config::params::{Dflt, path_matches};
 use ehactl::config::sections::{render_docs, sections};
 
@@ -16,7 +17,13 @@ fn presets() -> Vec<(&'static str, toml::Value, toml::Value)> {
     for name in ["p1-paper.toml", "p1-tuned.toml"] {
         out.push((name, toml::Value::try_from(common::preset(name)).unwrap()));
     }
-    for name in ["rig.toml", "rig-study.toml", "p2-paper.toml", "bridge.toml"] {
+    for name in [
+        "rig.toml",
+        "rig-study.toml",
+        "p2-paper.toml",
+        "bridge.toml",
+        "rig-6axis.toml",
+    ] {
         out.push((
             name,
             toml::Value::try_from(common::closed_loop(name)).unwrap(),
@@ -99,11 +106,22 @@ fn every_key_of_every_preset_is_declared() {
                 let Some((table, leaf)) = key.rsplit_once('.') else {
                     continue;
                 };
-                let declared = all.iter().any(|s| {
-                    s.paths.iter().any(|p| path_matches(p, table))
-                        && s.params.iter().any(|p| p.key == leaf)
+                let declared_in = |table: &str| {
+                    all.iter().any(|s| {
+                        s.paths.iter().any(|p| path_matches(p, table))
+                            && s.params.iter().any(|p| p.key == leaf)
+                    })
+                };
+                // An `[[axis]]` table's keys are those of the shared section it names
+                // (`axis.plant.actuator.mass_kg` is `plant.actuator.mass_kg`).
+                let in_axis = table.strip_prefix("axis.").is_some_and(|t| {
+                    let section = t.split('.').next().unwrap_or(t);
+                    AXIS_PARAMS.iter().any(|p| p.key == section) && declared_in(t)
                 });
-                assert!(declared, "{name}: `{key}` is not declared");
+                assert!(
+                    declared_in(table) || in_axis,
+                    "{name}: `{key}` is not declared"
+                );
             }
         }
     }
