@@ -31,10 +31,20 @@ fn exe() -> &'static str {
 
 /// `config/rig.toml` plus `extra` TOML, written into `dir`.
 fn config(dir: &Path, extra: &str) -> PathBuf {
-    let mut text = std::fs::read_to_string(common::root().join("config/rig.toml")).unwrap();
+    config_on(dir, RIG, extra)
+}
+
+/// One axis: `config/rig.toml`.
+const RIG: &str = "rig.toml";
+/// Six axes of different payloads in one loop: `config/rig-6axis.toml`.
+const SIX: &str = "rig-6axis.toml";
+
+/// `config/<preset>` plus `extra` TOML, written into `dir`.
+fn config_on(dir: &Path, preset: &str, extra: &str) -> PathBuf {
+    let mut text = std::fs::read_to_string(common::root().join("config").join(preset)).unwrap();
     text.push('\n');
     text.push_str(extra);
-    let p = dir.join("rig.toml");
+    let p = dir.join(preset);
     std::fs::write(&p, text).unwrap();
     p
 }
@@ -117,8 +127,19 @@ impl Run {
 }
 
 fn demo(name: &str, mode: &str, duration: &str, extra: &str, faults: &[&str]) -> Run {
+    demo_on(RIG, name, mode, duration, extra, faults)
+}
+
+fn demo_on(
+    preset: &str,
+    name: &str,
+    mode: &str,
+    duration: &str,
+    extra: &str,
+    faults: &[&str],
+) -> Run {
     let dir = common::scratch(&format!("faults-{name}"));
-    let cfg = config(&dir, extra);
+    let cfg = config_on(&dir, preset, extra);
     let mut args = vec![
         "demo",
         "--mode",
@@ -165,6 +186,32 @@ fn demo(name: &str, mode: &str, duration: &str, extra: &str, faults: &[&str]) ->
 
 fn lockstep(name: &str, extra: &str, faults: &[&str]) -> Run {
     demo(name, "lockstep", "1.5s", extra, faults)
+}
+
+/// [`lockstep`] on the six-axis preset.
+fn lockstep6(name: &str, extra: &str, faults: &[&str]) -> Run {
+    demo_on(
+        SIX,
+        &format!("six-{name}"),
+        "lockstep",
+        "1.5s",
+        extra,
+        faults,
+    )
+}
+
+/// A `[[faults]]` table: `kind` at `at_s` for `frames` frames on `axis`.
+fn fault_on(kind: &str, at_s: f64, frames: u64, axis: u32) -> String {
+    format!("[[faults]]\nkind = \"{kind}\"\nat_s = {at_s}\nframes = {frames}\naxis = {axis}\n")
+}
+
+/// `[[safety.limits]]` for six axes: the defaults on axes 0–4, `axis5` (TOML keys) on axis 5.
+fn limits_on_axis_5(axis5: &str) -> String {
+    let mut t = "[[safety.limits]]\n".repeat(5);
+    t.push_str("[[safety.limits]]\n");
+    t.push_str(axis5);
+    t.push('\n');
+    t
 }
 
 // ---- item 3: input validation, one class each (lockstep: exact to the cycle) ---------------
@@ -250,6 +297,53 @@ fn a_wrong_layout_version_is_refused() {
 fn a_reading_the_driver_flags_invalid_is_refused() {
     let run = lockstep("flag", "", &["flag@0.5s:5"]);
     assert_eq!(run.rejections("flagged"), 5);
+    assert_trips_on_fifth(&run, 500);
+}
+
+// ---- item 3 with six axes (config/rig-6axis.toml): a refusal for one axis's values is the
+// whole frame's; the 5th in a row takes every axis to SafeHold ---------------------------------
+
+#[test]
+fn six_axes_a_nan_burst_on_axis_5_trips_the_whole_rig_after_trip_after_frames() {
+    let run = lockstep6("nan", &fault_on("nan", 0.5, 10, 5), &[]);
+    assert_eq!(run.rejections("non_finite"), 10);
+    // Axis 0 is healthy: its commands show the whole rig held (the safe command from the trip).
+    assert_trips_on_fifth(&run, 500);
+    let plant = csv(&run.dir.join("plant/plant_trace.csv"));
+    assert!(
+        plant.iter().filter(|r| r[0] > 505.0).all(|r| r[3] == 0.0),
+        "axis 0 gets its safe command once the rig holds"
+    );
+}
+
+#[test]
+fn six_axes_an_infinite_pressure_on_axis_0_and_a_flagged_axis_3_are_refused() {
+    let run = lockstep6("inf", "", &["inf@0.5s:5"]);
+    assert_eq!(run.rejections("non_finite"), 5);
+    assert_trips_on_fifth(&run, 500);
+    let run = lockstep6("flag", &fault_on("flag", 0.5, 5, 3), &[]);
+    assert_eq!(run.rejections("flagged"), 5);
+    assert_trips_on_fifth(&run, 500);
+}
+
+#[test]
+fn six_axes_a_single_spike_on_axis_2_is_refused_without_tripping() {
+    let run = lockstep6("spike", &fault_on("spike", 0.5, 1, 2), &[]);
+    assert_eq!(run.rejections("out_of_range"), 1);
+    assert_eq!(run.first_hold(), None);
+    // The whole frame is refused: axis 0's row of it holds the previous command too.
+    let rows = csv(&run.dir.join("controller/controller_trace.csv"));
+    let i = rows.iter().position(|r| r[0] == 500.0).unwrap();
+    assert!(rows[i][1].is_nan(), "{:?}", rows[i]);
+    assert_eq!(rows[i][3], rows[i - 1][3], "the previous command is held");
+    assert_eq!(rows[i][11], 2.0, "still Running");
+    run.assert_commands_safe(10.0);
+}
+
+#[test]
+fn six_axes_a_wrong_layout_version_is_refused() {
+    let run = lockstep6("layout", "", &["layout@0.5s:5"]);
+    assert_eq!(run.rejections("layout"), 5);
     assert_trips_on_fifth(&run, 500);
 }
 
@@ -383,6 +477,125 @@ fn injected_overruns_are_skipped_and_counted_and_trip_after_overrun_trip_after()
     assert!(c["counters"]["overruns"].as_u64().unwrap() >= 10, "{c}");
     assert_eq!(run.first_hold().map(|h| h.0), Some("overruns".to_string()));
     run.assert_commands_safe(10.0);
+}
+
+/// A sensor frozen on one axis of six must trip like a frozen sensor of one axis. Today the
+/// validator counts a frame as frozen only when every channel of every axis repeats
+/// (src/safety/validate.rs, `Validator::frozen`), so axis 4 frozen among five live axes is
+/// never refused; its controller then drives it against the limit (SafeHold(position_limit)
+/// at sample 900 instead of SafeHold(sensor_invalid) at 604). The fix: a run count per axis.
+#[test]
+#[ignore = "foundation: a frozen sensor on one axis of several is not detected (see doc)"]
+fn six_axes_a_frozen_sensor_on_axis_4_trips() {
+    let run = lockstep6("freeze", &fault_on("freeze", 0.5, 400, 4), &[]);
+    assert_eq!(
+        run.first_hold(),
+        Some(("sensor_invalid".to_string(), 604)),
+        "{:?}",
+        run.transitions()
+    );
+    assert!(run.rejections("frozen") >= 5);
+    run.assert_commands_safe(10.0);
+}
+
+#[test]
+fn six_axes_position_pressure_and_command_limits_of_axis_5_trip_safe_hold() {
+    // Every axis follows the same 0 → 50 mm move; only axis 5's limit is in the way.
+    let run = lockstep6("pos", &limits_on_axis_5("y_max_m = 0.03"), &[]);
+    let (fault, seq) = run.first_hold().unwrap();
+    assert_eq!(fault, "position_limit");
+    let plant = csv(&run.dir.join("plant/plant_trace.csv"));
+    let y0_at = |k: u64| plant.iter().find(|r| r[0] == k as f64).unwrap()[2];
+    assert!(
+        (0.025..0.035).contains(&y0_at(seq)),
+        "axis 0, on the same reference, is near 30 mm too: {}",
+        y0_at(seq)
+    );
+    assert!(
+        plant
+            .iter()
+            .filter(|r| r[0] > seq as f64 + 1.0)
+            .all(|r| r[3] == 0.0),
+        "axis 0 gets its safe command once axis 5 tripped"
+    );
+    run.assert_commands_safe(10.0);
+
+    let run = lockstep6("pressure", &limits_on_axis_5("p_l_abs_max_pa = 5e5"), &[]);
+    assert_eq!(run.first_hold().unwrap().0, "pressure_limit");
+    run.assert_commands_safe(10.0);
+
+    let run = lockstep6("command", &limits_on_axis_5("u_abs_max_v = 0.5"), &[]);
+    assert_eq!(run.first_hold().unwrap().0, "command_limit");
+    run.assert_commands_safe(10.0);
+}
+
+/// The whole story with real processes (plant and controller started by hand, in lockstep so
+/// the sample of the fault is exact and no overrun can come first): a NaN burst on axis 5 of 6
+/// takes the whole rig to SafeHold, every axis gets its safe command, and the status frame
+/// the controller publishes names axis 5 as the cause and counts the refusals and the fault
+/// against axis 5 alone (axes 0–4 are not blamed).
+#[test]
+fn six_axes_a_fault_on_axis_5_is_named_in_the_status_frame_and_no_other_axis_is_blamed() {
+    let dir = common::scratch("faults-six-status");
+    let cfg = config_on(&dir, SIX, &fault_on("nan", 0.5, 10, 5));
+    let prefix = format!("ehactl-six-{}", std::process::id());
+    // Long enough to read the status while the rig holds (lockstep runs faster than real time).
+    let args = |what: &str, out: &str| -> Vec<String> {
+        let mut a = process(what, &prefix, &cfg, "20s", out);
+        a[2] = "lockstep".into();
+        a
+    };
+    let mut ctl = start(&args("controller", "c"), &dir, "c.log");
+    let mut plant = start(&args("plant", "p"), &dir, "p.log");
+    let text = await_state(&prefix, "SafeHold", &dir);
+    assert!(text.contains("fault sensor_invalid"), "{text}");
+    // The status frame itself, read as `ehactl status` reads it; once the burst is over
+    // (10 frames from 0.5 s) its counts are final.
+    let (loaded, _) =
+        ehactl::config::load::<ehactl::config::closed_loop::ClosedLoopConfig>(&cfg).unwrap();
+    let mut ipc = loaded.ipc.clone();
+    ipc.prefix = prefix.clone();
+    let start_t = Instant::now();
+    let s = loop {
+        let s = ehactl::process::operator::read_status(&ipc, Duration::from_secs(2)).unwrap();
+        if s.axes[5].refused >= 10 || start_t.elapsed() > Duration::from_secs(10) {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // An interrupted run ends cleanly and writes its summaries (docs/reliability.md).
+    plant.sigterm();
+    ctl.sigterm();
+    assert_eq!(s.state, ehactl::wire::ControllerState::SafeHold as u32);
+    assert_eq!(s.fault_code, ehactl::wire::FaultCode::SensorInvalid as u32);
+    assert_eq!((s.axis_count, s.fault_axis), (6, 5), "{s:?}");
+    for i in 0..6 {
+        let want = if i == 5 { (10, 1) } else { (0, 0) };
+        assert_eq!(
+            (s.axes[i].refused, s.axes[i].faults),
+            want,
+            "axis {i}: {:?}",
+            s.axes[i]
+        );
+        assert_eq!(s.axes[i].u_v, 0.0, "axis {i} on its safe command");
+    }
+    assert!(
+        s.axes[6..]
+            .iter()
+            .all(|a| *a == ehactl::wire::StatusAxis::ZERO)
+    );
+    let c = json(&dir.join("c/controller_summary.json"));
+    let hold = c["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["to"] == "safe_hold")
+        .cloned()
+        .unwrap_or_else(|| panic!("{c}"));
+    assert_eq!(hold["fault"], "sensor_invalid", "{c}");
+    assert_eq!(c["commands_out_of_limits"], 0, "{c}");
+    let p = json(&dir.join("p/plant_summary.json"));
+    assert_eq!(p["bad_commands"], 0, "{p}");
 }
 
 // ---- item 5: kills and restarts, and the operator's stop and re-arm -------------------------
