@@ -697,3 +697,155 @@ fn bad_values_anywhere_are_refused_by_check_config_and_every_command() {
         }
     }
 }
+
+/// `config/rig-6axis.toml` broken in its `[[axis]]` tables, `run.axes` or a fault's axis is
+/// refused by `check-config`, `sim closed-loop` and `controller` alike: exit 78, `file:line:`
+/// of the offending key and its name — `axis[i].<key>` for a key an axis table sets — and
+/// nothing written.
+#[test]
+fn bad_axis_tables_are_refused_naming_axis_i_and_the_key() {
+    let six = std::fs::read_to_string(common::root().join("config/rig-6axis.toml")).unwrap();
+    // (name, text replaced ("" = append), its replacement, the n-th line (0-based) holding
+    // the needle, the needle, the key)
+    let cases = [
+        (
+            "axis-value",
+            "mass_kg = 550.0",
+            "mass_kg = -550.0",
+            0,
+            "mass_kg = -550.0",
+            "`axis[2].plant.actuator.mass_kg`",
+        ),
+        (
+            "axis-type",
+            "c0_per_s2 = 7.576e4",
+            "c0_per_s2 = \"stiff\"",
+            0,
+            "c0_per_s2 = \"stiff\"",
+            // Named at its table for now: see `AT_TABLE` below.
+            "`axis[3].controller.surface",
+        ),
+        (
+            "axis-unknown-key",
+            "mass_kg = 780.0",
+            "mass_kg = 780.0\nmas_kg = 1.0",
+            0,
+            "mas_kg = 1.0",
+            "`axis[4].plant",
+        ),
+        (
+            "axis-unknown-section",
+            "[axis.plant.actuator]\nmass_kg = 300.0",
+            "[axis.reference]\nkind = \"sine\"\n[axis.plant.actuator]\nmass_kg = 300.0",
+            0,
+            "[axis.reference]",
+            "`axis[1].reference`",
+        ),
+        (
+            "axis-kind",
+            "[axis.plant.actuator]\nmass_kg = 900.0",
+            "[axis.plant]\nkind = \"p2\"\n[axis.plant.actuator]\nmass_kg = 900.0",
+            0,
+            "kind = \"p2\"",
+            "`axis[5].plant.kind`",
+        ),
+        (
+            "axis-observer",
+            "[axis.observer.common.model]\nmass_kg = 660.0",
+            "[axis.observer.common.model]\nmass_kg = 660.0\n[axis.observer.y]\nm0 = -1.0",
+            0,
+            "m0 = -1.0",
+            "`axis[3].observer.y.m0`",
+        ),
+        (
+            "more-tables-than-axes",
+            "axes = 6",
+            "axes = 5",
+            5,
+            "[[axis]]",
+            "`axis[5]`",
+        ),
+        (
+            "axes-too-many",
+            "axes = 6",
+            "axes = 17",
+            0,
+            "axes = 17",
+            "`run.axes`",
+        ),
+        (
+            "axes-zero",
+            "axes = 6",
+            "axes = 0",
+            0,
+            "axes = 0",
+            "`run.axes`",
+        ),
+        (
+            "fault-axis",
+            "",
+            "[[faults]]\nkind = \"nan\"\nat_s = 1.0\naxis = 6\n",
+            0,
+            "axis = 6",
+            "`faults[0].axis`",
+        ),
+    ];
+    // A wrong type inside a tagged table (`controller.surface`, `plant`) or an unknown key in
+    // one is named by the table of the [[axis]] table that holds it, at that table's header:
+    // the merged table the axis's config is read from has no positions, and serde reads a
+    // tagged table as a whole (the shared sections are named at the key itself,
+    // tests/config_corpus.rs). Accepted here: the table's name and any line from its header to
+    // the key.
+    const AT_TABLE: &[&str] = &["axis-type", "axis-unknown-key"];
+    for (name, from, to, nth, needle, key) in cases {
+        let text = if from.is_empty() {
+            format!("{six}\n{to}")
+        } else {
+            assert!(six.contains(from), "{name}: `{from}` not in rig-6axis.toml");
+            six.replacen(from, to, 1)
+        };
+        let line = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| l.starts_with(needle))
+            .nth(nth)
+            .unwrap_or_else(|| panic!("{name}: no {needle}"))
+            .0
+            + 1;
+        let lines: Vec<usize> = if AT_TABLE.contains(&name) {
+            let header = text.lines().take(line).collect::<Vec<_>>();
+            let h = header.iter().rposition(|l| l.starts_with('[')).unwrap() + 1;
+            (h..=line).collect()
+        } else {
+            vec![line]
+        };
+        let dir = common::scratch(&format!("cli-bad-axis-{name}"));
+        let file = dir.join("six.toml");
+        std::fs::write(&file, &text).unwrap();
+        let f = file.to_str().unwrap();
+        let prefix = format!("ehactl-bad-axis-{name}-{}", std::process::id());
+        for args in [
+            vec!["check-config", f],
+            vec!["sim", "closed-loop", "--config", f, "--out", "out"],
+            vec![
+                "controller",
+                "--config",
+                f,
+                "--prefix",
+                &prefix,
+                "--out",
+                "out",
+            ],
+        ] {
+            let o = ehactl(&args, &dir);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(78), "{name} {args:?}: {err}");
+            assert!(
+                lines.iter().any(|l| err.contains(&format!("{f}:{l}:"))),
+                "{name} {args:?}: not at line {lines:?}: {err}"
+            );
+            assert!(err.contains(key), "{name} {args:?}: no {key} in {err}");
+            assert!(!dir.join("out").exists(), "{name} {args:?}: wrote outputs");
+        }
+    }
+}
