@@ -28,6 +28,7 @@ const PRESETS: &[&str] = &[
     "p3-single-link.toml",
     // Last, so the presets above keep their seeds (and mutants).
     "rig-6axis.toml",
+    "rig-4khz.toml",
 ];
 
 /// Mutants per class and preset.

@@ -23,6 +23,7 @@ fn presets() -> Vec<(&'static str, toml::Value, toml::Value)> {
         "p2-paper.toml",
         "bridge.toml",
         "rig-6axis.toml",
+        "rig-4khz.toml",
     ] {
         out.push((
             name,

@@ -73,7 +73,8 @@ fn the_plant_publishes_sample_k_and_flags_the_last_one() {
 #[test]
 fn the_plant_applies_the_command_zero_order_held_as_the_simulation_steps_the_rig() {
     let (s, mut core) = plant(Mode::Timer, 100);
-    let mut reference = P1Rig::new(s.rig, s.sample_period_s, s.seed);
+    let (rig, seed) = s.rigs[0];
+    let mut reference = P1Rig::new(rig, s.sample_period_s, seed);
     let u = [0.5, -0.25, 1.0];
     for (k, &u_v) in u.iter().enumerate() {
         let k = k as u64;
