@@ -307,6 +307,8 @@ fn a_reading_the_driver_flags_invalid_is_refused() {
 fn six_axes_a_nan_burst_on_axis_5_trips_the_whole_rig_after_trip_after_frames() {
     let run = lockstep6("nan", &fault_on("nan", 0.5, 10, 5), &[]);
     assert_eq!(run.rejections("non_finite"), 10);
+    assert_eq!(run.controller()["axes"], 6, "{}", run.s);
+    assert_eq!(run.controller()["fault_axis"], 5, "{}", run.s);
     // Axis 0 is healthy: its commands show the whole rig held (the safe command from the trip).
     assert_trips_on_fifth(&run, 500);
     let plant = csv(&run.dir.join("plant/plant_trace.csv"));
@@ -321,9 +323,11 @@ fn six_axes_an_infinite_pressure_on_axis_0_and_a_flagged_axis_3_are_refused() {
     let run = lockstep6("inf", "", &["inf@0.5s:5"]);
     assert_eq!(run.rejections("non_finite"), 5);
     assert_trips_on_fifth(&run, 500);
+    assert_eq!(run.controller()["fault_axis"], 0, "{}", run.s);
     let run = lockstep6("flag", &fault_on("flag", 0.5, 5, 3), &[]);
     assert_eq!(run.rejections("flagged"), 5);
     assert_trips_on_fifth(&run, 500);
+    assert_eq!(run.controller()["fault_axis"], 3, "{}", run.s);
 }
 
 #[test]
@@ -345,6 +349,11 @@ fn six_axes_a_wrong_layout_version_is_refused() {
     let run = lockstep6("layout", "", &["layout@0.5s:5"]);
     assert_eq!(run.rejections("layout"), 5);
     assert_trips_on_fifth(&run, 500);
+    assert!(
+        run.controller()["fault_axis"].is_null(),
+        "a wrong layout is no axis's: {}",
+        run.s
+    );
 }
 
 // ---- item 4: the other injected faults ------------------------------------------------------
@@ -518,14 +527,17 @@ fn six_axes_position_pressure_and_command_limits_of_axis_5_trip_safe_hold() {
             .all(|r| r[3] == 0.0),
         "axis 0 gets its safe command once axis 5 tripped"
     );
+    assert_eq!(run.controller()["fault_axis"], 5, "{}", run.s);
     run.assert_commands_safe(10.0);
 
     let run = lockstep6("pressure", &limits_on_axis_5("p_l_abs_max_pa = 5e5"), &[]);
     assert_eq!(run.first_hold().unwrap().0, "pressure_limit");
+    assert_eq!(run.controller()["fault_axis"], 5, "{}", run.s);
     run.assert_commands_safe(10.0);
 
     let run = lockstep6("command", &limits_on_axis_5("u_abs_max_v = 0.5"), &[]);
     assert_eq!(run.first_hold().unwrap().0, "command_limit");
+    assert_eq!(run.controller()["fault_axis"], 5, "{}", run.s);
     run.assert_commands_safe(10.0);
 }
 
@@ -593,6 +605,7 @@ fn six_axes_a_fault_on_axis_5_is_named_in_the_status_frame_and_no_other_axis_is_
         .cloned()
         .unwrap_or_else(|| panic!("{c}"));
     assert_eq!(hold["fault"], "sensor_invalid", "{c}");
+    assert_eq!(c["fault_axis"], 5, "{c}");
     assert_eq!(c["commands_out_of_limits"], 0, "{c}");
     let p = json(&dir.join("p/plant_summary.json"));
     assert_eq!(p["bad_commands"], 0, "{p}");
