@@ -81,7 +81,7 @@ fn the_plant_applies_the_command_zero_order_held_as_the_simulation_steps_the_rig
         core.sample(k, k * MS);
         let z = reference.measure();
         assert_eq!(core.frame().axes[0].y_m, z.y_m, "same noise, same order");
-        assert_eq!(core.y_true_m(), reference.state()[0]);
+        assert_eq!(core.y_true_m(0), reference.state()[0]);
         assert_eq!(
             core.offer(&command(k, ControllerState::Running, u_v), k * MS + 1),
             Offered::Fresh
@@ -102,7 +102,7 @@ fn the_plant_applies_the_command_zero_order_held_as_the_simulation_steps_the_rig
     reference.step(1.0);
     core.sample(4, 4 * MS);
     reference.measure();
-    assert_eq!(core.y_true_m(), reference.state()[0]);
+    assert_eq!(core.y_true_m(0), reference.state()[0]);
     assert_eq!(core.counts().late, 1);
 }
 
@@ -128,7 +128,7 @@ fn the_plant_ignores_announcements_and_other_samples_while_waiting_for_its_answe
         core.offer(&command(NO_SAMPLE, ControllerState::Stopped, 2.0), 2),
         Offered::Safe
     );
-    assert_eq!(core.u_applied_v(), 0.0);
+    assert_eq!(core.u_applied_v(0), 0.0);
 }
 
 #[test]
