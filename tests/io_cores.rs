@@ -73,14 +73,15 @@ fn the_plant_publishes_sample_k_and_flags_the_last_one() {
 #[test]
 fn the_plant_applies_the_command_zero_order_held_as_the_simulation_steps_the_rig() {
     let (s, mut core) = plant(Mode::Timer, 100);
-    let mut reference = P1Rig::new(s.rig, s.sample_period_s, s.seed);
+    let (rig, seed) = s.rigs[0];
+    let mut reference = P1Rig::new(rig, s.sample_period_s, seed);
     let u = [0.5, -0.25, 1.0];
     for (k, &u_v) in u.iter().enumerate() {
         let k = k as u64;
         core.sample(k, k * MS);
         let z = reference.measure();
         assert_eq!(core.frame().axes[0].y_m, z.y_m, "same noise, same order");
-        assert_eq!(core.y_true_m(), reference.state()[0]);
+        assert_eq!(core.y_true_m(0), reference.state()[0]);
         assert_eq!(
             core.offer(&command(k, ControllerState::Running, u_v), k * MS + 1),
             Offered::Fresh
@@ -101,7 +102,7 @@ fn the_plant_applies_the_command_zero_order_held_as_the_simulation_steps_the_rig
     reference.step(1.0);
     core.sample(4, 4 * MS);
     reference.measure();
-    assert_eq!(core.y_true_m(), reference.state()[0]);
+    assert_eq!(core.y_true_m(0), reference.state()[0]);
     assert_eq!(core.counts().late, 1);
 }
 
@@ -127,7 +128,7 @@ fn the_plant_ignores_announcements_and_other_samples_while_waiting_for_its_answe
         core.offer(&command(NO_SAMPLE, ControllerState::Stopped, 2.0), 2),
         Offered::Safe
     );
-    assert_eq!(core.u_applied_v(), 0.0);
+    assert_eq!(core.u_applied_v(0), 0.0);
 }
 
 #[test]
