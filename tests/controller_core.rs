@@ -694,7 +694,6 @@ fn a_frame_of_another_axis_count_is_refused_as_layout_and_the_command_held() {
 /// `announce` and `on_frame`'s refused branch; the fix: start `command.axis_count` at
 /// `run.axes`).
 #[test]
-#[ignore = "foundation: the first announcement of a 6-axis core has axis_count 1 (see doc)"]
 fn before_the_first_frame_a_six_axis_controller_speaks_for_six_axes() {
     let mut b = six(|_| {});
     let a = b.sent[0];

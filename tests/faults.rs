@@ -494,7 +494,6 @@ fn injected_overruns_are_skipped_and_counted_and_trip_after_overrun_trip_after()
 /// never refused; its controller then drives it against the limit (SafeHold(position_limit)
 /// at sample 900 instead of SafeHold(sensor_invalid) at 604). The fix: a run count per axis.
 #[test]
-#[ignore = "foundation: a frozen sensor on one axis of several is not detected (see doc)"]
 fn six_axes_a_frozen_sensor_on_axis_4_trips() {
     let run = lockstep6("freeze", &fault_on("freeze", 0.5, 400, 4), &[]);
     assert_eq!(

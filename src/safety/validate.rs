@@ -235,7 +235,7 @@ pub struct Validator {
     /// The values of the last frame that passed the range checks, and how many frames in a
     /// row have repeated them exactly.
     prev_values: [[u64; 3]; MAX_AXES],
-    same_run: u32,
+    same_run: [u32; MAX_AXES],
     /// The highest `seq` delivered in order (accepted, or refused for its values only).
     seen: Option<u64>,
     /// The `axis_count` a frame must have (the config's `run.axes`; 0 = any in `1..=MAX_AXES`).
@@ -266,7 +266,7 @@ impl Validator {
             counts: RejectionCounts::default(),
             lost: 0,
             prev_values: [[u64::MAX; 3]; MAX_AXES],
-            same_run: 0,
+            same_run: [0; MAX_AXES],
             seen: None,
         }
     }
@@ -381,22 +381,31 @@ impl Validator {
     /// row.
     fn frozen(&mut self, f: &SensorFrame) -> Result<(), Rejection> {
         let n = f.axis_count as usize;
-        let mut same = true;
-        for (a, prev) in f.axes[..n].iter().zip(self.prev_values.iter_mut()) {
-            let now = [a.y_m.to_bits(), a.p_l_pa.to_bits(), a.v_e_v.to_bits()];
-            same &= now == *prev;
-            *prev = now;
-        }
-        self.same_run = if same {
-            self.same_run.saturating_add(1)
-        } else {
-            0
-        };
         let limit = self.cfg.frozen_after_frames;
-        if limit > 0 && self.same_run >= limit {
-            Err(Rejection::Frozen)
-        } else {
-            Ok(())
+        let mut frozen = None;
+        for (i, (a, prev)) in f.axes[..n]
+            .iter()
+            .zip(self.prev_values.iter_mut())
+            .enumerate()
+        {
+            let now = [a.y_m.to_bits(), a.p_l_pa.to_bits(), a.v_e_v.to_bits()];
+            let run = &mut self.same_run[i];
+            *run = if now == *prev {
+                run.saturating_add(1)
+            } else {
+                0
+            };
+            *prev = now;
+            if frozen.is_none() && limit > 0 && *run >= limit {
+                frozen = Some(i);
+            }
+        }
+        match frozen {
+            Some(i) => {
+                self.refused_axis = Some(i);
+                Err(Rejection::Frozen)
+            }
+            None => Ok(()),
         }
     }
 
@@ -419,7 +428,7 @@ impl Validator {
     pub fn reset_sequence(&mut self) {
         self.last = None;
         self.in_a_row = 0;
-        self.same_run = 0;
+        self.same_run = [0; MAX_AXES];
         self.seen = None;
     }
 }

@@ -229,6 +229,7 @@ fn measurement(a: &SensorAxis) -> Measurement {
 impl ControllerCore {
     /// A core in `Starting`; `trace_rows` sizes the trace buffer. Allocates (not real-time).
     pub fn new(s: CoreSettings, trace_rows: usize) -> Self {
+        let axes = s.axes as u32;
         let params = LiveParams {
             observer: s.observer,
             smc: s.smc,
@@ -268,7 +269,12 @@ impl ControllerCore {
             requests: RequestCounts::default(),
             commands_out_of_limits: 0,
             trace: Recorder::new(CONTROLLER_COLS, trace_rows),
-            command: CommandFrame::zeroed(),
+            // Before the first valid frame (announcements, refused frames) the core speaks for
+            // every configured axis.
+            command: CommandFrame {
+                axis_count: axes,
+                ..CommandFrame::zeroed()
+            },
             telemetry: TelemetryFrame::zeroed(),
             status: StatusFrame::zeroed(),
             journal: JournalFrame::zeroed(),
