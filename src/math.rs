@@ -173,7 +173,7 @@ mod tests {
         };
         for biased in 1..0x7ffu64 {
             for i in 0..256u64 {
-                let spread = (i << 44) | (i * 0x1_0000_0001 & ((1 << 44) - 1));
+                let spread = (i << 44) | ((i * 0x1_0000_0001) & ((1 << 44) - 1));
                 for sig in [spread, next() & ((1 << 52) - 1)] {
                     let x = f64::from_bits((biased << 52) | sig);
                     check(x);

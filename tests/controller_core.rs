@@ -619,8 +619,8 @@ fn the_status_frames_largest_error_is_since_the_last_status_frame() {
         let tm = *b.core.fill_telemetry(t, t).unwrap();
         b.core.end_cycle();
         last = Some(c);
-        for i in 0..6 {
-            worst[i] = worst[i].max((tm.axes[i].ref_y_m - f.axes[i].y_m).abs());
+        for (i, w) in worst.iter_mut().enumerate() {
+            *w = w.max((tm.axes[i].ref_y_m - f.axes[i].y_m).abs());
         }
         for (i, rig) in std::iter::once(&mut b.rig)
             .chain(b.more.iter_mut())
@@ -632,9 +632,9 @@ fn the_status_frames_largest_error_is_since_the_last_status_frame() {
     }
     let s = *b.core.fill_status(&inst, 2);
     let last = last.unwrap();
-    for i in 0..6 {
-        assert!(worst[i] > 0.0);
-        assert_eq!(s.axes[i].err_abs_max_m, worst[i], "axis {i}");
+    for (i, &w) in worst.iter().enumerate() {
+        assert!(w > 0.0);
+        assert_eq!(s.axes[i].err_abs_max_m, w, "axis {i}");
         assert_eq!(
             s.axes[i].u_v, last.axes[i].u_v,
             "axis {i}: the last command"

@@ -295,7 +295,7 @@ fn the_version_shows_in_status_telemetry_journal_and_the_outcome() {
     while b.core.ramp_left() > 0 {
         b.step();
     }
-    assert_eq!(b.set("2.controller.k_per_s=12.0"), Ok(2));
+    assert_eq!(b.set("0.controller.k_per_s=12.0"), Ok(2));
     let first_seq = b.k;
     let out = b.step();
     let tel = out.telemetry.unwrap();

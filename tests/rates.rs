@@ -86,6 +86,11 @@ fn rig_at(rate_hz: u32, seed: u64) -> ClosedLoopConfig {
         edited.push('\n');
     }
     assert_eq!(seen, [true; 3], "rig.toml's [run] and [plant] lines moved");
+    if rate_hz == 4000 {
+        // The 1 kHz defaults (phase 200 µs, deadline budget 500 µs) do not fit a 250 µs period; the
+        // config refuses it (the loop here is simulated, the budget only has to be valid).
+        edited.push_str("\n[realtime]\nphase_us = 125.0\ndeadline_budget_us = 200.0\n");
+    }
     let dir = common::scratch(&format!("rates-{rate_hz}-{seed}"));
     let path = dir.join("rig.toml");
     std::fs::write(&path, edited).unwrap();

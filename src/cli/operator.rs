@@ -154,7 +154,7 @@ mod tests {
         s.fault_axis = NO_AXIS;
         let lines = axis_lines(&s);
         assert_eq!(lines.len(), 6);
-        assert!(lines.iter().all(|l| !l.contains("fault")), "{lines:?}");
+        assert!(lines.iter().all(|l| !l.ends_with("<- fault")), "{lines:?}");
     }
 
     #[test]

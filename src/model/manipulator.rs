@@ -304,8 +304,7 @@ pub struct ArmPlant<const N: usize, A: Manipulator<N>> {
 
 impl<const N: usize, A: Manipulator<N> + Copy> ArmPlant<N, A> {
     /// An arm in the state `(θ₀, θ̇₀)` at t = 0, stepped every `sample_period_s` with RK4
-    /// [`substeps`](super::integrate::substeps) equal RK4 sub-steps of at most `substep_s` per
-    /// period (`T_s/h` when `h` divides it, as the config requires).
+    /// sub-steps of about `substep_s` (rounded to a whole number per period).
     pub fn new(
         arm: A,
         theta0_rad: Joint<N>,
@@ -313,7 +312,7 @@ impl<const N: usize, A: Manipulator<N> + Copy> ArmPlant<N, A> {
         sample_period_s: f64,
         substep_s: f64,
     ) -> Self {
-        let substeps = super::integrate::substeps(sample_period_s, substep_s);
+        let substeps = (sample_period_s / substep_s).round().max(1.0) as usize;
         Self {
             arm,
             theta: theta0_rad,

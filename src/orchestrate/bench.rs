@@ -473,11 +473,11 @@ impl Bench {
 
 /// One iceoryx2 round trip on the loop's two CPUs with both ends already looking (the floor
 /// under sample → command, before the compute): the pinging thread takes the plant's place
-/// (its CPU and priority), sends a [`SensorFrame`] on the grid of whole periods and spins,
+/// (its CPU and priority), sends a [`SensorFrame`](crate::wire::SensorFrame) on the grid of whole periods and spins,
 /// at most [`FLOOR_ANSWER_BOUND_NS`], for the answer; the echoing thread takes the
 /// controller's (CPU, priority), sleeps to [`floor_lead_ns`] before each sample instant,
 /// spins for the frame (at most twice the lead from its wake-up) and answers it at once with a
-/// [`CommandFrame`] in a sample loaned before the frame came, as the loop does. Both threads
+/// [`CommandFrame`](crate::wire::CommandFrame) in a sample loaned before the frame came, as the loop does. Both threads
 /// create their own node and ports on a prefix of their own (`{prefix}-floor`).
 #[derive(Clone, Debug, Serialize)]
 pub struct FloorRun {
