@@ -64,7 +64,7 @@ fn a_lockstep_controller_answers_a_plant_that_never_notifies_sensor_ready() {
         services::send_copy(&sensor, &frame).unwrap();
         let give_up = ehactl::rt::now_ns() + 30_000_000_000;
         let waited = answer::wait_for_answer(
-            WaitPolicy::spin(true),
+            WaitPolicy::spin(true, 0),
             give_up,
             &stop,
             ehactl::rt::now_ns,

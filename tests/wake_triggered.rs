@@ -182,7 +182,7 @@ fn a_triggered_controller_answers_every_frame_in_order() {
         services::send_copy(&sensor, &frame).unwrap();
         let _ = services::notify(&ready);
         let waited = answer::wait_for_answer(
-            WaitPolicy::spin(true),
+            WaitPolicy::spin(true, 0),
             now_ns() + 5_000_000_000,
             &stop,
             now_ns,

@@ -198,12 +198,17 @@ fn print_end_to_end(summary: &BenchSummary) {
         "  ratio end-to-end/floor {:>12.2}× {:>7.2}×",
         e.ratio_p50, e.ratio_p99
     );
-    let (late, unanswered): (u64, u64) = summary.floor_runs.iter().fold((0, 0), |(l, u), f| {
-        (l + f.floor.echo_late, u + f.floor.unanswered)
-    });
-    if late + unanswered > 0 {
+    let (pings, late, unanswered): (u64, u64, u64) =
+        summary.floor_runs.iter().fold((0, 0, 0), |(n, l, u), f| {
+            (
+                n + f.floor.ping_lateness.count,
+                l + f.floor.echo_late,
+                u + f.floor.unanswered,
+            )
+        });
+    if unanswered > 0 {
         println!(
-            "  floor: {late} round trips began with the echo late, {unanswered} unanswered within {} µs",
+            "  floor: {unanswered} of {pings} pings unanswered within {} µs ({late} of them the echo woke after)",
             bench::FLOOR_ANSWER_BOUND_NS / 1000
         );
     }

@@ -52,16 +52,16 @@ pub const PARAMS: &[Param] = &[
     p(
         "spin_us",
         "µs",
-        Val("100.0"),
+        Val("250.0"),
         Within(0.0, 1e6),
-        "≤ half the sample period",
+        "≤ half the sample period (checked in triggered mode)",
         false,
         "triggered mode: the longest spin per period on the sensor subscriber, from `spin_lead_us` before the learnt arrival instant, before falling back to the `sensor_ready` event; 0 = the event alone (docs/realtime.md, \"Learning that a frame arrived\")",
     ),
     p(
         "spin_lead_us",
         "µs",
-        Val("40.0"),
+        Val("100.0"),
         Within(0.0, 1e6),
         "≤ `spin_us`",
         false,
@@ -224,7 +224,9 @@ impl RealtimeConfig {
                 );
             }
         }
-        if self.spin_us.is_finite() && self.spin_us >= 0.0 {
+        // The spin matters only in triggered mode (a `--mode triggered` override is checked
+        // again), so a faster timer-mode config need not shorten it.
+        if self.mode == Mode::Triggered && self.spin_us.is_finite() && self.spin_us >= 0.0 {
             v.check(
                 "spin_us",
                 self.spin_us <= period_us / 2.0,
@@ -312,10 +314,10 @@ pub struct RealtimeConfig {
     pub prewarm_us: f64,
     /// Triggered mode: the longest spin per period on the sensor subscriber, starting
     /// `spin_lead_us` before the learnt arrival instant, before the `sensor_ready` event takes
-    /// over; 0 = the event alone \[µs\]. Default 100. At most half the sample period.
+    /// over; 0 = the event alone \[µs\]. Default 250. At most half the sample period.
     pub spin_us: f64,
     /// Triggered mode: sleep to this long before the learnt arrival instant, then spin
-    /// \[µs\]. Default 40. At most `spin_us`.
+    /// \[µs\]. Default 100. At most `spin_us`.
     pub spin_lead_us: f64,
     /// A command later than sample time + this budget is a deadline miss \[µs\]. Default 500.
     pub deadline_budget_us: f64,
@@ -341,8 +343,8 @@ impl Default for RealtimeConfig {
             mode: Mode::Timer,
             phase_us: 200.0,
             prewarm_us: 50.0,
-            spin_us: 100.0,
-            spin_lead_us: 40.0,
+            spin_us: 250.0,
+            spin_lead_us: 100.0,
             deadline_budget_us: 500.0,
             overrun: OverrunPolicy::default(),
             watchdog_periods: 3,

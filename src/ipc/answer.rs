@@ -26,12 +26,17 @@ pub enum Pause {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WaitPolicy {
     /// Poll without blocking (`poll(0)`), checking the stop flag after every poll; every
-    /// `check_every` polls read the clock, give up past the deadline, run `idle` and pause.
+    /// `check_every` polls read the clock, give up past the deadline, run `idle` and — once
+    /// `busy_ns` have passed since the wait began — pause.
     Spin {
         /// Polls between clock checks (at least 1).
         check_every: u32,
         /// What to do at a clock check.
         pause: Pause,
+        /// How long from the start of the wait the checks do not pause (a busy spin: the
+        /// answer usually comes within it, and a pause's wake-up would add its own lateness
+        /// to the answer's) \[ns\].
+        busy_ns: u64,
     },
     /// Read the clock and the stop flag first, then let the poll block for the time left, in
     /// slices of at most `slice_ns` so a stop request is seen (`poll(ns)` must return within
@@ -44,17 +49,20 @@ pub enum WaitPolicy {
 
 impl WaitPolicy {
     /// The plant's and the bridge's spin: in lockstep, yield every 512 polls (no clock keeps
-    /// the pace, the peer may need the CPU); on a clock, sleep 10 µs every 64 polls.
-    pub const fn spin(lockstep: bool) -> Self {
+    /// the pace, the peer may need the CPU); on a clock of `period_ns`, spin without pausing
+    /// for [`answer_busy_ns`] then sleep 10 µs every 64 polls.
+    pub const fn spin(lockstep: bool, period_ns: u64) -> Self {
         if lockstep {
             WaitPolicy::Spin {
                 check_every: 512,
                 pause: Pause::Yield,
+                busy_ns: 0,
             }
         } else {
             WaitPolicy::Spin {
                 check_every: 64,
                 pause: Pause::SleepNs(10_000),
+                busy_ns: answer_busy_ns(period_ns),
             }
         }
     }
@@ -63,6 +71,16 @@ impl WaitPolicy {
     pub const BLOCK_100_MS: Self = WaitPolicy::Block {
         slice_ns: 100_000_000,
     };
+}
+
+/// How long a peer on a clock of `period_ns` spins for an answer without pausing: a quarter
+/// of the period, at most 250 µs \[ns\]. A `SCHED_FIFO` thread so keeps at least three
+/// quarters of each period for others on its CPU, and the answers that come within it (the
+/// controller's wake-up plus its compute, tens of µs at p99 here) are seen at the next poll
+/// rather than a sleep's wake-up later.
+pub const fn answer_busy_ns(period_ns: u64) -> u64 {
+    let q = period_ns / 4;
+    if q < 250_000 { q } else { 250_000 }
 }
 
 /// The pace of a polling loop: every `check_every`-th poll a check is due (the caller reads
@@ -85,10 +103,13 @@ impl Pacer {
         }
     }
 
-    /// The pace of [`WaitPolicy::spin`]`(lockstep)`.
-    pub const fn spin(lockstep: bool) -> Self {
-        match WaitPolicy::spin(lockstep) {
-            WaitPolicy::Spin { check_every, pause } => Self::new(check_every, pause),
+    /// The pace of the lockstep [`WaitPolicy::spin`] (no busy window: it pauses at every
+    /// check).
+    pub const fn lockstep() -> Self {
+        match WaitPolicy::spin(true, 0) {
+            WaitPolicy::Spin {
+                check_every, pause, ..
+            } => Self::new(check_every, pause),
             WaitPolicy::Block { .. } => Self::new(1, Pause::Yield),
         }
     }
@@ -141,8 +162,17 @@ pub fn wait_for_answer<T, E>(
     mut idle: impl FnMut(),
 ) -> Result<Waited<T>, E> {
     match policy {
-        WaitPolicy::Spin { check_every, pause } => {
+        WaitPolicy::Spin {
+            check_every,
+            pause,
+            busy_ns,
+        } => {
             let mut pacer = Pacer::new(check_every, pause);
+            let busy_until = if busy_ns == 0 {
+                0
+            } else {
+                clock().saturating_add(busy_ns)
+            };
             loop {
                 if let Some(a) = poll(0)? {
                     return Ok(Waited::Answer(a));
@@ -151,11 +181,14 @@ pub fn wait_for_answer<T, E>(
                     return Ok(Waited::Stopped);
                 }
                 if pacer.due() {
-                    if clock() > give_up_ns {
+                    let now = clock();
+                    if now > give_up_ns {
                         return Ok(Waited::GaveUp);
                     }
                     idle();
-                    pacer.pause();
+                    if now >= busy_until {
+                        pacer.pause();
+                    }
                 }
             }
         }
@@ -197,6 +230,7 @@ mod tests {
             WaitPolicy::Spin {
                 check_every: 4,
                 pause: Pause::Yield,
+                busy_ns: 0,
             },
             u64::MAX,
             &stop,
@@ -220,7 +254,7 @@ mod tests {
         let stop = AtomicBool::new(false);
         let idles = Cell::new(0u32);
         let r: Result<Waited<()>, ()> = wait_for_answer(
-            WaitPolicy::spin(true),
+            WaitPolicy::spin(true, 1_000_000),
             3,
             &stop,
             ticking(),
@@ -232,10 +266,46 @@ mod tests {
     }
 
     #[test]
+    fn a_busy_window_reads_the_clock_once_at_the_start_and_keeps_the_checks() {
+        let stop = AtomicBool::new(false);
+        let t = Cell::new(0u64);
+        let idles = Cell::new(0u32);
+        // The clock advances 10 ns per reading; the window is 35 ns from the first reading.
+        let r: Result<Waited<()>, ()> = wait_for_answer(
+            WaitPolicy::Spin {
+                check_every: 1,
+                pause: Pause::SleepNs(0),
+                busy_ns: 35,
+            },
+            100,
+            &stop,
+            || {
+                t.set(t.get() + 10);
+                t.get()
+            },
+            |_| Ok(None),
+            || idles.set(idles.get() + 1),
+        );
+        assert_eq!(r, Ok(Waited::GaveUp));
+        // Readings 10 (start), 20..=100 checks (9 idles), 110 gives up.
+        assert_eq!(idles.get(), 9);
+        assert_eq!(
+            WaitPolicy::spin(false, 1_000_000),
+            WaitPolicy::Spin {
+                check_every: 64,
+                pause: Pause::SleepNs(10_000),
+                busy_ns: 250_000
+            }
+        );
+        assert_eq!(answer_busy_ns(250_000), 62_500);
+        assert_eq!(answer_busy_ns(10_000_000), 250_000);
+    }
+
+    #[test]
     fn stop_and_poll_errors_end_the_wait() {
         let stop = AtomicBool::new(true);
         let r: Result<Waited<()>, ()> = wait_for_answer(
-            WaitPolicy::spin(false),
+            WaitPolicy::spin(false, 1_000_000),
             u64::MAX,
             &stop,
             ticking(),
@@ -245,7 +315,7 @@ mod tests {
         assert_eq!(r, Ok(Waited::Stopped));
         let go = AtomicBool::new(false);
         let r: Result<Waited<()>, &str> = wait_for_answer(
-            WaitPolicy::spin(false),
+            WaitPolicy::spin(false, 1_000_000),
             u64::MAX,
             &go,
             ticking(),

@@ -484,11 +484,15 @@ pub struct FloorRun {
     /// Round trips with the echo already looking when the frame came: the pinger's send →
     /// the echo's answer received \[ns\].
     pub round_trip: Percentiles,
-    /// Round trips whose frame the echo found already there at its first look (its wake-up
-    /// was later than the frame): answered, not counted in `round_trip`.
+    /// Frames the echo found already there at its first look (it woke after them): drained,
+    /// not answered, so also counted in `unanswered`.
     pub echo_late: u64,
     /// Frames the pinger got no answer to within the bound.
     pub unanswered: u64,
+    /// Frames the echo answered (its warm-up included).
+    pub echo_answered: u64,
+    /// Periods in which the echo saw no new frame within its spin.
+    pub echo_missed: u64,
     /// The pinger's send − its sample instant \[ns\].
     pub ping_lateness: Percentiles,
     /// The echo's wake-up − the instant it slept to \[ns\].
@@ -503,6 +507,14 @@ pub const FLOOR_ANSWER_BOUND_NS: u64 = 100_000;
 /// at most a quarter of the period (it spins at most twice that, half the period) \[ns\].
 pub fn floor_lead_ns(period_ns: u64) -> u64 {
     200_000.min(period_ns / 4)
+}
+
+/// What the echo of [`measure_floor`] counted.
+#[derive(Clone, Copy, Debug, Default)]
+struct EchoCounts {
+    answered: u64,
+    late: u64,
+    missed: u64,
 }
 
 /// Why the floor could not be measured.
@@ -537,15 +549,23 @@ pub fn measure_floor(
         let (ipc, cfg, stop, ready) = (ipc.clone(), echo.clone(), stop.clone(), ready.clone());
         std::thread::spawn(move || floor_echo(&ipc, &cfg, period_ns, &stop, &ready))
     };
-    let pinged = floor_ping(ipc, ping, period_ns, periods, &ready);
+    // The pinger on a thread of its own too: its real-time set-up (CPU, SCHED_FIFO) must not
+    // stay on the caller's thread.
+    let ping_thread = {
+        let (ipc, cfg, ready) = (ipc.clone(), ping.clone(), ready.clone());
+        std::thread::spawn(move || floor_ping(&ipc, &cfg, period_ns, periods, &ready))
+    };
+    let pinged = ping_thread.join().map_err(|_| FloorError::Panicked);
     stop.store(true, Ordering::Relaxed);
-    let echo_lateness = echo_thread.join().map_err(|_| FloorError::Panicked)??;
-    let (h, ping_lateness, echo_late, unanswered) = pinged?;
+    let (echo_lateness, echo) = echo_thread.join().map_err(|_| FloorError::Panicked)??;
+    let (h, ping_lateness, unanswered) = pinged??;
     Ok((
         FloorRun {
             round_trip: h.percentiles(),
-            echo_late,
+            echo_late: echo.late,
             unanswered,
+            echo_answered: echo.answered,
+            echo_missed: echo.missed,
             ping_lateness: ping_lateness.percentiles(),
             echo_lateness: echo_lateness.percentiles(),
         },
@@ -553,15 +573,15 @@ pub fn measure_floor(
     ))
 }
 
-/// The echo of [`measure_floor`]; returns its wake-ups' lateness. An answer's `t_sample_ns`
-/// is the frame's if the echo was looking when it came, 0 if it was already there.
+/// The echo of [`measure_floor`]; returns its wake-ups' lateness and its counts. It answers
+/// only frames that came while it was looking.
 fn floor_echo(
     ipc: &crate::ipc::services::IpcConfig,
     cfg: &RtConfig,
     period_ns: u64,
     stop: &std::sync::atomic::AtomicBool,
     ready: &std::sync::Barrier,
-) -> Result<LatencyHistogram, FloorError> {
+) -> Result<(LatencyHistogram, EchoCounts), FloorError> {
     use crate::ipc::services;
     use crate::wire::{CommandFrame, SensorFrame};
     let set_up = (|| {
@@ -581,6 +601,7 @@ fn floor_echo(
     let mut lateness = LatencyHistogram::new();
     let mut loaned = None;
     let mut last_seq = 0;
+    let mut counts = EchoCounts::default();
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         if loaned.is_none() {
             loaned = services::loan(&command, &answer).ok();
@@ -589,14 +610,22 @@ fn floor_echo(
         lateness.record(t.lateness_ns);
         let limit = t.woke_ns + 2 * lead;
         // Look until a frame newer than the last one answered is there (a frame seen again,
-        // e.g. history redelivered on a connection update, is skipped), or the bound.
+        // e.g. history redelivered on a connection update, is skipped), or the bound. A frame
+        // already there at the first look came before the echo woke: it is drained, not
+        // answered (the pinger has given up on it or will count it late), and the echo keeps
+        // looking for this period's. Answering it instead would leave the echo a period behind
+        // for good: it would sleep through the next frame and find it there again.
         let mut first = true;
         let f = loop {
             if services::has_samples(&sensor)
                 && let Ok(Some(f)) = services::receive_latest::<_, SensorFrame>(&sensor)
                 && f.seq > last_seq
             {
-                break Some(f);
+                if !first {
+                    break Some(f);
+                }
+                last_seq = f.seq;
+                counts.late += 1;
             }
             if rt::now_ns() >= limit {
                 break None;
@@ -605,31 +634,32 @@ fn floor_echo(
             std::hint::spin_loop();
         };
         let Some(f) = f else {
+            counts.missed += 1;
             continue;
         };
+        counts.answered += 1;
         last_seq = f.seq;
         answer.seq += 1;
         answer.sample_seq = f.seq;
-        answer.t_sample_ns = if first { 0 } else { f.t_sample_ns.max(1) };
+        answer.t_sample_ns = f.t_sample_ns;
         let sent = match loaned.take() {
             Some(s) => services::send_loaned(s, &answer),
             None => services::send_copy(&command, &answer),
         };
         sent.map_err(|x| FloorError::Ipc(format!("echo send: {x}")))?;
     }
-    Ok(lateness)
+    Ok((lateness, counts))
 }
 
-/// The pinger of [`measure_floor`]: `periods` frames; returns the round trips with the echo
-/// looking, the pinger's lateness, and how many answers came from an echo that was late and
-/// how many none came to.
+/// The pinger of [`measure_floor`]: `periods` frames; returns the round trips, the pinger's
+/// lateness and how many frames no answer came to within the bound.
 fn floor_ping(
     ipc: &crate::ipc::services::IpcConfig,
     cfg: &RtConfig,
     period_ns: u64,
     periods: u64,
     ready: &std::sync::Barrier,
-) -> Result<(LatencyHistogram, LatencyHistogram, u64, u64), FloorError> {
+) -> Result<(LatencyHistogram, LatencyHistogram, u64), FloorError> {
     use crate::ipc::services;
     use crate::wire::{CommandFrame, SensorFrame};
     let set_up = (|| {
@@ -646,7 +676,7 @@ fn floor_ping(
         .map_err(|x| FloorError::Ipc(format!("ping clock: {x}")))?;
     let (mut h, mut lateness) = (LatencyHistogram::new(), LatencyHistogram::new());
     let mut frame = SensorFrame::zeroed();
-    let (mut late, mut unanswered) = (0, 0);
+    let mut unanswered = 0;
     // The first periods connect the ports (iceoryx2 maps a new peer's memory at its first
     // send and receive): not counted.
     let warm_up = 20;
@@ -665,7 +695,7 @@ fn floor_ping(
             if let Ok(Some(c)) = services::receive_latest::<_, CommandFrame>(&command)
                 && c.sample_seq == frame.seq
             {
-                break Some((rt::now_ns(), c.t_sample_ns != 0));
+                break Some(rt::now_ns());
             }
             if rt::now_ns() > t0 + FLOOR_ANSWER_BOUND_NS {
                 break None;
@@ -677,12 +707,11 @@ fn floor_ping(
         }
         lateness.record(behind);
         match got {
-            Some((t1, true)) => h.record(t1 as i64 - t0 as i64),
-            Some((_, false)) => late += 1,
+            Some(t1) => h.record(t1 as i64 - t0 as i64),
             None => unanswered += 1,
         }
     }
-    Ok((h, lateness, late, unanswered))
+    Ok((h, lateness, unanswered))
 }
 
 /// Read back an `.hgrm` file written by [`LatencyHistogram::write_hgrm`] (values in µs, each

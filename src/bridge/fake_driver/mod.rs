@@ -247,7 +247,7 @@ impl FakeDriver {
         let timeout_ns = (timeout_s * 1e9) as u64;
         let mut ticker = Ticker::aligned(period_ns, 0)?.with_overrun_policy(self.s.overrun);
         let mut buf = [0u8; RECV_BUF_LEN];
-        let policy = WaitPolicy::spin(lockstep);
+        let policy = WaitPolicy::spin(lockstep, period_ns);
         let mut ended = DriverEnd::Completed;
         let mut waited_for_seq = None;
         let mut missed_deadlines = 0;

@@ -66,6 +66,7 @@ use crate::safety::CommandWatchdog;
 const HOLD_POLL: WaitPolicy = WaitPolicy::Spin {
     check_every: 1,
     pause: answer::Pause::SleepNs(50_000),
+    busy_ns: 0,
 };
 
 /// Why the bridge stopped early.
@@ -249,7 +250,7 @@ impl Bridge {
         let lockstep_timeout_ns = (self.s.lockstep_timeout_s * 1e9) as u64;
         let confirm_ns = self.s.end_confirm_ns();
         let poll = Duration::from_nanos(self.s.driver_timeout_ns().min(100_000_000));
-        let policy = WaitPolicy::spin(lockstep);
+        let policy = WaitPolicy::spin(lockstep, (self.s.sample_period_s * 1e9).round() as u64);
         let mut core = BridgeCore::new(&self.s);
         if let Some(k) = &mac {
             core = core.with_mac(k.clone());

@@ -559,7 +559,7 @@ impl Controller {
             ticker,
             loaned: None,
             idle_since_ns: rt::now_ns(),
-            pacer: Pacer::spin(true),
+            pacer: Pacer::lockstep(),
         };
         if self.core.state() == ControllerState::Starting {
             // Armed: say so once (safe command, no sample answered yet).
