@@ -79,7 +79,9 @@ fn cycle(core: &mut ControllerCore, inst: &LoopInstruments, f: &SensorFrame) -> 
 
 /// A core at `WARMUP` cycles into `config/rig.toml`'s closed loop on `n` axes, and the next
 /// `N` frames it sees.
-fn core_and_window(n: usize) -> (ControllerCore, Vec<SensorFrame>, LoopInstruments) {
+/// The core is boxed so that handing it to the counted function moves a pointer, not the
+/// core's tens of kB (that copy would be counted as the core's).
+fn core_and_window(n: usize) -> (Box<ControllerCore>, Vec<SensorFrame>, LoopInstruments) {
     assert!(
         (1..=MAX_AXES).contains(&n),
         "{n} axes: this build has {MAX_AXES}"
@@ -132,7 +134,7 @@ fn core_and_window(n: usize) -> (ControllerCore, Vec<SensorFrame>, LoopInstrumen
                 .all(|(x, y)| x.u_v.to_bits() == y.u_v.to_bits()),
         "the replayed core is not where the live one was"
     );
-    (replayed, frames.split_off(WARMUP as usize), inst)
+    (Box::new(replayed), frames.split_off(WARMUP as usize), inst)
 }
 
 #[library_benchmark]
@@ -141,7 +143,7 @@ fn core_and_window(n: usize) -> (ControllerCore, Vec<SensorFrame>, LoopInstrumen
 #[bench::four(args = (4), setup = core_and_window)]
 #[bench::eight(args = (8), setup = core_and_window)]
 #[bench::sixteen(args = (16), setup = core_and_window)]
-fn cycles_1000(input: (ControllerCore, Vec<SensorFrame>, LoopInstruments)) -> f64 {
+fn cycles_1000(input: (Box<ControllerCore>, Vec<SensorFrame>, LoopInstruments)) -> f64 {
     let (mut core, frames, inst) = input;
     let mut sum = 0.0;
     for f in &frames {

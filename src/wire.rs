@@ -545,6 +545,32 @@ impl SensorFrame {
         }
     }
 
+    /// Become a copy of `src` as far as it is meaningful: its header and its first
+    /// `axis_count` axis slots — all of them if the count is 0 or beyond [`MAX_AXES`] (a
+    /// frame refused for its layout keeps what it held, as the recording promises); the slots
+    /// above are zero, clearing only those below `used` (the slots this frame may hold from
+    /// before: the copy's cost follows the active axes, not `MAX_AXES`). Returns the new
+    /// `used`. Real-time path.
+    #[inline]
+    pub fn copy_active_from(&mut self, src: &SensorFrame, used: usize) -> usize {
+        let n = match src.axis_count as usize {
+            0 => MAX_AXES,
+            n => n.min(MAX_AXES),
+        };
+        self.layout_version = src.layout_version;
+        self.axis_count = src.axis_count;
+        self.seq = src.seq;
+        self.t_sample_ns = src.t_sample_ns;
+        self.axes[..n].copy_from_slice(&src.axes[..n]);
+        let used = used.min(MAX_AXES);
+        if used > n {
+            for a in self.axes[n..used].iter_mut() {
+                *a = SensorAxis::ZERO;
+            }
+        }
+        n
+    }
+
     /// The axes in use (`axis_count` clamped to [`MAX_AXES`]).
     pub fn active_axes(&self) -> &[SensorAxis] {
         &self.axes[..clamp_axes(self.axis_count)]
@@ -1114,12 +1140,22 @@ impl ControlFrame {
 }
 
 impl JournalFrame {
-    /// All zero except `layout_version`.
-    pub const fn zeroed() -> Self {
+    /// The `sensor` of a step without a frame: all zero, `layout_version` too.
+    pub const ZERO_SENSOR: SensorFrame = {
         let mut sensor = SensorFrame::zeroed();
         sensor.layout_version = 0;
+        sensor
+    };
+
+    /// The `command` of a step without a frame: all zero, `layout_version` too.
+    pub const ZERO_COMMAND: CommandFrame = {
         let mut command = CommandFrame::zeroed();
         command.layout_version = 0;
+        command
+    };
+
+    /// All zero except `layout_version`.
+    pub const fn zeroed() -> Self {
         Self {
             layout_version: LAYOUT_VERSION,
             events: 0,
@@ -1130,8 +1166,8 @@ impl JournalFrame {
             request_count: 0,
             param_version: 0,
             requests: [ControlFrame::ZERO; JOURNAL_REQUESTS],
-            sensor,
-            command,
+            sensor: Self::ZERO_SENSOR,
+            command: Self::ZERO_COMMAND,
         }
     }
 

@@ -706,3 +706,43 @@ fn before_the_first_frame_a_six_axis_controller_speaks_for_six_axes() {
     assert_eq!(state(&c), ControllerState::Armed);
     all_safe(&b, &c);
 }
+
+/// The journal frame is taken in place and emptied when the next step first writes to it:
+/// every frame taken must read as if each step had started from an empty one.
+#[test]
+fn each_journal_frame_holds_only_its_own_step() {
+    use ehactl::wire::{JOURNAL_FRAME, JOURNAL_STALE, JournalFrame};
+    let mut b = Bench::new(|c| c.run.axes = 3);
+    let _ = b.core.take_journal(0, false);
+    b.run(5);
+    // A frame step with a request: the request, the frame's active axes, the command.
+    let mut f = b.frame();
+    // A slot beyond `axis_count` is not part of the frame: it is not journalled.
+    f.axes[5].y_m = 0.25;
+    assert!(b.request(ControlRequest::Stop, 77));
+    b.answer(&f);
+    let j = *b.core.take_journal(1, false).unwrap();
+    assert!(j.has(JOURNAL_FRAME));
+    assert_eq!(j.request_count, 1);
+    assert_eq!(j.requests[0].request_id, 77);
+    assert_eq!(j.sensor.seq, f.seq);
+    assert_eq!(&j.sensor.axes[..3], &f.axes[..3]);
+    assert_eq!(j.sensor.axes[5].y_m, 0.0);
+    assert_eq!(j.command, *b.core.command());
+    assert!(!b.core.journal_pending(false), "taken: nothing new yet");
+    // A step without a frame: no sensor, no command, no request left over.
+    b.core.on_stale_cycle();
+    let j = *b.core.take_journal(2, false).unwrap();
+    assert_eq!(j.events, JOURNAL_STALE);
+    assert_eq!(j.request_count, 0);
+    assert_eq!(j.requests[0].request_id, 0);
+    assert_eq!(j.sensor, JournalFrame::ZERO_SENSOR);
+    assert_eq!(j.command, JournalFrame::ZERO_COMMAND);
+    assert_eq!(j.t_taken_ns, 2);
+    // The last frame, asked for with nothing new: only `finished`.
+    let j = *b.core.take_journal(3, true).unwrap();
+    let mut empty = JournalFrame::zeroed();
+    empty.events = ehactl::wire::JOURNAL_FINISHED;
+    (empty.seq, empty.cycles, empty.t_wake_ns, empty.t_taken_ns) = (j.seq, j.cycles, 3, 3);
+    assert_eq!(j, empty);
+}

@@ -346,3 +346,35 @@ fn layout_4_has_16_axis_slots_and_every_type_name_says_v4() {
         assert!(n.starts_with("ehactl.") && n.ends_with(&suffix), "{n}");
     }
 }
+
+#[test]
+fn copy_active_from_copies_the_header_and_active_slots_and_clears_only_stale_ones() {
+    let axis = |y_m: f64| SensorAxis {
+        y_m,
+        ..SensorAxis::ZERO
+    };
+    let mut src = SensorFrame::zeroed();
+    src.axis_count = 2;
+    src.seq = 9;
+    src.t_sample_ns = 7;
+    src.axes[0] = axis(0.1);
+    src.axes[1] = axis(0.2);
+    src.axes[3] = axis(0.4); // beyond axis_count: not copied
+    let mut dst = SensorFrame::zeroed();
+    dst.axes[2] = axis(9.0); // a slot an earlier frame used
+    dst.axes[6] = axis(6.0); // outside `used`: left as it is
+    let used = dst.copy_active_from(&src, 3);
+    assert_eq!(used, 2);
+    assert_eq!((dst.axis_count, dst.seq, dst.t_sample_ns), (2, 9, 7));
+    assert_eq!(&dst.axes[..2], &src.axes[..2]);
+    assert_eq!(dst.axes[2], SensorAxis::ZERO);
+    assert_eq!(dst.axes[3], SensorAxis::ZERO);
+    assert_eq!(dst.axes[6], axis(6.0));
+    // A count of 0 or beyond MAX_AXES (a forged frame) copies every slot.
+    for count in [0, 17, 1000] {
+        src.axis_count = count;
+        let mut dst = SensorFrame::zeroed();
+        assert_eq!(dst.copy_active_from(&src, 0), MAX_AXES);
+        assert_eq!(dst.axes, src.axes);
+    }
+}

@@ -103,7 +103,9 @@ pub struct ControllerCore {
     supervisor: Supervisor,
     /// This cycle's reference per axis, kept from the step until it goes into telemetry.
     refs: [RefSample; MAX_AXES],
-    last_frame: Option<SensorFrame>,
+    /// The last valid frame's `seq` and first axis (the status's `last_sample_seq`, the
+    /// pre-warm's input).
+    last_frame: Option<(u64, SensorAxis)>,
     cycles: u64,
     stale_cycles: u64,
     command_seq: u64,
@@ -119,10 +121,17 @@ pub struct ControllerCore {
     command: CommandFrame,
     telemetry: TelemetryFrame,
     status: StatusFrame,
-    /// What this step gave the core so far (for the journal).
+    /// What this step gave the core so far (for the journal); once taken
+    /// ([`ControllerCore::take_journal`] returns it in place), emptied when the next step
+    /// first writes to it ([`ControllerCore::journal`]), so taking it copies nothing.
     journal: JournalFrame,
-    /// The journal frame last taken ([`ControllerCore::take_journal`]).
-    journal_out: JournalFrame,
+    /// The journal was taken and is not yet emptied.
+    journal_taken: bool,
+    /// Sensor axis slots of the journal frame that may be non-zero.
+    journal_sensor_used: usize,
+    /// The journal's `sensor` and `command` hold a frame's values (they are overwritten by
+    /// the next frame, zeroed when a step without one is taken).
+    journal_holds_frame: bool,
     journal_seq: u64,
     recorder: RecorderLink,
     params: LiveParams,
@@ -278,7 +287,9 @@ impl ControllerCore {
             telemetry: TelemetryFrame::zeroed(),
             status: StatusFrame::zeroed(),
             journal: JournalFrame::zeroed(),
-            journal_out: JournalFrame::zeroed(),
+            journal_taken: false,
+            journal_sensor_used: 0,
+            journal_holds_frame: false,
             journal_seq: 0,
         }
     }
@@ -311,7 +322,7 @@ impl ControllerCore {
 
     /// The services are open: `Starting → Armed`, to be announced. Real-time path.
     pub fn connected(&mut self) {
-        self.journal.events |= JOURNAL_CONNECTED;
+        self.journal().events |= JOURNAL_CONNECTED;
         let before = self.state();
         self.supervisor.connected(self.cycles);
         self.pending_announcement |= self.state() != before;
@@ -396,13 +407,11 @@ impl ControllerCore {
         for i in 0..n {
             let z = measurement(&f.axes[i]);
             let r = self.axis_reference(base, t, i);
-            let (observer, smc, mapping) = (
-                self.params.observer[i],
-                self.params.smc[i],
-                self.s.mapping[i],
-            );
-            let pipe =
-                self.pipes[i].get_or_insert_with(|| AxisPipeline::new(observer, smc, mapping, &z));
+            // The settings are copied only when a pipeline is built (not every step).
+            let (params, mapping) = (&self.params, &self.s.mapping);
+            let pipe = self.pipes[i].get_or_insert_with(|| {
+                AxisPipeline::new(params.observer[i], params.smc[i], mapping[i], &z)
+            });
             let tel = pipe.step(&z, &r, self.u_applied[i]);
             if tel.rejected.is_some() {
                 return Some((FaultCode::ObserverDiverged, i));
@@ -458,15 +467,12 @@ impl ControllerCore {
         s
     }
 
-    /// Each axis's safe command on axes `..n`, zero above.
+    /// Each axis's safe command on axes `..n` (the slots above the command's `axis_count`
+    /// are kept zero by [`Self::on_frame`]).
     #[inline]
     fn fill_safe(&mut self, n: usize) {
-        for (i, a) in self.command.axes.iter_mut().enumerate() {
-            a.u_v = if i < n {
-                self.s.smc[i].safe_command_v
-            } else {
-                0.0
-            };
+        for (a, smc) in self.command.axes[..n].iter_mut().zip(&self.s.smc) {
+            a.u_v = smc.safe_command_v;
         }
     }
 
@@ -477,9 +483,13 @@ impl ControllerCore {
     /// command goes out. Real-time path.
     #[inline]
     pub fn on_frame(&mut self, f: &SensorFrame, t_taken_ns: u64) -> &CommandFrame {
-        self.journal.events |= JOURNAL_FRAME;
-        self.journal.sensor = *f;
-        self.journal.t_taken_ns = t_taken_ns;
+        let used = self.journal_sensor_used;
+        let j = self.journal();
+        j.events |= JOURNAL_FRAME;
+        let used = j.sensor.copy_active_from(f, used);
+        j.t_taken_ns = t_taken_ns;
+        self.journal_sensor_used = used;
+        self.journal_holds_frame = true;
         self.apply_schedule(f.seq);
         let lp = &mut self.params;
         lp.last_seq = f.seq;
@@ -510,7 +520,7 @@ impl ControllerCore {
             self.after_rearm();
             // Running: the previous command is held (already in `self.command`).
         } else {
-            self.last_frame = Some(*f);
+            self.last_frame = Some((f.seq, f.axes[0]));
             let run = match self.supervisor.on_valid_frame(f.seq, cyc) {
                 Action::Hold => false,
                 Action::Start { first } => {
@@ -537,8 +547,13 @@ impl ControllerCore {
                 *u = self.s.smc[i].safe_command_v;
             }
         }
-        for a in self.command.axes[n..].iter_mut() {
-            *a = CommandAxis::ZERO;
+        // Slots at or above the command's `axis_count` are zero; only those the last command
+        // used and this one does not need clearing.
+        let used = (self.command.axis_count as usize).min(MAX_AXES);
+        if used > n {
+            for a in self.command.axes[n..used].iter_mut() {
+                *a = CommandAxis::ZERO;
+            }
         }
         let seq = self.next_command_seq();
         let cmd = &mut self.command;
@@ -688,7 +703,7 @@ impl ControllerCore {
     /// ([`ControllerCore::announce`]). Real-time path.
     #[inline]
     pub fn on_stale_cycle(&mut self) -> bool {
-        self.journal.events |= JOURNAL_STALE;
+        self.journal().events |= JOURNAL_STALE;
         self.stale_cycles += 1;
         let before = self.state();
         let holds = self.safe_holds();
@@ -705,7 +720,8 @@ impl ControllerCore {
     /// the answer just sent must reach the I/O side first. Real-time path.
     #[inline]
     pub fn on_overrun(&mut self, overran: bool) {
-        self.journal.events |= JOURNAL_OVERRUN_CHECKED | if overran { JOURNAL_OVERRAN } else { 0 };
+        self.journal().events |=
+            JOURNAL_OVERRUN_CHECKED | if overran { JOURNAL_OVERRAN } else { 0 };
         let before = self.state();
         let holds = self.safe_holds();
         self.supervisor.on_overrun(overran, self.cycles);
@@ -717,7 +733,7 @@ impl ControllerCore {
     /// Running (a SafeHold already latched keeps its reason); returns whether the state
     /// changed (an announcement is then pending). Real-time path.
     pub fn on_input_timeout(&mut self) -> bool {
-        self.journal.events |= JOURNAL_INPUT_TIMEOUT;
+        self.journal().events |= JOURNAL_INPUT_TIMEOUT;
         let before = self.state();
         let holds = self.safe_holds();
         self.supervisor.trip(FaultCode::SensorStale, self.cycles);
@@ -733,7 +749,7 @@ impl ControllerCore {
     /// (nothing elsewhere), stop enters SafeHold(operator_stop) from Armed or Running. Returns
     /// whether the state changed (an announcement is then pending). Real-time path.
     pub fn on_request(&mut self, r: &ControlFrame) -> bool {
-        let j = &mut self.journal;
+        let j = self.journal();
         match j.requests.get_mut(j.request_count as usize) {
             Some(slot) => {
                 *slot = *r;
@@ -839,7 +855,7 @@ impl ControllerCore {
         s.axis_count = self.command.axis_count;
         s.seq = self.status_seq;
         s.t_status_ns = t_status_ns;
-        s.last_sample_seq = self.last_frame.map_or(0, |f| f.seq);
+        s.last_sample_seq = self.last_frame.map_or(0, |(seq, _)| seq);
         s.cycles = counters.cycles;
         s.stale_cycles = counters.stale_cycles;
         s.rejected_frames = counters.rejected_frames;
@@ -898,10 +914,10 @@ impl ControllerCore {
     /// reference, and throw the result away: the cycle that follows finds code and data in
     /// cache. Changes no state. Real-time path.
     pub fn prewarm(&self) {
-        if let (Some(pipe), Some(f)) = (self.pipes[0], self.last_frame) {
+        if let (Some(pipe), Some((seq, axis0))) = (self.pipes[0], self.last_frame) {
             let mut copy = pipe;
-            let z = measurement(&f.axes[0]);
-            let r = self.reference_at(f.seq + 1, 0);
+            let z = measurement(&axis0);
+            let r = self.reference_at(seq + 1, 0);
             std::hint::black_box(copy.step(&z, &r, self.u_applied[0]).control.u_v);
             std::hint::black_box((&self.command, &self.telemetry));
         }
@@ -910,7 +926,30 @@ impl ControllerCore {
     /// Whether this step has given the core anything a journal frame must carry (or `finished`,
     /// the last frame, is asked for). Real-time path.
     pub fn journal_pending(&self, finished: bool) -> bool {
-        finished || self.journal.events != 0 || self.journal.request_count != 0
+        finished
+            || (!self.journal_taken
+                && (self.journal.events != 0 || self.journal.request_count != 0))
+    }
+
+    /// This step's journal frame, emptied first if the last one was taken: the events, the
+    /// requests and the per-step fields cleared (`seq`, `cycles` and `t_wake_ns` are set when
+    /// it is taken; `sensor` and `command` see [`Self::journal_holds_frame`]). Real-time
+    /// path.
+    #[inline]
+    fn journal(&mut self) -> &mut JournalFrame {
+        let j = &mut self.journal;
+        if self.journal_taken {
+            self.journal_taken = false;
+            let n = (j.request_count as usize).min(JOURNAL_REQUESTS);
+            for r in j.requests[..n].iter_mut() {
+                *r = ControlFrame::ZERO;
+            }
+            j.events = 0;
+            j.request_count = 0;
+            j.param_version = 0;
+            j.t_taken_ns = 0;
+        }
+        j
     }
 
     /// The `seq` the next journal frame will carry. Real-time path.
@@ -926,6 +965,8 @@ impl ControllerCore {
         if !self.journal_pending(finished) {
             return None;
         }
+        let holds_frame = self.journal_holds_frame;
+        self.journal();
         let j = &mut self.journal;
         j.layout_version = LAYOUT_VERSION;
         if finished {
@@ -938,11 +979,18 @@ impl ControllerCore {
             j.command = self.command;
         } else {
             j.t_taken_ns = t_wake_ns;
+            if holds_frame {
+                // A step without a frame carries no sensor or command values.
+                j.sensor = JournalFrame::ZERO_SENSOR;
+                j.command = JournalFrame::ZERO_COMMAND;
+                self.journal_sensor_used = 0;
+                self.journal_holds_frame = false;
+            }
         }
-        debug_assert!(j.request_count as usize <= JOURNAL_REQUESTS);
+        debug_assert!(self.journal.request_count as usize <= JOURNAL_REQUESTS);
         self.journal_seq += 1;
-        self.journal_out = std::mem::replace(&mut self.journal, JournalFrame::zeroed());
-        Some(&self.journal_out)
+        self.journal_taken = true;
+        Some(&self.journal)
     }
 
     /// What the controller knows of the recorder. Real-time path.
@@ -990,8 +1038,10 @@ impl ControllerCore {
         }
         let running = state == ControllerState::Running;
         apply_change(&mut self.params, &mut self.pipes, running, c);
-        self.journal.events |= JOURNAL_PARAMS;
-        self.journal.param_version = self.params.version;
+        let version = self.params.version;
+        let j = self.journal();
+        j.events |= JOURNAL_PARAMS;
+        j.param_version = version;
         Ok(self.params.version)
     }
 
