@@ -16,9 +16,9 @@
 //! (p50 / axes), the deadline misses and overruns, and the lockstep speed. Without
 //! cyclictest the loop's side is still measured and the result says cyclictest was missing.
 //!
-//! The lockstep speed is a difference of two runs, a long and a short one
-//! ([`LOCKSTEP_SHORT_SAMPLES`]), so the processes' start and end (hundreds of ms on a shared
-//! VM) drop out: (samples_long − samples_short) / (wall_long − wall_short).
+//! The lockstep speed is the plant's answers over the time from its first answer to its
+//! last (`plant_summary.json`'s `answered_span_s`), so the processes' start and end
+//! (hundreds of ms on a shared VM, and varying by as much) drop out.
 //!
 //! Outputs ([`write_outputs`]): `scale.json` (every result and the settings), `scale.md` (the
 //! table [`table`] gives) and `scale.png` (compute time against axes, one line per rate).
@@ -47,9 +47,6 @@ pub const DEFAULT_AXES: &[usize] = &[1, 2, 4, 8, 16];
 
 /// The default rates \[Hz\].
 pub const DEFAULT_RATES_HZ: &[f64] = &[1000.0, 2000.0, 4000.0];
-
-/// The samples of the short lockstep run whose wall time is subtracted from the long one's.
-pub const LOCKSTEP_SHORT_SAMPLES: u64 = 200;
 
 /// The timer phase at most this share of the period (rig.toml: 200 µs of 1000; at 4 kHz
 /// 125 µs, as config/rig-4khz.toml).
@@ -248,14 +245,14 @@ pub enum ScaleError {
 pub struct LockstepSpeed {
     /// Samples of the long run.
     pub samples: u64,
-    /// Wall time of the long run \[s\] (start and end of the processes included).
+    /// Wall time of the run \[s\] (start and end of the processes included).
     pub wall_s: f64,
-    /// Samples of the long run minus the short one's per second of the wall time between
-    /// them (NaN when the difference is not positive).
+    /// Answers after the first per second of the plant's `answered_span_s` (NaN with fewer
+    /// than two answers).
     pub samples_per_s: f64,
     /// `samples_per_s` × the sample period: how many times faster than real time.
     pub times_real_time: f64,
-    /// Both lockstep runs were judged good.
+    /// The lockstep run was judged good.
     pub ok: bool,
 }
 
@@ -616,40 +613,30 @@ impl Combo<'_> {
         Ok(cyc?)
     }
 
-    /// The lockstep speed: a run of `samples` samples and one of
-    /// [`LOCKSTEP_SHORT_SAMPLES`], the difference of their samples over that of their wall
-    /// times.
+    /// The lockstep speed: a run of `samples` samples, its answers over the plant's
+    /// `answered_span_s` (first answer to last: the loop's own pace, without the processes'
+    /// start-up, which on a loaded machine varies more than a short run lasts).
     fn lockstep(&self, samples: u64) -> Result<LockstepSpeed, ScaleError> {
         let t = self.cfg.run.sample_period_s;
-        let short = LOCKSTEP_SHORT_SAMPLES.min(samples / 2).max(1);
-        let long_run = self.demo(
+        let run = self.demo(
             Mode::Lockstep,
             samples as f64 * t,
             &self.dir.join("lockstep"),
             "l",
         )?;
-        let short_run = self.demo(
-            Mode::Lockstep,
-            short as f64 * t,
-            &self.dir.join("lockstep-short"),
-            "s",
-        )?;
-        let done = |d: &DemoSummary| d.plant["samples"].as_u64().unwrap_or(0);
-        let (dn, dt) = (
-            done(&long_run) as f64 - done(&short_run) as f64,
-            long_run.wall_s - short_run.wall_s,
-        );
-        let samples_per_s = if dn > 0.0 && dt > 0.0 {
-            dn / dt
+        let answers = run.plant["end_to_end"]["count"].as_u64().unwrap_or(0);
+        let span_s = run.plant["answered_span_s"].as_f64().unwrap_or(0.0);
+        let samples_per_s = if answers > 1 && span_s > 0.0 {
+            (answers - 1) as f64 / span_s
         } else {
             f64::NAN
         };
         Ok(LockstepSpeed {
-            samples: done(&long_run),
-            wall_s: long_run.wall_s,
+            samples: run.plant["samples"].as_u64().unwrap_or(0),
+            wall_s: run.wall_s,
             samples_per_s,
             times_real_time: samples_per_s * t,
-            ok: long_run.verdict.ok && short_run.verdict.ok,
+            ok: run.verdict.ok,
         })
     }
 }

@@ -124,6 +124,10 @@ pub struct PlantSummary {
     pub unanswered_seq: Option<u64>,
     /// Truth frames published for recorders (`{prefix}/plant`, one per period).
     pub truth_sent: u64,
+    /// From the first answer taken to the last \[s\] (0 with fewer than two): with
+    /// `end_to_end.count` answers, the loop's own pace, without the processes' start-up (the
+    /// lockstep speed of `ehactl bench scale`).
+    pub answered_span_s: f64,
     /// What the real-time setup achieved.
     pub rt: Vec<String>,
 }
@@ -161,6 +165,8 @@ pub struct Plant {
     unanswered: Option<u64>,
     /// Truth frames published on `{prefix}/plant`.
     truth_sent: u64,
+    /// When the first and the last answer were taken \[ns\].
+    answered_at_ns: Option<(u64, u64)>,
 }
 
 impl From<IoSettingsError> for PlantError {
@@ -195,6 +201,7 @@ impl Plant {
             ended: PlantEnd::NotRun,
             unanswered: None,
             truth_sent: 0,
+            answered_at_ns: None,
         }
     }
 
@@ -230,7 +237,7 @@ impl Plant {
         let mut ticker = Ticker::aligned(period_ns, 0)
             .map_err(|x| PlantError::Ipc(format!("clock: {x}")))?
             .with_overrun_policy(self.s.overrun);
-        let policy = WaitPolicy::spin(lockstep);
+        let policy = WaitPolicy::spin(lockstep, period_ns);
         self.core.start(rt::now_ns());
         self.ended = PlantEnd::Done;
         for k in 0..self.samples {
@@ -261,7 +268,7 @@ impl Plant {
                 } else {
                     deadline_ns + period_ns * 9 / 10
                 };
-                let (core, e2e) = (&mut self.core, &mut self.e2e);
+                let (core, e2e, at) = (&mut self.core, &mut self.e2e, &mut self.answered_at_ns);
                 let waited = answer::wait_for_answer(
                     policy,
                     give_up,
@@ -276,6 +283,7 @@ impl Plant {
                             return Ok(None);
                         }
                         e2e.record(now as i64 - t_publish as i64);
+                        *at = Some((at.map_or(now, |(first, _)| first), now));
                         Ok(Some(()))
                     },
                     // A subscriber that attached after the send gets the history sample only
@@ -334,6 +342,9 @@ impl Plant {
             ended: self.ended,
             unanswered_seq: self.unanswered,
             truth_sent: self.truth_sent,
+            answered_span_s: self
+                .answered_at_ns
+                .map_or(0.0, |(first, last)| (last - first) as f64 * 1e-9),
             rt: self
                 .rt_report
                 .as_ref()
