@@ -609,36 +609,27 @@ fn floor_echo(
         let t = ticker.wait_lead(lead);
         lateness.record(t.lateness_ns);
         let limit = t.woke_ns + 2 * lead;
-        // Look until a frame newer than the last one answered is there (a frame seen again,
-        // e.g. history redelivered on a connection update, is skipped), or the bound. A frame
-        // already there at the first look came before the echo woke: it is drained, not
-        // answered (the pinger has given up on it or will count it late), and the echo keeps
-        // looking for this period's. Answering it instead would leave the echo a period behind
-        // for good: it would sleep through the next frame and find it there again.
-        let mut first = true;
-        let f = loop {
-            if services::has_samples(&sensor)
-                && let Ok(Some(f)) = services::receive_latest::<_, SensorFrame>(&sensor)
-                && f.seq > last_seq
-            {
-                if !first {
-                    break Some(f);
+        // Look until a frame newer than the last one answered comes (see `echo_look`).
+        let f = echo_look(
+            || {
+                if services::has_samples(&sensor) {
+                    services::receive_latest::<_, SensorFrame>(&sensor)
+                        .ok()
+                        .flatten()
+                        .map(|f| (f.seq, f))
+                } else {
+                    None
                 }
-                last_seq = f.seq;
-                counts.late += 1;
-            }
-            if rt::now_ns() >= limit {
-                break None;
-            }
-            first = false;
-            std::hint::spin_loop();
-        };
+            },
+            || rt::now_ns() >= limit,
+            &mut last_seq,
+            &mut counts,
+        );
         let Some(f) = f else {
             counts.missed += 1;
             continue;
         };
         counts.answered += 1;
-        last_seq = f.seq;
         answer.seq += 1;
         answer.sample_seq = f.seq;
         answer.t_sample_ns = f.t_sample_ns;
@@ -649,6 +640,37 @@ fn floor_echo(
         sent.map_err(|x| FloorError::Ipc(format!("echo send: {x}")))?;
     }
     Ok((lateness, counts))
+}
+
+/// One period of the echo of [`measure_floor`]: look (`take` returns the newest frame and its
+/// `seq`, if any) until a frame newer than `last_seq` comes while looking, or `past_bound`.
+/// A new frame already there at the first look came before the echo woke: it is drained
+/// (`last_seq` moves past it, `counts.late`), not returned, and the look goes on for the
+/// period's own frame. Answering it instead would leave the echo a period behind for good: it
+/// would sleep through the next frame and find it there again at its next wake-up.
+fn echo_look<F>(
+    mut take: impl FnMut() -> Option<(u64, F)>,
+    mut past_bound: impl FnMut() -> bool,
+    last_seq: &mut u64,
+    counts: &mut EchoCounts,
+) -> Option<F> {
+    let mut first = true;
+    loop {
+        if let Some((seq, f)) = take()
+            && seq > *last_seq
+        {
+            *last_seq = seq;
+            if !first {
+                return Some(f);
+            }
+            counts.late += 1;
+        }
+        if past_bound() {
+            return None;
+        }
+        first = false;
+        std::hint::spin_loop();
+    }
 }
 
 /// The pinger of [`measure_floor`]: `periods` frames; returns the round trips, the pinger's
@@ -772,5 +794,58 @@ impl EndToEnd {
             floor_p50_ns,
             floor_p99_ns,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Frames `seq` offered one per look in the order given (`None`: nothing there).
+    fn looks(offers: &[Option<u64>]) -> impl FnMut() -> Option<(u64, u64)> + '_ {
+        let mut it = offers.iter();
+        move || it.next().copied().flatten().map(|s| (s, s))
+    }
+
+    #[test]
+    fn the_echo_drains_a_frame_it_woke_after_and_answers_the_one_that_comes_while_looking() {
+        let (mut last, mut counts) = (4, EchoCounts::default());
+        // Frame 5 is there at the first look (the echo woke late); frame 6 comes later.
+        let offers = [Some(5), None, None, Some(6)];
+        let mut n = 0;
+        let got = echo_look(
+            looks(&offers),
+            || {
+                n += 1;
+                n > 10
+            },
+            &mut last,
+            &mut counts,
+        );
+        assert_eq!(got, Some(6));
+        assert_eq!((last, counts.late), (6, 1));
+        // The next period starts in step: nothing there at the first look, frame 7 comes.
+        let offers = [None, Some(7)];
+        let got = echo_look(looks(&offers), || false, &mut last, &mut counts);
+        assert_eq!(got, Some(7));
+        assert_eq!(counts.late, 1);
+    }
+
+    #[test]
+    fn the_echo_skips_frames_seen_before_and_gives_up_at_its_bound() {
+        let (mut last, mut counts) = (6, EchoCounts::default());
+        let offers = [None, Some(6), Some(5), None];
+        let mut n = 0;
+        let got = echo_look(
+            looks(&offers),
+            || {
+                n += 1;
+                n >= 4
+            },
+            &mut last,
+            &mut counts,
+        );
+        assert_eq!(got, None);
+        assert_eq!((last, counts.late), (6, 0));
     }
 }
