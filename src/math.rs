@@ -122,6 +122,30 @@ pub fn sqrt_pos(x: f64) -> f64 {
     if x > 0.0 { x.sqrt() } else { 0.0 }
 }
 
+/// The largest sample count [`samples`] returns: 2^53, below which every integer is exact in
+/// an `f64`.
+pub const MAX_SAMPLES: u64 = 1 << 53;
+
+/// The whole number of samples a duration of `duration_s` lasts at sample period `period_s`:
+/// `round(duration_s / period_s)`, ties away from zero (`f64::round`). Every timer, dwell,
+/// ramp, blend, watchdog and timeout derived from a duration counts this many samples, so a
+/// duration of `N` periods lasts exactly `N` samples at any rate (the quotient of two
+/// rounded decimals, e.g. `0.02 / 1e-4 = 200.00000000000003`, is within far less than half a
+/// sample of `N`), and one that is not a whole number of periods lasts the nearest whole
+/// number of them (at most half a period off). A negative, NaN or zero quotient gives 0, an
+/// infinite or larger one [`MAX_SAMPLES`] — never a wrapped integer. A division and a
+/// rounding: cheap enough for the real-time path, no allocation.
+#[inline]
+pub fn samples(duration_s: f64, period_s: f64) -> u64 {
+    let r = (duration_s / period_s).round();
+    if r >= 1.0 {
+        // In [1, 2^53] after the `min`: the conversion is exact (∞ saturates to the cap).
+        r.min(MAX_SAMPLES as f64) as u64
+    } else {
+        0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
