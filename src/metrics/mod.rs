@@ -69,39 +69,48 @@ impl Mean {
     }
 }
 
-/// The first time a signal's error enters a tolerance and stays there for `hold_s`.
+/// The first time a signal's error enters a tolerance and stays there for `hold_samples`
+/// periods: fed once per sample, converged at the run's start once `hold_samples` further
+/// samples are within the tolerance. The hold counts whole samples
+/// (`math::samples(hold_s, T_s)`), not the difference of two float times, which for a hold of
+/// `N` periods can fall an ulp short of `N·T_s` and take one sample more.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConvergenceClock {
     tolerance: f64,
-    hold_s: f64,
-    run_start: Option<f64>,
+    hold_samples: u64,
+    /// The run in progress: its start time and the samples after it.
+    run: Option<(f64, u64)>,
     converged_at: Option<f64>,
 }
 
 impl ConvergenceClock {
-    /// A clock for `|error| ≤ tolerance` held for `hold_s`.
-    pub fn new(tolerance: f64, hold_s: f64) -> Self {
+    /// A clock for `|error| ≤ tolerance` held for `hold_samples` periods.
+    pub fn new(tolerance: f64, hold_samples: u64) -> Self {
         Self {
             tolerance,
-            hold_s,
-            run_start: None,
+            hold_samples,
+            run: None,
             converged_at: None,
         }
     }
 
-    /// Feed the error at time `t_s`.
+    /// Feed the error of the next sample, taken at `t_s`.
     #[inline]
     pub fn push(&mut self, t_s: f64, error: f64) {
         if self.converged_at.is_some() {
             return;
         }
         if error.abs() <= self.tolerance {
-            let start = *self.run_start.get_or_insert(t_s);
-            if t_s - start >= self.hold_s {
+            let (start, held) = match self.run {
+                Some((start, n)) => (start, n + 1),
+                None => (t_s, 0),
+            };
+            self.run = Some((start, held));
+            if held >= self.hold_samples {
                 self.converged_at = Some(start);
             }
         } else {
-            self.run_start = None;
+            self.run = None;
         }
     }
 
@@ -156,19 +165,29 @@ mod tests {
 
     #[test]
     fn convergence_needs_the_hold() {
-        let mut c = ConvergenceClock::new(1.0, 0.5);
+        // Samples every 0.1 s, a hold of 4 periods: the run from 0.4 s holds at 0.8 s.
+        let mut c = ConvergenceClock::new(1.0, 4);
         for (t, e) in [
             (0.0, 5.0),
             (0.1, 0.5),
+            (0.2, 0.5),
             (0.3, 2.0),
             (0.4, 0.2),
+            (0.5, 0.1),
+            (0.6, 0.1),
+            (0.7, 0.1),
             (0.8, 0.1),
-            (0.9, 0.3),
+            (0.9, 3.0),
         ] {
             c.push(t, e);
         }
         assert_eq!(c.converged_at(), Some(0.4));
-        let mut never = ConvergenceClock::new(1.0, 0.5);
+        let mut short = ConvergenceClock::new(1.0, 4);
+        for (k, e) in [0.0, 0.0, 0.0, 0.0, 2.0].into_iter().enumerate() {
+            short.push(k as f64 * 0.1, e);
+        }
+        assert_eq!(short.converged_at(), None);
+        let mut never = ConvergenceClock::new(1.0, 4);
         never.push(0.0, 0.0);
         assert_eq!(never.converged_at(), None);
     }
