@@ -214,11 +214,16 @@ pub fn switching_gain(p: &SmcParams, f_hat: f64, w: f64, d_hat: f64) -> f64 {
 }
 
 /// The varying boundary layer's band selector with dwell (eq. 39, docs/maths.md §2.9).
+///
+/// The dwell is counted in whole samples, `n = math::samples(dwell_s, T_s)` (round to nearest):
+/// a new band takes effect at the `n`-th consecutive sample it is seen (at once for `n ≤ 1`),
+/// so a dwell of `N` periods lasts exactly `N` samples at every rate. (Summing `T_s` into a
+/// float timer made a 20 ms dwell at 10 kHz last 201 samples.)
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BandSelector {
     band: usize,
     candidate: usize,
-    held_s: f64,
+    held: u64,
 }
 
 impl Default for BandSelector {
@@ -226,7 +231,7 @@ impl Default for BandSelector {
         Self {
             band: 1,
             candidate: 1,
-            held_s: 0.0,
+            held: 0,
         }
     }
 }
@@ -244,22 +249,24 @@ impl BandSelector {
         }
     }
 
-    /// Feed `|ẽ_D|` for one period of `dt`; returns the active band.
+    /// Feed `|ẽ_D|` for one sample of period `dt`; returns the active band. The dwell is
+    /// `math::samples(dwell_s, dt)` samples (computed here, so a live change of `dwell_s`
+    /// applies at the next sample).
     #[inline]
     pub fn update(&mut self, e_abs: f64, eps: [f64; 2], dwell_s: f64, dt: f64) -> usize {
         let b = Self::band_of(e_abs, eps);
         if b == self.band {
             self.candidate = b;
-            self.held_s = 0.0;
+            self.held = 0;
         } else {
             if b != self.candidate {
                 self.candidate = b;
-                self.held_s = 0.0;
+                self.held = 0;
             }
-            self.held_s += dt;
-            if self.held_s >= dwell_s {
+            self.held += 1;
+            if self.held >= crate::math::samples(dwell_s, dt) {
                 self.band = b;
-                self.held_s = 0.0;
+                self.held = 0;
             }
         }
         self.band
@@ -337,7 +344,37 @@ impl NdoSmc {
     }
 
     /// One sample: the command for the input, and every intermediate.
+    #[inline]
     pub fn step(&mut self, i: &ControlInput) -> ControlOutput {
+        self.step_directed(i, i.g_model)
+    }
+
+    /// One sample for a plant whose input gain depends on the direction of the command being
+    /// computed (P2's valve, docs/maths.md §2.2 and §2.5): `i.g_model` is `g(x)` on the
+    /// `u ≥ 0` branch, `g_model_neg_u` on the `u < 0` branch. The rule is implicit (`g` picks
+    /// `u`'s sign and `u` needs `g`), but it needs no iteration: `ĝ > 0` on both branches and
+    /// nothing in the numerator of (13)/(16) depends on `g` (`Q` depends on `β` only), so
+    /// `sign(u) = sign(numerator)` and the one fixed-point step is exact: the numerator,
+    /// then the branch of its sign (`u = 0` takes `u ≥ 0`'s, as the plant does), then
+    /// `u = numerator/ĝ`. The saturation keeps the sign, so the NDO and `G_f` are advanced with
+    /// the gain of the command really applied. Both gains must be finite and positive.
+    #[inline]
+    pub fn step_by_direction(&mut self, i: &ControlInput, g_model_neg_u: f64) -> ControlOutput {
+        if !(g_model_neg_u.is_finite() && g_model_neg_u > 0.0) {
+            return ControlOutput {
+                u_v: self.p.safe_command_v,
+                u_unsat_v: self.p.safe_command_v,
+                valid: false,
+                ..Default::default()
+            };
+        }
+        self.step_directed(i, g_model_neg_u)
+    }
+
+    /// [`NdoSmc::step`] with the `u < 0` branch's gain `g_neg` (equal to `i.g_model` for a
+    /// direction-free gain: then bit for bit the single-gain law).
+    #[inline]
+    fn step_directed(&mut self, i: &ControlInput, g_neg: f64) -> ControlOutput {
         let p = &self.p;
         let r = &i.reference;
         // A sum of the inputs is finite iff every one is (an inf or NaN propagates); only an
@@ -366,7 +403,6 @@ impl NdoSmc {
         let e = [x1 - r.y_m, x2 - r.y_dot_m_s, x3 - r.y_ddot_m_s2];
         let s = e[2] + c1 * e[1] + c0 * e[0];
         let w = -r.y_dddot_m_s3 + c1 * e[2] + c0 * e[1];
-        let g_hat = p.g_hat_factor() * i.g_model;
         let d_hat = self.ndo.estimate(x3);
         let d_f = self.filter.output(x3, i.f_hat);
         let e_d = d_f - d_hat;
@@ -389,8 +425,12 @@ impl NdoSmc {
             Law::Paper => 0.0,
             Law::Composite => d_hat,
         };
-        // Eq. (13)/(16), or the composite law of docs/maths.md §4.3.
-        let u_unsat = (-i.f_hat - w - feedforward - q * switch - p.k_per_s * s) / g_hat;
+        // Eq. (13)/(16), or the composite law of docs/maths.md §4.3; `ĝ` of the branch of the
+        // command's sign, which is the numerator's ([`NdoSmc::step_by_direction`]).
+        let numerator = -i.f_hat - w - feedforward - q * switch - p.k_per_s * s;
+        let g_model = if numerator < 0.0 { g_neg } else { i.g_model };
+        let g_hat = p.g_hat_factor() * g_model;
+        let u_unsat = numerator / g_hat;
         let u = u_unsat.clamp(-p.u_max_v, p.u_max_v);
         // Anti-windup: the observers see the command that is really applied.
         self.ndo.update(x3, i.f_hat, g_hat, u, self.dt);

@@ -17,7 +17,6 @@ use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig, VariantConfig};
 use crate::config::live::prepared_schedule;
 use crate::control::reference::{LiveReference, RefSample, ReferenceError};
 use crate::control::{ControlInput, ControlOutput, NdoSmc};
-use crate::math::sign;
 use crate::model::p1::P1Rig;
 use crate::model::p2::P2Cylinder;
 use crate::pipeline::AxisPipeline;
@@ -322,6 +321,8 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
     memory_bytes(cfg).check()?;
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
+    // The transient in whole samples, by the rule of every duration (math::samples).
+    let transient_k = steps(cfg.run.transient_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let runs = runs(cfg);
     let names: Vec<String> = runs.iter().map(|(n, _, _)| n.clone()).collect();
@@ -395,7 +396,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                     let y = rig.state()[0];
                     let err = y - r.y_m;
                     score.push(
-                        t >= cfg.run.transient_s,
+                        k >= transient_k,
                         k >= n / 2,
                         err,
                         &c,
@@ -425,20 +426,25 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
             PlantConfig::P2(p) => {
                 let mut cyl = P2Cylinder::new(*p, ts);
                 let mut ctrl = NdoSmc::new(cfg.controller_for(v), ts);
-                let mut u_prev = 0.0;
                 for k in 0..=n {
                     let t = k as f64 * ts;
                     let r = reference.at(t);
                     let s = cyl.state();
-                    let (f, g) = cyl.model_f_g(sign(u_prev));
-                    let c = ctrl.step(&ControlInput {
-                        x: [s.x_p_m, s.v_p_m_s, s.a_p_m_s2],
-                        f_hat: f,
-                        g_model: g,
-                        reference: r,
-                    });
+                    // g(x) on both spool directions; the controller takes the branch of the
+                    // command it computes (NdoSmc::step_by_direction, docs/maths.md §2.2).
+                    let (f, g_pos) = cyl.model_f_g(1.0);
+                    let (_, g_neg) = cyl.model_f_g(-1.0);
+                    let c = ctrl.step_by_direction(
+                        &ControlInput {
+                            x: [s.x_p_m, s.v_p_m_s, s.a_p_m_s2],
+                            f_hat: f,
+                            g_model: g_pos,
+                            reference: r,
+                        },
+                        g_neg,
+                    );
                     let err = s.x_p_m - r.y_m;
-                    score.push(t >= cfg.run.transient_s, k >= n / 2, err, &c, f64::NAN);
+                    score.push(k >= transient_k, k >= n / 2, err, &c, f64::NAN);
                     let d_true = cyl.lumped_disturbance(c.u_v);
                     score.d_true_max = score.d_true_max.max(d_true.abs());
                     score.d_true_sq += d_true * d_true;
@@ -450,7 +456,6 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                         break;
                     }
                     cyl.step(c.u_v);
-                    u_prev = c.u_v;
                 }
             }
         }

@@ -311,6 +311,8 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
     let run = &cfg.run;
     let ts = run.sample_period_s;
     let n = steps(run.duration_s, ts);
+    // The transient in whole samples, by the rule of every duration (math::samples).
+    let transient_k = steps(run.transient_s, ts);
     let every = u64::from(run.trace_every.max(1));
     let reference = case.reference.as_ref().unwrap_or(&cfg.reference);
     let law = case.law.unwrap_or(cfg.controller.law);
@@ -367,7 +369,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
     let mut det_prev: Option<f64> = None;
     for k in 0..=n {
         let t = k as f64 * ts;
-        let after = t >= run.transient_s;
+        let after = k >= transient_k;
         let r = reference_at::<N>(reference, t);
         let delta = SVector::<f64, N>::from_fn(|i, _| cfg.payload_at(i, t + 0.5 * ts));
         let (q, w) = (*plant.theta_rad(), *plant.theta_dot_rad_s());

@@ -188,6 +188,8 @@ impl Scorer {
     fn new(cfg: &ObserverStudyConfig, g0: [f64; 3]) -> Self {
         let s = &cfg.scoring;
         let t = &s.convergence_tolerance;
+        // The hold in whole samples (math::samples: rounded to nearest).
+        let hold_samples = crate::math::samples(s.convergence_hold_s, cfg.run.sample_period_s);
         Self {
             after: [Rms::default(); 5],
             all: [Rms::default(); 5],
@@ -196,7 +198,7 @@ impl Scorer {
             force: Rms::default(),
             bias: Mean::default(),
             clocks: [t.y_m, t.p_l_pa, t.v_e_v]
-                .map(|tol| ConvergenceClock::new(tol, s.convergence_hold_s)),
+                .map(|tol| ConvergenceClock::new(tol, hold_samples)),
             gains_start: g0,
             gains_mid: g0,
             diverged: 0,
