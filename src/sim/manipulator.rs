@@ -10,7 +10,11 @@
 //!    acceleration under the new torque ("in simulation, take θ̈ from the plant", docs/maths.md
 //!    §3.8.1), and `J̇ᵀ` by backward difference;
 //! 5. the plant integrates the held torque over the period (RK4 sub-steps), its payload the
-//!    one of `[[payload]]` at `t_k`.
+//!    one of `[[payload]]` at the middle of the period, `t_k + T_s/2`: a change at `t_c` applies
+//!    from the nearest sample, whatever the rounding of `k·T_s` (the rule of `math::samples`).
+//!
+//! Scores: ISTE and ISCT are left Riemann sums, `Σ_{k<n} |e_k|²·T_s`; the ANDO's `J̇ᵀ` is the
+//! backward difference, `0` on the first step (no earlier `Jᵀ`).
 //!
 //! The optional frequency study (P3 Fig. 10) runs Chen's NDO and the ANDO side by side on a
 //! lumped disturbance, the arm under eq. (33) in the lumped form `τ = Φ − M·d̂_NDO` (so both
