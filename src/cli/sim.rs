@@ -57,6 +57,16 @@ pub struct ObserversArgs {
     /// Override the config's observer reading.
     #[arg(long, value_enum)]
     pub form: Option<FormArg>,
+    /// Start the plant with its initial state moved by this many ulps (the round-off
+    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
+    /// bit for bit).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    pub perturb_ulp: i64,
+    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// without it, every component.
+    #[arg(long)]
+    pub perturb_index: Option<usize>,
 }
 
 impl ObserversArgs {
@@ -88,6 +98,16 @@ pub struct ClosedLoopArgs {
     /// memory limit of a simulation, 2 GiB).
     #[arg(long, allow_negative_numbers = true, value_parser = parse_duration)]
     pub duration: Option<f64>,
+    /// Start the plant with its initial state moved by this many ulps (the round-off
+    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
+    /// bit for bit).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    pub perturb_ulp: i64,
+    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// without it, every component.
+    #[arg(long)]
+    pub perturb_index: Option<usize>,
 }
 
 /// `sim manipulator`.
@@ -99,6 +119,21 @@ pub struct ManipulatorArgs {
     /// Output directory.
     #[arg(long, default_value = "out/manipulator")]
     pub out: PathBuf,
+    /// Start the plant with its initial state moved by this many ulps (the round-off
+    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
+    /// bit for bit).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    pub perturb_ulp: i64,
+    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// without it, every component.
+    #[arg(long)]
+    pub perturb_index: Option<usize>,
+}
+
+/// The initial-state perturbation of `--perturb-ulp` and `--perturb-index`.
+fn perturbation(ulps: i64, index: Option<usize>) -> sim::closed_loop::Perturbation {
+    sim::closed_loop::Perturbation { ulps, index }
 }
 
 /// Run one simulation.
@@ -114,7 +149,10 @@ pub fn run(c: SimCommand) -> Result<(), CliError> {
 fn observers(args: &ObserversArgs) -> Result<(), CliError> {
     let cfg = args.load()?;
     let started = Instant::now();
-    let result = sim::observers::run(&cfg);
+    let result = sim::observers::run_perturbed(
+        &cfg,
+        perturbation(args.perturb_ulp, args.perturb_index),
+    );
     let compute_s = started.elapsed().as_secs_f64();
     sim::observers::write_outputs(&result, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
@@ -152,6 +190,12 @@ fn observers(args: &ObserversArgs) -> Result<(), CliError> {
 }
 
 fn sweep(args: &ObserversArgs) -> Result<(), CliError> {
+    if args.perturb_ulp != 0 || args.perturb_index.is_some() {
+        return Err(CliError::Usage(
+            "sim observer-sweep takes no --perturb-ulp/--perturb-index (run sim observers with them)"
+                .into(),
+        ));
+    }
     let cfg = args.load()?;
     let points = sim::sweep::sweep(&cfg, |done, total| {
         eprint!("\rsweep: {done}/{total} runs");
@@ -190,7 +234,12 @@ fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
         .check()
         .map_err(|e| over_budget(&e, args.duration, args.config.as_deref(), RIG))?;
     let started = Instant::now();
-    let r = sim::closed_loop::run(&cfg, &base).context("running the closed loop")?;
+    let r = sim::closed_loop::run_perturbed(
+        &cfg,
+        &base,
+        perturbation(args.perturb_ulp, args.perturb_index),
+    )
+    .context("running the closed loop")?;
     let compute_s = started.elapsed().as_secs_f64();
     sim::closed_loop::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
@@ -239,7 +288,10 @@ fn manipulator(args: &ManipulatorArgs) -> Result<(), CliError> {
         .check()
         .map_err(|e| over_budget(&e, None, args.config.as_deref(), MANIPULATOR))?;
     let started = Instant::now();
-    let r = sim::manipulator::run(&cfg);
+    let r = sim::manipulator::run_perturbed(
+        &cfg,
+        perturbation(args.perturb_ulp, args.perturb_index),
+    );
     let compute_s = started.elapsed().as_secs_f64();
     sim::manipulator::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;

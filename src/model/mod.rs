@@ -11,6 +11,7 @@
 //! * [`friction`]: Stribeck (static) and LuGre (dynamic) friction.
 //! * [`integrate`]: the fixed-step RK4 integrator.
 //! * [`noise`]: a seeded, portable Gaussian noise source.
+//! * [`perturb`]: an initial state moved by whole ulps (the round-off sensitivity study).
 
 pub mod eha;
 pub mod friction;
@@ -19,5 +20,6 @@ pub mod manipulator;
 pub mod noise;
 pub mod p1;
 pub mod p2;
+pub mod perturb;
 
 pub use eha::{EhaParams, Measurement, State5};

@@ -212,6 +212,13 @@ impl P1Rig {
         }
     }
 
+    /// Move the state by whole ulps (before the first step: the round-off sensitivity study,
+    /// [`Perturbation`](super::perturb::Perturbation)); components in the order
+    /// `[y, ẏ, P_L, v_e, v̇_e, z]`.
+    pub fn perturb(&mut self, p: super::perturb::Perturbation) {
+        p.apply(self.x.as_mut_slice());
+    }
+
     /// The parameters.
     pub fn params(&self) -> &P1RigParams {
         &self.p

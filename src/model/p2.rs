@@ -325,6 +325,13 @@ impl P2Cylinder {
         }
     }
 
+    /// Move the state by whole ulps (before the first step: the round-off sensitivity study,
+    /// [`Perturbation`](super::perturb::Perturbation)); components in the order
+    /// `[x_p, v_p, p₁, p₂, z]`.
+    pub fn perturb(&mut self, p: super::perturb::Perturbation) {
+        p.apply(self.x.as_mut_slice());
+    }
+
     /// The parameters.
     pub fn params(&self) -> &P2CylinderParams {
         &self.p

@@ -19,6 +19,7 @@ use crate::control::reference::{LiveReference, RefSample, ReferenceError};
 use crate::control::{ControlInput, ControlOutput, NdoSmc};
 use crate::model::p1::P1Rig;
 use crate::model::p2::P2Cylinder;
+pub use crate::model::perturb::Perturbation;
 use crate::pipeline::AxisPipeline;
 use crate::telemetry::plot::{Panel, Series, plot_panels};
 
@@ -318,6 +319,16 @@ pub fn memory_bytes(cfg: &ClosedLoopConfig) -> Plan {
 /// Run every variant. Deterministic. Refuses, before allocating, a run whose
 /// [`memory_bytes`] are over [`MAX_SIM_BYTES`](super::budget::MAX_SIM_BYTES).
 pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, ClosedLoopError> {
+    run_perturbed(cfg, base_dir, Perturbation::NONE)
+}
+
+/// [`run`] with every variant's plant started from its initial state moved by `perturb` (the
+/// round-off sensitivity study; [`Perturbation::NONE`] is [`run`] bit for bit).
+pub fn run_perturbed(
+    cfg: &ClosedLoopConfig,
+    base_dir: &Path,
+    perturb: Perturbation,
+) -> Result<ClosedLoopResult, ClosedLoopError> {
     memory_bytes(cfg).check()?;
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
@@ -367,6 +378,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                 let mut next = 0;
                 let mut reference = LiveReference::new(reference.clone());
                 let mut rig = P1Rig::new(*p, ts, cfg.run.seed);
+                rig.perturb(perturb);
                 let mut z = rig.measure();
                 let mut pipe: Option<AxisPipeline> = None;
                 let mut u_prev = 0.0;
@@ -425,6 +437,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
             }
             PlantConfig::P2(p) => {
                 let mut cyl = P2Cylinder::new(*p, ts);
+                cyl.perturb(perturb);
                 let mut ctrl = NdoSmc::new(cfg.controller_for(v), ts);
                 for k in 0..=n {
                     let t = k as f64 * ts;

@@ -22,6 +22,8 @@
 //! Euler steps of both observers pick that up).
 
 use nalgebra::SVector;
+
+pub use crate::model::perturb::Perturbation;
 use serde::Serialize;
 
 use super::budget::{Plan, row_bytes, steps};
@@ -311,6 +313,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
     arm: A,
     cfg: &ManipulatorConfig,
     case: &ArmCase,
+    perturb: Perturbation,
 ) -> CaseRun {
     let run = &cfg.run;
     let ts = run.sample_period_s;
@@ -344,6 +347,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
     let theta0 = r0.theta_rad + vector::<N>(&cfg.initial.error_rad);
     let theta_dot0 = r0.theta_dot_rad_s + vector::<N>(&cfg.initial.error_rate_rad_s);
     let mut plant = ArmPlant::new(arm, theta0, theta_dot0, ts, run.substep_s);
+    plant.perturb(perturb);
     let mut ando = Ando::<N>::new(params, JointMatrix::<N>::zeros());
     let zero = SVector::<f64, N>::zeros();
 
@@ -508,6 +512,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
 fn run_frequency<const N: usize, A: Manipulator<N> + Copy>(
     arm: A,
     cfg: &ManipulatorConfig,
+    perturb: Perturbation,
 ) -> Option<(FrequencySummary, Trace)> {
     let f = cfg.frequency.as_ref()?;
     let ts = cfg.run.sample_period_s;
@@ -539,6 +544,7 @@ fn run_frequency<const N: usize, A: Manipulator<N> + Copy>(
         let dist = |t: f64| SVector::<f64, N>::from_element(a * (omega * t).sin());
         let r0 = reference_at::<N>(&cfg.reference, 0.0);
         let mut plant = ArmPlant::new(arm, r0.theta_rad, r0.theta_dot_rad_s, ts, cfg.run.substep_s);
+        plant.perturb(perturb);
         let mut ndo = ChenNdo::<N>::new(f.ndo_gain_per_s);
         let mut ando = Ando::<N>::new(params, JointMatrix::<N>::zeros());
         let (mut e_ndo, mut e_ando, mut diff): (f64, f64, f64) = (0.0, 0.0, 0.0);
@@ -610,6 +616,7 @@ fn run_frequency<const N: usize, A: Manipulator<N> + Copy>(
 fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
     arm: A,
     cfg: &ManipulatorConfig,
+    perturb: Perturbation,
 ) -> ManipulatorResult {
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
@@ -625,7 +632,7 @@ fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
         .collect();
     let mut summaries = Vec::new();
     for case in &cases {
-        let r = run_case::<N, A>(arm, cfg, case);
+        let r = run_case::<N, A>(arm, cfg, case, perturb);
         for (row, part) in rows.iter_mut().zip(r.rows) {
             row.extend(part);
         }
@@ -635,7 +642,7 @@ fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
     for r in &rows {
         trace.push(r);
     }
-    let (frequency, frequency_trace) = match run_frequency::<N, A>(arm, cfg) {
+    let (frequency, frequency_trace) = match run_frequency::<N, A>(arm, cfg, perturb) {
         Some((s, t)) => (Some(s), Some(t)),
         None => (None, None),
     };
@@ -686,8 +693,14 @@ pub fn memory_bytes(cfg: &ManipulatorConfig) -> Plan {
 /// Run every case (and the frequency study). Deterministic. The caller checks
 /// [`memory_bytes`] first (as `ehactl sim manipulator` does).
 pub fn run(cfg: &ManipulatorConfig) -> ManipulatorResult {
+    run_perturbed(cfg, Perturbation::NONE)
+}
+
+/// [`run`] with every case's (and frequency's) initial state moved by `perturb` (the
+/// round-off sensitivity study; [`Perturbation::NONE`] is [`run`] bit for bit).
+pub fn run_perturbed(cfg: &ManipulatorConfig, perturb: Perturbation) -> ManipulatorResult {
     match cfg.plant {
-        ArmConfig::TwoLink(a) => run_arm::<2, _>(a, cfg),
-        ArmConfig::SingleLink(a) => run_arm::<1, _>(a, cfg),
+        ArmConfig::TwoLink(a) => run_arm::<2, _>(a, cfg, perturb),
+        ArmConfig::SingleLink(a) => run_arm::<1, _>(a, cfg, perturb),
     }
 }

@@ -315,12 +315,22 @@ pub fn memory_bytes(cfg: &ObserverStudyConfig) -> Plan {
 /// Run the comparison. Deterministic: the same config gives a bit-identical result. The
 /// caller checks [`memory_bytes`] first (as `ehactl sim observers` does).
 pub fn run(cfg: &ObserverStudyConfig) -> StudyResult {
+    run_perturbed(cfg, crate::model::perturb::Perturbation::NONE)
+}
+
+/// [`run`] with the rig's initial state moved by `perturb` (the round-off sensitivity study;
+/// [`Perturbation::NONE`](crate::model::perturb::Perturbation::NONE) is [`run`] bit for bit).
+pub fn run_perturbed(
+    cfg: &ObserverStudyConfig,
+    perturb: crate::model::perturb::Perturbation,
+) -> StudyResult {
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
     let mid = n / 2;
     let transient_k = steps(cfg.run.transient_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let mut rig = P1Rig::new(cfg.plant, ts, cfg.run.seed);
+    rig.perturb(perturb);
     let z0 = rig.measure();
     let e = cfg.observer.initial_error;
     let error = Measurement {
