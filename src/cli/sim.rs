@@ -67,6 +67,11 @@ pub struct ObserversArgs {
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
+    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
+    /// and write `spread.json`: every number of `summary.json` with its range over those runs
+    /// (the digits that survive round-off, as the reproduction reports quote them).
+    #[arg(long)]
+    pub ulp_spread: bool,
 }
 
 impl ObserversArgs {
@@ -108,6 +113,11 @@ pub struct ClosedLoopArgs {
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
+    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
+    /// and write `spread.json`: every number of `summary.json` with its range over those runs
+    /// (the digits that survive round-off, as the reproduction reports quote them).
+    #[arg(long)]
+    pub ulp_spread: bool,
 }
 
 /// `sim manipulator`.
@@ -129,6 +139,33 @@ pub struct ManipulatorArgs {
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
+    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
+    /// and write `spread.json`: every number of `summary.json` with its range over those runs
+    /// (the digits that survive round-off, as the reproduction reports quote them).
+    #[arg(long)]
+    pub ulp_spread: bool,
+}
+
+/// `--ulp-spread`: the study again under [`sim::spread::one_ulp_set`] of a plant with `dim`
+/// state components, and `spread.json` beside `summary.json` in `out`.
+fn write_spread<S: serde::Serialize>(
+    out: &std::path::Path,
+    nominal: &S,
+    dim: usize,
+    run: impl Fn(sim::closed_loop::Perturbation) -> Result<S, CliError>,
+) -> Result<(), CliError> {
+    let set = sim::spread::one_ulp_set(dim);
+    let mut runs = Vec::with_capacity(set.len());
+    for (i, p) in set.iter().enumerate() {
+        eprint!("\rulp spread: {}/{} runs", i + 1, set.len());
+        runs.push((*p, run(*p)?));
+    }
+    eprintln!();
+    let s = sim::spread::spread(nominal, &runs);
+    let p = out.join("spread.json");
+    crate::telemetry::write_json(&p, &s).context(format!("writing {}", p.display()))?;
+    println!("wrote {} ({} perturbed runs)", p.display(), runs.len());
+    Ok(())
 }
 
 /// The initial-state perturbation of `--perturb-ulp` and `--perturb-index`.
@@ -156,6 +193,12 @@ fn observers(args: &ObserversArgs) -> Result<(), CliError> {
     let compute_s = started.elapsed().as_secs_f64();
     sim::observers::write_outputs(&result, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
+    if args.ulp_spread {
+        // The rig's state: y, ẏ, P_L, v_e, v̇_e and the bristle deflection.
+        write_spread(&args.out, &result.summary, 6, |p| {
+            Ok(sim::observers::run_perturbed(&cfg, p).summary)
+        })?;
+    }
     let total_s = started.elapsed().as_secs_f64();
     let s = &result.summary;
     println!(
@@ -190,9 +233,9 @@ fn observers(args: &ObserversArgs) -> Result<(), CliError> {
 }
 
 fn sweep(args: &ObserversArgs) -> Result<(), CliError> {
-    if args.perturb_ulp != 0 || args.perturb_index.is_some() {
+    if args.perturb_ulp != 0 || args.perturb_index.is_some() || args.ulp_spread {
         return Err(CliError::Usage(
-            "sim observer-sweep takes no --perturb-ulp/--perturb-index (run sim observers with them)"
+            "sim observer-sweep takes no --perturb-ulp, --perturb-index or --ulp-spread (sim observers does)"
                 .into(),
         ));
     }
@@ -243,6 +286,17 @@ fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
     let compute_s = started.elapsed().as_secs_f64();
     sim::closed_loop::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
+    if args.ulp_spread {
+        let dim = match cfg.plant {
+            crate::config::closed_loop::PlantConfig::P1(_) => 6,
+            crate::config::closed_loop::PlantConfig::P2(_) => 5,
+        };
+        write_spread(&args.out, &r.summary, dim, |p| {
+            Ok(sim::closed_loop::run_perturbed(&cfg, &base, p)
+                .context("running the closed loop")?
+                .summary)
+        })?;
+    }
     let s = &r.summary;
     let sim_s = s.duration_s * s.variants.0.len() as f64;
     println!(
@@ -295,6 +349,15 @@ fn manipulator(args: &ManipulatorArgs) -> Result<(), CliError> {
     let compute_s = started.elapsed().as_secs_f64();
     sim::manipulator::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
+    if args.ulp_spread {
+        let dim = match cfg.plant {
+            crate::config::manipulator::ArmConfig::TwoLink(_) => 4,
+            crate::config::manipulator::ArmConfig::SingleLink(_) => 2,
+        };
+        write_spread(&args.out, &r.summary, dim, |p| {
+            Ok(sim::manipulator::run_perturbed(&cfg, p).summary)
+        })?;
+    }
     let s = &r.summary;
     println!(
         "simulated {} case(s) × {:.1} s on the {} arm in {:.3} s",
