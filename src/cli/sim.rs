@@ -63,7 +63,8 @@ pub struct ObserversArgs {
     #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub perturb_ulp: i64,
     /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' first measurement
+    /// `y, P_L, v_e`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
@@ -109,7 +110,8 @@ pub struct ClosedLoopArgs {
     #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub perturb_ulp: i64,
     /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' first measurement
+    /// `y, P_L, v_e`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
@@ -135,7 +137,8 @@ pub struct ManipulatorArgs {
     #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub perturb_ulp: i64,
     /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' first measurement
+    /// `y, P_L, v_e`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
@@ -194,8 +197,8 @@ fn observers(args: &ObserversArgs) -> Result<(), CliError> {
     sim::observers::write_outputs(&result, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
     if args.ulp_spread {
-        // The rig's state: y, ẏ, P_L, v_e, v̇_e and the bristle deflection.
-        write_spread(&args.out, &result.summary, 6, |p| {
+        // The rig's state (y, ẏ, P_L, v_e, v̇_e, z), then the observers' first measurement.
+        write_spread(&args.out, &result.summary, 9, |p| {
             Ok(sim::observers::run_perturbed(&cfg, p).summary)
         })?;
     }
@@ -288,7 +291,7 @@ fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
         .context(format!("writing the results into {}", args.out.display()))?;
     if args.ulp_spread {
         let dim = match cfg.plant {
-            crate::config::closed_loop::PlantConfig::P1(_) => 6,
+            crate::config::closed_loop::PlantConfig::P1(_) => 9,
             crate::config::closed_loop::PlantConfig::P2(_) => 5,
         };
         write_spread(&args.out, &r.summary, dim, |p| {

@@ -331,11 +331,7 @@ impl<const N: usize, A: Manipulator<N> + Copy> ArmPlant<N, A> {
     pub fn perturb(&mut self, p: super::perturb::Perturbation) {
         p.apply(self.theta.as_mut_slice());
         // The velocities are components N.. (an index below N names no velocity).
-        let rest = super::perturb::Perturbation {
-            index: p.index.map(|i| i.checked_sub(N).unwrap_or(usize::MAX)),
-            ..p
-        };
-        rest.apply(self.theta_dot.as_mut_slice());
+        p.after(N).apply(self.theta_dot.as_mut_slice());
     }
 
     /// The nominal arm (payload-free model).

@@ -24,6 +24,15 @@ impl Perturbation {
         index: None,
     };
 
+    /// The same perturbation for the components that follow the first `n` (component `n`
+    /// becomes 0; an index below `n` names none of them).
+    pub fn after(&self, n: usize) -> Self {
+        Self {
+            index: self.index.map(|i| i.checked_sub(n).unwrap_or(usize::MAX)),
+            ..*self
+        }
+    }
+
     /// Apply to the components of `x` this perturbation names (an index past the end moves
     /// nothing).
     pub fn apply(&self, x: &mut [f64]) {

@@ -400,8 +400,11 @@ pub fn run_perturbed(
                             reference.switch(r, k, c.blend_samples);
                         }
                     }
-                    let pipe =
-                        pipe.get_or_insert_with(|| AxisPipeline::new(op, smc, cfg.mapping, &z));
+                    let pipe = pipe.get_or_insert_with(|| {
+                        let mut z_start = z;
+                        P1Rig::perturb_measurement(&mut z_start, perturb);
+                        AxisPipeline::new(op, smc, cfg.mapping, &z_start)
+                    });
                     let r = reference.at(k, t, ts);
                     let tel = *pipe.step(&z, &r, u_prev);
                     let c = tel.control;

@@ -332,6 +332,8 @@ pub fn run_perturbed(
     let mut rig = P1Rig::new(cfg.plant, ts, cfg.run.seed);
     rig.perturb(perturb);
     let z0 = rig.measure();
+    let mut z_start = z0;
+    P1Rig::perturb_measurement(&mut z_start, perturb);
     let e = cfg.observer.initial_error;
     let error = Measurement {
         y_m: e.y_m,
@@ -340,7 +342,7 @@ pub fn run_perturbed(
     };
     let variants = cfg.variants.iter();
     let mut obs = variants.map(|(_, v)| {
-        let mut o = EhaObserver::new(cfg.observer_params(v), &z0);
+        let mut o = EhaObserver::new(cfg.observer_params(v), &z_start);
         o.offset_outputs(&error);
         o
     });
