@@ -63,8 +63,8 @@ pub struct ObserversArgs {
     #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub perturb_ulp: i64,
     /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' first measurement
-    /// `y, P_L, v_e`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
+    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
@@ -110,8 +110,8 @@ pub struct ClosedLoopArgs {
     #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub perturb_ulp: i64,
     /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' first measurement
-    /// `y, P_L, v_e`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
+    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,
@@ -137,8 +137,8 @@ pub struct ManipulatorArgs {
     #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub perturb_ulp: i64,
     /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' first measurement
-    /// `y, P_L, v_e`; P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
+    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
     /// without it, every component.
     #[arg(long)]
     pub perturb_index: Option<usize>,

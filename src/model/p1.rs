@@ -219,10 +219,10 @@ impl P1Rig {
         p.apply(self.x.as_mut_slice());
     }
 
-    /// The first measurement the observers start from, moved by the components 6, 7, 8 of
-    /// `p` (`y`, `P_L`, `v_e`): the rig's own initial state is exactly zero by default, and one
-    /// ulp of zero (5e-324) vanishes at the first addition, so the study moves the observers'
-    /// start as well.
+    /// The observers' start (the first measurement in the closed loop, the initial error
+    /// added to it in `sim observers`), moved by the components 6, 7, 8 of `p` (`y`, `P_L`,
+    /// `v_e`): the rig's own initial state is exactly zero by default, and one ulp of zero
+    /// (5e-324) vanishes at the first addition, so the study moves the observers' start too.
     pub fn perturb_measurement(z: &mut Measurement, p: super::perturb::Perturbation) {
         let mut v = [z.y_m, z.p_l_pa, z.v_e_v];
         p.after(6).apply(&mut v);

@@ -332,17 +332,18 @@ pub fn run_perturbed(
     let mut rig = P1Rig::new(cfg.plant, ts, cfg.run.seed);
     rig.perturb(perturb);
     let z0 = rig.measure();
-    let mut z_start = z0;
-    P1Rig::perturb_measurement(&mut z_start, perturb);
     let e = cfg.observer.initial_error;
-    let error = Measurement {
+    let mut error = Measurement {
         y_m: e.y_m,
         p_l_pa: e.p_l_pa,
         v_e_v: e.v_e_v,
     };
+    // The observers start at `z₀ + error`: an ulp of `z₀` vanishes in that sum, so the study
+    // moves the error, the observers' own initial state.
+    P1Rig::perturb_measurement(&mut error, perturb);
     let variants = cfg.variants.iter();
     let mut obs = variants.map(|(_, v)| {
-        let mut o = EhaObserver::new(cfg.observer_params(v), &z_start);
+        let mut o = EhaObserver::new(cfg.observer_params(v), &z0);
         o.offset_outputs(&error);
         o
     });
