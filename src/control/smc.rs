@@ -452,3 +452,62 @@ impl NdoSmc {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> SmcParams {
+        SmcParams {
+            surface: Surface::Paper {
+                lambda_per_s: 100.0,
+            },
+            law: Law::Paper,
+            switching_gain: SwitchingGain::Conventional,
+            boundary_layer: BoundaryLayer::Fixed { phi_m_s2: 1.0 },
+            k_per_s: 10.0,
+            eta_m_s3: 10.0,
+            d_bar_m_s3: 100.0,
+            g_min_factor: 0.75,
+            g_max_factor: 1.25,
+            ndo_gain_per_s: 10.0,
+            ndo: NdoGain::default(),
+            filter_tau_s: 0.05,
+            u_max_v: 10.0,
+            safe_command_v: 0.0,
+        }
+    }
+
+    fn input(y_m: f64) -> ControlInput {
+        ControlInput {
+            x: [0.0, 0.0, 0.0],
+            f_hat: 0.0,
+            g_model: 100.0,
+            reference: RefSample::at_rest(y_m),
+        }
+    }
+
+    #[test]
+    fn the_gain_of_the_commands_own_direction_is_taken() {
+        // A reference above the piston asks for u > 0: the u ≥ 0 gain; below, the u < 0 one.
+        for (y, g_expected) in [(1e-3, 100.0), (-1e-3, 50.0)] {
+            let mut a = NdoSmc::new(params(), 1e-3);
+            let d = a.step_by_direction(&input(y), 50.0);
+            assert_eq!(d.g_hat, params().g_hat_factor() * g_expected, "y_d = {y}");
+            // The same command as the single-gain law given that branch's gain.
+            let mut b = NdoSmc::new(params(), 1e-3);
+            let i = ControlInput {
+                g_model: g_expected,
+                ..input(y)
+            };
+            assert_eq!(b.step(&i), d);
+            assert_eq!(d.u_v > 0.0, y > 0.0);
+        }
+        // Equal gains: bit for bit the single-gain step; a bad second gain: the safe command.
+        let mut a = NdoSmc::new(params(), 1e-3);
+        let mut b = NdoSmc::new(params(), 1e-3);
+        assert_eq!(a.step_by_direction(&input(1e-3), 100.0), b.step(&input(1e-3)));
+        assert!(!a.step_by_direction(&input(1e-3), f64::NAN).valid);
+        assert!(!a.step_by_direction(&input(1e-3), 0.0).valid);
+    }
+}
