@@ -65,6 +65,15 @@ pub struct VariantSummary {
     pub max_abs_true_disturbance_m_s3: f64,
     /// RMS of the true lumped disturbance (P2 cylinder; 0 on the P1 rig) [m/s³].
     pub rms_true_disturbance_m_s3: f64,
+    /// Largest `|ẽ_D| = |D_f − D̂|`, the measurable proxy of the NDO's error that drives the
+    /// varying layer (docs/maths.md §2.7) [m/s³].
+    pub max_abs_proxy_ndo_error_m_s3: f64,
+    /// Largest true NDO error `|D + (g − ĝ)·u − D̂|` (what the NDO built on `ĝ` should
+    /// estimate, minus its estimate; P2 cylinder, 0 on the P1 rig) [m/s³].
+    pub max_abs_true_ndo_error_m_s3: f64,
+    /// Share of the samples whose true NDO error exceeds `η`, where eq. (38)'s condition
+    /// `η > sup|e_D|` fails (P2 cylinder, 0 on the P1 rig).
+    pub true_ndo_error_above_eta_share: f64,
 }
 
 /// `summary.json`.
@@ -207,6 +216,9 @@ struct Score {
     diverged: u64,
     d_true_max: f64,
     d_true_sq: f64,
+    proxy_max: f64,
+    e_d_true_max: f64,
+    e_d_above_eta: u64,
     u_prev: Option<f64>,
 }
 
@@ -231,6 +243,7 @@ impl Score {
         self.q += c.q;
         self.phi += c.phi;
         self.dhat_sq += c.d_hat * c.d_hat;
+        self.proxy_max = self.proxy_max.max(c.e_d.abs());
         if last_half && bias.is_finite() {
             self.bias += bias;
             self.bias_n += 1;
@@ -262,6 +275,9 @@ impl Score {
             observer_diverged_samples: self.diverged,
             max_abs_true_disturbance_m_s3: self.d_true_max,
             rms_true_disturbance_m_s3: (self.d_true_sq / n).sqrt(),
+            max_abs_proxy_ndo_error_m_s3: self.proxy_max,
+            max_abs_true_ndo_error_m_s3: self.e_d_true_max,
+            true_ndo_error_above_eta_share: self.e_d_above_eta as f64 / n,
         }
     }
 }
@@ -464,6 +480,13 @@ pub fn run_perturbed(
                     let d_true = cyl.lumped_disturbance(c.u_v);
                     score.d_true_max = score.d_true_max.max(d_true.abs());
                     score.d_true_sq += d_true * d_true;
+                    // The NDO on ĝ estimates D + (g − ĝ)·u (docs/maths.md §2.7 eq. 21), g of
+                    // the command's branch; eq. (38) wants η above its error.
+                    let gp = ctrl.params();
+                    let g_true = c.g_hat / gp.g_hat_factor();
+                    let e_d_true = (d_true + (g_true - c.g_hat) * c.u_v - c.d_hat).abs();
+                    score.e_d_true_max = score.e_d_true_max.max(e_d_true);
+                    score.e_d_above_eta += u64::from(e_d_true > gp.eta_m_s3);
                     rec(
                         k,
                         row(&r, s.x_p_m, s.x_p_m, &c, s.a_p_m_s2, f64::NAN, d_true),
