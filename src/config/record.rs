@@ -134,12 +134,14 @@ pub fn validate_record(c: &RecordConfig, v: &mut Scoped<'_>) {
 
 impl RecordConfig {
     /// Frames each recording queue holds at sample period `sample_period_s` with
-    /// `min_frames` (`ipc.telemetry_buffer`) as the floor: `⌈stall_s / T_s⌉`, within
+    /// `min_frames` (`ipc.telemetry_buffer`) as the floor: `stall_s` in whole samples
+    /// (`math::samples`, rounded to nearest like every duration: `⌈·⌉` of a quotient such as
+    /// `4.089 / 5e-4 = 8178.000000000001` took a frame more), within
     /// `min_frames..=MAX_TELEMETRY_BUFFER`.
     pub fn queue_frames(&self, sample_period_s: f64, min_frames: usize) -> usize {
-        let want = (self.stall_s / sample_period_s).ceil();
-        let want = if want.is_finite() && want > 0.0 {
-            want.min(MAX_TELEMETRY_BUFFER as f64) as usize
+        let q = self.stall_s / sample_period_s;
+        let want = if q.is_finite() && q > 0.0 {
+            crate::math::samples(self.stall_s, sample_period_s).min(MAX_TELEMETRY_BUFFER) as usize
         } else {
             MAX_TELEMETRY_BUFFER as usize
         };
@@ -158,5 +160,10 @@ mod tests {
         assert_eq!(c.queue_frames(2.5e-4, 256), 8000);
         assert_eq!(c.queue_frames(0.1, 256), 256, "the ipc floor");
         assert_eq!(c.queue_frames(1e-6, 256), 65_536, "the ceiling");
+        let odd = RecordConfig {
+            stall_s: 4.089,
+            ..RecordConfig::default()
+        };
+        assert_eq!(odd.queue_frames(5e-4, 256), 8178, "a whole number of periods, exactly");
     }
 }
