@@ -121,6 +121,16 @@ fn p2_paper_table_2_comparisons() {
         );
     }
     // The NDO lowers the switching gain (P2's first claim, in part).
+    // Eq. (38)'s condition η > sup|e_D| fails on some samples (docs/reproduction-p2.md, "Why"
+    // item 4): rarely on test 1, often on test 2, while the proxy ẽ_D stays far below η.
+    for x in [conv, ndo, bound] {
+        assert!(x.true_ndo_error_above_eta_share > 1e-3 && x.true_ndo_error_above_eta_share < 1e-2);
+        assert!(x.max_abs_proxy_ndo_error_m_s3 < 0.2 * 1500.0);
+    }
+    for x in [fixed, varying] {
+        assert!(x.true_ndo_error_above_eta_share > 0.1);
+        assert!(x.max_abs_proxy_ndo_error_m_s3 < 0.5 * 1500.0);
+    }
     assert!(ndo.mean_q_m_s3 < conv.mean_q_m_s3);
     // With eq. (36) as rebuilt, SSCI does NOT fall (docs/reproduction-p2.md explains why) ...
     assert!(ndo.ssci > conv.ssci);

@@ -82,3 +82,52 @@ fn the_same_seed_gives_a_bit_identical_trace() {
     assert!(a != c, "a different seed gave the same trace");
     assert!(a.len() > 100_000);
 }
+
+/// The round-off sensitivity study (`--ulp-spread`): no perturbation is the plain run bit for
+/// bit; one ulp on P2's chamber-1 pressure moves the 10 kHz closed loop's figures, within a
+/// few per cent (the reports quote them to the digits that survive); the open-loop observer
+/// study keeps its figures to 1e-12. Short horizons: the move of test 1 starts at 0.5 s.
+#[test]
+fn a_one_ulp_perturbation_moves_p2s_loop_a_little_and_the_observers_not_at_all() {
+    use ehactl::sim::closed_loop::{Perturbation, run_perturbed};
+    use ehactl::sim::spread::spread;
+    let base = common::root().join("config");
+    let mut cfg = common::closed_loop("p2-paper.toml");
+    cfg.run.duration_s = 1.5;
+    let a = ehactl::sim::closed_loop::run(&cfg, &base).unwrap().summary;
+    let none = run_perturbed(&cfg, &base, Perturbation::NONE).unwrap().summary;
+    // Debug strings: the P2 summary holds a NaN (no spool bias), and NaN ≠ NaN.
+    assert_eq!(format!("{a:?}"), format!("{none:?}"));
+    let p = Perturbation {
+        ulps: 1,
+        index: Some(2),
+    };
+    let b = run_perturbed(&cfg, &base, p).unwrap().summary;
+    assert_ne!(
+        format!("{a:?}"),
+        format!("{b:?}"),
+        "one ulp of p₁ changes the trajectory"
+    );
+    for ((n, x), (_, y)) in a.variants.0.iter().zip(&b.variants.0) {
+        assert!((y.sste / x.sste - 1.0).abs() < 0.2, "{n}: {} → {}", x.sste, y.sste);
+        assert!((y.ssci / x.ssci - 1.0).abs() < 0.01, "{n}: {} → {}", x.ssci, y.ssci);
+    }
+    let s = spread(&a, &[(p, b)]);
+    let f = &s.figures["variants.conventional.sste"];
+    assert!(f.min <= f.nominal && f.nominal <= f.max && f.digits < 16);
+
+    let mut ocfg = common::preset("p1-tuned.toml");
+    ocfg.run.duration_s = 3.0;
+    let o = run(&ocfg).summary;
+    for p in ehactl::sim::spread::one_ulp_set(9) {
+        let q = ehactl::sim::observers::run_perturbed(&ocfg, p).summary;
+        let s = spread(&o, &[(p, q)]);
+        for (k, f) in &s.figures {
+            assert!(
+                !(f.rel_half_range > 1e-12),
+                "{k} moved by {:e} under {p:?}",
+                f.rel_half_range
+            );
+        }
+    }
+}
