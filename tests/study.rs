@@ -95,7 +95,9 @@ fn a_one_ulp_perturbation_moves_p2s_loop_a_little_and_the_observers_not_at_all()
     let mut cfg = common::closed_loop("p2-paper.toml");
     cfg.run.duration_s = 1.5;
     let a = ehactl::sim::closed_loop::run(&cfg, &base).unwrap().summary;
-    let none = run_perturbed(&cfg, &base, Perturbation::NONE).unwrap().summary;
+    let none = run_perturbed(&cfg, &base, Perturbation::NONE)
+        .unwrap()
+        .summary;
     // Debug strings: the P2 summary holds a NaN (no spool bias), and NaN ≠ NaN.
     assert_eq!(format!("{a:?}"), format!("{none:?}"));
     let p = Perturbation {
@@ -109,8 +111,18 @@ fn a_one_ulp_perturbation_moves_p2s_loop_a_little_and_the_observers_not_at_all()
         "one ulp of p₁ changes the trajectory"
     );
     for ((n, x), (_, y)) in a.variants.0.iter().zip(&b.variants.0) {
-        assert!((y.sste / x.sste - 1.0).abs() < 0.2, "{n}: {} → {}", x.sste, y.sste);
-        assert!((y.ssci / x.ssci - 1.0).abs() < 0.01, "{n}: {} → {}", x.ssci, y.ssci);
+        assert!(
+            (y.sste / x.sste - 1.0).abs() < 0.2,
+            "{n}: {} → {}",
+            x.sste,
+            y.sste
+        );
+        assert!(
+            (y.ssci / x.ssci - 1.0).abs() < 0.01,
+            "{n}: {} → {}",
+            x.ssci,
+            y.ssci
+        );
     }
     let s = spread(&a, &[(p, b)]);
     let f = &s.figures["variants.conventional.sste"];
@@ -124,7 +136,7 @@ fn a_one_ulp_perturbation_moves_p2s_loop_a_little_and_the_observers_not_at_all()
         let s = spread(&o, &[(p, q)]);
         for (k, f) in &s.figures {
             assert!(
-                !(f.rel_half_range > 1e-12),
+                f.max - f.min <= 2e-12 * f.nominal.abs(),
                 "{k} moved by {:e} under {p:?}",
                 f.rel_half_range
             );

@@ -189,10 +189,8 @@ pub fn run(c: SimCommand) -> Result<(), CliError> {
 fn observers(args: &ObserversArgs) -> Result<(), CliError> {
     let cfg = args.load()?;
     let started = Instant::now();
-    let result = sim::observers::run_perturbed(
-        &cfg,
-        perturbation(args.perturb_ulp, args.perturb_index),
-    );
+    let result =
+        sim::observers::run_perturbed(&cfg, perturbation(args.perturb_ulp, args.perturb_index));
     let compute_s = started.elapsed().as_secs_f64();
     sim::observers::write_outputs(&result, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
@@ -345,10 +343,8 @@ fn manipulator(args: &ManipulatorArgs) -> Result<(), CliError> {
         .check()
         .map_err(|e| over_budget(&e, None, args.config.as_deref(), MANIPULATOR))?;
     let started = Instant::now();
-    let r = sim::manipulator::run_perturbed(
-        &cfg,
-        perturbation(args.perturb_ulp, args.perturb_index),
-    );
+    let r =
+        sim::manipulator::run_perturbed(&cfg, perturbation(args.perturb_ulp, args.perturb_index));
     let compute_s = started.elapsed().as_secs_f64();
     sim::manipulator::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;

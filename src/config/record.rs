@@ -164,6 +164,10 @@ mod tests {
             stall_s: 4.089,
             ..RecordConfig::default()
         };
-        assert_eq!(odd.queue_frames(5e-4, 256), 8178, "a whole number of periods, exactly");
+        assert_eq!(
+            odd.queue_frames(5e-4, 256),
+            8178,
+            "a whole number of periods, exactly"
+        );
     }
 }

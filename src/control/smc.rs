@@ -506,7 +506,10 @@ mod tests {
         // Equal gains: bit for bit the single-gain step; a bad second gain: the safe command.
         let mut a = NdoSmc::new(params(), 1e-3);
         let mut b = NdoSmc::new(params(), 1e-3);
-        assert_eq!(a.step_by_direction(&input(1e-3), 100.0), b.step(&input(1e-3)));
+        assert_eq!(
+            a.step_by_direction(&input(1e-3), 100.0),
+            b.step(&input(1e-3))
+        );
         assert!(!a.step_by_direction(&input(1e-3), f64::NAN).valid);
         assert!(!a.step_by_direction(&input(1e-3), 0.0).valid);
     }

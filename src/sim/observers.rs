@@ -197,8 +197,7 @@ impl Scorer {
             phi: [Rms::default(); 3],
             force: Rms::default(),
             bias: Mean::default(),
-            clocks: [t.y_m, t.p_l_pa, t.v_e_v]
-                .map(|tol| ConvergenceClock::new(tol, hold_samples)),
+            clocks: [t.y_m, t.p_l_pa, t.v_e_v].map(|tol| ConvergenceClock::new(tol, hold_samples)),
             gains_start: g0,
             gains_mid: g0,
             diverged: 0,

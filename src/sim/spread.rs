@@ -92,7 +92,11 @@ fn flatten(prefix: &str, v: &Value, out: &mut Vec<(String, f64)>) {
 pub fn spread<S: Serialize>(nominal: &S, runs: &[(Perturbation, S)]) -> Spread {
     let to_flat = |s: &S| {
         let mut out = Vec::new();
-        flatten("", &serde_json::to_value(s).unwrap_or(Value::Null), &mut out);
+        flatten(
+            "",
+            &serde_json::to_value(s).unwrap_or(Value::Null),
+            &mut out,
+        );
         out
     };
     let mut figures: std::collections::BTreeMap<String, FigureSpread> = to_flat(nominal)
