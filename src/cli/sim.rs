@@ -57,6 +57,22 @@ pub struct ObserversArgs {
     /// Override the config's observer reading.
     #[arg(long, value_enum)]
     pub form: Option<FormArg>,
+    /// Start the plant with its initial state moved by this many ulps (the round-off
+    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
+    /// bit for bit).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    pub perturb_ulp: i64,
+    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
+    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// without it, every component.
+    #[arg(long)]
+    pub perturb_index: Option<usize>,
+    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
+    /// and write `spread.json`: every number of `summary.json` with its range over those runs
+    /// (the digits that survive round-off, as the reproduction reports quote them).
+    #[arg(long)]
+    pub ulp_spread: bool,
 }
 
 impl ObserversArgs {
@@ -88,6 +104,22 @@ pub struct ClosedLoopArgs {
     /// memory limit of a simulation, 2 GiB).
     #[arg(long, allow_negative_numbers = true, value_parser = parse_duration)]
     pub duration: Option<f64>,
+    /// Start the plant with its initial state moved by this many ulps (the round-off
+    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
+    /// bit for bit).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    pub perturb_ulp: i64,
+    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
+    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// without it, every component.
+    #[arg(long)]
+    pub perturb_index: Option<usize>,
+    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
+    /// and write `spread.json`: every number of `summary.json` with its range over those runs
+    /// (the digits that survive round-off, as the reproduction reports quote them).
+    #[arg(long)]
+    pub ulp_spread: bool,
 }
 
 /// `sim manipulator`.
@@ -99,6 +131,49 @@ pub struct ManipulatorArgs {
     /// Output directory.
     #[arg(long, default_value = "out/manipulator")]
     pub out: PathBuf,
+    /// Start the plant with its initial state moved by this many ulps (the round-off
+    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
+    /// bit for bit).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
+    pub perturb_ulp: i64,
+    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
+    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
+    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
+    /// without it, every component.
+    #[arg(long)]
+    pub perturb_index: Option<usize>,
+    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
+    /// and write `spread.json`: every number of `summary.json` with its range over those runs
+    /// (the digits that survive round-off, as the reproduction reports quote them).
+    #[arg(long)]
+    pub ulp_spread: bool,
+}
+
+/// `--ulp-spread`: the study again under [`sim::spread::one_ulp_set`] of a plant with `dim`
+/// state components, and `spread.json` beside `summary.json` in `out`.
+fn write_spread<S: serde::Serialize>(
+    out: &std::path::Path,
+    nominal: &S,
+    dim: usize,
+    run: impl Fn(sim::closed_loop::Perturbation) -> Result<S, CliError>,
+) -> Result<(), CliError> {
+    let set = sim::spread::one_ulp_set(dim);
+    let mut runs = Vec::with_capacity(set.len());
+    for (i, p) in set.iter().enumerate() {
+        eprint!("\rulp spread: {}/{} runs", i + 1, set.len());
+        runs.push((*p, run(*p)?));
+    }
+    eprintln!();
+    let s = sim::spread::spread(nominal, &runs);
+    let p = out.join("spread.json");
+    crate::telemetry::write_json(&p, &s).context(format!("writing {}", p.display()))?;
+    println!("wrote {} ({} perturbed runs)", p.display(), runs.len());
+    Ok(())
+}
+
+/// The initial-state perturbation of `--perturb-ulp` and `--perturb-index`.
+fn perturbation(ulps: i64, index: Option<usize>) -> sim::closed_loop::Perturbation {
+    sim::closed_loop::Perturbation { ulps, index }
 }
 
 /// Run one simulation.
@@ -114,10 +189,17 @@ pub fn run(c: SimCommand) -> Result<(), CliError> {
 fn observers(args: &ObserversArgs) -> Result<(), CliError> {
     let cfg = args.load()?;
     let started = Instant::now();
-    let result = sim::observers::run(&cfg);
+    let result =
+        sim::observers::run_perturbed(&cfg, perturbation(args.perturb_ulp, args.perturb_index));
     let compute_s = started.elapsed().as_secs_f64();
     sim::observers::write_outputs(&result, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
+    if args.ulp_spread {
+        // The rig's state (y, ẏ, P_L, v_e, v̇_e, z), then the observers' first measurement.
+        write_spread(&args.out, &result.summary, 9, |p| {
+            Ok(sim::observers::run_perturbed(&cfg, p).summary)
+        })?;
+    }
     let total_s = started.elapsed().as_secs_f64();
     let s = &result.summary;
     println!(
@@ -152,6 +234,12 @@ fn observers(args: &ObserversArgs) -> Result<(), CliError> {
 }
 
 fn sweep(args: &ObserversArgs) -> Result<(), CliError> {
+    if args.perturb_ulp != 0 || args.perturb_index.is_some() || args.ulp_spread {
+        return Err(CliError::Usage(
+            "sim observer-sweep takes no --perturb-ulp, --perturb-index or --ulp-spread (sim observers does)"
+                .into(),
+        ));
+    }
     let cfg = args.load()?;
     let points = sim::sweep::sweep(&cfg, |done, total| {
         eprint!("\rsweep: {done}/{total} runs");
@@ -190,10 +278,26 @@ fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
         .check()
         .map_err(|e| over_budget(&e, args.duration, args.config.as_deref(), RIG))?;
     let started = Instant::now();
-    let r = sim::closed_loop::run(&cfg, &base).context("running the closed loop")?;
+    let r = sim::closed_loop::run_perturbed(
+        &cfg,
+        &base,
+        perturbation(args.perturb_ulp, args.perturb_index),
+    )
+    .context("running the closed loop")?;
     let compute_s = started.elapsed().as_secs_f64();
     sim::closed_loop::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
+    if args.ulp_spread {
+        let dim = match cfg.plant {
+            crate::config::closed_loop::PlantConfig::P1(_) => 9,
+            crate::config::closed_loop::PlantConfig::P2(_) => 5,
+        };
+        write_spread(&args.out, &r.summary, dim, |p| {
+            Ok(sim::closed_loop::run_perturbed(&cfg, &base, p)
+                .context("running the closed loop")?
+                .summary)
+        })?;
+    }
     let s = &r.summary;
     let sim_s = s.duration_s * s.variants.0.len() as f64;
     println!(
@@ -239,10 +343,20 @@ fn manipulator(args: &ManipulatorArgs) -> Result<(), CliError> {
         .check()
         .map_err(|e| over_budget(&e, None, args.config.as_deref(), MANIPULATOR))?;
     let started = Instant::now();
-    let r = sim::manipulator::run(&cfg);
+    let r =
+        sim::manipulator::run_perturbed(&cfg, perturbation(args.perturb_ulp, args.perturb_index));
     let compute_s = started.elapsed().as_secs_f64();
     sim::manipulator::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
+    if args.ulp_spread {
+        let dim = match cfg.plant {
+            crate::config::manipulator::ArmConfig::TwoLink(_) => 4,
+            crate::config::manipulator::ArmConfig::SingleLink(_) => 2,
+        };
+        write_spread(&args.out, &r.summary, dim, |p| {
+            Ok(sim::manipulator::run_perturbed(&cfg, p).summary)
+        })?;
+    }
     let s = &r.summary;
     println!(
         "simulated {} case(s) × {:.1} s on the {} arm in {:.3} s",

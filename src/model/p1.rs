@@ -212,6 +212,23 @@ impl P1Rig {
         }
     }
 
+    /// Move the state by whole ulps (before the first step: the round-off sensitivity study,
+    /// [`Perturbation`](super::perturb::Perturbation)); components in the order
+    /// `[y, ẏ, P_L, v_e, v̇_e, z]`.
+    pub fn perturb(&mut self, p: super::perturb::Perturbation) {
+        p.apply(self.x.as_mut_slice());
+    }
+
+    /// The observers' start (the first measurement in the closed loop, the initial error
+    /// added to it in `sim observers`), moved by the components 6, 7, 8 of `p` (`y`, `P_L`,
+    /// `v_e`): the rig's own initial state is exactly zero by default, and one ulp of zero
+    /// (5e-324) vanishes at the first addition, so the study moves the observers' start too.
+    pub fn perturb_measurement(z: &mut Measurement, p: super::perturb::Perturbation) {
+        let mut v = [z.y_m, z.p_l_pa, z.v_e_v];
+        p.after(6).apply(&mut v);
+        [z.y_m, z.p_l_pa, z.v_e_v] = v;
+    }
+
     /// The parameters.
     pub fn params(&self) -> &P1RigParams {
         &self.p

@@ -17,9 +17,9 @@ use crate::config::closed_loop::{ClosedLoopConfig, PlantConfig, VariantConfig};
 use crate::config::live::prepared_schedule;
 use crate::control::reference::{LiveReference, RefSample, ReferenceError};
 use crate::control::{ControlInput, ControlOutput, NdoSmc};
-use crate::math::sign;
 use crate::model::p1::P1Rig;
 use crate::model::p2::P2Cylinder;
+pub use crate::model::perturb::Perturbation;
 use crate::pipeline::AxisPipeline;
 use crate::telemetry::plot::{Panel, Series, plot_panels};
 
@@ -65,6 +65,15 @@ pub struct VariantSummary {
     pub max_abs_true_disturbance_m_s3: f64,
     /// RMS of the true lumped disturbance (P2 cylinder; 0 on the P1 rig) [m/s³].
     pub rms_true_disturbance_m_s3: f64,
+    /// Largest `|ẽ_D| = |D_f − D̂|`, the measurable proxy of the NDO's error that drives the
+    /// varying layer (docs/maths.md §2.7) [m/s³].
+    pub max_abs_proxy_ndo_error_m_s3: f64,
+    /// Largest true NDO error `|D + (g − ĝ)·u − D̂|` (what the NDO built on `ĝ` should
+    /// estimate, minus its estimate; P2 cylinder, 0 on the P1 rig) [m/s³].
+    pub max_abs_true_ndo_error_m_s3: f64,
+    /// Share of the samples whose true NDO error exceeds `η`, where eq. (38)'s condition
+    /// `η > sup|e_D|` fails (P2 cylinder, 0 on the P1 rig).
+    pub true_ndo_error_above_eta_share: f64,
 }
 
 /// `summary.json`.
@@ -207,6 +216,9 @@ struct Score {
     diverged: u64,
     d_true_max: f64,
     d_true_sq: f64,
+    proxy_max: f64,
+    e_d_true_max: f64,
+    e_d_above_eta: u64,
     u_prev: Option<f64>,
 }
 
@@ -231,6 +243,7 @@ impl Score {
         self.q += c.q;
         self.phi += c.phi;
         self.dhat_sq += c.d_hat * c.d_hat;
+        self.proxy_max = self.proxy_max.max(c.e_d.abs());
         if last_half && bias.is_finite() {
             self.bias += bias;
             self.bias_n += 1;
@@ -262,6 +275,9 @@ impl Score {
             observer_diverged_samples: self.diverged,
             max_abs_true_disturbance_m_s3: self.d_true_max,
             rms_true_disturbance_m_s3: (self.d_true_sq / n).sqrt(),
+            max_abs_proxy_ndo_error_m_s3: self.proxy_max,
+            max_abs_true_ndo_error_m_s3: self.e_d_true_max,
+            true_ndo_error_above_eta_share: self.e_d_above_eta as f64 / n,
         }
     }
 }
@@ -319,9 +335,21 @@ pub fn memory_bytes(cfg: &ClosedLoopConfig) -> Plan {
 /// Run every variant. Deterministic. Refuses, before allocating, a run whose
 /// [`memory_bytes`] are over [`MAX_SIM_BYTES`](super::budget::MAX_SIM_BYTES).
 pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, ClosedLoopError> {
+    run_perturbed(cfg, base_dir, Perturbation::NONE)
+}
+
+/// [`run`] with every variant's plant started from its initial state moved by `perturb` (the
+/// round-off sensitivity study; [`Perturbation::NONE`] is [`run`] bit for bit).
+pub fn run_perturbed(
+    cfg: &ClosedLoopConfig,
+    base_dir: &Path,
+    perturb: Perturbation,
+) -> Result<ClosedLoopResult, ClosedLoopError> {
     memory_bytes(cfg).check()?;
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
+    // The transient in whole samples, by the rule of every duration (math::samples).
+    let transient_k = steps(cfg.run.transient_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let runs = runs(cfg);
     let names: Vec<String> = runs.iter().map(|(n, _, _)| n.clone()).collect();
@@ -366,6 +394,7 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                 let mut next = 0;
                 let mut reference = LiveReference::new(reference.clone());
                 let mut rig = P1Rig::new(*p, ts, cfg.run.seed);
+                rig.perturb(perturb);
                 let mut z = rig.measure();
                 let mut pipe: Option<AxisPipeline> = None;
                 let mut u_prev = 0.0;
@@ -387,15 +416,18 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                             reference.switch(r, k, c.blend_samples);
                         }
                     }
-                    let pipe =
-                        pipe.get_or_insert_with(|| AxisPipeline::new(op, smc, cfg.mapping, &z));
+                    let pipe = pipe.get_or_insert_with(|| {
+                        let mut z_start = z;
+                        P1Rig::perturb_measurement(&mut z_start, perturb);
+                        AxisPipeline::new(op, smc, cfg.mapping, &z_start)
+                    });
                     let r = reference.at(k, t, ts);
                     let tel = *pipe.step(&z, &r, u_prev);
                     let c = tel.control;
                     let y = rig.state()[0];
                     let err = y - r.y_m;
                     score.push(
-                        t >= cfg.run.transient_s,
+                        k >= transient_k,
                         k >= n / 2,
                         err,
                         &c,
@@ -424,24 +456,37 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
             }
             PlantConfig::P2(p) => {
                 let mut cyl = P2Cylinder::new(*p, ts);
+                cyl.perturb(perturb);
                 let mut ctrl = NdoSmc::new(cfg.controller_for(v), ts);
-                let mut u_prev = 0.0;
                 for k in 0..=n {
                     let t = k as f64 * ts;
                     let r = reference.at(t);
                     let s = cyl.state();
-                    let (f, g) = cyl.model_f_g(sign(u_prev));
-                    let c = ctrl.step(&ControlInput {
-                        x: [s.x_p_m, s.v_p_m_s, s.a_p_m_s2],
-                        f_hat: f,
-                        g_model: g,
-                        reference: r,
-                    });
+                    // g(x) on both spool directions; the controller takes the branch of the
+                    // command it computes (NdoSmc::step_by_direction, docs/maths.md §2.2).
+                    let (f, g_pos) = cyl.model_f_g(1.0);
+                    let (_, g_neg) = cyl.model_f_g(-1.0);
+                    let c = ctrl.step_by_direction(
+                        &ControlInput {
+                            x: [s.x_p_m, s.v_p_m_s, s.a_p_m_s2],
+                            f_hat: f,
+                            g_model: g_pos,
+                            reference: r,
+                        },
+                        g_neg,
+                    );
                     let err = s.x_p_m - r.y_m;
-                    score.push(t >= cfg.run.transient_s, k >= n / 2, err, &c, f64::NAN);
+                    score.push(k >= transient_k, k >= n / 2, err, &c, f64::NAN);
                     let d_true = cyl.lumped_disturbance(c.u_v);
                     score.d_true_max = score.d_true_max.max(d_true.abs());
                     score.d_true_sq += d_true * d_true;
+                    // The NDO on ĝ estimates D + (g − ĝ)·u (docs/maths.md §2.7 eq. 21), g of
+                    // the command's branch; eq. (38) wants η above its error.
+                    let gp = ctrl.params();
+                    let g_true = c.g_hat / gp.g_hat_factor();
+                    let e_d_true = (d_true + (g_true - c.g_hat) * c.u_v - c.d_hat).abs();
+                    score.e_d_true_max = score.e_d_true_max.max(e_d_true);
+                    score.e_d_above_eta += u64::from(e_d_true > gp.eta_m_s3);
                     rec(
                         k,
                         row(&r, s.x_p_m, s.x_p_m, &c, s.a_p_m_s2, f64::NAN, d_true),
@@ -450,7 +495,6 @@ pub fn run(cfg: &ClosedLoopConfig, base_dir: &Path) -> Result<ClosedLoopResult, 
                         break;
                     }
                     cyl.step(c.u_v);
-                    u_prev = c.u_v;
                 }
             }
         }

@@ -10,7 +10,11 @@
 //!    acceleration under the new torque ("in simulation, take θ̈ from the plant", docs/maths.md
 //!    §3.8.1), and `J̇ᵀ` by backward difference;
 //! 5. the plant integrates the held torque over the period (RK4 sub-steps), its payload the
-//!    one of `[[payload]]` at `t_k`.
+//!    one of `[[payload]]` at the middle of the period, `t_k + T_s/2`: a change at `t_c` applies
+//!    from the nearest sample, whatever the rounding of `k·T_s` (the rule of `math::samples`).
+//!
+//! Scores: ISTE and ISCT are left Riemann sums, `Σ_{k<n} |e_k|²·T_s`; the ANDO's `J̇ᵀ` is the
+//! backward difference, `0` on the first step (no earlier `Jᵀ`).
 //!
 //! The optional frequency study (P3 Fig. 10) runs Chen's NDO and the ANDO side by side on a
 //! lumped disturbance, the arm under eq. (33) in the lumped form `τ = Φ − M·d̂_NDO` (so both
@@ -18,6 +22,8 @@
 //! Euler steps of both observers pick that up).
 
 use nalgebra::SVector;
+
+pub use crate::model::perturb::Perturbation;
 use serde::Serialize;
 
 use super::budget::{Plan, row_bytes, steps};
@@ -307,10 +313,13 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
     arm: A,
     cfg: &ManipulatorConfig,
     case: &ArmCase,
+    perturb: Perturbation,
 ) -> CaseRun {
     let run = &cfg.run;
     let ts = run.sample_period_s;
     let n = steps(run.duration_s, ts);
+    // The transient in whole samples, by the rule of every duration (math::samples).
+    let transient_k = steps(run.transient_s, ts);
     let every = u64::from(run.trace_every.max(1));
     let reference = case.reference.as_ref().unwrap_or(&cfg.reference);
     let law = case.law.unwrap_or(cfg.controller.law);
@@ -338,6 +347,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
     let theta0 = r0.theta_rad + vector::<N>(&cfg.initial.error_rad);
     let theta_dot0 = r0.theta_dot_rad_s + vector::<N>(&cfg.initial.error_rate_rad_s);
     let mut plant = ArmPlant::new(arm, theta0, theta_dot0, ts, run.substep_s);
+    plant.perturb(perturb);
     let mut ando = Ando::<N>::new(params, JointMatrix::<N>::zeros());
     let zero = SVector::<f64, N>::zeros();
 
@@ -367,7 +377,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
     let mut det_prev: Option<f64> = None;
     for k in 0..=n {
         let t = k as f64 * ts;
-        let after = t >= run.transient_s;
+        let after = k >= transient_k;
         let r = reference_at::<N>(reference, t);
         let delta = SVector::<f64, N>::from_fn(|i, _| cfg.payload_at(i, t + 0.5 * ts));
         let (q, w) = (*plant.theta_rad(), *plant.theta_dot_rad_s());
@@ -502,6 +512,7 @@ fn run_case<const N: usize, A: Manipulator<N> + Copy>(
 fn run_frequency<const N: usize, A: Manipulator<N> + Copy>(
     arm: A,
     cfg: &ManipulatorConfig,
+    perturb: Perturbation,
 ) -> Option<(FrequencySummary, Trace)> {
     let f = cfg.frequency.as_ref()?;
     let ts = cfg.run.sample_period_s;
@@ -533,6 +544,7 @@ fn run_frequency<const N: usize, A: Manipulator<N> + Copy>(
         let dist = |t: f64| SVector::<f64, N>::from_element(a * (omega * t).sin());
         let r0 = reference_at::<N>(&cfg.reference, 0.0);
         let mut plant = ArmPlant::new(arm, r0.theta_rad, r0.theta_dot_rad_s, ts, cfg.run.substep_s);
+        plant.perturb(perturb);
         let mut ndo = ChenNdo::<N>::new(f.ndo_gain_per_s);
         let mut ando = Ando::<N>::new(params, JointMatrix::<N>::zeros());
         let (mut e_ndo, mut e_ando, mut diff): (f64, f64, f64) = (0.0, 0.0, 0.0);
@@ -604,6 +616,7 @@ fn run_frequency<const N: usize, A: Manipulator<N> + Copy>(
 fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
     arm: A,
     cfg: &ManipulatorConfig,
+    perturb: Perturbation,
 ) -> ManipulatorResult {
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
@@ -619,7 +632,7 @@ fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
         .collect();
     let mut summaries = Vec::new();
     for case in &cases {
-        let r = run_case::<N, A>(arm, cfg, case);
+        let r = run_case::<N, A>(arm, cfg, case, perturb);
         for (row, part) in rows.iter_mut().zip(r.rows) {
             row.extend(part);
         }
@@ -629,7 +642,7 @@ fn run_arm<const N: usize, A: Manipulator<N> + Copy>(
     for r in &rows {
         trace.push(r);
     }
-    let (frequency, frequency_trace) = match run_frequency::<N, A>(arm, cfg) {
+    let (frequency, frequency_trace) = match run_frequency::<N, A>(arm, cfg, perturb) {
         Some((s, t)) => (Some(s), Some(t)),
         None => (None, None),
     };
@@ -680,8 +693,14 @@ pub fn memory_bytes(cfg: &ManipulatorConfig) -> Plan {
 /// Run every case (and the frequency study). Deterministic. The caller checks
 /// [`memory_bytes`] first (as `ehactl sim manipulator` does).
 pub fn run(cfg: &ManipulatorConfig) -> ManipulatorResult {
+    run_perturbed(cfg, Perturbation::NONE)
+}
+
+/// [`run`] with every case's (and frequency's) initial state moved by `perturb` (the
+/// round-off sensitivity study; [`Perturbation::NONE`] is [`run`] bit for bit).
+pub fn run_perturbed(cfg: &ManipulatorConfig, perturb: Perturbation) -> ManipulatorResult {
     match cfg.plant {
-        ArmConfig::TwoLink(a) => run_arm::<2, _>(a, cfg),
-        ArmConfig::SingleLink(a) => run_arm::<1, _>(a, cfg),
+        ArmConfig::TwoLink(a) => run_arm::<2, _>(a, cfg, perturb),
+        ArmConfig::SingleLink(a) => run_arm::<1, _>(a, cfg, perturb),
     }
 }

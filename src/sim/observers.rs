@@ -188,6 +188,8 @@ impl Scorer {
     fn new(cfg: &ObserverStudyConfig, g0: [f64; 3]) -> Self {
         let s = &cfg.scoring;
         let t = &s.convergence_tolerance;
+        // The hold in whole samples (math::samples: rounded to nearest).
+        let hold_samples = crate::math::samples(s.convergence_hold_s, cfg.run.sample_period_s);
         Self {
             after: [Rms::default(); 5],
             all: [Rms::default(); 5],
@@ -195,8 +197,7 @@ impl Scorer {
             phi: [Rms::default(); 3],
             force: Rms::default(),
             bias: Mean::default(),
-            clocks: [t.y_m, t.p_l_pa, t.v_e_v]
-                .map(|tol| ConvergenceClock::new(tol, s.convergence_hold_s)),
+            clocks: [t.y_m, t.p_l_pa, t.v_e_v].map(|tol| ConvergenceClock::new(tol, hold_samples)),
             gains_start: g0,
             gains_mid: g0,
             diverged: 0,
@@ -313,19 +314,32 @@ pub fn memory_bytes(cfg: &ObserverStudyConfig) -> Plan {
 /// Run the comparison. Deterministic: the same config gives a bit-identical result. The
 /// caller checks [`memory_bytes`] first (as `ehactl sim observers` does).
 pub fn run(cfg: &ObserverStudyConfig) -> StudyResult {
+    run_perturbed(cfg, crate::model::perturb::Perturbation::NONE)
+}
+
+/// [`run`] with the rig's initial state moved by `perturb` (the round-off sensitivity study;
+/// [`Perturbation::NONE`](crate::model::perturb::Perturbation::NONE) is [`run`] bit for bit).
+pub fn run_perturbed(
+    cfg: &ObserverStudyConfig,
+    perturb: crate::model::perturb::Perturbation,
+) -> StudyResult {
     let ts = cfg.run.sample_period_s;
     let n = steps(cfg.run.duration_s, ts);
     let mid = n / 2;
     let transient_k = steps(cfg.run.transient_s, ts);
     let every = u64::from(cfg.run.trace_every.max(1));
     let mut rig = P1Rig::new(cfg.plant, ts, cfg.run.seed);
+    rig.perturb(perturb);
     let z0 = rig.measure();
     let e = cfg.observer.initial_error;
-    let error = Measurement {
+    let mut error = Measurement {
         y_m: e.y_m,
         p_l_pa: e.p_l_pa,
         v_e_v: e.v_e_v,
     };
+    // The observers start at `z₀ + error`: an ulp of `z₀` vanishes in that sum, so the study
+    // moves the error, the observers' own initial state.
+    P1Rig::perturb_measurement(&mut error, perturb);
     let variants = cfg.variants.iter();
     let mut obs = variants.map(|(_, v)| {
         let mut o = EhaObserver::new(cfg.observer_params(v), &z0);
