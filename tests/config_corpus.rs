@@ -29,6 +29,7 @@ const PRESETS: &[&str] = &[
     // Last, so the presets above keep their seeds (and mutants).
     "rig-6axis.toml",
     "rig-4khz.toml",
+    "p1-paper-m0.toml",
 ];
 
 /// Mutants per class and preset.

@@ -14,7 +14,7 @@ use ehactl::config::sections::{render_docs, sections};
 /// Every preset, as the effective config (defaults filled in) and as written.
 fn presets() -> Vec<(&'static str, toml::Value, toml::Value)> {
     let mut out = Vec::new();
-    for name in ["p1-paper.toml", "p1-tuned.toml"] {
+    for name in ["p1-paper.toml", "p1-tuned.toml", "p1-paper-m0.toml"] {
         out.push((name, toml::Value::try_from(common::preset(name)).unwrap()));
     }
     for name in [

@@ -57,7 +57,9 @@ pub struct CoreSettings {
     pub mapping: [MappingParams; MAX_AXES],
     /// The reference programme.
     pub reference: Reference,
-    /// After a re-arm, the offset to the measured position fades out over this long \[s\].
+    /// After a re-arm, the offset to the measured position fades out over this long \[s\]: a
+    /// whole number of sample periods (`safety.rearm_blend_s` rounded to samples by
+    /// [`crate::math::samples`], times the period), so the blend ends exactly at a sample.
     pub rearm_blend_s: f64,
     /// The input validation (`[safety]`).
     pub safety: SafetyConfig,
@@ -156,12 +158,12 @@ impl ControllerSettings {
                 smc,
                 mapping,
                 reference: cfg.reference.build(base_dir)?,
-                rearm_blend_s: sc.rearm_blend_s,
+                rearm_blend_s: crate::math::samples(sc.rearm_blend_s, dt) as f64 * dt,
                 safety: cfg.safety,
                 supervisor: SupervisorConfig {
                     stale_after_cycles: sc.stale_after_cycles,
                     overrun_trip_after: sc.overrun_trip_after,
-                    auto_rearm_after_cycles: (sc.auto_rearm_after_s / dt).round() as u64,
+                    auto_rearm_after_cycles: crate::math::samples(sc.auto_rearm_after_s, dt),
                 },
                 limits: sc.limits,
                 status_every_cycles: u64::from(sc.status_every_cycles.max(1)),

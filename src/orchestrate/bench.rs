@@ -542,7 +542,7 @@ pub fn measure_floor(
 ) -> Result<(FloorRun, LatencyHistogram), FloorError> {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::{Arc, Barrier};
-    let periods = (duration_s * 1e9 / period_ns.max(1) as f64).ceil() as u64;
+    let periods = crate::math::samples(duration_s, period_ns.max(1) as f64 * 1e-9);
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(Barrier::new(2));
     let echo_thread = {
