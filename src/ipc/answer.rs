@@ -26,8 +26,10 @@ pub enum Pause {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum WaitPolicy {
     /// Poll without blocking (`poll(0)`), checking the stop flag after every poll; every
-    /// `check_every` polls read the clock, give up past the deadline, run `idle` and — once
-    /// `busy_ns` have passed since the wait began — pause.
+    /// `check_every` polls read the clock and give up past the deadline; once `busy_ns` have
+    /// passed since the wait began, each check also runs `idle` and pauses. (`idle` refreshes
+    /// the publisher's connections, a scan of the service's state: run at every check of a busy
+    /// spin, every few µs, it slowed the plant enough to lose samples.)
     Spin {
         /// Polls between clock checks (at least 1).
         check_every: u32,
@@ -185,8 +187,8 @@ pub fn wait_for_answer<T, E>(
                     if now > give_up_ns {
                         return Ok(Waited::GaveUp);
                     }
-                    idle();
                     if now >= busy_until {
+                        idle();
                         pacer.pause();
                     }
                 }
@@ -266,7 +268,7 @@ mod tests {
     }
 
     #[test]
-    fn a_busy_window_reads_the_clock_once_at_the_start_and_keeps_the_checks() {
+    fn a_busy_window_checks_the_clock_but_runs_idle_and_pauses_only_after_it() {
         let stop = AtomicBool::new(false);
         let t = Cell::new(0u64);
         let idles = Cell::new(0u32);
@@ -287,8 +289,9 @@ mod tests {
             || idles.set(idles.get() + 1),
         );
         assert_eq!(r, Ok(Waited::GaveUp));
-        // Readings 10 (start), 20..=100 checks (9 idles), 110 gives up.
-        assert_eq!(idles.get(), 9);
+        // Readings 10 (start), 20..=40 checks in the window (no idle), 50..=100 checks after
+        // it (6 idles, each before a pause), 110 gives up.
+        assert_eq!(idles.get(), 6);
         assert_eq!(
             WaitPolicy::spin(false, 1_000_000),
             WaitPolicy::Spin {
