@@ -11,11 +11,14 @@
 //! each process's settings; [`sim`] runs the offline studies; [`process`] holds the controller
 //! and the simulated plant, [`bridge`] the UDP bridge and the fake driver; [`orchestrate`]
 //! runs several of them as child processes (demo, soak, benchmarks, the UDP chain); [`cli`]
-//! is the command line over all of it.
+//! is the command line over all of it. [`gateway`] puts one rig on the lab network over
+//! Zenoh and [`fleet`] watches (and, when allowed, operates) every rig there; with the UDP
+//! socket, their Zenoh sessions are the only network I/O outside [`rt`] and [`ipc`].
 //!
 //! Layers, bottom to top: `math` < `model` < `observer` < `control` < `pipeline` < `wire` <
 //! `safety` < `faults` < `metrics`, `telemetry` < `rt`, `ipc` < `config` < `sim` <
-//! `process`, `bridge`, `record` < `replay`, `view` < `orchestrate` < `cli`.
+//! `process`, `bridge`, `record` < `replay`, `view` < `gateway` < `fleet` < `orchestrate` <
+//! `cli`.
 //!
 //! A module uses only modules of the layers below its own (`tests/layering.rs` checks it);
 //! the architecture as built is `docs/design.md`.
@@ -28,6 +31,8 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod faults;
+pub mod fleet;
+pub mod gateway;
 pub mod ipc;
 pub mod math;
 pub mod metrics;

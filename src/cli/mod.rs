@@ -11,6 +11,8 @@ pub mod bridge;
 pub mod check;
 pub mod error;
 pub mod export;
+pub mod fleet;
+pub mod gateway;
 pub mod nodes;
 pub mod operator;
 pub mod orchestrate;
@@ -149,6 +151,11 @@ pub enum Command {
     /// A run's channels live over the Foxglove WebSocket protocol (docs/live-view.md), until
     /// SIGINT or SIGTERM.
     View(view::ViewArgs),
+    /// One rig on the lab network over Zenoh: status, telemetry, queries, remote requests
+    /// when enabled (docs/fleet.md), until SIGINT or SIGTERM.
+    Gateway(gateway::GatewayArgs),
+    /// Every rig on the lab network, live (docs/fleet.md); `fleet stop|rearm|param set RIG`.
+    Fleet(fleet::FleetArgs),
 }
 
 /// Run `ehactl` on this process's arguments and return its exit status: clap's own for
@@ -216,6 +223,8 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::Record(a) => record::record(&a),
         Command::Replay(a) => replay::run(&a),
         Command::View(a) => view::view(&a),
+        Command::Gateway(a) => gateway::gateway(&a),
+        Command::Fleet(a) => fleet::fleet(&a),
     }
 }
 
