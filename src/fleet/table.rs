@@ -135,9 +135,11 @@ pub const HEADER: &str = "rig               link    state      fault            
 /// One row as a line of text (the plain view, and each line of the terminal view).
 pub fn line(r: &Row) -> String {
     let dash = || "-".to_string();
+    // The status keeps the last fault after a re-arm; the line shows it only while held.
+    let held = r.state.as_deref() == Some("safe_hold");
     let fault = match (&r.fault, r.fault_axis) {
-        (Some(f), Some(a)) => format!("{f}@{a}"),
-        (Some(f), None) => f.clone(),
+        (Some(f), Some(a)) if held => format!("{f}@{a}"),
+        (Some(f), None) if held => f.clone(),
         _ => dash(),
     };
     format!(
