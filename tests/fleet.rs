@@ -198,7 +198,15 @@ fn fleet_config(dir: &Path, name: &str, endpoints: &[String], anonymous: bool) -
 /// Controller and plant in timer mode on `prefix` (in `ns`), for `duration`.
 fn rig(ns: Option<&str>, dir: &Path, prefix: &str, duration: &str, record: bool) -> (Proc, Proc) {
     let mut c = vec![
-        "controller", "--mode", "timer", "--prefix", prefix, "--duration", duration, "--out", "c",
+        "controller",
+        "--mode",
+        "timer",
+        "--prefix",
+        prefix,
+        "--duration",
+        duration,
+        "--out",
+        "c",
     ];
     if record {
         c.push("--record");
@@ -207,7 +215,15 @@ fn rig(ns: Option<&str>, dir: &Path, prefix: &str, duration: &str, record: bool)
     let plant = Proc::start(
         ns,
         &[
-            "plant", "--mode", "timer", "--prefix", prefix, "--duration", duration, "--out", "p",
+            "plant",
+            "--mode",
+            "timer",
+            "--prefix",
+            prefix,
+            "--duration",
+            duration,
+            "--out",
+            "p",
         ],
         dir,
         "plant.log",
@@ -281,7 +297,12 @@ impl Follower {
     }
 
     /// The first document whose row of `rig` satisfies `pred`, within `timeout`; the time it took.
-    fn until(&self, rig: &str, timeout: Duration, pred: impl Fn(&Value) -> bool) -> (Value, Duration) {
+    fn until(
+        &self,
+        rig: &str,
+        timeout: Duration,
+        pred: impl Fn(&Value) -> bool,
+    ) -> (Value, Duration) {
         let start = Instant::now();
         let mut last = Value::Null;
         while start.elapsed() < timeout {
@@ -306,7 +327,14 @@ fn row(doc: &Value, rig: &str) -> Option<Value> {
         .cloned()
 }
 
-fn gateway(ns: Option<&str>, dir: &Path, prefix: &str, rig: &str, cfg: &Path, extra: &[&str]) -> Proc {
+fn gateway(
+    ns: Option<&str>,
+    dir: &Path,
+    prefix: &str,
+    rig: &str,
+    cfg: &Path,
+    extra: &[&str],
+) -> Proc {
     let mut a = vec![
         "gateway",
         "--prefix",
@@ -315,9 +343,10 @@ fn gateway(ns: Option<&str>, dir: &Path, prefix: &str, rig: &str, cfg: &Path, ex
         rig,
         "--zenoh",
         cfg.to_str().unwrap(),
-        "--telemetry-hz",
-        "20",
     ];
+    if !extra.contains(&"--telemetry-hz") {
+        a.extend_from_slice(&["--telemetry-hz", "20"]);
+    }
     a.extend_from_slice(extra);
     let g = Proc::start(ns, &a, dir, &format!("gateway-{rig}.log"));
     g.await_log("gateway: rig", Duration::from_secs(20));
@@ -364,8 +393,18 @@ impl NetnsPair {
         ip(&["netns", "add", &pair.a])?;
         ip(&["netns", "add", &pair.b])?;
         ip(&[
-            "link", "add", &pair.dev_a, "netns", &pair.a, "type", "veth", "peer", "name", &vb,
-            "netns", &pair.b,
+            "link",
+            "add",
+            &pair.dev_a,
+            "netns",
+            &pair.a,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            &vb,
+            "netns",
+            &pair.b,
         ])?;
         for (ns, dev, addr) in [
             (&pair.a, &pair.dev_a, "10.78.0.1/24"),
@@ -397,7 +436,10 @@ impl NetnsPair {
             .arg(format!("/sys/class/net/{}/statistics/tx_bytes", self.dev_a))
             .output()
             .unwrap();
-        String::from_utf8_lossy(&o.stdout).trim().parse().unwrap_or(0)
+        String::from_utf8_lossy(&o.stdout)
+            .trim()
+            .parse()
+            .unwrap_or(0)
     }
 }
 
@@ -451,7 +493,14 @@ fn across_a_veth_pair_the_fleet_sees_the_rig_live_stale_on_link_loss_and_live_ag
     // Once, for scripts.
     let o = run(
         Some(&pair.b),
-        &["fleet", "--zenoh", fleet_cfg.to_str().unwrap(), "--json", "--wait-s", "2"],
+        &[
+            "fleet",
+            "--zenoh",
+            fleet_cfg.to_str().unwrap(),
+            "--json",
+            "--wait-s",
+            "2",
+        ],
         &dir,
     );
     assert!(o.status.success(), "{}", text(&o));
@@ -462,19 +511,28 @@ fn across_a_veth_pair_the_fleet_sees_the_rig_live_stale_on_link_loss_and_live_ag
     assert_eq!(r["fault"], "none", "{r}");
     assert_eq!(r["param_version"], 0, "{r}");
     assert!(r["deadline_misses"].is_u64(), "{r}");
-    assert!(r["tracking_err_max_m"].as_f64().is_some_and(|e| e < 0.01), "{r}");
+    assert!(
+        r["tracking_err_max_m"].as_f64().is_some_and(|e| e < 0.01),
+        "{r}"
+    );
     assert!(r["recorder"].is_string(), "{r}");
     assert!(r["last_heard_s"].as_f64().unwrap() < 2.0, "{r}");
 
     // Live, then the link goes down.
     let f = Follower::start(Some(&pair.b), &fleet_cfg, &dir);
-    f.until("ns-rig", Duration::from_secs(10), |r| r["link"] == "live" && r["telemetry"].as_u64() > Some(0));
+    f.until("ns-rig", Duration::from_secs(10), |r| {
+        r["link"] == "live" && r["telemetry"].as_u64() > Some(0)
+    });
     let bytes_0 = pair.tx_bytes();
     let t0 = Instant::now();
     std::thread::sleep(Duration::from_secs(2));
     let rate = (pair.tx_bytes() - bytes_0) as f64 / t0.elapsed().as_secs_f64();
-    eprintln!("gateway side of the veth sent {rate:.0} B/s (status at 1 Hz, telemetry at 20 Hz, one view)");
-    let cycles_before = await_status(&prefix, &dir, |_| true)["cycles"].as_u64().unwrap();
+    eprintln!(
+        "gateway side of the veth sent {rate:.0} B/s (status at 1 Hz, telemetry at 20 Hz, one view)"
+    );
+    let cycles_before = await_status(&prefix, &dir, |_| true)["cycles"]
+        .as_u64()
+        .unwrap();
     pair.link(false);
     let (r, took) = f.until("ns-rig", Duration::from_secs(6), |r| r["link"] == "stale");
     eprintln!("stale {took:?} after the link went down: {r}");
@@ -510,11 +568,25 @@ fn a_remote_stop_needs_the_operators_credentials_and_is_recorded() {
     let gw_cfg = gateway_config(&dir, &endpoint);
     let viewer = fleet_config(&dir, "fleet.json5", std::slice::from_ref(&endpoint), false);
     let anonymous = fleet_config(&dir, "fleet.json5", std::slice::from_ref(&endpoint), true);
-    let operator = fleet_config(&dir, "fleet-operator.json5", std::slice::from_ref(&endpoint), false);
+    let operator = fleet_config(
+        &dir,
+        "fleet-operator.json5",
+        std::slice::from_ref(&endpoint),
+        false,
+    );
     let stop = |cfg: &Path| {
         run(
             None,
-            &["fleet", "--zenoh", cfg.to_str().unwrap(), "stop", "op-rig", "--timeout-s", "2", "--json"],
+            &[
+                "fleet",
+                "--zenoh",
+                cfg.to_str().unwrap(),
+                "stop",
+                "op-rig",
+                "--timeout-s",
+                "2",
+                "--json",
+            ],
             &dir,
         )
     };
@@ -532,47 +604,104 @@ fn a_remote_stop_needs_the_operators_credentials_and_is_recorded() {
         &prefix,
         "op-rig",
         &gw_cfg,
-        &["--remote-ops", "--record-dir", "c/record", "--status-hz", "4"],
+        &[
+            "--remote-ops",
+            "--record-dir",
+            "c/record",
+            "--status-hz",
+            "4",
+        ],
     );
     python_subscriber_decodes_status_and_telemetry(&dir, &endpoint, "op-rig");
     let o = stop(&anonymous);
-    assert_eq!(o.status.code(), Some(1), "no credentials, no session: {}", text(&o));
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "no credentials, no session: {}",
+        text(&o)
+    );
     assert!(text(&o).contains("not heard"), "{}", text(&o));
     let o = stop(&viewer);
     assert_eq!(o.status.code(), Some(6), "{}", text(&o));
-    assert!(text(&o).contains("access control does not let user `viewer`"), "{}", text(&o));
+    assert!(
+        text(&o).contains("access control does not let user `viewer`"),
+        "{}",
+        text(&o)
+    );
     let s = await_status(&prefix, &dir, |_| true);
-    assert_eq!(s["state_name"], "running", "refused requests change nothing: {s}");
+    assert_eq!(
+        s["state_name"], "running",
+        "refused requests change nothing: {s}"
+    );
 
     let o = run(
         None,
-        &["fleet", "--zenoh", operator.to_str().unwrap(), "param", "set", "op-rig", "controller.k_per_s=12", "--json"],
+        &[
+            "fleet",
+            "--zenoh",
+            operator.to_str().unwrap(),
+            "param",
+            "set",
+            "op-rig",
+            "controller.k_per_s=12",
+            "--json",
+        ],
         &dir,
     );
     assert!(o.status.success(), "{}", text(&o));
     let a: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
-    assert_eq!((a["accepted"].as_bool(), a["param_version"].as_u64()), (Some(true), Some(1)), "{a}");
+    assert_eq!(
+        (a["accepted"].as_bool(), a["param_version"].as_u64()),
+        (Some(true), Some(1)),
+        "{a}"
+    );
 
     let o = stop(&operator);
     assert!(o.status.success(), "{}", text(&o));
     let a: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
     assert_eq!(a["accepted"], true, "{a}");
     assert_eq!(a["user"], "operator", "{a}");
-    assert_eq!((a["state_name"].as_str(), a["fault_name"].as_str()), (Some("safe_hold"), Some("operator_stop")), "{a}");
+    assert_eq!(
+        (a["state_name"].as_str(), a["fault_name"].as_str()),
+        (Some("safe_hold"), Some("operator_stop")),
+        "{a}"
+    );
     let s = await_status(&prefix, &dir, |_| true);
-    assert_eq!((s["state_name"].as_str(), s["fault_name"].as_str()), (Some("safe_hold"), Some("operator_stop")), "{s}");
+    assert_eq!(
+        (s["state_name"].as_str(), s["fault_name"].as_str()),
+        (Some("safe_hold"), Some("operator_stop")),
+        "{s}"
+    );
     let log = gw.log();
-    assert!(log.contains("\"remote_request\":\"stop\"") && log.contains("\"user\":\"operator\""), "{log}");
+    assert!(
+        log.contains("\"remote_request\":\"stop\"") && log.contains("\"user\":\"operator\""),
+        "{log}"
+    );
     assert!(
         !log.contains("\"user\":\"viewer\""),
         "a refused peer never reaches the gateway: {log}"
     );
 
     // The recordings' names are answered; then the run ends and its recording shows both.
-    let o = run(None, &["fleet", "--zenoh", viewer.to_str().unwrap(), "--json", "--wait-s", "1"], &dir);
+    let o = run(
+        None,
+        &[
+            "fleet",
+            "--zenoh",
+            viewer.to_str().unwrap(),
+            "--json",
+            "--wait-s",
+            "1",
+        ],
+        &dir,
+    );
     let doc: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
     let r = row(&doc, "op-rig").expect("the rig is seen");
-    assert_eq!((r["state"].as_str(), r["remote_ops"].as_bool()), (Some("safe_hold"), Some(true)), "{r}");
+    assert_eq!(
+        (r["state"].as_str(), r["remote_ops"].as_bool()),
+        (Some("safe_hold"), Some(true)),
+        "{r}"
+    );
     ctl.sigterm();
     drop(gw);
     let rec = ehactl::record::file::read_dir(&dir.join("c/record")).expect("a recording");
@@ -589,7 +718,10 @@ fn a_remote_stop_needs_the_operators_credentials_and_is_recorded() {
         .map(|m| serde_json::from_slice(&m.data).unwrap())
         .collect();
     assert!(
-        params.iter().any(|p| p["who"].as_str().unwrap_or("").starts_with("zenoh:operator ")),
+        params.iter().any(|p| p["who"]
+            .as_str()
+            .unwrap_or("")
+            .starts_with("zenoh:operator ")),
         "{params:?}"
     );
 }
@@ -601,7 +733,14 @@ fn python_subscriber_decodes_status_and_telemetry(dir: &Path, endpoint: &str, ri
     let script = common::root().join("tests/python/fleet_subscriber.py");
     let o = Command::new("python3")
         .arg(&script)
-        .args(["--connect", endpoint, "--user", "viewer", "--password", "change-me-viewer"])
+        .args([
+            "--connect",
+            endpoint,
+            "--user",
+            "viewer",
+            "--password",
+            "change-me-viewer",
+        ])
         .args(["--rig", rig, "--count", "3", "--timeout-s", "20"])
         .current_dir(dir)
         .output()
@@ -657,15 +796,28 @@ fn four_rigs_one_view_cost() {
         rigs.push(rig(None, &sub, &prefix, "120s", false));
         let endpoint = format!("tcp/127.0.0.1:{}", free_port());
         let cfg = gateway_config(&sub, &endpoint);
-        gateways.push(gateway(None, &sub, &prefix, &format!("scale-{i}"), &cfg, &[]));
+        // The default rates: status at 1 Hz, telemetry at 10 Hz.
+        gateways.push(gateway(
+            None,
+            &sub,
+            &prefix,
+            &format!("scale-{i}"),
+            &cfg,
+            &["--telemetry-hz", "10"],
+        ));
         endpoints.push(endpoint);
     }
     let view_cfg = fleet_config(&dir, "fleet.json5", &endpoints, false);
     let f = Follower::start(None, &view_cfg, &dir);
     for i in 0..4 {
-        f.until(&format!("scale-{i}"), Duration::from_secs(20), |r| r["link"] == "live");
+        f.until(&format!("scale-{i}"), Duration::from_secs(20), |r| {
+            r["link"] == "live"
+        });
     }
-    let pids: Vec<u32> = gateways.iter().map(|g| g.0.as_ref().unwrap().id()).collect();
+    let pids: Vec<u32> = gateways
+        .iter()
+        .map(|g| g.0.as_ref().unwrap().id())
+        .collect();
     let view_pid = f._proc.0.as_ref().unwrap().id();
     let cpu0: Vec<f64> = pids.iter().map(|&p| cpu_s(p)).collect();
     let view0 = cpu_s(view_pid);
@@ -678,19 +830,27 @@ fn four_rigs_one_view_cost() {
         .map(|(&p, c0)| (cpu_s(p) - c0) / span)
         .collect();
     let view_cpu = (cpu_s(view_pid) - view0) / span;
-    let (doc, _) = f.until("scale-3", Duration::from_secs(5), |_| true);
-    let _ = doc;
+    let mut states = Vec::new();
+    for i in 0..4 {
+        let (r, _) = f.until(&format!("scale-{i}"), Duration::from_secs(5), |_| true);
+        states.push(r["state"].clone());
+    }
     let mut per_rig = Vec::new();
-    for (g, c) in gateways.iter_mut().zip(&cpu) {
+    for ((g, c), state) in gateways.iter_mut().zip(&cpu).zip(states) {
         g.sigterm();
         let log = g.log();
         let report: Value = log
             .lines()
-            .find_map(|l| serde_json::from_str::<Value>(l).ok().filter(|v| v.get("gateway").is_some()))
+            .find_map(|l| {
+                serde_json::from_str::<Value>(l)
+                    .ok()
+                    .filter(|v| v.get("gateway").is_some())
+            })
             .unwrap_or_else(|| panic!("{log}"));
         let r = &report["gateway"];
         let bytes_per_s = r["bytes_put"].as_f64().unwrap() / r["elapsed_s"].as_f64().unwrap();
         per_rig.push(serde_json::json!({
+            "state": state,
             "cpu_fraction": c,
             "payload_bytes_per_s": bytes_per_s,
             "status_puts": r["status_puts"],
@@ -704,6 +864,10 @@ fn four_rigs_one_view_cost() {
         "gateways": per_rig,
         "view_cpu_fraction": view_cpu,
     });
-    std::fs::write(dir.join("cost.json"), serde_json::to_string_pretty(&out).unwrap()).unwrap();
+    std::fs::write(
+        dir.join("cost.json"),
+        serde_json::to_string_pretty(&out).unwrap(),
+    )
+    .unwrap();
     eprintln!("{}", serde_json::to_string_pretty(&out).unwrap());
 }

@@ -182,9 +182,7 @@ fn request(
             if r.json {
                 println!("{}", serde_json::to_string(&ans).unwrap_or_default());
             }
-            Err(CliError::Refused(
-                RemoteError::Refused(ans).to_string(),
-            ))
+            Err(CliError::Refused(RemoteError::Refused(ans).to_string()))
         }
         Err(e @ RemoteError::NoAnswer { .. }) => Err(CliError::Refused(e.to_string())),
         Err(e) => Err(CliError::Runtime(Box::new(e))),

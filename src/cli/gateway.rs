@@ -84,7 +84,11 @@ pub(super) fn zenoh_config_error(e: ZenohConfigError) -> CliError {
         ZenohConfigError::Invalid { file, message } => (file, String::new(), message),
         ZenohConfigError::Insecure { file, key, message } => (file, key.to_owned(), message),
     };
-    let line = if key.is_empty() { 1 } else { line_of(&file, &key) };
+    let line = if key.is_empty() {
+        1
+    } else {
+        line_of(&file, &key)
+    };
     CliError::BadConfig(LoadError::Invalid(ConfigErrors(vec![ConfigError {
         file,
         line,

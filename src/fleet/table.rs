@@ -174,7 +174,10 @@ mod tests {
         f.on_telemetry("a");
         let r = &f.rows(2 * S)[0];
         assert_eq!((r.link, r.state.as_deref()), ("live", Some("running")));
-        assert_eq!((r.deadline_misses, r.param_version, r.telemetry), (Some(2), Some(1), 1));
+        assert_eq!(
+            (r.deadline_misses, r.param_version, r.telemetry),
+            (Some(2), Some(1), 1)
+        );
         assert!(line(r).contains("0.4000"), "{}", line(r));
         assert_eq!(f.rows(5 * S)[0].link, "stale");
         f.on_status("a", p, 6 * S);

@@ -30,11 +30,8 @@ pub fn run(watcher: &mut Watcher, every: Duration, stop: &AtomicBool) -> Result<
                 let [top, body] =
                     Layout::vertical([Constraint::Length(1), Constraint::Min(1)]).areas(f.area());
                 f.render_widget(
-                    Paragraph::new(format!(
-                        "ehactl fleet: {} rig(s)   q: quit",
-                        rows.len()
-                    ))
-                    .style(Style::new().add_modifier(Modifier::BOLD)),
+                    Paragraph::new(format!("ehactl fleet: {} rig(s)   q: quit", rows.len()))
+                        .style(Style::new().add_modifier(Modifier::BOLD)),
                     top,
                 );
                 let mut lines = vec![Line::styled(

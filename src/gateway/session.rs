@@ -101,7 +101,9 @@ pub fn check_secure(config: &zenoh::Config, file: Option<&Path>) -> Result<(), Z
 
 /// Open a session on `config`.
 pub fn open(config: zenoh::Config) -> Result<zenoh::Session, OpenError> {
-    zenoh::open(config).wait().map_err(|e| OpenError(e.to_string()))
+    zenoh::open(config)
+        .wait()
+        .map_err(|e| OpenError(e.to_string()))
 }
 
 #[cfg(test)]

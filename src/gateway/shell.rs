@@ -173,10 +173,7 @@ pub fn run(
         services::status_subscriber(&node, ipc).map_err(ierr("opening the status service"))?;
     let mut telemetry = None;
     let ns = |s: f64| (s * 1e9) as u64;
-    let mut gate = StatusGate::new(
-        ns(1.0 / settings.status_hz),
-        ns(settings.silent_after_s),
-    );
+    let mut gate = StatusGate::new(ns(1.0 / settings.status_hz), ns(settings.silent_after_s));
     let telemetry_period_ns = ns(1.0 / settings.telemetry_hz);
     let mut last_telemetry: Option<u64> = None;
     let mut report = GatewayReport::default();
@@ -245,7 +242,8 @@ pub fn run(
                     gate.last_seq(),
                     gate.latest().is_some(),
                     None,
-                    gate.latest().map(crate::gateway::payload::tracking_err_max_m),
+                    gate.latest()
+                        .map(crate::gateway::payload::tracking_err_max_m),
                 ),
             );
             reply(&q, keys::status(rig), bytes);
@@ -352,9 +350,15 @@ fn state_of(s: &StatusFrame) -> (Option<String>, Option<String>) {
 fn handle_request(settings: &GatewaySettings, offset: i128, q: &Query) -> bool {
     let rig = settings.rig.as_str();
     let key = q.key_expr().as_str().to_owned();
-    let payload = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+    let payload = q
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
     let Some((user, op)) = keys::parse_command(rig, &key) else {
-        reply_err(q, json!({"rig": rig, "accepted": false, "message": format!("`{key}` is not a request key")}));
+        reply_err(
+            q,
+            json!({"rig": rig, "accepted": false, "message": format!("`{key}` is not a request key")}),
+        );
         return false;
     };
     let user = user.to_owned();
@@ -429,8 +433,7 @@ fn param_set(
     let result = (|| -> Result<(ParamReply, u32, String), String> {
         let node = services::create_node(ipc, &format!("gateway-param-{}", std::process::id()))
             .map_err(|e| e.to_string())?;
-        let client =
-            crate::ipc::param::param_client(&node, ipc).map_err(|e| e.to_string())?;
+        let client = crate::ipc::param::param_client(&node, ipc).map_err(|e| e.to_string())?;
         let t = rt::now_ns();
         let id = t ^ (u64::from(std::process::id()) << 40);
         let who = param_who(user, &req.who);
