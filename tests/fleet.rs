@@ -241,10 +241,10 @@ fn await_status(prefix: &str, dir: &Path, pred: impl Fn(&Value) -> bool) -> Valu
             &["status", "--prefix", prefix, "--json", "--timeout-s", "1"],
             dir,
         );
-        if let Ok(v) = serde_json::from_slice::<Value>(&o.stdout) {
-            if pred(&v) {
-                return v;
-            }
+        if let Ok(v) = serde_json::from_slice::<Value>(&o.stdout)
+            && pred(&v)
+        {
+            return v;
         }
         assert!(start.elapsed() < Duration::from_secs(20), "{}", text(&o));
         std::thread::sleep(Duration::from_millis(100));
@@ -283,10 +283,10 @@ impl Follower {
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
             for line in BufReader::new(out).lines().map_while(Result::ok) {
-                if let Ok(v) = serde_json::from_str::<Value>(&line) {
-                    if tx.send(v).is_err() {
-                        return;
-                    }
+                if let Ok(v) = serde_json::from_str::<Value>(&line)
+                    && tx.send(v).is_err()
+                {
+                    return;
                 }
             }
         });
@@ -307,10 +307,10 @@ impl Follower {
         let mut last = Value::Null;
         while start.elapsed() < timeout {
             if let Ok(v) = self.rx.recv_timeout(Duration::from_millis(200)) {
-                if let Some(r) = row(&v, rig) {
-                    if pred(&r) {
-                        return (r, start.elapsed());
-                    }
+                if let Some(r) = row(&v, rig)
+                    && pred(&r)
+                {
+                    return (r, start.elapsed());
                 }
                 last = v;
             }
@@ -504,7 +504,7 @@ fn across_a_veth_pair_the_fleet_sees_the_rig_live_stale_on_link_loss_and_live_ag
         &dir,
     );
     assert!(o.status.success(), "{}", text(&o));
-    let doc: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
     let r = row(&doc, "ns-rig").unwrap_or_else(|| panic!("{}\n{}", doc, gw.log()));
     assert_eq!(r["link"], "live", "{r}");
     assert_eq!(r["state"], "running", "{r}");
@@ -649,7 +649,7 @@ fn a_remote_stop_needs_the_operators_credentials_and_is_recorded() {
         &dir,
     );
     assert!(o.status.success(), "{}", text(&o));
-    let a: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
+    let a: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
     assert_eq!(
         (a["accepted"].as_bool(), a["param_version"].as_u64()),
         (Some(true), Some(1)),
@@ -658,7 +658,7 @@ fn a_remote_stop_needs_the_operators_credentials_and_is_recorded() {
 
     let o = stop(&operator);
     assert!(o.status.success(), "{}", text(&o));
-    let a: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
+    let a: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
     assert_eq!(a["accepted"], true, "{a}");
     assert_eq!(a["user"], "operator", "{a}");
     assert_eq!(
@@ -695,7 +695,7 @@ fn a_remote_stop_needs_the_operators_credentials_and_is_recorded() {
         ],
         &dir,
     );
-    let doc: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
     let r = row(&doc, "op-rig").expect("the rig is seen");
     assert_eq!(
         (r["state"].as_str(), r["remote_ops"].as_bool()),
@@ -750,7 +750,7 @@ fn python_subscriber_decodes_status_and_telemetry(dir: &Path, endpoint: &str, ri
         "the Python subscriber (pip install eclipse-zenoh==1.10.2): {}",
         text(&o)
     );
-    let v: Value = serde_json::from_slice(&o.stdout).expect(&text(&o));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|_| panic!("{}", text(&o)));
     assert_eq!(v["zenoh_version"], "1.10.2", "{v}");
     assert_eq!(v["status"]["state_name"], "running", "{v}");
     assert_eq!(v["status"]["rig"], rig, "{v}");

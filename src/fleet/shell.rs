@@ -133,7 +133,7 @@ pub enum RemoteError {
     },
     /// The gateway answered no: remote operation off, or the controller refused.
     #[error("rig `{}` refused `{}`: {}", .0.rig, .0.op, .0.message)]
-    Refused(RemoteAnswer),
+    Refused(Box<RemoteAnswer>),
     /// Zenoh failed.
     #[error("Zenoh: {0}")]
     Zenoh(String),
@@ -184,12 +184,11 @@ pub fn remote(
         .timeout(timeout)
         .wait()
         .map_err(z)?;
-    while let Ok(r) = replies.recv() {
-        match r.result() {
-            Ok(s) => {
-                return serde_json::from_slice(&s.payload().to_bytes())
-                    .map_err(|e| RemoteError::Zenoh(format!("unreadable answer: {e}")));
-            }
+    // The first reply is the answer (one gateway answers for its rig).
+    if let Ok(r) = replies.recv() {
+        return match r.result() {
+            Ok(s) => serde_json::from_slice(&s.payload().to_bytes())
+                .map_err(|e| RemoteError::Zenoh(format!("unreadable answer: {e}"))),
             Err(e) => {
                 let answer: RemoteAnswer = serde_json::from_slice(&e.payload().to_bytes())
                     .unwrap_or_else(|_| RemoteAnswer {
@@ -199,9 +198,9 @@ pub fn remote(
                         message: e.payload().try_to_string().unwrap_or_default().into_owned(),
                         ..RemoteAnswer::default()
                     });
-                return Err(RemoteError::Refused(answer));
+                Err(RemoteError::Refused(Box::new(answer)))
             }
-        }
+        };
     }
     Err(RemoteError::NoAnswer {
         rig: rig.to_owned(),

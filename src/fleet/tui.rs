@@ -47,15 +47,15 @@ pub fn run(watcher: &mut Watcher, every: Duration, stop: &AtomicBool) -> Result<
                 }
                 f.render_widget(Paragraph::new(lines).block(Block::new()), body);
             })?;
-            if event::poll(every)? {
-                if let Event::Key(k) = event::read()? {
-                    let ctrl_c =
-                        k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
-                    if k.kind == KeyEventKind::Press
-                        && (ctrl_c || matches!(k.code, KeyCode::Char('q') | KeyCode::Esc))
-                    {
-                        break;
-                    }
+            if event::poll(every)?
+                && let Event::Key(k) = event::read()?
+            {
+                let ctrl_c =
+                    k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+                if k.kind == KeyEventKind::Press
+                    && (ctrl_c || matches!(k.code, KeyCode::Char('q') | KeyCode::Esc))
+                {
+                    break;
                 }
             }
         }
