@@ -129,7 +129,7 @@ impl Fleet {
     }
 }
 
-/// The header of [`line`]'s columns.
+/// The header of [`line()`]'s columns.
 pub const HEADER: &str = "rig               link    state      fault             err mm    misses  recorder      params  heard";
 
 /// One row as a line of text (the plain view, and each line of the terminal view).
