@@ -11,9 +11,10 @@
 //! each process's settings; [`sim`] runs the offline studies; [`process`] holds the controller
 //! and the simulated plant, [`bridge`] the UDP bridge and the fake driver; [`orchestrate`]
 //! runs several of them as child processes (demo, soak, benchmarks, the UDP chain); [`cli`]
-//! is the command line over all of it. [`gateway`] puts one rig on the lab network over
-//! Zenoh and [`fleet`] watches (and, when allowed, operates) every rig there; with the UDP
-//! socket, their Zenoh sessions are the only network I/O outside [`rt`] and [`ipc`].
+//! is the command line over all of it. With the `lab` feature, `gateway` puts one rig on the
+//! lab network over Zenoh and `fleet` watches (and, when allowed, operates) every rig there;
+//! with the UDP socket, their Zenoh sessions are the only network I/O outside [`rt`] and
+//! [`ipc`].
 //!
 //! Layers, bottom to top: `math` < `model` < `observer` < `control` < `pipeline` < `wire` <
 //! `safety` < `faults` < `metrics`, `telemetry` < `rt`, `ipc` < `config` < `sim` <
@@ -31,7 +32,9 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod faults;
+#[cfg(feature = "lab")]
 pub mod fleet;
+#[cfg(feature = "lab")]
 pub mod gateway;
 pub mod ipc;
 pub mod math;

@@ -4,6 +4,9 @@
 //! the machine joins in). Across two network namespaces joined by a veth pair when root with
 //! `ip`; the request tests run on loopback.
 
+// Built only with the lab network (`cargo test --release --features lab --test fleet`).
+#![cfg(feature = "lab")]
+
 mod common;
 
 use std::io::{BufRead, BufReader};

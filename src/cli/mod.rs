@@ -11,7 +11,9 @@ pub mod bridge;
 pub mod check;
 pub mod error;
 pub mod export;
+#[cfg(feature = "lab")]
 pub mod fleet;
+#[cfg(feature = "lab")]
 pub mod gateway;
 pub mod nodes;
 pub mod operator;
@@ -152,9 +154,12 @@ pub enum Command {
     /// SIGINT or SIGTERM.
     View(view::ViewArgs),
     /// One rig on the lab network over Zenoh: status, telemetry, queries, remote requests
-    /// when enabled (docs/fleet.md), until SIGINT or SIGTERM.
+    /// when enabled (docs/fleet.md), until SIGINT or SIGTERM. Built with `--features lab`.
+    #[cfg(feature = "lab")]
     Gateway(gateway::GatewayArgs),
     /// Every rig on the lab network, live (docs/fleet.md); `fleet stop|rearm|param set RIG`.
+    /// Built with `--features lab`.
+    #[cfg(feature = "lab")]
     Fleet(fleet::FleetArgs),
 }
 
@@ -223,7 +228,9 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::Record(a) => record::record(&a),
         Command::Replay(a) => replay::run(&a),
         Command::View(a) => view::view(&a),
+        #[cfg(feature = "lab")]
         Command::Gateway(a) => gateway::gateway(&a),
+        #[cfg(feature = "lab")]
         Command::Fleet(a) => fleet::fleet(&a),
     }
 }
