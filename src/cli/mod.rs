@@ -11,6 +11,10 @@ pub mod bridge;
 pub mod check;
 pub mod error;
 pub mod export;
+#[cfg(feature = "lab")]
+pub mod fleet;
+#[cfg(feature = "lab")]
+pub mod gateway;
 pub mod nodes;
 pub mod operator;
 pub mod orchestrate;
@@ -149,6 +153,14 @@ pub enum Command {
     /// A run's channels live over the Foxglove WebSocket protocol (docs/live-view.md), until
     /// SIGINT or SIGTERM.
     View(view::ViewArgs),
+    /// One rig on the lab network over Zenoh: status, telemetry, queries, remote requests
+    /// when enabled (docs/fleet.md), until SIGINT or SIGTERM. Built with `--features lab`.
+    #[cfg(feature = "lab")]
+    Gateway(gateway::GatewayArgs),
+    /// Every rig on the lab network, live (docs/fleet.md); `fleet stop|rearm|param set RIG`.
+    /// Built with `--features lab`.
+    #[cfg(feature = "lab")]
+    Fleet(fleet::FleetArgs),
 }
 
 /// Run `ehactl` on this process's arguments and return its exit status: clap's own for
@@ -216,6 +228,10 @@ pub fn run(command: Command) -> Result<(), CliError> {
         Command::Record(a) => record::record(&a),
         Command::Replay(a) => replay::run(&a),
         Command::View(a) => view::view(&a),
+        #[cfg(feature = "lab")]
+        Command::Gateway(a) => gateway::gateway(&a),
+        #[cfg(feature = "lab")]
+        Command::Fleet(a) => fleet::fleet(&a),
     }
 }
 
