@@ -29,7 +29,7 @@ pub const EXIT_STATUSES: [(u8, &str); 12] = [
     ),
     (
         exit::REFUSED,
-        "param: the controller refused the request; the class and reason are printed",
+        "param, fleet: the controller or a gateway refused the request; the reason is printed",
     ),
     (exit::USAGE, "usage error: bad arguments (EX_USAGE)"),
     (
