@@ -127,11 +127,10 @@ pub struct ControllerCore {
     journal: JournalFrame,
     /// The journal was taken and is not yet emptied.
     journal_taken: bool,
-    /// Sensor axis slots of the journal frame that may be non-zero.
+    /// Sensor axis slots of the journal frame that may be non-zero; above 0 exactly when its
+    /// `sensor` and `command` hold a frame's values (overwritten by the next frame, zeroed
+    /// when a step without one is taken): a copy always marks at least one slot.
     journal_sensor_used: usize,
-    /// The journal's `sensor` and `command` hold a frame's values (they are overwritten by
-    /// the next frame, zeroed when a step without one is taken).
-    journal_holds_frame: bool,
     journal_seq: u64,
     recorder: RecorderLink,
     params: LiveParams,
@@ -289,7 +288,6 @@ impl ControllerCore {
             journal: JournalFrame::zeroed(),
             journal_taken: false,
             journal_sensor_used: 0,
-            journal_holds_frame: false,
             journal_seq: 0,
         }
     }
@@ -489,7 +487,6 @@ impl ControllerCore {
         let used = j.sensor.copy_active_from(f, used);
         j.t_taken_ns = t_taken_ns;
         self.journal_sensor_used = used;
-        self.journal_holds_frame = true;
         self.apply_schedule(f.seq);
         let lp = &mut self.params;
         lp.last_seq = f.seq;
@@ -933,7 +930,7 @@ impl ControllerCore {
 
     /// This step's journal frame, emptied first if the last one was taken: the events, the
     /// requests and the per-step fields cleared (`seq`, `cycles` and `t_wake_ns` are set when
-    /// it is taken; `sensor` and `command` see [`Self::journal_holds_frame`]). Real-time
+    /// it is taken; `sensor` and `command` see `journal_sensor_used`). Real-time
     /// path.
     #[inline]
     fn journal(&mut self) -> &mut JournalFrame {
@@ -965,7 +962,7 @@ impl ControllerCore {
         if !self.journal_pending(finished) {
             return None;
         }
-        let holds_frame = self.journal_holds_frame;
+        let holds_frame = self.journal_sensor_used > 0;
         self.journal();
         let j = &mut self.journal;
         j.layout_version = LAYOUT_VERSION;
@@ -984,7 +981,6 @@ impl ControllerCore {
                 j.sensor = JournalFrame::ZERO_SENSOR;
                 j.command = JournalFrame::ZERO_COMMAND;
                 self.journal_sensor_used = 0;
-                self.journal_holds_frame = false;
             }
         }
         debug_assert!(self.journal.request_count as usize <= JOURNAL_REQUESTS);
