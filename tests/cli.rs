@@ -84,6 +84,54 @@ fn sim_observers_without_a_config_runs_the_embedded_preset() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("aplus"));
 }
 
+/// `sim observer-sweep --ulp-spread` writes the sweep and `spread.json`, whose figures are
+/// named by their `sweep.csv` row; the sweep is open loop, so one ulp of the initial state
+/// moves none of its figures by more than 1e-12 (docs/reproduction-p1.md "Tuning" quotes every
+/// digit). A 1 s horizon keeps the 21 sweeps short.
+#[test]
+fn the_observer_sweep_reports_its_round_off_spread() {
+    let dir = common::scratch("cli-sweep-spread");
+    let text = std::fs::read_to_string(common::root().join("config/p1-tuned.toml"))
+        .unwrap()
+        .replace("duration_s = 20.0", "duration_s = 1.0")
+        .replace("transient_s = 2.0", "transient_s = 0.5");
+    let file = dir.join("short.toml");
+    std::fs::write(&file, text).unwrap();
+    let o = ehactl(
+        &[
+            "sim",
+            "observer-sweep",
+            "--config",
+            file.to_str().unwrap(),
+            "--out",
+            "out",
+            "--ulp-spread",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = std::fs::read_to_string(dir.join("out/sweep.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let spread: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/spread.json")).unwrap())
+            .unwrap();
+    assert_eq!(spread["perturbations"].as_array().unwrap().len(), 20);
+    let figures = spread["figures"].as_object().unwrap();
+    for row in [0, rows - 1] {
+        assert!(
+            figures.contains_key(&format!("{row}.rms.p_l_pa")),
+            "row {row}"
+        );
+    }
+    assert!(!figures.contains_key(&format!("{rows}.rms.p_l_pa")));
+    for (k, f) in figures {
+        assert!(f["rel_half_range"].as_f64().unwrap() <= 1e-12, "{k}: {f}");
+    }
+}
+
 /// Writes `text` as a config, runs `sim observers` and `check-config` on it, and checks both
 /// refuse it with exit code 78 and an error naming `file:line:` and the key.
 fn assert_refused(name: &str, text: &str, line: usize, key: &str, says: &str) {

@@ -234,21 +234,26 @@ fn observers(args: &ObserversArgs) -> Result<(), CliError> {
 }
 
 fn sweep(args: &ObserversArgs) -> Result<(), CliError> {
-    if args.perturb_ulp != 0 || args.perturb_index.is_some() || args.ulp_spread {
-        return Err(CliError::Usage(
-            "sim observer-sweep takes no --perturb-ulp, --perturb-index or --ulp-spread (sim observers does)"
-                .into(),
-        ));
-    }
     let cfg = args.load()?;
-    let points = sim::sweep::sweep(&cfg, |done, total| {
-        eprint!("\rsweep: {done}/{total} runs");
-        if done == total {
-            eprintln!();
-        }
-    });
+    let points = sim::sweep::sweep_perturbed(
+        &cfg,
+        perturbation(args.perturb_ulp, args.perturb_index),
+        |done, total| {
+            eprint!("\rsweep: {done}/{total} runs");
+            if done == total {
+                eprintln!();
+            }
+        },
+    );
     sim::sweep::write_sweep(&points, &args.out)
         .context(format!("writing the sweep into {}", args.out.display()))?;
+    if args.ulp_spread {
+        // As `sim observers`: the rig's state, then the observers' first measurement; each
+        // perturbed run is a whole sweep, and a figure's path starts with its `sweep.csv` row.
+        write_spread(&args.out, &points, 9, |p| {
+            Ok(sim::sweep::sweep_perturbed(&cfg, p, |_, _| {}))
+        })?;
+    }
     for c in ["y", "p_l", "v_e"] {
         let best = points.iter().filter(|p| p.channel == c).min_by(|a, b| {
             let key = |p: &sim::sweep::SweepPoint| match c {

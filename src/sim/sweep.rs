@@ -8,8 +8,9 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::observers::{StateRms, WriteError, run};
+use super::observers::{StateRms, WriteError, run_perturbed};
 use crate::config::observers::{GainConfig, ObserverStudyConfig};
+use crate::model::perturb::Perturbation;
 use crate::telemetry::plot::{Panel, Series, plot_panels};
 
 /// One point of the sweep.
@@ -43,7 +44,18 @@ fn channel_mut<'a>(cfg: &'a mut ObserverStudyConfig, channel: &str) -> &'a mut G
 
 /// Sweep each channel's A+HSMO `M(0)` over `m0·10^[-2, +5]`, 2 points per decade, calling
 /// `progress(done, total)` after each run.
-pub fn sweep(cfg: &ObserverStudyConfig, mut progress: impl FnMut(usize, usize)) -> Vec<SweepPoint> {
+pub fn sweep(cfg: &ObserverStudyConfig, progress: impl FnMut(usize, usize)) -> Vec<SweepPoint> {
+    sweep_perturbed(cfg, Perturbation::NONE, progress)
+}
+
+/// [`sweep`] with every run's initial state (the rig's, then the observers' start) moved by
+/// `perturb`: the round-off sensitivity of the sweep (`--ulp-spread`;
+/// [`Perturbation::NONE`] is [`sweep`] bit for bit).
+pub fn sweep_perturbed(
+    cfg: &ObserverStudyConfig,
+    perturb: Perturbation,
+    mut progress: impl FnMut(usize, usize),
+) -> Vec<SweepPoint> {
     let channels = ["y", "p_l", "v_e"];
     let grids: Vec<(&'static str, Vec<f64>)> = channels
         .iter()
@@ -61,7 +73,7 @@ pub fn sweep(cfg: &ObserverStudyConfig, mut progress: impl FnMut(usize, usize)) 
             let ratio = gc.m_max.map_or(1e3, |mx| mx / gc.m0);
             gc.m0 = m0;
             gc.m_max = Some(m0 * ratio.max(1.0));
-            let r = run(&cfg);
+            let r = run_perturbed(&cfg, perturb);
             let s = r.summary.observers.aplus;
             let m_end = match c {
                 "y" => s.gains.y.end,
