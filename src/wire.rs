@@ -295,6 +295,24 @@
 //! | 8 | u64 | `request_id` | chosen by the sender; an id among the last 8 acted on is ignored |
 //! | 16 | u64 | `t_request_ns` | send instant \[ns\] |
 //!
+//! ## `ControlNote` — service `{prefix}/control_log`, type name `ehactl.ControlNote.v4`, size 96, align 8
+//!
+//! Who sent a control request, sender → recorders: `ehactl stop`/`rearm` and the lab gateway
+//! publish one note for a request before its first [`ControlFrame`] (the controller never reads
+//! it; the frame stays what the real-time loop takes). The recorder writes it to
+//! `/ehactl/events` (kind `request`), beside the journal's record of the request acted on,
+//! matched by `request_id`. No history: a note reaches the recorders attached when it is sent.
+//!
+//! | offset | type | field | unit / meaning |
+//! |---:|---|---|---|
+//! | 0 | u32 | `layout_version` | [`LAYOUT_VERSION`] = 4 |
+//! | 4 | u32 | `request` | [`ControlRequest`]: 1 re-arm, 2 stop |
+//! | 8 | u64 | `request_id` | the request's `request_id` |
+//! | 16 | u64 | `t_request_ns` | the request's send instant \[ns\] |
+//! | 24 | u32 | `who_len` | valid bytes of `who` |
+//! | 28 | u32 | `_reserved` | zero |
+//! | 32 | u8\[64\] | `who` | who asks (`user@host pid N`; through the lab gateway `zenoh:<user> <who>`) |
+//!
 //! ## `JournalFrame` — service `{prefix}/journal`, type name `ehactl.JournalFrame.v4`, size 864, align 8
 //!
 //! Everything the controller's core was given in one step of its loop, for recorders: with
@@ -1022,6 +1040,49 @@ pub struct ControlFrame {
     pub t_request_ns: u64,
 }
 
+/// Who sent a control request, senders → recorders (`{prefix}/control_log`; see the
+/// `ControlNote` section). Never read by the controller.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlNote {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`ControlRequest`] as `u32`.
+    pub request: u32,
+    /// The request's `request_id`.
+    pub request_id: u64,
+    /// The request's send instant, `CLOCK_MONOTONIC` \[ns\].
+    pub t_request_ns: u64,
+    /// Valid bytes of `who`.
+    pub who_len: u32,
+    /// Zero.
+    pub _reserved: u32,
+    /// Who asks (UTF-8, cut at a character boundary).
+    pub who: [u8; PARAM_WHO],
+}
+
+impl ControlNote {
+    /// The note of `frame`, sent by `who` (cut at [`PARAM_WHO`] bytes).
+    pub fn new(frame: &ControlFrame, who: &str) -> Self {
+        let mut n = Self {
+            layout_version: LAYOUT_VERSION,
+            request: frame.request,
+            request_id: frame.request_id,
+            t_request_ns: frame.t_request_ns,
+            who_len: 0,
+            _reserved: 0,
+            who: [0; PARAM_WHO],
+        };
+        n.who_len = param::put_text(&mut n.who, who);
+        n
+    }
+
+    /// Who asked (lossy: invalid UTF-8 replaced, a too long `who_len` clamped).
+    pub fn who(&self) -> String {
+        param::lossy(&self.who, self.who_len)
+    }
+}
+
 /// What the controller knows of the recorder, [`StatusFrame::recorder`].
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -1323,6 +1384,9 @@ impl WireType for StatusFrame {
 impl WireType for ControlFrame {
     const TYPE_NAME: &'static str = "ehactl.ControlFrame.v4";
 }
+impl WireType for ControlNote {
+    const TYPE_NAME: &'static str = "ehactl.ControlNote.v4";
+}
 impl WireType for JournalFrame {
     const TYPE_NAME: &'static str = "ehactl.JournalFrame.v4";
 }
@@ -1355,6 +1419,7 @@ const _: () = {
             == 4 * 4 + 16 * 8 + 9 * 8 + 2 * 4 + 3 * 8 + 2 * 4 + MAX_AXES * size_of::<StatusAxis>()
     );
     assert!(size_of::<ControlFrame>() == 2 * 4 + 2 * 8);
+    assert!(size_of::<ControlNote>() == 2 * 4 + 2 * 8 + 2 * 4 + PARAM_WHO);
     assert!(
         size_of::<JournalFrame>()
             == 2 * 4
@@ -1372,7 +1437,8 @@ const _: () = {
 pub mod param;
 
 pub use param::{
-    ParamLog, ParamOp, ParamRefusal, ParamReply, ParamRequest, ParamResponse, ParamSource,
+    PARAM_WHO, ParamLog, ParamOp, ParamRefusal, ParamReply, ParamRequest, ParamResponse,
+    ParamSource,
 };
 
 #[cfg(test)]

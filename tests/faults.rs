@@ -827,11 +827,9 @@ fn an_operator_stop_holds_until_rearmed() {
     let dir = common::scratch("faults-operator");
     let cfg = config(&dir, "[safety]\nauto_rearm_after_s = 0.05\n");
     let prefix = format!("ehactl-operator-{}", std::process::id());
-    let mut ctl = start(
-        &process("controller", &prefix, &cfg, "3s", "c"),
-        &dir,
-        "c.log",
-    );
+    let mut args = process("controller", &prefix, &cfg, "3s", "c");
+    args.push("--record".into());
+    let mut ctl = start(&args, &dir, "c.log");
     let mut plant = start(&process("plant", &prefix, &cfg, "3s", "p"), &dir, "p.log");
     await_state(&prefix, "Running", &dir);
     ok(&ehactl(&["stop", "--prefix", &prefix], &dir));
@@ -848,6 +846,27 @@ fn an_operator_stop_holds_until_rearmed() {
     let c = json(&dir.join("c/controller_summary.json"));
     assert_eq!(c["supervisor"]["rearms"], 1, "{c}");
     assert_eq!(c["supervisor"]["auto_rearms"], 0, "{c}");
+    // The recording names who sent each request, then the controller taking it, by one id.
+    let rec = ehactl::record::file::read_dir(&dir.join("c/record")).expect("a recording");
+    let events: Vec<String> = rec
+        .topic("/ehactl/events")
+        .map(|m| serde_json::from_slice::<serde_json::Value>(&m.data).unwrap())
+        .filter(|e| e["kind"] == "request")
+        .map(|e| e["message"].as_str().unwrap().to_owned())
+        .collect();
+    let who = ehactl::process::param_client::who();
+    let who = who.rsplit_once(" pid ").unwrap().0;
+    for what in ["stop", "re-arm"] {
+        let sent = events
+            .iter()
+            .find(|m| m.starts_with(&format!("{what} sent by {who} pid ")))
+            .unwrap_or_else(|| panic!("no `{what} sent by {who}` in {events:?}"));
+        let id = sent.rsplit_once("(id ").unwrap().1;
+        assert!(
+            events.contains(&format!("operator {what} (id {id}")),
+            "{what}: {events:?}"
+        );
+    }
 }
 
 // ---- item 7: a short soak ---------------------------------------------------------------------

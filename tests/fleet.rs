@@ -712,9 +712,20 @@ fn a_remote_stop_needs_the_operators_credentials_and_is_recorded() {
         .topic("/ehactl/events")
         .map(|m| serde_json::from_slice(&m.data).unwrap())
         .collect();
+    // Who sent the stop (the operator, through the gateway), then the controller taking it.
+    let requests: Vec<&str> = events
+        .iter()
+        .filter(|e| e["kind"] == "request")
+        .filter_map(|e| e["message"].as_str())
+        .collect();
+    let sent = requests
+        .iter()
+        .find(|m| m.starts_with("stop sent by zenoh:operator "))
+        .unwrap_or_else(|| panic!("no remote stop naming its sender in {requests:?}"));
+    let id = sent.rsplit_once("(id ").unwrap().1;
     assert!(
-        events.iter().any(|e| e["kind"] == "request" && e["message"].as_str().unwrap_or("").contains("stop")),
-        "{events:?}"
+        requests.contains(&format!("operator stop (id {id}").as_str()),
+        "{requests:?}"
     );
     let params: Vec<Value> = rec
         .topic("/ehactl/params")

@@ -63,7 +63,7 @@ pub fn run(a: &OperatorArgs, request: Option<ControlRequest>) -> Result<(), CliE
         .map_err(|e| CliError::Usage(format!("--timeout-s {}: {e}", a.timeout_s)))?;
     let s = match request {
         None => operator::read_status(&ipc, timeout)?,
-        Some(r) => operator::request(&ipc, r, timeout)?,
+        Some(r) => operator::request(&ipc, r, &crate::process::param_client::who(), timeout)?,
     };
     if a.json {
         println!("{}", status_json(&ipc.prefix, &s));

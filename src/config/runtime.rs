@@ -24,7 +24,7 @@ pub const IPC_PARAMS: &[Param] = &[
         Any,
         "1 to 64 of `A–Z a–z 0–9 _ - .`, names joined by single `/`",
         false,
-        "service names are `{prefix}/sensor`, `{prefix}/command`, `{prefix}/telemetry`, `{prefix}/status`, `{prefix}/control`, `{prefix}/sensor_ready`, `{prefix}/command_ready`, `{prefix}/journal`, `{prefix}/plant`, `{prefix}/record_ack`, `{prefix}/param`, `{prefix}/param_log` (design.md §3); `ehactl demo` adds a unique suffix per run",
+        "service names are `{prefix}/sensor`, `{prefix}/command`, `{prefix}/telemetry`, `{prefix}/status`, `{prefix}/control`, `{prefix}/sensor_ready`, `{prefix}/command_ready`, `{prefix}/journal`, `{prefix}/plant`, `{prefix}/record_ack`, `{prefix}/param`, `{prefix}/param_log`, `{prefix}/control_log` (design.md §3); `ehactl demo` adds a unique suffix per run",
     ),
     p(
         "root_path",

@@ -115,8 +115,8 @@ pub fn parse_request(bytes: &[u8]) -> Result<RemoteRequest, String> {
     serde_json::from_slice(bytes).map_err(|e| format!("unreadable request: {e}"))
 }
 
-/// `who` as the controller's parameter log records it (at most 64 bytes, cut on a character
-/// boundary): `zenoh:<user> <who>`.
+/// `who` as the controller's parameter log and the control log record it (at most 64 bytes,
+/// cut on a character boundary): `zenoh:<user> <who>`.
 pub fn param_who(user: &str, who: &str) -> String {
     let mut s = format!("zenoh:{user} {who}");
     while s.len() > crate::wire::param::PARAM_WHO {

@@ -389,7 +389,12 @@ fn handle_request(settings: &GatewaySettings, offset: i128, q: &Query) -> bool {
             } else {
                 ControlRequest::Rearm
             };
-            match operator::request(&settings.ipc, r, settings.request_timeout) {
+            match operator::request(
+                &settings.ipc,
+                r,
+                &param_who(&user, &who),
+                settings.request_timeout,
+            ) {
                 Ok(s) => {
                     answer.accepted = true;
                     (answer.state_name, answer.fault_name) = state_of(&s);

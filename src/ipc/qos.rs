@@ -107,6 +107,20 @@ pub const PARAM_LOG: PubSubQos = PubSubQos {
     publisher_max_loans: 1,
 };
 
+/// QoS of the control log (`{prefix}/control_log`, request senders → recorders): the
+/// publishers of [`CONTROL`], a queue of 16 notes per recorder, no history (a note belongs to
+/// the run recording now, as a request to the controller running now); oldest dropped (never
+/// blocks).
+pub const CONTROL_LOG: PubSubQos = PubSubQos {
+    history_size: 0,
+    subscriber_buffer: 16,
+    safe_overflow: true,
+    max_publishers: 4,
+    max_subscribers: 4,
+    max_nodes: 20,
+    publisher_max_loans: 1,
+};
+
 /// Limits of the parameter service (`{prefix}/param`, request-response), requested identically
 /// by both sides: one server (the controller), up to 8 clients with 2 requests in flight each,
 /// and room for the 32 responses of a `list`.

@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::qos::{
-    CONTROL, EVENT, EventQos, LATEST_VALUE, PARAM, PARAM_LOG, PubSubQos, RECORD_ACK,
+    CONTROL, CONTROL_LOG, EVENT, EventQos, LATEST_VALUE, PARAM, PARAM_LOG, PubSubQos, RECORD_ACK,
     RequestResponseQos, STATUS, telemetry_qos,
 };
 use super::services::{Endpoint, IpcConfig};
@@ -155,6 +155,7 @@ pub fn service_table() -> ServiceTable {
                     PARAM.into(),
                 ),
                 Endpoint::ParamLog => pubsub("ParamLog", PARAM_LOG),
+                Endpoint::ControlLog => pubsub("ControlNote", CONTROL_LOG),
                 Endpoint::SensorReady | Endpoint::CommandReady => ("event", "", EVENT.into()),
             };
             ServiceEntry {

@@ -97,8 +97,8 @@ use serde::{Deserialize, Serialize};
 
 use super::qos::PARAM_LOG;
 pub use super::qos::{
-    CONTROL, EVENT, EventQos, LATEST_VALUE, PubSubQos, QosMismatch, RECORD_ACK, STATUS,
-    telemetry_qos,
+    CONTROL, CONTROL_LOG, EVENT, EventQos, LATEST_VALUE, PubSubQos, QosMismatch, RECORD_ACK,
+    STATUS, telemetry_qos,
 };
 use super::qos::{
     NEEDS_NO_HISTORY, NEEDS_SAFE_OVERFLOW, OpenFailure, Tolerance, open_pubsub_tolerant,
@@ -107,8 +107,8 @@ pub use super::root::RootCheck;
 use super::root::{self, RootError};
 use super::sys::Readable;
 use super::wire::{
-    CommandFrame, ControlFrame, JournalFrame, ParamLog, PlantFrame, RecorderAck, SensorFrame,
-    StatusFrame, TelemetryFrame,
+    CommandFrame, ControlFrame, ControlNote, JournalFrame, ParamLog, PlantFrame, RecorderAck,
+    SensorFrame, StatusFrame, TelemetryFrame,
 };
 use super::wire::{LAYOUT_VERSION, WireType};
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
@@ -198,11 +198,13 @@ pub enum Endpoint {
     Param,
     /// Parameter changes as taken, controller → recorders.
     ParamLog,
+    /// Who sent each control request, tools → recorders.
+    ControlLog,
 }
 
 impl Endpoint {
     /// All endpoints.
-    pub const ALL: [Endpoint; 12] = [
+    pub const ALL: [Endpoint; 13] = [
         Endpoint::Sensor,
         Endpoint::Command,
         Endpoint::Telemetry,
@@ -215,6 +217,7 @@ impl Endpoint {
         Endpoint::RecordAck,
         Endpoint::Param,
         Endpoint::ParamLog,
+        Endpoint::ControlLog,
     ];
 
     /// The part of the service name after `{prefix}/`.
@@ -232,6 +235,7 @@ impl Endpoint {
             Endpoint::RecordAck => "record_ack",
             Endpoint::Param => "param",
             Endpoint::ParamLog => "param_log",
+            Endpoint::ControlLog => "control_log",
         }
     }
 }
@@ -991,6 +995,22 @@ pub fn control_subscriber<S: Service>(
     cfg: &IpcConfig,
 ) -> Result<Subscriber<S, ControlFrame, ()>, SubscriberOpenError> {
     subscriber(node, cfg, Endpoint::Control, &CONTROL, NEEDS_NO_HISTORY)
+}
+
+/// The control log's publisher (a tool sending control requests), [`CONTROL_LOG`] QoS.
+pub fn control_log_publisher<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Publisher<S, ControlNote, ()>, PublisherOpenError> {
+    publisher(node, cfg, Endpoint::ControlLog, &CONTROL_LOG, None)
+}
+
+/// A control log subscriber (recorder side), [`CONTROL_LOG`] QoS.
+pub fn control_log_subscriber<S: Service>(
+    node: &Node<S>,
+    cfg: &IpcConfig,
+) -> Result<Subscriber<S, ControlNote, ()>, SubscriberOpenError> {
+    subscriber(node, cfg, Endpoint::ControlLog, &CONTROL_LOG, None)
 }
 
 /// The `sensor_ready` notifier (plant/bridge side: notify after each sensor frame).

@@ -5,7 +5,7 @@
 
 pub use crate::wire::*;
 
-use crate::wire::param::{PARAM_REQUEST_TEXT, PARAM_TEXT, PARAM_WHO};
+use crate::wire::param::{PARAM_REQUEST_TEXT, PARAM_TEXT};
 
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -36,6 +36,7 @@ zero_copy_send!(
     StatusAxis,
     StatusFrame,
     ControlFrame,
+    ControlNote,
     JournalFrame,
     PlantAxis,
     PlantFrame,
@@ -302,6 +303,18 @@ pub fn layout_table() -> WireLayout {
                 field!(ControlFrame, t_request_ns, u64),
             ],
         ),
+        type_layout::<ControlNote>(
+            "ControlNote",
+            vec![
+                field!(ControlNote, layout_version, u32),
+                field!(ControlNote, request, u32),
+                field!(ControlNote, request_id, u64),
+                field!(ControlNote, t_request_ns, u64),
+                field!(ControlNote, who_len, u32),
+                field!(ControlNote, _reserved, u32),
+                field!(ControlNote, who, [u8; PARAM_WHO]),
+            ],
+        ),
         type_layout::<JournalFrame>(
             "JournalFrame",
             vec![
@@ -479,6 +492,7 @@ mod tests {
                 "StatusAxis",
                 "StatusFrame",
                 "ControlFrame",
+                "ControlNote",
                 "JournalFrame",
                 "PlantAxis",
                 "PlantFrame",
@@ -501,6 +515,7 @@ mod tests {
                 (24, 8),
                 (640, 8),
                 (24, 8),
+                (96, 8),
                 (864, 8),
                 (24, 8),
                 (408, 8),

@@ -5,14 +5,16 @@
 //! A request is a [`ControlFrame`] with a fresh `request_id`, sent every 20 ms until the
 //! controller's status frames show its effect (or the timeout passes): the controller reads
 //! the control service at its cycle boundary and acts once per id, so resending is harmless
-//! and survives a subscriber that connected late.
+//! and survives a subscriber that connected late. Before its first frame the request's
+//! [`ControlNote`] names who sent it on `{prefix}/control_log`, for recorders.
 
 use std::time::{Duration, Instant};
 
 use crate::ipc::services::{self, IpcConfig};
 use crate::rt;
 use crate::wire::{
-    ControlFrame, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION, StatusFrame,
+    ControlFrame, ControlNote, ControlRequest, ControllerState, FaultCode, LAYOUT_VERSION,
+    StatusFrame,
 };
 
 /// Why an operator request failed.
@@ -106,16 +108,21 @@ pub fn read_status(ipc: &IpcConfig, timeout: Duration) -> Result<StatusFrame, Op
     }
 }
 
-/// Send `request` and wait until the status shows it done; returns that status.
+/// Send `request` on behalf of `who` (`user@host pid N`, [`crate::process::param_client::who`])
+/// and wait until the status shows it done; returns that status. The note naming `who` goes
+/// out once, before the first frame; a control log that cannot be opened (another peer's
+/// limits) costs the recording its `who`, never the request.
 pub fn request(
     ipc: &IpcConfig,
     request: ControlRequest,
+    who: &str,
     timeout: Duration,
 ) -> Result<StatusFrame, OperatorError> {
     let node =
         services::create_node(ipc, &format!("operator-{}", std::process::id())).map_err(ipc_err)?;
     let status = services::status_subscriber(&node, ipc).map_err(ipc_err)?;
     let control = services::control_publisher(&node, ipc).map_err(ipc_err)?;
+    let mut log = services::control_log_publisher(&node, ipc).ok();
     let start = Instant::now();
     // The state before, to see a re-arm happen even if it is followed at once by Running.
     let mut before: Option<StatusFrame> = None;
@@ -147,6 +154,10 @@ pub fn request(
             };
             if done {
                 return Ok(s);
+            }
+            if let Some(l) = log.take() {
+                // Best effort, as the open: the request matters, the note only records it.
+                let _ = services::send_copy(&l, &ControlNote::new(&frame, who));
             }
             services::send_copy(&control, &frame).map_err(ipc_err)?;
         }

@@ -1,5 +1,5 @@
 //! `ehactl record`: the recorder, an ordinary (not real-time) process beside a run. It
-//! subscribes to the run's journal, telemetry, plant truth, status and parameter change log
+//! subscribes to the run's journal, telemetry, plant truth, status, parameter change log and control log
 //! services, writes every
 //! frame as a JSON message into MCAP files ([`crate::record::file`]), and acknowledges how far
 //! it has taken the journal on `{prefix}/record_ack` — which a lockstep controller waits for
@@ -31,7 +31,7 @@ use crate::ipc::services::{self, IpcConfig};
 use crate::record::channels::{CHANNELS, ChannelSpec};
 use crate::record::file::{ChannelDef, RecordingWriter, RunMeta, WriterOptions};
 use crate::rt;
-use crate::wire::{JournalFrame, ParamLog, PlantFrame, StatusFrame, TelemetryFrame};
+use crate::wire::{ControlNote, JournalFrame, ParamLog, PlantFrame, StatusFrame, TelemetryFrame};
 
 /// An acknowledgement goes out at least this often, also while nothing comes.
 const ACK_EVERY: Duration = Duration::from_millis(100);
@@ -194,6 +194,7 @@ pub fn run(
     let plant = services::plant_subscriber(&node, ipc).map_err(ipc_err)?;
     let status = services::status_subscriber(&node, ipc).map_err(ipc_err)?;
     let param_log = services::param_log_subscriber(&node, ipc).map_err(ipc_err)?;
+    let control_log = services::control_log_subscriber(&node, ipc).map_err(ipc_err)?;
     let ack = services::record_ack_publisher(&node, ipc).map_err(ipc_err)?;
     let queue = ipc.telemetry_buffer as u64;
     let mut core = RecorderCore::new(queue);
@@ -275,6 +276,10 @@ pub fn run(
         }
         others += services::receive_each(&param_log, |p: &ParamLog| {
             outs.push(core.on_params(p, rt::now_ns()));
+        })
+        .map_err(ipc_err)?;
+        others += services::receive_each(&control_log, |n: &ControlNote| {
+            outs.push(core.on_control_note(n, rt::now_ns()));
         })
         .map_err(ipc_err)?;
         if let Some(s) = services::receive_latest::<_, StatusFrame>(&status).map_err(ipc_err)?

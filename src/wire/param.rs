@@ -224,7 +224,7 @@ pub fn text_of(bytes: &[u8], len: u32) -> Option<&str> {
 }
 
 /// `bytes[..len]` (clamped) as text, invalid UTF-8 replaced.
-fn lossy(bytes: &[u8], len: u32) -> String {
+pub(super) fn lossy(bytes: &[u8], len: u32) -> String {
     String::from_utf8_lossy(&bytes[..(len as usize).min(bytes.len())]).into_owned()
 }
 

@@ -257,6 +257,36 @@ fn status_and_control_layouts_are_pinned() {
     let c = f!(ControlFrame, layout_version: 4, request: 4, request_id: 8, t_request_ns: 8);
     assert_eq!(c.map(|x| x.1), [0, 4, 8, 16]);
     assert_tiles::<ControlFrame>(&c);
+    assert_eq!(
+        (size_of::<ControlNote>(), align_of::<ControlNote>()),
+        (96, 8)
+    );
+    let n = f!(ControlNote, layout_version: 4, request: 4, request_id: 8, t_request_ns: 8,
+        who_len: 4, _reserved: 4, who: 64);
+    assert_eq!(n.map(|x| x.1), [0, 4, 8, 16, 24, 28, 32]);
+    assert_tiles::<ControlNote>(&n);
+}
+
+/// A control note carries its frame's request, id and instant, and `who` cut at a character
+/// boundary.
+#[test]
+fn a_control_note_names_its_request_and_who_sent_it() {
+    let f = ControlFrame {
+        layout_version: LAYOUT_VERSION,
+        request: ControlRequest::Stop as u32,
+        request_id: 77,
+        t_request_ns: 5,
+    };
+    let n = ControlNote::new(&f, "ana@rig-a pid 12");
+    assert_eq!(
+        (n.layout_version, n.request, n.request_id, n.t_request_ns),
+        (LAYOUT_VERSION, 2, 77, 5)
+    );
+    assert_eq!(n.who(), "ana@rig-a pid 12");
+    let long = "é".repeat(40);
+    let n = ControlNote::new(&f, &long);
+    assert_eq!(n.who_len, 64);
+    assert_eq!(n.who(), "é".repeat(32));
 }
 
 #[test]
@@ -333,6 +363,7 @@ fn layout_4_has_16_axis_slots_and_every_type_name_says_v4() {
         StatusAxis::TYPE_NAME,
         StatusFrame::TYPE_NAME,
         ControlFrame::TYPE_NAME,
+        ControlNote::TYPE_NAME,
         JournalFrame::TYPE_NAME,
         PlantAxis::TYPE_NAME,
         PlantFrame::TYPE_NAME,

@@ -15,6 +15,7 @@ service                    payload / kind  QoS (requested identically by every p
 ``{prefix}/param``         request-        ParamRequest -> ParamResponse; 1 server, 8 clients,
                            response        2 requests in flight each, 32 responses buffered
 ``{prefix}/param_log``     ParamLog        history 8, buffer 64, safe overflow, 1 publisher
+``{prefix}/control_log``   ControlNote     history 0, buffer 16, safe overflow, 4 publishers
 =========================  ==============  ==================================================
 
 Why every setting is spelled out: iceoryx2 refuses an open whose requested limits exceed the
@@ -63,6 +64,7 @@ PLANT = "plant"
 RECORD_ACK = "record_ack"
 PARAM = "param"
 PARAM_LOG = "param_log"
+CONTROL_LOG = "control_log"
 
 
 class Iceoryx2Unavailable(ImportError):
@@ -192,6 +194,18 @@ PARAM_LOG_QOS = PubSubQos(
     publisher_max_loaned_samples=1,
 )
 
+#: The control log: who sent each control request, up to 4 senders, 16 notes queued per
+#: recorder, no history.
+CONTROL_LOG_QOS = PubSubQos(
+    history_size=0,
+    subscriber_max_buffer_size=16,
+    enable_safe_overflow=True,
+    max_publishers=4,
+    max_subscribers=4,
+    max_nodes=20,
+    publisher_max_loaned_samples=1,
+)
+
 #: Every service: suffix -> (kind, payload type, QoS). ``tests/test_services.py`` compares
 #: this with the Rust build.
 SERVICES = {
@@ -207,6 +221,7 @@ SERVICES = {
     RECORD_ACK: ("publish_subscribe", wire.RecorderAck, LATEST_VALUE),
     PARAM: ("request_response", (wire.ParamRequest, wire.ParamResponse), PARAM_QOS),
     PARAM_LOG: ("publish_subscribe", wire.ParamLog, PARAM_LOG_QOS),
+    CONTROL_LOG: ("publish_subscribe", wire.ControlNote, CONTROL_LOG_QOS),
 }
 
 T = TypeVar("T", bound=ctypes.Structure)
@@ -363,6 +378,11 @@ class Client:
     def control_publisher(self) -> Any:
         """A control publisher: send ``wire.ControlFrame`` requests (re-arm, stop)."""
         return self._publisher(CONTROL, wire.ControlFrame, CONTROL_QOS)
+
+    def control_log_publisher(self) -> Any:
+        """A control log publisher: one ``wire.ControlNote`` per request, before its first
+        ``ControlFrame``, so a recording names who sent it."""
+        return self._publisher(CONTROL_LOG, wire.ControlNote, CONTROL_LOG_QOS)
 
     def param_client(self) -> Any:
         """A client of the parameter service (see :mod:`ehactl_client.params`)."""

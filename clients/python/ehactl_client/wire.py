@@ -557,6 +557,28 @@ class ParamLog(ctypes.Structure):
         return _text(self.who, self.who_len)
 
 
+class ControlNote(ctypes.Structure):
+    """Who sent a control request (service ``{prefix}/control_log``, senders -> recorders):
+    publish one before the request's first ``ControlFrame``, with its ``request_id``."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("request", ctypes.c_uint32),  # ControlRequest
+        ("request_id", ctypes.c_uint64),  # the request's id
+        ("t_request_ns", ctypes.c_uint64),
+        ("who_len", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        ("who", ctypes.c_uint8 * PARAM_WHO),  # user@host pid N
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return _type_name("ControlNote")
+
+    def who_str(self) -> str:
+        return _text(self.who, self.who_len)
+
+
 #: Every mirrored wire type, by its Rust name.
 WIRE_TYPES = {
     cls.__name__: cls
@@ -570,6 +592,7 @@ WIRE_TYPES = {
         StatusAxis,
         StatusFrame,
         ControlFrame,
+        ControlNote,
         JournalFrame,
         PlantAxis,
         PlantFrame,
@@ -592,6 +615,7 @@ PINNED_SIZES = {
     "StatusAxis": 24,
     "StatusFrame": 640,
     "ControlFrame": 24,
+    "ControlNote": 96,
     "JournalFrame": 864,
     "PlantAxis": 24,
     "PlantFrame": 408,

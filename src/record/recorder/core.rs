@@ -12,9 +12,18 @@ use crate::record::channels::{
     TELEMETRY, TelemetryMsg, state_text,
 };
 use crate::wire::{
-    ControllerState, FaultCode, JournalFrame, LAYOUT_VERSION, NO_JOURNAL, ParamLog, PlantFrame,
-    RecorderAck, RecorderState, StatusFrame, TelemetryFrame,
+    ControlNote, ControlRequest, ControllerState, FaultCode, JournalFrame, LAYOUT_VERSION,
+    NO_JOURNAL, ParamLog, PlantFrame, RecorderAck, RecorderState, StatusFrame, TelemetryFrame,
 };
+
+/// A control request's name in events (`stop`, `re-arm`).
+fn request_name(request: u32) -> &'static str {
+    match ControlRequest::from_u32(request) {
+        Some(ControlRequest::Rearm) => "re-arm",
+        Some(ControlRequest::Stop) => "stop",
+        None => "unknown request",
+    }
+}
 
 /// Per-channel counts of one recording.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -150,12 +159,7 @@ impl RecorderCore {
             data: json(&CycleMsg::from(j)),
         });
         for r in j.requests() {
-            let what = match r.request {
-                1 => "re-arm",
-                2 => "stop",
-                _ => "unknown request",
-            };
-            let m = format!("operator {what} (id {})", r.request_id);
+            let m = format!("operator {} (id {})", request_name(r.request), r.request_id);
             out.push(self.event(t, "request", m, None, None));
         }
         if j.has(crate::wire::JOURNAL_FRAME) {
@@ -174,6 +178,24 @@ impl RecorderCore {
         if j.has(crate::wire::JOURNAL_FINISHED) {
             self.finished = true;
         }
+    }
+
+    /// A control note (`{prefix}/control_log`), taken at `now_ns`: who sent a request, as a
+    /// `request` event at its send instant (else `now_ns`); the journal's event for the
+    /// request acted on carries the same id.
+    pub fn on_control_note(&mut self, n: &ControlNote, now_ns: u64) -> Out {
+        let t = if n.t_request_ns != 0 {
+            n.t_request_ns
+        } else {
+            now_ns
+        };
+        let m = format!(
+            "{} sent by {} (id {})",
+            request_name(n.request),
+            n.who(),
+            n.request_id
+        );
+        self.event(t, "request", m, None, None)
     }
 
     /// A telemetry frame: its `/ehactl/telemetry` message.
@@ -326,6 +348,38 @@ mod tests {
         assert_eq!((a.seq, a.gaps, a.queue_frames, a.ack_seq), (5, 2, 8, 1));
         c.set_failed();
         assert_eq!(c.ack(10).state, RecorderState::Failed as u32);
+    }
+
+    /// A control note becomes a `request` event naming who sent it, at its send instant, with
+    /// the id the journal's event for the request acted on carries.
+    #[test]
+    fn a_control_note_is_a_request_event_naming_who_sent_it() {
+        let mut c = RecorderCore::new(8);
+        let f = crate::wire::ControlFrame {
+            layout_version: LAYOUT_VERSION,
+            request: ControlRequest::Stop as u32,
+            request_id: 42,
+            t_request_ns: 700,
+        };
+        let o = c.on_control_note(&ControlNote::new(&f, "zenoh:operator ana@desk pid 9"), 999);
+        assert_eq!((o.channel, o.t_ns, c.events()), (EVENTS, 700, 1));
+        let m: serde_json::Value = serde_json::from_slice(&o.data).unwrap();
+        assert_eq!(m["kind"], "request");
+        assert_eq!(
+            m["message"],
+            "stop sent by zenoh:operator ana@desk pid 9 (id 42)"
+        );
+        let mut j = frame(0, ControllerState::SafeHold);
+        j.requests[0] = f;
+        j.request_count = 1;
+        let mut out = Vec::new();
+        c.on_journal(&j, &mut out);
+        let acted: Vec<String> = out
+            .iter()
+            .filter(|o| o.channel == EVENTS)
+            .map(|o| String::from_utf8(o.data.clone()).unwrap())
+            .collect();
+        assert!(acted[0].contains("operator stop (id 42)"), "{acted:?}");
     }
 
     #[test]
