@@ -11,7 +11,7 @@
 //! each process's settings; [`sim`] runs the offline studies; [`process`] holds the controller
 //! and the simulated plant, [`bridge`] the UDP bridge and the fake driver; [`orchestrate`]
 //! runs several of them as child processes (demo, soak, benchmarks, the UDP chain); [`cli`]
-//! is the command line over all of it. With the `lab` feature, `gateway` puts one rig on the
+//! is the command line over all of it. With the `lab` feature (on by default), `gateway` puts one rig on the
 //! lab network over Zenoh and `fleet` watches (and, when allowed, operates) every rig there;
 //! with the UDP socket, their Zenoh sessions are the only network I/O outside [`rt`] and
 //! [`ipc`].

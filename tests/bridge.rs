@@ -8,6 +8,7 @@
 
 mod common;
 
+use common::netns::{NetnsPair, netns_unavailable};
 use common::{ehactl, ok};
 
 use std::cell::Cell;
@@ -999,78 +1000,6 @@ fn killing_the_fake_driver_stops_the_sensor_frames_and_the_controller_goes_safe(
 // Across two network namespaces
 // ------------------------------------------------------------------------------------------
 
-/// Two network namespaces joined by a veth pair, removed on drop.
-struct NetnsPair {
-    a: String,
-    b: String,
-}
-
-impl NetnsPair {
-    fn ip(args: &[&str]) -> Result<(), String> {
-        let o = Command::new("ip")
-            .args(args)
-            .output()
-            .map_err(|e| e.to_string())?;
-        if o.status.success() {
-            Ok(())
-        } else {
-            Err(format!(
-                "ip {}: {}",
-                args.join(" "),
-                String::from_utf8_lossy(&o.stderr).trim()
-            ))
-        }
-    }
-
-    /// `a` holds 10.77.0.1/24 on one end, `b` 10.77.0.2/24 on the other.
-    fn create(tag: &str) -> Result<Self, String> {
-        let id = std::process::id() % 100_000;
-        let pair = Self {
-            a: format!("ehb{tag}{id}a"),
-            b: format!("ehb{tag}{id}b"),
-        };
-        let (va, vb) = (format!("ehb{id}{tag}x"), format!("ehb{id}{tag}y"));
-        Self::ip(&["netns", "add", &pair.a])?;
-        Self::ip(&["netns", "add", &pair.b])?;
-        Self::ip(&[
-            "link", "add", &va, "netns", &pair.a, "type", "veth", "peer", "name", &vb, "netns",
-            &pair.b,
-        ])?;
-        for (ns, dev, addr) in [
-            (&pair.a, &va, "10.77.0.1/24"),
-            (&pair.b, &vb, "10.77.0.2/24"),
-        ] {
-            Self::ip(&["-n", ns, "addr", "add", addr, "dev", dev])?;
-            Self::ip(&["-n", ns, "link", "set", dev, "up"])?;
-            Self::ip(&["-n", ns, "link", "set", "lo", "up"])?;
-        }
-        Ok(pair)
-    }
-}
-
-impl Drop for NetnsPair {
-    fn drop(&mut self) {
-        let _ = Self::ip(&["netns", "del", &self.a]);
-        let _ = Self::ip(&["netns", "del", &self.b]);
-    }
-}
-
-fn netns_unavailable() -> Option<String> {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    let root = status
-        .lines()
-        .find_map(|l| l.strip_prefix("Uid:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        == Some("0");
-    if !root {
-        return Some("not root".into());
-    }
-    match Command::new("ip").arg("-V").output() {
-        Ok(o) if o.status.success() => None,
-        _ => Some("the `ip` command (iproute2) is missing".into()),
-    }
-}
-
 /// The lockstep chain with the fake driver in one network namespace and the controller and
 /// bridge in another, joined by a veth pair: the same trace as the in-process simulation.
 /// Skipped (with a message) when not root or without `ip`.
@@ -1081,7 +1010,7 @@ fn the_chain_runs_across_two_network_namespaces_joined_by_a_veth_pair() {
         return;
     }
     let _s = serial();
-    let pair = match NetnsPair::create("t") {
+    let pair = match NetnsPair::create("bt", 77) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("SKIPPED the_chain_runs_across_two_network_namespaces: {e}");

@@ -9,6 +9,8 @@
 
 mod common;
 
+use common::netns::{NetnsPair, netns_unavailable};
+
 use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
@@ -360,115 +362,6 @@ fn gateway(
 // Across two network namespaces
 // ------------------------------------------------------------------------------------------
 
-/// Two network namespaces joined by a veth pair, removed on drop.
-struct NetnsPair {
-    a: String,
-    b: String,
-    dev_a: String,
-}
-
-fn ip(args: &[&str]) -> Result<(), String> {
-    let o = Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| e.to_string())?;
-    if o.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "ip {}: {}",
-            args.join(" "),
-            String::from_utf8_lossy(&o.stderr).trim()
-        ))
-    }
-}
-
-impl NetnsPair {
-    /// `a` holds 10.78.0.1/24, `b` 10.78.0.2/24.
-    fn create() -> Result<Self, String> {
-        let id = std::process::id() % 100_000;
-        let pair = Self {
-            a: format!("ehf{id}a"),
-            b: format!("ehf{id}b"),
-            dev_a: format!("ehf{id}x"),
-        };
-        let vb = format!("ehf{id}y");
-        ip(&["netns", "add", &pair.a])?;
-        ip(&["netns", "add", &pair.b])?;
-        ip(&[
-            "link",
-            "add",
-            &pair.dev_a,
-            "netns",
-            &pair.a,
-            "type",
-            "veth",
-            "peer",
-            "name",
-            &vb,
-            "netns",
-            &pair.b,
-        ])?;
-        for (ns, dev, addr) in [
-            (&pair.a, &pair.dev_a, "10.78.0.1/24"),
-            (&pair.b, &vb, "10.78.0.2/24"),
-        ] {
-            ip(&["-n", ns, "addr", "add", addr, "dev", dev])?;
-            ip(&["-n", ns, "link", "set", dev, "up"])?;
-            ip(&["-n", ns, "link", "set", "lo", "up"])?;
-        }
-        Ok(pair)
-    }
-
-    fn link(&self, up: bool) {
-        ip(&[
-            "-n",
-            &self.a,
-            "link",
-            "set",
-            &self.dev_a,
-            if up { "up" } else { "down" },
-        ])
-        .unwrap();
-    }
-
-    /// Bytes the gateway's side has sent.
-    fn tx_bytes(&self) -> u64 {
-        let o = Command::new("ip")
-            .args(["netns", "exec", &self.a, "cat"])
-            .arg(format!("/sys/class/net/{}/statistics/tx_bytes", self.dev_a))
-            .output()
-            .unwrap();
-        String::from_utf8_lossy(&o.stdout)
-            .trim()
-            .parse()
-            .unwrap_or(0)
-    }
-}
-
-impl Drop for NetnsPair {
-    fn drop(&mut self) {
-        let _ = ip(&["netns", "del", &self.a]);
-        let _ = ip(&["netns", "del", &self.b]);
-    }
-}
-
-fn netns_unavailable() -> Option<String> {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    let root = status
-        .lines()
-        .find_map(|l| l.strip_prefix("Uid:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        == Some("0");
-    if !root {
-        return Some("not root".into());
-    }
-    match Command::new("ip").arg("-V").output() {
-        Ok(o) if o.status.success() => None,
-        _ => Some("the `ip` command (iproute2) is missing".into()),
-    }
-}
-
 /// Controller, plant and gateway in one namespace, the fleet view in the other: the rig is
 /// seen Running with its figures; the link down makes it stale within the timeout while the
 /// controller runs on; the link up makes it live again.
@@ -479,7 +372,7 @@ fn across_a_veth_pair_the_fleet_sees_the_rig_live_stale_on_link_loss_and_live_ag
         return;
     }
     let _s = serial();
-    let pair = match NetnsPair::create() {
+    let pair = match NetnsPair::create("f", 78) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("SKIPPED across_a_veth_pair: {e}");
@@ -491,7 +384,7 @@ fn across_a_veth_pair_the_fleet_sees_the_rig_live_stale_on_link_loss_and_live_ag
     let (_ctl, _plant) = rig(Some(&pair.a), &dir, &prefix, "60s", false);
     let gw_cfg = gateway_config(&dir, "tcp/10.78.0.1:7447");
     let fleet_cfg = fleet_config(&dir, "fleet.json5", &["tcp/10.78.0.1:7447".into()], false);
-    let mut gw = gateway(Some(&pair.a), &dir, &prefix, "ns-rig", &gw_cfg, &[]);
+    let gw = gateway(Some(&pair.a), &dir, &prefix, "ns-rig", &gw_cfg, &[]);
 
     // Once, for scripts.
     let o = run(
@@ -547,6 +440,21 @@ fn across_a_veth_pair_the_fleet_sees_the_rig_live_stale_on_link_loss_and_live_ag
     let (r, took) = f.until("ns-rig", Duration::from_secs(20), |r| r["link"] == "live");
     eprintln!("live again {took:?} after the link came up: {r}");
     assert_eq!(r["state"], "running");
+
+    // The gateway killed (SIGKILL, no clean-up): the view marks the rig stale, the controller
+    // runs on; a new gateway brings the rig back live.
+    let cycles_before = await_status(&prefix, &dir, |_| true)["cycles"]
+        .as_u64()
+        .unwrap();
+    drop(gw);
+    f.until("ns-rig", Duration::from_secs(6), |r| r["link"] == "stale");
+    let s = await_status(&prefix, &dir, |_| true);
+    assert_eq!(s["state_name"], "running", "the controller runs on: {s}");
+    assert!(s["cycles"].as_u64().unwrap() > cycles_before + 1000, "{s}");
+    let mut gw = gateway(Some(&pair.a), &dir, &prefix, "ns-rig", &gw_cfg, &[]);
+    let (r, took) = f.until("ns-rig", Duration::from_secs(20), |r| r["link"] == "live");
+    eprintln!("live {took:?} after the gateway restarted: {r}");
+    assert_eq!(r["state"], "running", "{r}");
     gw.sigterm();
     assert!(gw.log().contains("\"status_puts\""), "{}", gw.log());
     drop(pair);
@@ -776,7 +684,7 @@ fn python_subscriber_decodes_status_and_telemetry(dir: &Path, endpoint: &str, ri
 }
 
 // ------------------------------------------------------------------------------------------
-// Four rigs, one view (a measurement: `cargo test --release --test fleet -- --ignored`)
+// Four rigs, one view (and what it costs: `cost.json`)
 // ------------------------------------------------------------------------------------------
 
 /// CPU time of process `pid` so far \[s\] (user + system, from `/proc`).
@@ -793,10 +701,12 @@ fn cpu_s(pid: u32) -> f64 {
 }
 
 /// Four timer-mode rigs with a gateway each on one machine, one fleet view on all of them:
-/// every rig seen live; the gateways' CPU and payload bytes per rig per second printed (and
-/// written to `fleet-scale/cost.json` under the target's temporary folder).
+/// every rig seen live, each with the state its controller reports; the gateways' CPU and
+/// payload bytes per rig per second printed (and written to `fleet-scale/cost.json` under the
+/// target's temporary folder) over 10 s, or `EHACTL_FLEET_WINDOW_S` (a figure worth quoting
+/// needs a quiet machine). Four real-time loops on a small machine may go to SafeHold: the
+/// view shows what they report either way.
 #[test]
-#[ignore = "a measurement: run it alone, on a quiet machine"]
 fn four_rigs_one_view_cost() {
     let _s = serial();
     let dir = common::scratch("fleet-scale");
@@ -836,7 +746,11 @@ fn four_rigs_one_view_cost() {
     let cpu0: Vec<f64> = pids.iter().map(|&p| cpu_s(p)).collect();
     let view0 = cpu_s(view_pid);
     let t0 = Instant::now();
-    std::thread::sleep(Duration::from_secs(20));
+    let window_s: f64 = std::env::var("EHACTL_FLEET_WINDOW_S")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10.0);
+    std::thread::sleep(Duration::from_secs_f64(window_s));
     let span = t0.elapsed().as_secs_f64();
     let cpu: Vec<f64> = pids
         .iter()
@@ -847,6 +761,11 @@ fn four_rigs_one_view_cost() {
     let mut states = Vec::new();
     for i in 0..4 {
         let (r, _) = f.until(&format!("scale-{i}"), Duration::from_secs(5), |_| true);
+        assert_eq!(r["link"], "live", "{r}");
+        assert!(
+            r["state"].is_string() && r["deadline_misses"].is_u64(),
+            "{r}"
+        );
         states.push(r["state"].clone());
     }
     let mut per_rig = Vec::new();

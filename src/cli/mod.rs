@@ -154,11 +154,11 @@ pub enum Command {
     /// SIGINT or SIGTERM.
     View(view::ViewArgs),
     /// One rig on the lab network over Zenoh: status, telemetry, queries, remote requests
-    /// when enabled (docs/fleet.md), until SIGINT or SIGTERM. Built with `--features lab`.
+    /// when enabled (docs/fleet.md), until SIGINT or SIGTERM. Feature `lab` (default).
     #[cfg(feature = "lab")]
     Gateway(gateway::GatewayArgs),
     /// Every rig on the lab network, live (docs/fleet.md); `fleet stop|rearm|param set RIG`.
-    /// Built with `--features lab`.
+    /// Feature `lab` (default).
     #[cfg(feature = "lab")]
     Fleet(fleet::FleetArgs),
 }

@@ -1,6 +1,8 @@
 //! Shared setup for the integration tests.
 #![allow(dead_code)]
 
+pub mod netns;
+
 use std::path::{Path, PathBuf};
 
 use ehactl::config::observers::ObserverStudyConfig;
