@@ -4,7 +4,7 @@
 //! the machine joins in). Across two network namespaces joined by a veth pair when root with
 //! `ip`; the request tests run on loopback.
 
-// Built only with the lab network (`cargo test --release --features lab --test fleet`).
+// Built with the lab network (feature `lab`, on by default; not with `--no-default-features`).
 #![cfg(feature = "lab")]
 
 mod common;
