@@ -1,8 +1,8 @@
 //! `ehactl record`: the recorder, an ordinary (not real-time) process beside a run. It
-//! subscribes to the run's journal, telemetry, plant truth, status, parameter change log and control log
-//! services, writes every
-//! frame as a JSON message into MCAP files ([`crate::record::file`]), and acknowledges how far
-//! it has taken the journal on `{prefix}/record_ack` — which a lockstep controller waits for
+//! subscribes to the run's journal, telemetry, plant truth, status, parameter change log and
+//! control log services, writes every frame as a JSON message into MCAP files
+//! ([`crate::record::file`]), and acknowledges how far it has taken the journal on
+//! `{prefix}/record_ack` — which a lockstep controller waits for
 //! (so nothing is lost and the run stays deterministic) and a timer-mode controller only
 //! watches (it never waits: a recorder that falls behind loses the oldest frames, and counts
 //! them as gaps).
