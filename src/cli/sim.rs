@@ -45,18 +45,10 @@ impl From<FormArg> for Form {
     }
 }
 
-/// `sim observers` and `sim observer-sweep`.
+/// The round-off sensitivity options every study takes (`--perturb-ulp`, `--perturb-index`,
+/// `--ulp-spread`).
 #[derive(clap::Args, Debug)]
-pub struct ObserversArgs {
-    /// Config file; without it the embedded config/p1-tuned.toml.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Output directory.
-    #[arg(long, default_value = "out/observers")]
-    pub out: PathBuf,
-    /// Override the config's observer reading.
-    #[arg(long, value_enum)]
-    pub form: Option<FormArg>,
+pub struct PerturbArgs {
     /// Start the plant with its initial state moved by this many ulps (the round-off
     /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
     /// bit for bit).
@@ -73,6 +65,33 @@ pub struct ObserversArgs {
     /// (the digits that survive round-off, as the reproduction reports quote them).
     #[arg(long)]
     pub ulp_spread: bool,
+}
+
+impl PerturbArgs {
+    /// The initial-state perturbation of `--perturb-ulp` and `--perturb-index`.
+    fn perturbation(&self) -> sim::closed_loop::Perturbation {
+        sim::closed_loop::Perturbation {
+            ulps: self.perturb_ulp,
+            index: self.perturb_index,
+        }
+    }
+}
+
+/// `sim observers` and `sim observer-sweep`.
+#[derive(clap::Args, Debug)]
+pub struct ObserversArgs {
+    /// Config file; without it the embedded config/p1-tuned.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out/observers")]
+    pub out: PathBuf,
+    /// Override the config's observer reading.
+    #[arg(long, value_enum)]
+    pub form: Option<FormArg>,
+    /// The round-off sensitivity options.
+    #[command(flatten)]
+    pub perturb: PerturbArgs,
 }
 
 impl ObserversArgs {
@@ -104,22 +123,9 @@ pub struct ClosedLoopArgs {
     /// memory limit of a simulation, 2 GiB).
     #[arg(long, allow_negative_numbers = true, value_parser = parse_duration)]
     pub duration: Option<f64>,
-    /// Start the plant with its initial state moved by this many ulps (the round-off
-    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
-    /// bit for bit).
-    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
-    pub perturb_ulp: i64,
-    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
-    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
-    /// without it, every component.
-    #[arg(long)]
-    pub perturb_index: Option<usize>,
-    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
-    /// and write `spread.json`: every number of `summary.json` with its range over those runs
-    /// (the digits that survive round-off, as the reproduction reports quote them).
-    #[arg(long)]
-    pub ulp_spread: bool,
+    /// The round-off sensitivity options.
+    #[command(flatten)]
+    pub perturb: PerturbArgs,
 }
 
 /// `sim manipulator`.
@@ -131,22 +137,9 @@ pub struct ManipulatorArgs {
     /// Output directory.
     #[arg(long, default_value = "out/manipulator")]
     pub out: PathBuf,
-    /// Start the plant with its initial state moved by this many ulps (the round-off
-    /// sensitivity study of the reproduction reports; 0, the default, is the unperturbed run
-    /// bit for bit).
-    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
-    pub perturb_ulp: i64,
-    /// With `--perturb-ulp`: move only this component of the initial state (the plant's
-    /// state order: P1 rig `y, ẏ, P_L, v_e, v̇_e, z`, then the observers' start `y, P_L, v_e`
-    /// (first measurement, or initial error in `sim observers`); P2 `x_p, v_p, p₁, p₂, z`; arm `θ…, θ̇…`);
-    /// without it, every component.
-    #[arg(long)]
-    pub perturb_index: Option<usize>,
-    /// Also run the study with the initial state moved by ±1 ulp (each component, then all)
-    /// and write `spread.json`: every number of `summary.json` with its range over those runs
-    /// (the digits that survive round-off, as the reproduction reports quote them).
-    #[arg(long)]
-    pub ulp_spread: bool,
+    /// The round-off sensitivity options.
+    #[command(flatten)]
+    pub perturb: PerturbArgs,
 }
 
 /// `--ulp-spread`: the study again under [`sim::spread::one_ulp_set`] of a plant with `dim`
@@ -171,11 +164,6 @@ fn write_spread<S: serde::Serialize>(
     Ok(())
 }
 
-/// The initial-state perturbation of `--perturb-ulp` and `--perturb-index`.
-fn perturbation(ulps: i64, index: Option<usize>) -> sim::closed_loop::Perturbation {
-    sim::closed_loop::Perturbation { ulps, index }
-}
-
 /// Run one simulation.
 pub fn run(c: SimCommand) -> Result<(), CliError> {
     match c {
@@ -189,12 +177,11 @@ pub fn run(c: SimCommand) -> Result<(), CliError> {
 fn observers(args: &ObserversArgs) -> Result<(), CliError> {
     let cfg = args.load()?;
     let started = Instant::now();
-    let result =
-        sim::observers::run_perturbed(&cfg, perturbation(args.perturb_ulp, args.perturb_index));
+    let result = sim::observers::run_perturbed(&cfg, args.perturb.perturbation());
     let compute_s = started.elapsed().as_secs_f64();
     sim::observers::write_outputs(&result, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
-    if args.ulp_spread {
+    if args.perturb.ulp_spread {
         // The rig's state (y, ẏ, P_L, v_e, v̇_e, z), then the observers' first measurement.
         write_spread(&args.out, &result.summary, 9, |p| {
             Ok(sim::observers::run_perturbed(&cfg, p).summary)
@@ -235,19 +222,15 @@ fn observers(args: &ObserversArgs) -> Result<(), CliError> {
 
 fn sweep(args: &ObserversArgs) -> Result<(), CliError> {
     let cfg = args.load()?;
-    let points = sim::sweep::sweep_perturbed(
-        &cfg,
-        perturbation(args.perturb_ulp, args.perturb_index),
-        |done, total| {
-            eprint!("\rsweep: {done}/{total} runs");
-            if done == total {
-                eprintln!();
-            }
-        },
-    );
+    let points = sim::sweep::sweep_perturbed(&cfg, args.perturb.perturbation(), |done, total| {
+        eprint!("\rsweep: {done}/{total} runs");
+        if done == total {
+            eprintln!();
+        }
+    });
     sim::sweep::write_sweep(&points, &args.out)
         .context(format!("writing the sweep into {}", args.out.display()))?;
-    if args.ulp_spread {
+    if args.perturb.ulp_spread {
         // As `sim observers`: the rig's state, then the observers' first measurement; each
         // perturbed run is a whole sweep, and a figure's path starts with its `sweep.csv` row.
         write_spread(&args.out, &points, 9, |p| {
@@ -283,16 +266,12 @@ fn closed_loop(args: &ClosedLoopArgs) -> Result<(), CliError> {
         .check()
         .map_err(|e| over_budget(&e, args.duration, args.config.as_deref(), RIG))?;
     let started = Instant::now();
-    let r = sim::closed_loop::run_perturbed(
-        &cfg,
-        &base,
-        perturbation(args.perturb_ulp, args.perturb_index),
-    )
-    .context("running the closed loop")?;
+    let r = sim::closed_loop::run_perturbed(&cfg, &base, args.perturb.perturbation())
+        .context("running the closed loop")?;
     let compute_s = started.elapsed().as_secs_f64();
     sim::closed_loop::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
-    if args.ulp_spread {
+    if args.perturb.ulp_spread {
         let dim = match cfg.plant {
             crate::config::closed_loop::PlantConfig::P1(_) => 9,
             crate::config::closed_loop::PlantConfig::P2(_) => 5,
@@ -348,12 +327,11 @@ fn manipulator(args: &ManipulatorArgs) -> Result<(), CliError> {
         .check()
         .map_err(|e| over_budget(&e, None, args.config.as_deref(), MANIPULATOR))?;
     let started = Instant::now();
-    let r =
-        sim::manipulator::run_perturbed(&cfg, perturbation(args.perturb_ulp, args.perturb_index));
+    let r = sim::manipulator::run_perturbed(&cfg, args.perturb.perturbation());
     let compute_s = started.elapsed().as_secs_f64();
     sim::manipulator::write_outputs(&r, &args.out)
         .context(format!("writing the results into {}", args.out.display()))?;
-    if args.ulp_spread {
+    if args.perturb.ulp_spread {
         let dim = match cfg.plant {
             crate::config::manipulator::ArmConfig::TwoLink(_) => 4,
             crate::config::manipulator::ArmConfig::SingleLink(_) => 2,
